@@ -1,0 +1,32 @@
+#![doc = include_str!("../FORMAT.md")]
+#![cfg_attr(not(any(test, feature = "std")), no_std)]
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+#[cfg(feature = "alloc")]
+extern crate alloc;
+
+pub mod array;
+pub mod container;
+pub mod error;
+pub mod schema;
+pub mod validate;
+
+pub use array::F32s;
+#[cfg(feature = "alloc")]
+pub use array::f32_bytes;
+#[cfg(feature = "alloc")]
+pub use container::encode;
+pub use container::{decode, CRC, FORMAT_VERSION, FRAME_LEN, MAGIC};
+pub use error::{Field, FormatError};
+pub use schema::*;
+pub use validate::validate;
+
+/// Most objectives a model can have (task and constrained together).
+pub const MAX_OBJECTIVES: usize = 8;
+/// Most layers a network can have (linear, norm and activation layers each count).
+pub const MAX_LAYERS: usize = 24;
+/// Largest width of any vector: observation, action, or a layer's output.
+pub const MAX_WIDTH: usize = 4096;
+/// How far the probabilities of a preference distribution may sum away from 1.
+pub const PROBABILITY_TOLERANCE: f32 = 1e-4;

@@ -1,0 +1,299 @@
+//! The model's fields, in file order. See the crate documentation for the specification.
+
+use crate::array::F32s;
+use crate::{MAX_LAYERS, MAX_OBJECTIVES};
+use heapless::Vec;
+use serde::{Deserialize, Serialize};
+
+/// A whole policy artifact, borrowed from the file's bytes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Model<'a> {
+    /// The objectives, task ones and constrained ones, in the order every per-objective array
+    /// (preferences, returns) uses.
+    #[serde(borrow)]
+    pub objectives: Vec<Objective<'a>, MAX_OBJECTIVES>,
+    /// What the policy observes and how observations are normalized.
+    #[serde(borrow)]
+    pub observation: ObservationSpec<'a>,
+    /// What the preference means, what was learned, and how it enters the network.
+    #[serde(borrow)]
+    pub preference: PreferenceSpec<'a>,
+    /// The feed-forward network from input features to head parameters.
+    #[serde(borrow)]
+    pub network: Network<'a>,
+    /// How the network's outputs define the Gaussian policy.
+    #[serde(borrow)]
+    pub head: GaussianHead<'a>,
+    /// Action dimension, bounds and clipping rule.
+    #[serde(borrow)]
+    pub action: ActionSpec<'a>,
+    /// Cases computed by the reference runtime at export, for bit-exact self-tests.
+    #[serde(borrow)]
+    pub golden: GoldenCases<'a>,
+    /// Where the policy came from.
+    #[serde(borrow)]
+    pub provenance: Provenance<'a>,
+}
+
+/// One named objective.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Objective<'a> {
+    /// Name, as the task declares it (e.g. `task`, `balance_velocity`, `r2`).
+    pub name: &'a str,
+    /// Task objective or constrained objective.
+    pub role: Role,
+}
+
+/// The role of an objective in the constrained multi-objective problem.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Role {
+    /// Maximized.
+    Task,
+    /// Carries a constraint on its expected return.
+    Constrained(Constraint),
+}
+
+/// A constraint on an objective's expected return `J`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Constraint {
+    /// The relation `J` must satisfy.
+    pub kind: ConstraintKind,
+    /// The unit the thresholds are expressed in.
+    pub unit: ReturnUnit,
+}
+
+/// The relation a constrained objective's return must satisfy.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum ConstraintKind {
+    /// `J ≥ threshold`.
+    AtLeast(f32),
+    /// `J ≤ threshold`.
+    AtMost(f32),
+    /// `J = threshold`.
+    Equal(f32),
+    /// `lo ≤ J ≤ hi`.
+    Interval {
+        /// Lower bound.
+        lo: f32,
+        /// Upper bound.
+        hi: f32,
+    },
+}
+
+impl ConstraintKind {
+    /// Whether a return value satisfies the constraint (`Equal` within `tolerance`).
+    pub fn is_satisfied(&self, value: f32, tolerance: f32) -> bool {
+        match *self {
+            ConstraintKind::AtLeast(b) => value >= b - tolerance,
+            ConstraintKind::AtMost(b) => value <= b + tolerance,
+            ConstraintKind::Equal(b) => (value - b).abs() <= tolerance,
+            ConstraintKind::Interval { lo, hi } => value >= lo - tolerance && value <= hi + tolerance,
+        }
+    }
+}
+
+/// The unit of a return or threshold.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum ReturnUnit {
+    /// Undiscounted sum of rewards over one episode.
+    EpisodeReturn,
+    /// Discounted sum of rewards with the given discount factor.
+    DiscountedReturn {
+        /// Discount factor γ.
+        gamma: f32,
+    },
+}
+
+/// The observation vector.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ObservationSpec<'a> {
+    /// Number of observation values.
+    pub dim: u16,
+    /// One name per line, in order; empty when unknown.
+    pub names: &'a str,
+    /// Per-dimension offset subtracted before scaling.
+    #[serde(borrow)]
+    pub offset: F32s<'a>,
+    /// Per-dimension scale applied after the offset: `x = (obs - offset) * scale`.
+    #[serde(borrow)]
+    pub scale: F32s<'a>,
+}
+
+/// What the preference ε means for this policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum PreferenceKind {
+    /// Linear-scalarization weights: the policy maximizes `Σ ε_k Q_k` (LP3[LS]).
+    ScalarizationWeights,
+    /// MO-MPO KL bounds: larger `ε_k` gives objective `k` more influence (LP3[MO-MPO(-D)]).
+    KlBounds,
+}
+
+/// The preference part of the model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PreferenceSpec<'a> {
+    /// What ε means.
+    pub kind: PreferenceKind,
+    /// One ε per objective: the learned preference for single-preference policies, and the value
+    /// used for objectives without a distribution otherwise.
+    #[serde(borrow)]
+    pub base: F32s<'a>,
+    /// Learned distributions p(ε_k), at most one per objective; empty for single-preference
+    /// policies.
+    #[serde(borrow)]
+    pub distributions: Vec<PreferenceDistribution<'a>, MAX_OBJECTIVES>,
+    /// The ε components the network takes as input, in input order after the observation.
+    pub inputs: Vec<PreferenceInput, MAX_OBJECTIVES>,
+}
+
+/// A learned categorical distribution over one objective's preference value.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PreferenceDistribution<'a> {
+    /// Index of the objective this distribution is over.
+    pub objective: u8,
+    /// Support points, strictly increasing.
+    #[serde(borrow)]
+    pub support: F32s<'a>,
+    /// Probability of each support point; non-negative, summing to 1.
+    #[serde(borrow)]
+    pub probabilities: F32s<'a>,
+}
+
+/// How one ε component is turned into a network input feature.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PreferenceInput {
+    /// Index of the objective whose ε this is.
+    pub objective: u8,
+    /// Transform applied first.
+    pub encoding: PreferenceEncoding,
+    /// Subtracted after the transform.
+    pub offset: f32,
+    /// Multiplied after the offset: `feature = (g(ε) - offset) * scale`.
+    pub scale: f32,
+}
+
+/// The transform `g` of a preference input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum PreferenceEncoding {
+    /// `g(ε) = ε`.
+    Linear,
+    /// `g(ε) = ln ε` (`libm::logf`); requires ε > 0.
+    Log,
+}
+
+/// A feed-forward network.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Network<'a> {
+    /// Layers applied in order to the input features.
+    #[serde(borrow)]
+    pub layers: Vec<Layer<'a>, MAX_LAYERS>,
+}
+
+/// One layer of the network.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Layer<'a> {
+    /// `y_j = b_j + Σ_i x_i W[i][j]`, summed for `i` ascending, starting from the bias.
+    Linear {
+        /// Input width.
+        input: u16,
+        /// Output width.
+        output: u16,
+        /// `input × output` values, input-major: `W[i][j]` at `i * output + j`.
+        #[serde(borrow)]
+        weights: F32s<'a>,
+        /// `output` values.
+        #[serde(borrow)]
+        bias: F32s<'a>,
+    },
+    /// Layer normalization over the whole vector, then an elementwise affine map.
+    LayerNorm {
+        /// Width.
+        dim: u16,
+        /// Added to the variance before the square root; must be positive.
+        epsilon: f32,
+        /// `dim` values.
+        #[serde(borrow)]
+        scale: F32s<'a>,
+        /// `dim` values.
+        #[serde(borrow)]
+        offset: F32s<'a>,
+    },
+    /// `libm::tanhf` elementwise.
+    Tanh,
+    /// `x > 0 ? x : libm::expm1f(x)` elementwise.
+    Elu,
+    /// `x > 0 ? x : 0` elementwise.
+    Relu,
+}
+
+/// The Gaussian policy head.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum GaussianHead<'a> {
+    /// The network outputs `action_dim` means; the standard deviation is `exp(log_std)`,
+    /// independent of the state.
+    FixedLogStd {
+        /// `action_dim` values.
+        #[serde(borrow)]
+        log_std: F32s<'a>,
+    },
+    /// The network outputs `2 × action_dim` values: means, then raw scales `s` with
+    /// `std = softplus(s) * init_scale / softplus(0) + min_scale` (Acme's head).
+    StateDependentScale {
+        /// Standard deviation at `s = 0`, minus `min_scale`.
+        init_scale: f32,
+        /// Lower bound of the standard deviation.
+        min_scale: f32,
+    },
+}
+
+/// The action vector.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ActionSpec<'a> {
+    /// Number of action values.
+    pub dim: u16,
+    /// Per-dimension lower bound.
+    #[serde(borrow)]
+    pub low: F32s<'a>,
+    /// Per-dimension upper bound.
+    #[serde(borrow)]
+    pub high: F32s<'a>,
+    /// How the Gaussian mean becomes an action within the bounds.
+    pub clip: ClipRule,
+}
+
+/// How a mean becomes a bounded action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ClipRule {
+    /// `a = min(max(mean, low), high)`.
+    Clamp,
+    /// `a = low + (tanh(mean) + 1) * 0.5 * (high - low)`, then clamped against rounding.
+    TanhRescale,
+}
+
+/// Golden cases: inputs and the exact expected action bits.
+///
+/// `cases` holds `count` records of `obs_dim + objectives + action_dim` little-endian 32-bit
+/// words: the observation (f32), the full preference ε (f32, one per objective), and the
+/// expected action as raw `f32` bit patterns.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GoldenCases<'a> {
+    /// Number of records.
+    pub count: u32,
+    /// The records.
+    #[serde(borrow)]
+    pub cases: F32s<'a>,
+}
+
+/// Where a policy came from. No wall-clock time, so one training gives one byte string.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Provenance<'a> {
+    /// Task name.
+    pub task: &'a str,
+    /// Algorithm name (`ls`, `mo-mpo`, `mo-mpo-d`, or `reference` for synthetic policies).
+    pub algorithm: &'a str,
+    /// Training seed.
+    pub seed: u64,
+    /// Environment steps trained.
+    pub training_steps: u64,
+    /// Version of the program that wrote the file.
+    pub trainer_version: &'a str,
+}

@@ -1,4 +1,4 @@
-//! The file frame: magic, version, flags, postcard body, CRC-32 trailer.
+//! The file frame: header, postcard body, aligned data section, CRC-32 trailer.
 
 use crate::error::FormatError;
 use crate::schema::Model;
@@ -8,8 +8,12 @@ use crate::validate::validate;
 pub const MAGIC: [u8; 4] = *b"LP3M";
 /// The format version this crate reads and writes.
 pub const FORMAT_VERSION: u16 = 1;
-/// Bytes of framing around the body: magic (4), version (2), flags (2), CRC (4).
-pub const FRAME_LEN: usize = 12;
+/// Bytes of the fixed header: magic (4), version (2), flags (2), body length (4).
+pub const HEADER_LEN: usize = 12;
+/// Bytes of the CRC trailer.
+pub const CRC_LEN: usize = 4;
+/// Alignment, relative to the start of the file, of the data section and of every array in it.
+pub const DATA_ALIGN: usize = 16;
 
 /// The CRC used by the trailer: CRC-32/ISO-HDLC (the zlib/PNG CRC-32).
 pub const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
@@ -17,26 +21,41 @@ pub const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 /// Parses and fully validates a model file, borrowing from `bytes`.
 ///
 /// Checks happen in this order, so the first error is the most basic one: length, magic,
-/// version, flags, CRC, postcard body, trailing bytes, then every rule of [`validate`].
-/// Nothing is allocated and no weight is copied.
+/// version, flags, CRC, body length, postcard body, padding, array spans, then every rule of
+/// [`validate`]. Nothing is allocated and no weight is copied. When `bytes` starts on a 4-byte
+/// boundary, every array is 4-byte aligned in memory too (see [`crate::F32s::as_aligned`]).
 pub fn decode(bytes: &[u8]) -> Result<Model<'_>, FormatError> {
-    let body = unframe(bytes)?;
-    let (model, rest) =
+    let (body, padding, data) = unframe(bytes)?;
+    let (mut model, rest) =
         postcard::take_from_bytes::<Model<'_>>(body).map_err(|_| FormatError::BadBody)?;
     if !rest.is_empty() {
         return Err(FormatError::TrailingBytes { count: rest.len() });
     }
+    if padding.iter().any(|&b| b != 0) {
+        return Err(FormatError::BadPadding);
+    }
+    model.for_each_array_mut(|field, array| {
+        let (offset, len) = array.span();
+        if offset as usize % DATA_ALIGN != 0 || len % 4 != 0 {
+            return Err(FormatError::MisalignedArray { field });
+        }
+        if !array.bind(data) {
+            return Err(FormatError::ArrayOutOfBounds { field });
+        }
+        Ok(())
+    })?;
     validate(&model)?;
     Ok(model)
 }
 
-/// Checks the frame and returns the body bytes.
-fn unframe(bytes: &[u8]) -> Result<&[u8], FormatError> {
-    let (header, rest) = match bytes.split_first_chunk::<8>() {
-        Some(split) if bytes.len() >= FRAME_LEN => split,
-        _ => return Err(FormatError::Truncated { len: bytes.len() }),
+/// Checks the frame and returns (body, padding, data section).
+fn unframe(bytes: &[u8]) -> Result<(&[u8], &[u8], &[u8]), FormatError> {
+    let truncated = FormatError::Truncated { len: bytes.len() };
+    let (header, rest) = match bytes.split_first_chunk::<HEADER_LEN>() {
+        Some(split) if bytes.len() >= HEADER_LEN + CRC_LEN => split,
+        _ => return Err(truncated),
     };
-    let [m0, m1, m2, m3, v0, v1, f0, f1] = *header;
+    let [m0, m1, m2, m3, v0, v1, f0, f1, l0, l1, l2, l3] = *header;
     let magic = [m0, m1, m2, m3];
     if magic != MAGIC {
         return Err(FormatError::BadMagic { found: magic });
@@ -52,29 +71,56 @@ fn unframe(bytes: &[u8]) -> Result<&[u8], FormatError> {
     if flags != 0 {
         return Err(FormatError::UnknownFlags { found: flags });
     }
-    let (body, trailer) = match rest.split_last_chunk::<4>() {
-        Some(split) => split,
-        None => return Err(FormatError::Truncated { len: bytes.len() }),
-    };
+    let (contents, trailer) = rest.split_last_chunk::<CRC_LEN>().ok_or(truncated)?;
     let stored = u32::from_le_bytes(*trailer);
-    let covered = bytes.get(..bytes.len() - 4).unwrap_or(&[]);
+    let covered = bytes.get(..bytes.len() - CRC_LEN).unwrap_or(&[]);
     let computed = CRC.checksum(covered);
     if stored != computed {
         return Err(FormatError::BadCrc { stored, computed });
     }
-    Ok(body)
+    let body_len = u32::from_le_bytes([l0, l1, l2, l3]) as usize;
+    let data_start = align_up(HEADER_LEN.saturating_add(body_len)) - HEADER_LEN;
+    let bad_len = FormatError::BadBodyLength { body_len };
+    let (body, after) = contents.split_at_checked(body_len).ok_or(bad_len)?;
+    let (padding, data) = after
+        .split_at_checked(data_start.saturating_sub(body_len))
+        .ok_or(bad_len)?;
+    Ok((body, padding, data))
+}
+
+/// Rounds up to a multiple of [`DATA_ALIGN`] (saturating).
+const fn align_up(n: usize) -> usize {
+    match n.checked_add(DATA_ALIGN - 1) {
+        Some(m) => m / DATA_ALIGN * DATA_ALIGN,
+        None => usize::MAX / DATA_ALIGN * DATA_ALIGN,
+    }
 }
 
 /// Validates `model` and writes it as a complete file.
 #[cfg(feature = "alloc")]
 pub fn encode(model: &Model<'_>) -> Result<alloc::vec::Vec<u8>, FormatError> {
+    use alloc::vec::Vec;
     validate(model)?;
-    let mut out = alloc::vec::Vec::with_capacity(1024);
+    // Lay out the data section: every array on a DATA_ALIGN boundary, in file order.
+    let mut laid_out = model.clone();
+    let mut data: Vec<u8> = Vec::new();
+    laid_out.for_each_array_mut(|_, array| {
+        data.resize(align_up(data.len()), 0);
+        let offset = u32::try_from(data.len()).map_err(|_| FormatError::TooLarge)?;
+        array.set_offset(offset);
+        data.extend_from_slice(array.as_bytes());
+        Ok(())
+    })?;
+    let body = postcard::to_allocvec(&laid_out).map_err(|_| FormatError::BadBody)?;
+    let body_len = u32::try_from(body.len()).map_err(|_| FormatError::TooLarge)?;
+    let mut out = Vec::with_capacity(HEADER_LEN + body.len() + DATA_ALIGN + data.len() + CRC_LEN);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
     out.extend_from_slice(&0u16.to_le_bytes());
-    let body = postcard::to_allocvec(model).map_err(|_| FormatError::BadBody)?;
+    out.extend_from_slice(&body_len.to_le_bytes());
     out.extend_from_slice(&body);
+    out.resize(align_up(out.len()), 0);
+    out.extend_from_slice(&data);
     let crc = CRC.checksum(&out);
     out.extend_from_slice(&crc.to_le_bytes());
     Ok(out)

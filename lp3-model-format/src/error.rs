@@ -65,7 +65,7 @@ impl fmt::Display for Field {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[non_exhaustive]
 pub enum FormatError {
-    /// The file is shorter than the fixed header and CRC trailer (12 bytes).
+    /// The file is shorter than the fixed header and CRC trailer (16 bytes).
     Truncated {
         /// Bytes present.
         len: usize,
@@ -97,12 +97,27 @@ pub enum FormatError {
     /// The postcard body could not be parsed (truncated, bad varint, bad enum tag, bad UTF-8,
     /// or a list longer than this reader's fixed capacity).
     BadBody,
+    /// The header's body length points past the end of the file.
+    BadBodyLength {
+        /// Body length in the header.
+        body_len: usize,
+    },
+    /// The padding between body and data section is not all zero.
+    BadPadding,
+    /// An array's span lies outside the data section.
+    ArrayOutOfBounds {
+        /// Which array.
+        field: Field,
+    },
+    /// The model is too large to encode (a length over 4 GiB).
+    TooLarge,
     /// The postcard body parsed but bytes remain after it.
     TrailingBytes {
         /// Number of bytes left over.
         count: usize,
     },
-    /// A float array's byte length is not a multiple of 4.
+    /// A float array's byte length is not a multiple of 4, or its offset is not a multiple of
+    /// [`crate::DATA_ALIGN`].
     MisalignedArray {
         /// Which array.
         field: Field,
@@ -209,7 +224,13 @@ impl fmt::Display for FormatError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         use FormatError::*;
         match *self {
-            Truncated { len } => write!(f, "file truncated: {len} bytes, need at least 12"),
+            Truncated { len } => write!(f, "file truncated: {len} bytes, need at least 16"),
+            BadBodyLength { body_len } => {
+                write!(f, "header says the body is {body_len} bytes, past the end of the file")
+            }
+            BadPadding => f.write_str("padding before the data section is not zero"),
+            ArrayOutOfBounds { field } => write!(f, "{field}: span lies outside the data section"),
+            TooLarge => f.write_str("model too large to encode (over 4 GiB)"),
             BadMagic { found } => write!(f, "bad magic {found:02x?}: not an lp3 model file"),
             UnsupportedVersion { found, supported } => write!(
                 f,
@@ -223,7 +244,7 @@ impl fmt::Display for FormatError {
             BadBody => f.write_str("model body could not be parsed (truncated or malformed)"),
             TrailingBytes { count } => write!(f, "{count} unexpected bytes after the model body"),
             MisalignedArray { field } => {
-                write!(f, "{field}: byte length is not a multiple of 4")
+                write!(f, "{field}: offset or byte length is not aligned")
             }
             LengthMismatch {
                 field,

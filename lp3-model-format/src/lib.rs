@@ -17,7 +17,7 @@ pub use array::F32s;
 pub use array::f32_bytes;
 #[cfg(feature = "alloc")]
 pub use container::encode;
-pub use container::{decode, CRC, FORMAT_VERSION, FRAME_LEN, MAGIC};
+pub use container::{decode, CRC, CRC_LEN, DATA_ALIGN, FORMAT_VERSION, HEADER_LEN, MAGIC};
 pub use error::{Field, FormatError};
 pub use schema::*;
 pub use validate::validate;
@@ -25,7 +25,7 @@ pub use validate::validate;
 /// Most objectives a model can have (task and constrained together).
 pub const MAX_OBJECTIVES: usize = 8;
 /// Most layers a network can have (linear, norm and activation layers each count).
-pub const MAX_LAYERS: usize = 24;
+pub const MAX_LAYERS: usize = 16;
 /// Largest width of any vector: observation, action, or a layer's output.
 pub const MAX_WIDTH: usize = 4096;
 /// How far the probabilities of a preference distribution may sum away from 1.

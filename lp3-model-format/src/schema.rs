@@ -1,6 +1,7 @@
 //! The model's fields, in file order. See the crate documentation for the specification.
 
 use crate::array::F32s;
+use crate::error::Field;
 use crate::{MAX_LAYERS, MAX_OBJECTIVES};
 use heapless::Vec;
 use serde::{Deserialize, Serialize};
@@ -296,4 +297,41 @@ pub struct Provenance<'a> {
     pub training_steps: u64,
     /// Version of the program that wrote the file.
     pub trainer_version: &'a str,
+}
+
+impl<'a> Model<'a> {
+    /// Visits every float array in file order, naming each one. Decoding uses it to bind the
+    /// arrays to the data section; encoding uses it to lay the data section out.
+    pub fn for_each_array_mut<E>(
+        &mut self,
+        mut f: impl FnMut(Field, &mut F32s<'a>) -> Result<(), E>,
+    ) -> Result<(), E> {
+        f(Field::ObservationOffset, &mut self.observation.offset)?;
+        f(Field::ObservationScale, &mut self.observation.scale)?;
+        f(Field::PreferenceBase, &mut self.preference.base)?;
+        for (i, d) in self.preference.distributions.iter_mut().enumerate() {
+            f(Field::PreferenceSupport(i as u8), &mut d.support)?;
+            f(Field::PreferenceProbabilities(i as u8), &mut d.probabilities)?;
+        }
+        for (i, layer) in self.network.layers.iter_mut().enumerate() {
+            let i = i as u8;
+            match layer {
+                Layer::Linear { weights, bias, .. } => {
+                    f(Field::Weights(i), weights)?;
+                    f(Field::Bias(i), bias)?;
+                }
+                Layer::LayerNorm { scale, offset, .. } => {
+                    f(Field::NormScale(i), scale)?;
+                    f(Field::NormOffset(i), offset)?;
+                }
+                Layer::Tanh | Layer::Elu | Layer::Relu => {}
+            }
+        }
+        if let GaussianHead::FixedLogStd { log_std } = &mut self.head {
+            f(Field::LogStd, log_std)?;
+        }
+        f(Field::ActionLow, &mut self.action.low)?;
+        f(Field::ActionHigh, &mut self.action.high)?;
+        f(Field::GoldenCases, &mut self.golden.cases)
+    }
 }

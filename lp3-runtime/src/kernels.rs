@@ -4,29 +4,77 @@
 //! additions per output value is the contract; the loops may be unrolled or vectorized *across*
 //! output values only, which never changes a result bit.
 
-use lp3_model_format::array::read_f32;
+use lp3_model_format::array::{read_f32, Rows};
 use lp3_model_format::F32s;
 
 /// `out_j = b_j + Σ_i x_i W[i][j]`, with the sum taken for `i` ascending, starting from the bias.
 ///
 /// `weights` is input-major (`W[i][j]` at `i * out.len() + j`). Four inputs are folded per
-/// pass over `out` to cut the loads and stores of the accumulators; each output still sees
-/// `((((acc + x0 w0) + x1 w1) + x2 w2) + x3 w3)`, the same sequence as one input per pass.
+/// Several inputs are folded per pass over `out` to cut the loads and stores of the
+/// accumulators; each output still sees `((acc + x0 w0) + x1 w1) + …`, the same sequence as one
+/// input per pass.
+/// Weights 4-byte aligned in memory are read as `f32` (one load each on every target);
+/// others byte-wise. Both paths give the same bits.
 #[inline]
 pub fn linear(x: &[f32], weights: F32s<'_>, bias: F32s<'_>, out: &mut [f32]) {
     for (o, b) in out.iter_mut().zip(bias.iter()) {
         *o = b;
     }
-    let row = out.len() * 4;
-    if row == 0 {
-        return;
+    match weights.as_aligned() {
+        Some(w) => linear_aligned(x, w, out),
+        None => linear_bytes(x, weights.as_bytes(), out),
     }
-    let weights = weights.as_bytes();
-    let blocks = x.chunks_exact(4).zip(weights.chunks_exact(4 * row));
-    let consumed = (x.len() / 4) * 4;
-    for (xs, block) in blocks {
+}
+
+#[inline]
+fn linear_aligned(x: &[f32], weights: &[f32], out: &mut [f32]) {
+    // Eight inputs per pass: on a Cortex-M4F each accumulator is loaded and stored once per
+    // eight `vldr` + `vmla` pairs.
+    let n = out.len();
+    for (xs, block) in x.chunks_exact(8).zip(Rows::new(weights, 8 * n)) {
+        let &[x0, x1, x2, x3, x4, x5, x6, x7] = xs else { continue };
+        let mut rows = Rows::new(block, n);
+        let (Some(r0), Some(r1), Some(r2), Some(r3)) = (rows.next(), rows.next(), rows.next(), rows.next())
+        else {
+            continue;
+        };
+        let (Some(r4), Some(r5), Some(r6), Some(r7)) = (rows.next(), rows.next(), rows.next(), rows.next())
+        else {
+            continue;
+        };
+        let lanes = out
+            .iter_mut()
+            .zip(r0.iter().zip(r1).zip(r2.iter().zip(r3)))
+            .zip(r4.iter().zip(r5).zip(r6.iter().zip(r7)));
+        for ((o, ((&w0, &w1), (&w2, &w3))), ((&w4, &w5), (&w6, &w7))) in lanes {
+            let mut acc = *o;
+            acc += x0 * w0;
+            acc += x1 * w1;
+            acc += x2 * w2;
+            acc += x3 * w3;
+            acc += x4 * w4;
+            acc += x5 * w5;
+            acc += x6 * w6;
+            acc += x7 * w7;
+            *o = acc;
+        }
+    }
+    let consumed = (x.len() / 8) * 8;
+    let tail_x = x.get(consumed..).unwrap_or(&[]);
+    let tail_w = weights.get(consumed * n..).unwrap_or(&[]);
+    for (&xi, r) in tail_x.iter().zip(Rows::new(tail_w, n)) {
+        for (o, &w) in out.iter_mut().zip(r) {
+            *o += xi * w;
+        }
+    }
+}
+
+#[inline]
+fn linear_bytes(x: &[f32], weights: &[u8], out: &mut [f32]) {
+    let row = out.len() * 4;
+    for (xs, block) in x.chunks_exact(4).zip(Rows::new(weights, 4 * row)) {
         let &[x0, x1, x2, x3] = xs else { continue };
-        let mut rows = block.chunks_exact(row);
+        let mut rows = Rows::new(block, row);
         let (Some(r0), Some(r1), Some(r2), Some(r3)) = (rows.next(), rows.next(), rows.next(), rows.next())
         else {
             continue;
@@ -46,9 +94,10 @@ pub fn linear(x: &[f32], weights: F32s<'_>, bias: F32s<'_>, out: &mut [f32]) {
             *o = acc;
         }
     }
+    let consumed = (x.len() / 4) * 4;
     let tail_x = x.get(consumed..).unwrap_or(&[]);
     let tail_w = weights.get(consumed * row..).unwrap_or(&[]);
-    for (&xi, r) in tail_x.iter().zip(tail_w.chunks_exact(row)) {
+    for (&xi, r) in tail_x.iter().zip(Rows::new(tail_w, row)) {
         for (o, w) in out.iter_mut().zip(r.chunks_exact(4)) {
             *o += xi * read_f32(w);
         }
@@ -121,20 +170,29 @@ mod tests {
 
     #[test]
     fn linear_matches_the_naive_ordered_sum() {
-        // 7 inputs exercise both the 4-wide blocks and the tail.
-        let (inp, out) = (7usize, 5usize);
+        // 19 inputs exercise the 8-wide and 4-wide blocks and the tails.
+        let (inp, out) = (19usize, 5usize);
         let w: Vec<f32> = (0..inp * out).map(|k| ((k * 37 % 11) as f32 - 5.0) * 0.173).collect();
         let b: Vec<f32> = (0..out).map(|j| j as f32 * 0.01 - 0.02).collect();
         let x: Vec<f32> = (0..inp).map(|i| 1.0 / (i as f32 + 1.3)).collect();
-        let (wb, bb) = (f32_bytes(&w), f32_bytes(&b));
-        let mut got = vec![0.0; out];
-        linear(&x, F32s::from_le_bytes(&wb), F32s::from_le_bytes(&bb), &mut got);
-        for j in 0..out {
-            let mut acc = b[j];
-            for i in 0..inp {
-                acc += x[i] * w[i * out + j];
+        let bb = f32_bytes(&b);
+        // One byte of offset makes the weights unaligned, forcing the byte-wise path.
+        let mut wb = vec![0u8; 4];
+        wb.extend(f32_bytes(&w));
+        let aligned = F32s::from_le_bytes(&wb[4..]);
+        let unaligned_buf: Vec<u8> = std::iter::once(0).chain(f32_bytes(&w)).collect();
+        let unaligned = F32s::from_le_bytes(&unaligned_buf[1..]);
+        assert!(aligned.as_aligned().is_some() || unaligned.as_aligned().is_some());
+        for weights in [aligned, unaligned] {
+            let mut got = vec![0.0; out];
+            linear(&x, weights, F32s::from_le_bytes(&bb), &mut got);
+            for j in 0..out {
+                let mut acc = b[j];
+                for i in 0..inp {
+                    acc += x[i] * w[i * out + j];
+                }
+                assert_eq!(got[j].to_bits(), acc.to_bits(), "output {j}");
             }
-            assert_eq!(got[j].to_bits(), acc.to_bits(), "output {j}");
         }
     }
 

@@ -29,7 +29,7 @@
 //!     model.act(obs, selector.preference(), &mut scratch, action)
 //! }
 //! ```
-#![no_std]
+#![cfg_attr(not(test), no_std)]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 

@@ -1,0 +1,6 @@
+/* MPS2 AN386 (Cortex-M4F) and AN385 (Cortex-M3): 4 MiB code memory, 4 MiB SRAM. */
+MEMORY
+{
+  FLASH : ORIGIN = 0x00000000, LENGTH = 4M
+  RAM   : ORIGIN = 0x20000000, LENGTH = 4M
+}

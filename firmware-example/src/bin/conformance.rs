@@ -1,0 +1,144 @@
+//! Conformance: the embedded model's golden self-test on this target, plus measurements.
+//!
+//! Prints `self-test: N cases bit-exact`, then `instructions-per-inference`, `stack-high-water`
+//! (bytes) and `model-bytes`, and exits 0 only if every golden case matched.
+#![no_std]
+#![no_main]
+#![deny(unsafe_code)]
+
+use cortex_m_rt::entry;
+use firmware_example::mcu::{self, print_str, println};
+use firmware_example::text::Line;
+use lp3_runtime::Policy;
+
+#[cfg(debug_assertions)]
+use panic_semihosting as _;
+#[cfg(not(debug_assertions))]
+use panic_never as _;
+
+static MODEL: &[u8] = &firmware_example::Aligned(*include_bytes!(env!("LP3_MODEL_PATH"))).0;
+/// Scratch for up to 256-wide layers.
+const SCRATCH: usize = 512;
+/// Largest action this runner handles.
+const MAX_ACTION: usize = 32;
+
+#[entry]
+fn main() -> ! {
+    mcu::paint_stack();
+    let mut line = Line::default();
+    if mcu::check_fpu_mode().is_err() {
+        print_str("FAIL fpu mode");
+        mcu::exit(false);
+    }
+    let policy = match Policy::from_bytes(MODEL) {
+        Ok(p) => p,
+        Err(e) => {
+            line.push_str("FAIL model: ");
+            line.push_str(mcu::format_error_name(&e));
+            println(&line);
+            mcu::exit(false);
+        }
+    };
+    let mut scratch = [0.0f32; SCRATCH];
+    let mut out_buf = [0.0f32; MAX_ACTION];
+    let Some(out) = out_buf.get_mut(..policy.action_dim()) else {
+        print_str("FAIL action wider than this runner");
+        mcu::exit(false);
+    };
+    if policy.scratch_len() > SCRATCH {
+        print_str("FAIL model wider than this runner");
+        mcu::exit(false);
+    }
+    let Some(mut peripherals) = cortex_m::Peripherals::take() else {
+        mcu::exit(false);
+    };
+    mcu::start_free_running(&mut peripherals.SYST);
+    let per_tick = mcu::instructions_per_tick();
+    let result = policy.self_test(&mut scratch, out);
+    // One inference, timed: the median preference at the zero observation.
+    let zeros = [0.0f32; 128];
+    let obs = zeros.get(..policy.observation_dim()).unwrap_or(&[]);
+    let selector = policy.selector();
+    let mut act_ok = true;
+    let ticks = mcu::measure_ticks(|| {
+        act_ok = policy.act(obs, selector.preference(), &mut scratch, out).is_ok();
+    });
+    // The widest linear layer alone: instructions per multiply-accumulate of the kernel.
+    let mut widest = None;
+    for (i, layer) in policy.model().network.layers.iter().enumerate() {
+        if let lp3_runtime::format::Layer::Linear { input, output, weights, bias } = *layer {
+            let macs = input as u32 * output as u32;
+            if widest.is_none_or(|(_, m, ..): (usize, u32, u16, u16, _, _)| macs > m) {
+                widest = Some((i, macs, input, output, weights, bias));
+            }
+        }
+    }
+    let mut layer_report = Line::default();
+    if let Some((i, macs, input, output, weights, bias)) = widest {
+        let (x, y) = scratch.split_at_mut(SCRATCH / 2);
+        let x = x.get(..input as usize).unwrap_or(&[]);
+        let y = y.get_mut(..output as usize).unwrap_or(&mut []);
+        let ticks = mcu::measure_ticks(|| lp3_runtime::kernels::linear(x, weights, bias, y));
+        let instructions = ticks.saturating_mul(per_tick);
+        layer_report.push_str("layer ");
+        layer_report.push_dec(i as u32);
+        layer_report.push_str(" (");
+        layer_report.push_dec(input as u32);
+        layer_report.push_str("x");
+        layer_report.push_dec(output as u32);
+        layer_report.push_str("): ");
+        layer_report.push_dec(instructions);
+        layer_report.push_str(" instructions, ");
+        // Two decimals without floats in the formatter.
+        let hundredths = instructions.saturating_mul(100) / macs.max(1);
+        layer_report.push_dec(hundredths / 100);
+        layer_report.push_str(".");
+        layer_report.push_byte(b'0' + (hundredths / 10 % 10) as u8);
+        layer_report.push_byte(b'0' + (hundredths % 10) as u8);
+        layer_report.push_str(" per MAC");
+    }
+    let ok = match result {
+        Ok(n) => {
+            line.push_str("self-test: ");
+            line.push_dec(n as u32);
+            line.push_str(" cases bit-exact");
+            println(&line);
+            act_ok
+        }
+        Err(lp3_runtime::SelfTestError::Mismatch { case, index, expected, found }) => {
+            line.push_str("self-test FAILED: case ");
+            line.push_dec(case as u32);
+            line.push_str(" action ");
+            line.push_dec(index as u32);
+            line.push_str(" expected ");
+            line.push_hex(expected);
+            line.push_str(" found ");
+            line.push_hex(found);
+            println(&line);
+            false
+        }
+        Err(_) => {
+            print_str("self-test FAILED: a golden case could not be evaluated");
+            false
+        }
+    };
+    line.clear();
+    line.push_str("instructions-per-inference ");
+    line.push_dec(ticks.saturating_mul(per_tick));
+    line.push_str(" (systick counts ");
+    line.push_dec(ticks);
+    line.push_str(" x ");
+    line.push_dec(per_tick);
+    line.push_str(" instructions per count)");
+    println(&line);
+    println(&layer_report);
+    line.clear();
+    line.push_str("stack-high-water ");
+    line.push_dec(mcu::stack_high_water() as u32);
+    println(&line);
+    line.clear();
+    line.push_str("model-bytes ");
+    line.push_dec(MODEL.len() as u32);
+    println(&line);
+    mcu::exit(ok);
+}

@@ -37,6 +37,7 @@ pub mod error;
 pub mod kernels;
 pub mod policy;
 pub mod preference;
+pub mod summary;
 
 pub use error::{ActError, PreferenceError, SelfTestError};
 pub use lp3_model_format as format;

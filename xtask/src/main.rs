@@ -1,1 +1,46 @@
-fn main() {}
+//! Repository automation, run as `cargo xtask <task>` (alias in `.cargo/config.toml`).
+//!
+//! Tasks:
+//! * `setup`     install what the project needs (rustup targets and components, Debian packages)
+//! * `test`      setup, then fmt check, clippy (-D warnings), host tests, firmware under QEMU
+//! * `demo`      the main job: build a policy, inspect it, run it on the host and on the MCU
+//! * `firmware`  build the firmware for a model, run it under QEMU, report sizes and counts
+//! * `bench`     benchmarks: `bench runtime`
+//! * `fuzz`      fuzz the model decoder: `fuzz --seconds N`
+
+mod bench;
+mod cmd;
+mod demo;
+mod firmware;
+mod fuzz;
+mod setup;
+mod test;
+
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let rest = args.get(1..).unwrap_or(&[]);
+    let result = match args.first().map(String::as_str) {
+        Some("setup") => setup::run(),
+        Some("test") => test::run(),
+        Some("demo") => demo::run(rest),
+        Some("firmware") => firmware::run(rest).map(|_| ()),
+        Some("bench") => bench::run(rest),
+        Some("fuzz") => fuzz::run(rest),
+        _ => Err(cmd::Error::Usage(
+            "usage: cargo xtask <setup|test|demo|firmware [--model FILE]|bench runtime|fuzz [--seconds N]>"
+                .into(),
+        )),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("xtask: {e}");
+            ExitCode::from(match e {
+                cmd::Error::Usage(_) => 2,
+                _ => 1,
+            })
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Benchmarks of lp3 against its peers; see benches/.

@@ -1,0 +1,41 @@
+//! Replays the firmware's control loop on the host: `lp3-controller-trace MODEL.lp3` prints the
+//! same `step …` lines the `controller` image prints under QEMU, so the two can be compared.
+
+use firmware_example::control::{run, step_line};
+use firmware_example::text::Line;
+use lp3_runtime::Policy;
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    let Some(path) = std::env::args().nth(1) else {
+        eprintln!("usage: lp3-controller-trace MODEL.lp3");
+        return ExitCode::from(2);
+    };
+    let bytes = match std::fs::read(&path) {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("cannot read {path}: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let policy = match Policy::from_bytes(&bytes) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("{path}: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let mut scratch = vec![0.0; policy.scratch_len()];
+    let mut line = Line::default();
+    let result = run(&policy, &mut scratch, || {}, |step| {
+        step_line(step, &mut line);
+        println!("{}", String::from_utf8_lossy(line.as_bytes()));
+    });
+    match result {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("control loop stopped: {e:?}");
+            ExitCode::from(1)
+        }
+    }
+}

@@ -1,0 +1,17 @@
+//! `cargo xtask bench runtime`: per-inference latency of lp3-runtime beside candle, a plain
+//! nalgebra version, and two physical bounds measured on this machine (see `bench/`).
+
+use crate::cmd::{self, Error, Result};
+
+pub fn run(args: &[String]) -> Result {
+    match args.first().map(String::as_str) {
+        Some("runtime") => cmd::run(cmd::cargo().args([
+            "bench",
+            "--manifest-path",
+            "bench/Cargo.toml",
+            "--bench",
+            "runtime",
+        ])),
+        _ => Err(Error::Usage("usage: cargo xtask bench runtime".into())),
+    }
+}

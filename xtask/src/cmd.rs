@@ -1,0 +1,95 @@
+//! Running commands, with the command line echoed and failures named.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+/// Why a task failed.
+#[derive(Debug)]
+pub enum Error {
+    /// Bad arguments to xtask.
+    Usage(String),
+    /// A command could not start or exited non-zero.
+    Command(String),
+    /// A check failed.
+    Check(String),
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::Usage(s) | Error::Command(s) | Error::Check(s) => f.write_str(s),
+        }
+    }
+}
+
+/// The result of a task.
+pub type Result<T = ()> = std::result::Result<T, Error>;
+
+/// The repository root (the parent of `xtask/`).
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("xtask lives in the repository")
+        .to_path_buf()
+}
+
+/// `cargo`, as the one running us.
+pub fn cargo() -> Command {
+    let mut c = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
+    c.current_dir(root());
+    c
+}
+
+fn describe(c: &Command) -> String {
+    let mut s = c.get_program().to_string_lossy().into_owned();
+    for a in c.get_args() {
+        s.push(' ');
+        s.push_str(&a.to_string_lossy());
+    }
+    s
+}
+
+/// Runs `c` with inherited output; fails if it exits non-zero.
+pub fn run(c: &mut Command) -> Result {
+    let what = describe(c);
+    eprintln!("$ {what}");
+    let status = c
+        .status()
+        .map_err(|e| Error::Command(format!("cannot start `{what}`: {e}")))?;
+    if status.success() {
+        Ok(())
+    } else {
+        Err(Error::Command(format!("`{what}` failed with {status}")))
+    }
+}
+
+/// Runs `c` capturing stdout (stderr inherited); fails if it exits non-zero, showing stdout.
+pub fn output(c: &mut Command) -> Result<String> {
+    let what = describe(c);
+    eprintln!("$ {what}");
+    let out: Output = c
+        .stderr(Stdio::inherit())
+        .output()
+        .map_err(|e| Error::Command(format!("cannot start `{what}`: {e}")))?;
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    if out.status.success() {
+        Ok(stdout)
+    } else {
+        Err(Error::Command(format!(
+            "`{what}` failed with {}; its output:\n{stdout}",
+            out.status
+        )))
+    }
+}
+
+/// True when `program` is on PATH.
+pub fn have(program: &str) -> bool {
+    Command::new("sh")
+        .args(["-c", &format!("command -v {program}")])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false)
+}

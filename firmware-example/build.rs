@@ -22,8 +22,8 @@ fn main() {
              Run `cargo xtask firmware` from the repository root, which builds one."
         ),
     };
-    let model = std::fs::canonicalize(&model)
-        .unwrap_or_else(|e| panic!("LP3_MODEL={}: {e}", model.display()));
+    let model =
+        std::fs::canonicalize(&model).unwrap_or_else(|e| panic!("LP3_MODEL={}: {e}", model.display()));
     println!("cargo:rerun-if-changed={}", model.display());
     println!("cargo:rustc-env=LP3_MODEL_PATH={}", model.display());
 }

@@ -69,7 +69,11 @@ impl Line {
     pub fn push_hex(&mut self, v: u32) {
         for shift in (0..8).rev() {
             let nibble = ((v >> (shift * 4)) & 0xf) as u8;
-            self.push_byte(if nibble < 10 { b'0' + nibble } else { b'a' + nibble - 10 });
+            self.push_byte(if nibble < 10 {
+                b'0' + nibble
+            } else {
+                b'a' + nibble - 10
+            });
         }
     }
 }

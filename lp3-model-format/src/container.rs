@@ -25,9 +25,8 @@ pub const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 /// [`validate`]. Nothing is allocated and no weight is copied. When `bytes` starts on a 4-byte
 /// boundary, every array is 4-byte aligned in memory too (see [`crate::F32s::as_aligned`]).
 pub fn decode(bytes: &[u8]) -> Result<Model<'_>, FormatError> {
-    let (body, padding, data) = unframe(bytes)?;
-    let (mut model, rest) =
-        postcard::take_from_bytes::<Model<'_>>(body).map_err(|_| FormatError::BadBody)?;
+    let Regions { body, padding, data } = unframe(bytes)?;
+    let (mut model, rest) = postcard::take_from_bytes::<Model<'_>>(body).map_err(|_| FormatError::BadBody)?;
     if !rest.is_empty() {
         return Err(FormatError::TrailingBytes { count: rest.len() });
     }
@@ -48,8 +47,15 @@ pub fn decode(bytes: &[u8]) -> Result<Model<'_>, FormatError> {
     Ok(model)
 }
 
-/// Checks the frame and returns (body, padding, data section).
-fn unframe(bytes: &[u8]) -> Result<(&[u8], &[u8], &[u8]), FormatError> {
+/// The three regions inside a checked frame.
+struct Regions<'a> {
+    body: &'a [u8],
+    padding: &'a [u8],
+    data: &'a [u8],
+}
+
+/// Checks the frame and returns its regions.
+fn unframe(bytes: &[u8]) -> Result<Regions<'_>, FormatError> {
     let truncated = FormatError::Truncated { len: bytes.len() };
     let (header, rest) = match bytes.split_first_chunk::<HEADER_LEN>() {
         Some(split) if bytes.len() >= HEADER_LEN + CRC_LEN => split,
@@ -85,7 +91,7 @@ fn unframe(bytes: &[u8]) -> Result<(&[u8], &[u8], &[u8]), FormatError> {
     let (padding, data) = after
         .split_at_checked(data_start.saturating_sub(body_len))
         .ok_or(bad_len)?;
-    Ok((body, padding, data))
+    Ok(Regions { body, padding, data })
 }
 
 /// Rounds up to a multiple of [`DATA_ALIGN`] (saturating).

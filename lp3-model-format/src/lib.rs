@@ -12,9 +12,9 @@ pub mod error;
 pub mod schema;
 pub mod validate;
 
-pub use array::F32s;
 #[cfg(feature = "alloc")]
 pub use array::f32_bytes;
+pub use array::F32s;
 #[cfg(feature = "alloc")]
 pub use container::encode;
 pub use container::{decode, CRC, CRC_LEN, DATA_ALIGN, FORMAT_VERSION, HEADER_LEN, MAGIC};

@@ -104,7 +104,9 @@ fn validate_preference(pref: &PreferenceSpec<'_>, objectives: usize) -> Result<(
         let n = d.support.len();
         floats(d.support, Field::PreferenceSupport(i as u8), n)?;
         floats(d.probabilities, Field::PreferenceProbabilities(i as u8), n)?;
-        let bad = FormatError::BadDistribution { objective: d.objective };
+        let bad = FormatError::BadDistribution {
+            objective: d.objective,
+        };
         if n == 0 {
             return Err(bad);
         }
@@ -130,11 +132,15 @@ fn validate_preference(pref: &PreferenceSpec<'_>, objectives: usize) -> Result<(
     for input in pref.inputs.iter() {
         let k = objective_index(input.objective, objectives)?;
         if seen_inputs & (1 << k) != 0 {
-            return Err(FormatError::DuplicateObjective { index: input.objective });
+            return Err(FormatError::DuplicateObjective {
+                index: input.objective,
+            });
         }
         seen_inputs |= 1 << k;
         if !(input.offset.is_finite() && input.scale.is_finite()) {
-            return Err(FormatError::BadPreference { objective: input.objective });
+            return Err(FormatError::BadPreference {
+                objective: input.objective,
+            });
         }
         if input.encoding == PreferenceEncoding::Log {
             let base_ok = pref.base.get(k).is_some_and(|v| v > 0.0);
@@ -144,7 +150,9 @@ fn validate_preference(pref: &PreferenceSpec<'_>, objectives: usize) -> Result<(
                 .filter(|d| d.objective == input.objective)
                 .all(|d| d.support.iter().all(|s| s > 0.0));
             if !(base_ok && support_ok) {
-                return Err(FormatError::BadPreference { objective: input.objective });
+                return Err(FormatError::BadPreference {
+                    objective: input.objective,
+                });
             }
         }
     }

@@ -145,10 +145,9 @@ impl fmt::Display for PreferenceError {
             PreferenceError::BadPercentile { objective } => {
                 write!(f, "percentile for objective {objective} must lie in [0, 1]")
             }
-            PreferenceError::NoDistribution { objective } => write!(
-                f,
-                "objective {objective} has no learned preference distribution"
-            ),
+            PreferenceError::NoDistribution { objective } => {
+                write!(f, "objective {objective} has no learned preference distribution")
+            }
             PreferenceError::UnknownObjective => f.write_str("no objective has that name"),
         }
     }

@@ -32,7 +32,9 @@ fn linear_aligned(x: &[f32], weights: &[f32], out: &mut [f32]) {
     // eight `vldr` + `vmla` pairs.
     let n = out.len();
     for (xs, block) in x.chunks_exact(8).zip(Rows::new(weights, 8 * n)) {
-        let &[x0, x1, x2, x3, x4, x5, x6, x7] = xs else { continue };
+        let &[x0, x1, x2, x3, x4, x5, x6, x7] = xs else {
+            continue;
+        };
         let mut rows = Rows::new(block, n);
         let (Some(r0), Some(r1), Some(r2), Some(r3)) = (rows.next(), rows.next(), rows.next(), rows.next())
         else {
@@ -137,9 +139,7 @@ pub fn tanh(x: &mut [f32]) {
 #[inline]
 pub fn elu(x: &mut [f32]) {
     for v in x.iter_mut() {
-        if !(*v > 0.0) {
-            *v = libm::expm1f(*v);
-        }
+        *v = if *v > 0.0 { *v } else { libm::expm1f(*v) };
     }
 }
 
@@ -147,9 +147,7 @@ pub fn elu(x: &mut [f32]) {
 #[inline]
 pub fn relu(x: &mut [f32]) {
     for v in x.iter_mut() {
-        if !(*v > 0.0) {
-            *v = 0.0;
-        }
+        *v = if *v > 0.0 { *v } else { 0.0 };
     }
 }
 
@@ -172,7 +170,9 @@ mod tests {
     fn linear_matches_the_naive_ordered_sum() {
         // 19 inputs exercise the 8-wide and 4-wide blocks and the tails.
         let (inp, out) = (19usize, 5usize);
-        let w: Vec<f32> = (0..inp * out).map(|k| ((k * 37 % 11) as f32 - 5.0) * 0.173).collect();
+        let w: Vec<f32> = (0..inp * out)
+            .map(|k| ((k * 37 % 11) as f32 - 5.0) * 0.173)
+            .collect();
         let b: Vec<f32> = (0..out).map(|j| j as f32 * 0.01 - 0.02).collect();
         let x: Vec<f32> = (0..inp).map(|i| 1.0 / (i as f32 + 1.3)).collect();
         let bb = f32_bytes(&b);
@@ -201,7 +201,12 @@ mod tests {
         let mut x = [1.0f32, 2.0, 3.0, 4.0];
         let ones = f32_bytes(&[1.0; 4]);
         let zeros = f32_bytes(&[0.0; 4]);
-        layer_norm(&mut x, 1e-5, F32s::from_le_bytes(&ones), F32s::from_le_bytes(&zeros));
+        layer_norm(
+            &mut x,
+            1e-5,
+            F32s::from_le_bytes(&ones),
+            F32s::from_le_bytes(&zeros),
+        );
         // var = 1.25, so x - mean = ±0.5, ±1.5 divided by sqrt(1.25 + 1e-5).
         let expected = 1.5 / (1.25f32 + 1e-5).sqrt();
         assert!((x[3] - expected).abs() < 1e-6);
@@ -213,7 +218,10 @@ mod tests {
     fn activations_have_the_documented_edges() {
         let mut r = [-0.0f32, -1.0, 2.0];
         relu(&mut r);
-        assert_eq!(r.map(f32::to_bits), [0.0f32.to_bits(), 0.0f32.to_bits(), 2.0f32.to_bits()]);
+        assert_eq!(
+            r.map(f32::to_bits),
+            [0.0f32.to_bits(), 0.0f32.to_bits(), 2.0f32.to_bits()]
+        );
         let mut e = [-1.0f32, 0.5];
         elu(&mut e);
         assert!((e[0] - (-0.632_120_56)).abs() < 1e-7);

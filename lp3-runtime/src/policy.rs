@@ -3,9 +3,7 @@
 use crate::error::{ActError, PreferenceError, SelfTestError};
 use crate::kernels;
 use crate::preference::{Preference, PreferenceSelector};
-use lp3_model_format::{
-    decode, ClipRule, FormatError, GaussianHead, Layer, Model, PreferenceEncoding,
-};
+use lp3_model_format::{decode, ClipRule, FormatError, GaussianHead, Layer, Model, PreferenceEncoding};
 
 /// A policy ready to evaluate: a model that passed validation, plus the sizes derived from it.
 ///

@@ -56,7 +56,7 @@ impl Preference {
                 .inputs
                 .iter()
                 .any(|i| i.objective as usize == objective && i.encoding == PreferenceEncoding::Log);
-            if log_encoded && !(value > 0.0) {
+            if log_encoded && value <= 0.0 {
                 return Err(PreferenceError::NotPositive { objective });
             }
             *slot = value;
@@ -132,10 +132,7 @@ impl<'m, 'a> PreferenceSelector<'m, 'a> {
         }
         PreferenceSelector {
             model,
-            current: Preference {
-                values,
-                len: k as u8,
-            },
+            current: Preference { values, len: k as u8 },
         }
     }
 
@@ -144,7 +141,8 @@ impl<'m, 'a> PreferenceSelector<'m, 'a> {
         if !(0.0..=1.0).contains(&q) {
             return Err(PreferenceError::BadPercentile { objective });
         }
-        let d = distribution_of(self.model, objective).ok_or(PreferenceError::NoDistribution { objective })?;
+        let d =
+            distribution_of(self.model, objective).ok_or(PreferenceError::NoDistribution { objective })?;
         let point = percentile_point(d, q);
         match self.current.values.get_mut(objective) {
             Some(slot) => *slot = point,

@@ -33,7 +33,9 @@ impl fmt::Display for Summary<'_, '_> {
                     }
                     match c.unit {
                         ReturnUnit::EpisodeReturn => writeln!(f, " (per-episode return)")?,
-                        ReturnUnit::DiscountedReturn { gamma } => writeln!(f, " (discounted return, gamma {gamma})")?,
+                        ReturnUnit::DiscountedReturn { gamma } => {
+                            writeln!(f, " (discounted return, gamma {gamma})")?
+                        }
                     }
                 }
             }
@@ -69,8 +71,13 @@ impl fmt::Display for Summary<'_, '_> {
         }
         writeln!(f, " ({params} parameters, scratch {} f32)", self.0.scratch_len())?;
         match m.head {
-            GaussianHead::FixedLogStd { .. } => writeln!(f, "head          gaussian, state-independent log-std")?,
-            GaussianHead::StateDependentScale { init_scale, min_scale } => writeln!(
+            GaussianHead::FixedLogStd { .. } => {
+                writeln!(f, "head          gaussian, state-independent log-std")?
+            }
+            GaussianHead::StateDependentScale {
+                init_scale,
+                min_scale,
+            } => writeln!(
                 f,
                 "head          gaussian, state-dependent scale (init {init_scale}, min {min_scale})"
             )?,
@@ -81,7 +88,11 @@ impl fmt::Display for Summary<'_, '_> {
         }
         writeln!(f)?;
         for d in m.preference.distributions.iter() {
-            let name = m.objectives.get(d.objective as usize).map(|o| o.name).unwrap_or("?");
+            let name = m
+                .objectives
+                .get(d.objective as usize)
+                .map(|o| o.name)
+                .unwrap_or("?");
             write!(f, "  p(eps_{name}) over {} points:", d.support.len())?;
             for (s, pr) in d.support.iter().zip(d.probabilities.iter()) {
                 write!(f, " {s}:{pr:.3}")?;

@@ -57,7 +57,9 @@ pub fn stress_cases(owned: &OwnedModel, count: usize, seed: u64) -> Vec<Case> {
                 })
                 .collect(),
         };
-        let pref = policy.preference(&eps).expect("generated preferences are in range");
+        let pref = policy
+            .preference(&eps)
+            .expect("generated preferences are in range");
         if policy.act(&obs, &pref, &mut scratch, &mut out).is_ok() {
             cases.push(Case { obs, eps });
         }
@@ -90,7 +92,9 @@ fn near_bound(
     scratch: &mut [f32],
     out: &mut [f32],
 ) -> Vec<f32> {
-    let dir: Vec<f32> = (0..policy.observation_dim()).map(|_| rng.uniform(-1.0, 1.0)).collect();
+    let dir: Vec<f32> = (0..policy.observation_dim())
+        .map(|_| rng.uniform(-1.0, 1.0))
+        .collect();
     let pref = policy.preference(eps).expect("in range");
     let high = policy.model().action.high.get(0).unwrap_or(1.0);
     let low = policy.model().action.low.get(0).unwrap_or(-1.0);

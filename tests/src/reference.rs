@@ -3,9 +3,9 @@
 
 use crate::rng::SplitMix64;
 use lp3_model_format::{
-    f32_bytes, ActionSpec, ClipRule, Constraint, ConstraintKind, F32s, GaussianHead, GoldenCases,
-    Layer, Model, Network, Objective, ObservationSpec, PreferenceDistribution, PreferenceEncoding,
-    PreferenceInput, PreferenceKind, PreferenceSpec, Provenance, ReturnUnit, Role,
+    f32_bytes, ActionSpec, ClipRule, Constraint, ConstraintKind, F32s, GaussianHead, GoldenCases, Layer,
+    Model, Network, Objective, ObservationSpec, PreferenceDistribution, PreferenceEncoding, PreferenceInput,
+    PreferenceKind, PreferenceSpec, Provenance, ReturnUnit, Role,
 };
 
 /// The three reference shapes (network input = observation + one ε input per objective).
@@ -251,7 +251,12 @@ pub fn reference_model(shape: Shape, seed: u64) -> OwnedModel {
             (true, 0) => {
                 let s: Vec<f32> = (0..h).map(|_| rng.uniform(0.8, 1.2)).collect();
                 let o: Vec<f32> = (0..h).map(|_| rng.uniform(-0.1, 0.1)).collect();
-                layers.push(OwnedLayer::LayerNorm(h as u16, 1e-5, f32_bytes(&s), f32_bytes(&o)));
+                layers.push(OwnedLayer::LayerNorm(
+                    h as u16,
+                    1e-5,
+                    f32_bytes(&s),
+                    f32_bytes(&o),
+                ));
                 layers.push(OwnedLayer::Tanh);
             }
             (true, _) => layers.push(OwnedLayer::Elu),

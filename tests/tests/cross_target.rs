@@ -20,7 +20,10 @@ use std::sync::{Mutex, OnceLock};
 const CASES: usize = 256;
 
 fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 fn work_dir() -> PathBuf {
@@ -45,13 +48,21 @@ fn models() -> &'static Vec<(Shape, PathBuf)> {
 
 fn cargo() -> Command {
     let mut c = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
-    c.current_dir(root()).env_remove("RUSTFLAGS").env_remove("CARGO_ENCODED_RUSTFLAGS");
+    c.current_dir(root())
+        .env_remove("RUSTFLAGS")
+        .env_remove("CARGO_ENCODED_RUSTFLAGS");
     c
 }
 
 fn run(c: &mut Command) -> String {
-    let out = c.output().unwrap_or_else(|e| panic!("cannot start {c:?}: {e} (run `cargo xtask setup`)"));
-    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let out = c
+        .output()
+        .unwrap_or_else(|e| panic!("cannot start {c:?}: {e} (run `cargo xtask setup`)"));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(out.status.success(), "{c:?} failed with {}:\n{text}", out.status);
     text
 }
@@ -60,9 +71,17 @@ fn run(c: &mut Command) -> String {
 fn host_conformance(dir: &str, target: Option<&str>, rustflags: Option<&str>) -> PathBuf {
     let target_dir = work_dir().join(dir);
     let mut c = cargo();
-    c.args(["build", "--release", "-q", "-p", "lp3-tests", "--bin", "lp3-conformance"])
-        .arg("--target-dir")
-        .arg(&target_dir);
+    c.args([
+        "build",
+        "--release",
+        "-q",
+        "-p",
+        "lp3-tests",
+        "--bin",
+        "lp3-conformance",
+    ])
+    .arg("--target-dir")
+    .arg(&target_dir);
     if let Some(t) = target {
         c.args(["--target", t]);
     }
@@ -79,7 +98,11 @@ fn host_conformance(dir: &str, target: Option<&str>, rustflags: Option<&str>) ->
 
 fn assert_bit_exact(output: &str, shape: Shape, target: &str) {
     let expected = format!("self-test: {CASES} cases bit-exact");
-    assert!(output.contains(&expected), "{} on {target}: {output}", shape.name());
+    assert!(
+        output.contains(&expected),
+        "{} on {target}: {output}",
+        shape.name()
+    );
 }
 
 #[test]
@@ -89,7 +112,12 @@ fn debug_build_in_process() {
         let policy = Policy::from_bytes(&bytes).unwrap();
         let mut scratch = vec![0.0; policy.scratch_len()];
         let mut out = vec![0.0; policy.action_dim()];
-        assert_eq!(policy.self_test(&mut scratch, &mut out), Ok(CASES), "{}", shape.name());
+        assert_eq!(
+            policy.self_test(&mut scratch, &mut out),
+            Ok(CASES),
+            "{}",
+            shape.name()
+        );
     }
 }
 
@@ -108,7 +136,10 @@ fn x86_64_release_and_target_cpu_native() {
 fn aarch64_linux_under_qemu_user() {
     let bin = host_conformance("aarch64", Some("aarch64-unknown-linux-gnu"), None);
     for (shape, path) in models() {
-        let out = run(Command::new("qemu-aarch64").args(["-L", "/usr/aarch64-linux-gnu"]).arg(&bin).arg(path));
+        let out = run(Command::new("qemu-aarch64")
+            .args(["-L", "/usr/aarch64-linux-gnu"])
+            .arg(&bin)
+            .arg(path));
         assert_bit_exact(&out, *shape, "aarch64");
         assert!(out.contains("aarch64"), "{out}");
     }
@@ -122,25 +153,31 @@ fn firmware(target: &str, machine: &str, cpu: &str) {
     let dir = root().join("firmware-example");
     for (shape, path) in models() {
         let mut build = cargo();
-        build
-            .current_dir(&dir)
-            .env("LP3_MODEL", path)
-            .args(["build", "--release", "-q", "--bin", "conformance", "--target", target]);
+        build.current_dir(&dir).env("LP3_MODEL", path).args([
+            "build",
+            "--release",
+            "-q",
+            "--bin",
+            "conformance",
+            "--target",
+            target,
+        ]);
         run(&mut build);
         let elf = dir.join("target").join(target).join("release/conformance");
-        let out = run(Command::new("qemu-system-arm").args([
-            "-cpu",
-            cpu,
-            "-machine",
-            machine,
-            "-nographic",
-            "-semihosting-config",
-            "enable=on,target=native",
-            "-icount",
-            "shift=0,align=off,sleep=off",
-            "-kernel",
-        ])
-        .arg(&elf));
+        let out = run(Command::new("qemu-system-arm")
+            .args([
+                "-cpu",
+                cpu,
+                "-machine",
+                machine,
+                "-nographic",
+                "-semihosting-config",
+                "enable=on,target=native",
+                "-icount",
+                "shift=0,align=off,sleep=off",
+                "-kernel",
+            ])
+            .arg(&elf));
         assert_bit_exact(&out, *shape, target);
     }
 }

@@ -32,7 +32,10 @@ fn every_single_bit_flip_is_rejected() {
     for byte in 0..file.len() {
         for bit in 0..8 {
             flipped[byte] ^= 1 << bit;
-            assert!(decode(&flipped).is_err(), "flip of bit {bit} in byte {byte} was accepted");
+            assert!(
+                decode(&flipped).is_err(),
+                "flip of bit {bit} in byte {byte} was accepted"
+            );
             flipped[byte] ^= 1 << bit;
         }
     }
@@ -59,7 +62,10 @@ fn header_errors_are_named_before_the_body_is_read() {
     bad[4] = 2;
     assert_eq!(
         decode(&bad),
-        Err(FormatError::UnsupportedVersion { found: 2, supported: 1 })
+        Err(FormatError::UnsupportedVersion {
+            found: 2,
+            supported: 1
+        })
     );
     let mut bad = file.clone();
     let last = bad.len() - 1;
@@ -68,7 +74,12 @@ fn header_errors_are_named_before_the_body_is_read() {
     let mut bad = file.clone();
     bad[8..12].copy_from_slice(&u32::MAX.to_le_bytes());
     repair_crc(&mut bad);
-    assert_eq!(decode(&bad), Err(FormatError::BadBodyLength { body_len: u32::MAX as usize }));
+    assert_eq!(
+        decode(&bad),
+        Err(FormatError::BadBodyLength {
+            body_len: u32::MAX as usize
+        })
+    );
 }
 
 #[test]
@@ -84,7 +95,10 @@ fn a_non_finite_weight_is_named_with_its_layer_and_index() {
     let mut bad = file.clone();
     bad[start + 20..start + 24].copy_from_slice(&f32::NAN.to_le_bytes());
     repair_crc(&mut bad);
-    assert_eq!(decode(&bad), Err(FormatError::NonFiniteWeight { layer: 0, index: 5 }));
+    assert_eq!(
+        decode(&bad),
+        Err(FormatError::NonFiniteWeight { layer: 0, index: 5 })
+    );
     // And encoding refuses such a model too.
     if let lp3_tests::reference::OwnedLayer::Linear(_, _, w, _) = &mut owned.layers[0] {
         w[20..24].copy_from_slice(&f32::INFINITY.to_le_bytes());
@@ -116,7 +130,10 @@ fn crc_repaired_mutations_reach_every_phase() {
         };
     }
     assert!(kinds.len() >= 5, "only {kinds:?}");
-    assert!(kinds.contains("BadBody") && kinds.contains("ArrayOutOfBounds"), "{kinds:?}");
+    assert!(
+        kinds.contains("BadBody") && kinds.contains("ArrayOutOfBounds"),
+        "{kinds:?}"
+    );
     assert!(accepted > 0);
 }
 

@@ -46,7 +46,10 @@ fn act_refuses_bad_inputs_with_typed_errors() {
     let mut out = [7.0f32; 2];
     assert_eq!(
         policy.act(&[0.0; 3], &pref, &mut scratch, &mut out),
-        Err(ActError::ObservationLength { expected: 2, found: 3 })
+        Err(ActError::ObservationLength {
+            expected: 2,
+            found: 3
+        })
     );
     assert_eq!(
         policy.act(&[0.0, f32::NAN], &pref, &mut scratch, &mut out),
@@ -62,7 +65,10 @@ fn act_refuses_bad_inputs_with_typed_errors() {
     );
     assert_eq!(
         policy.act(&[0.0; 2], &pref, &mut scratch, &mut out[..1]),
-        Err(ActError::OutputLength { expected: 2, found: 1 })
+        Err(ActError::OutputLength {
+            expected: 2,
+            found: 1
+        })
     );
     assert_eq!(out, [7.0; 2], "nothing is written on error");
     let other = reference_file(Shape::Humanoid, 1, 0);
@@ -70,7 +76,10 @@ fn act_refuses_bad_inputs_with_typed_errors() {
     let foreign = *other.selector().preference();
     assert_eq!(
         policy.act(&[0.0; 2], &foreign, &mut scratch, &mut out),
-        Err(ActError::PreferenceLength { expected: 2, found: 4 })
+        Err(ActError::PreferenceLength {
+            expected: 2,
+            found: 4
+        })
     );
 }
 
@@ -109,8 +118,13 @@ fn tanh_rescale_keeps_actions_inside_the_bounds() {
     assert!(out.iter().all(|a| (-1.0..=1.0).contains(a)));
     let mut mean = [0.0f32; 2];
     let mut std = [0.0f32; 2];
-    policy.gaussian(&[3.0, -2.0], &pref, &mut scratch, &mut mean, &mut std).unwrap();
-    assert_eq!(out[0], (-1.0 + (libm_tanh(mean[0]) + 1.0) * 0.5 * 2.0).clamp(-1.0, 1.0));
+    policy
+        .gaussian(&[3.0, -2.0], &pref, &mut scratch, &mut mean, &mut std)
+        .unwrap();
+    assert_eq!(
+        out[0],
+        (-1.0 + (libm_tanh(mean[0]) + 1.0) * 0.5 * 2.0).clamp(-1.0, 1.0)
+    );
     // exp(log_std) with log_std = -0.5 (libm's expf, within an ulp of std's).
     assert!(std.iter().all(|s| (s - (-0.5f32).exp()).abs() < 1e-7), "{std:?}");
 }
@@ -127,26 +141,56 @@ fn direct_preferences_are_checked_against_the_learned_support() {
     let file = reference_file(Shape::Tiny, 1, 0);
     let policy = Policy::from_bytes(&file).unwrap();
     assert!(policy.preference(&[0.1, 0.05]).is_ok());
-    assert_eq!(policy.preference(&[0.1]), Err(PreferenceError::Length { expected: 2, found: 1 }));
+    assert_eq!(
+        policy.preference(&[0.1]),
+        Err(PreferenceError::Length {
+            expected: 2,
+            found: 1
+        })
+    );
     assert_eq!(
         policy.preference(&[0.1, 0.5]),
-        Err(PreferenceError::OutOfSupport { objective: 1, value: 0.5, min: SUPPORT[0], max: SUPPORT[7] })
+        Err(PreferenceError::OutOfSupport {
+            objective: 1,
+            value: 0.5,
+            min: SUPPORT[0],
+            max: SUPPORT[7]
+        })
     );
-    assert_eq!(policy.preference(&[0.1, f32::NAN]), Err(PreferenceError::NonFinite { objective: 1 }));
+    assert_eq!(
+        policy.preference(&[0.1, f32::NAN]),
+        Err(PreferenceError::NonFinite { objective: 1 })
+    );
     // Objective 0 has no distribution but is log-encoded: it must be positive.
-    assert_eq!(policy.preference(&[0.0, 0.05]), Err(PreferenceError::NotPositive { objective: 0 }));
+    assert_eq!(
+        policy.preference(&[0.0, 0.05]),
+        Err(PreferenceError::NotPositive { objective: 0 })
+    );
 }
 
 #[test]
 fn percentiles_follow_the_documented_rule() {
-    let support: Vec<u8> = [1.0f32, 2.0, 3.0, 4.0].iter().flat_map(|v| v.to_le_bytes()).collect();
-    let probs: Vec<u8> = [0.0f32, 0.25, 0.25, 0.5].iter().flat_map(|v| v.to_le_bytes()).collect();
+    let support: Vec<u8> = [1.0f32, 2.0, 3.0, 4.0]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let probs: Vec<u8> = [0.0f32, 0.25, 0.25, 0.5]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
     let d = PreferenceDistribution {
         objective: 1,
         support: lp3_model_format::F32s::from_le_bytes(&support),
         probabilities: lp3_model_format::F32s::from_le_bytes(&probs),
     };
-    let cases = [(0.0, 2.0), (0.25, 2.0), (0.26, 3.0), (0.5, 3.0), (0.51, 4.0), (1.0, 4.0)];
+    let cases = [
+        (0.0, 2.0),
+        (0.25, 2.0),
+        (0.26, 3.0),
+        (0.5, 3.0),
+        (0.51, 4.0),
+        (1.0, 4.0),
+    ];
     for (q, expected) in cases {
         assert_eq!(percentile_point(&d, q), expected, "q = {q}");
     }
@@ -159,16 +203,31 @@ fn the_selector_moves_one_objective_and_names_bad_requests() {
     let model = policy.model();
     let mut selector = policy.selector();
     let median: Vec<f32> = selector.preference().values().to_vec();
-    assert_eq!(median[0], 0.1, "objectives without a distribution keep their base value");
+    assert_eq!(
+        median[0], 0.1,
+        "objectives without a distribution keep their base value"
+    );
     selector.set_percentile(2, 0.0).unwrap();
     assert_eq!(selector.preference().values()[2], SUPPORT[0]);
     assert_eq!(selector.preference().values()[1], median[1]);
     selector.set_percentile_by_name("upright", 1.0).unwrap();
     assert_eq!(selector.preference().values()[3], SUPPORT[7]);
-    assert_eq!(selector.set_percentile(1, 1.5), Err(PreferenceError::BadPercentile { objective: 1 }));
-    assert_eq!(selector.set_percentile(1, f32::NAN), Err(PreferenceError::BadPercentile { objective: 1 }));
-    assert_eq!(selector.set_percentile(0, 0.5), Err(PreferenceError::NoDistribution { objective: 0 }));
-    assert_eq!(selector.set_percentile_by_name("nope", 0.5), Err(PreferenceError::UnknownObjective));
+    assert_eq!(
+        selector.set_percentile(1, 1.5),
+        Err(PreferenceError::BadPercentile { objective: 1 })
+    );
+    assert_eq!(
+        selector.set_percentile(1, f32::NAN),
+        Err(PreferenceError::BadPercentile { objective: 1 })
+    );
+    assert_eq!(
+        selector.set_percentile(0, 0.5),
+        Err(PreferenceError::NoDistribution { objective: 0 })
+    );
+    assert_eq!(
+        selector.set_percentile_by_name("nope", 0.5),
+        Err(PreferenceError::UnknownObjective)
+    );
     assert!(matches!(model.objectives[0].role, Role::Task));
 }
 
@@ -187,14 +246,24 @@ fn validation_names_what_is_wrong() {
                 *input = 15;
             }
         },
-        FormatError::LayerDimMismatch { layer: 2, expected: 16, found: 15 },
+        FormatError::LayerDimMismatch {
+            layer: 2,
+            expected: 16,
+            found: 15,
+        },
     );
-    check(&|m| m.action.dim = 3, FormatError::LengthMismatch {
-        field: lp3_model_format::Field::LogStd,
-        expected: 3,
-        found: 2,
-    });
-    check(&|m| m.objectives[0].role = m.objectives[1].role, FormatError::NoTaskObjective);
+    check(
+        &|m| m.action.dim = 3,
+        FormatError::LengthMismatch {
+            field: lp3_model_format::Field::LogStd,
+            expected: 3,
+            found: 2,
+        },
+    );
+    check(
+        &|m| m.objectives[0].role = m.objectives[1].role,
+        FormatError::NoTaskObjective,
+    );
     check(
         &|m| {
             let d = m.preference.distributions[0];
@@ -207,8 +276,17 @@ fn validation_names_what_is_wrong() {
         FormatError::BadDistribution { objective: 1 },
     );
     check(&|m| m.network.layers.clear(), FormatError::EmptyNetwork);
-    check(&|m| {
-        m.network.layers.pop();
-    }, FormatError::HeadDimMismatch { expected: 2, found: 16 });
-    check(&|m| std::mem::swap(&mut m.action.low, &mut m.action.high), FormatError::BadActionBounds { index: 0 });
+    check(
+        &|m| {
+            m.network.layers.pop();
+        },
+        FormatError::HeadDimMismatch {
+            expected: 2,
+            found: 16,
+        },
+    );
+    check(
+        &|m| std::mem::swap(&mut m.action.low, &mut m.action.high),
+        FormatError::BadActionBounds { index: 0 },
+    );
 }

@@ -5,7 +5,7 @@ use crate::cmd::{self, Error, Result};
 
 pub fn run(args: &[String]) -> Result {
     match args.first().map(String::as_str) {
-        Some("runtime") => cmd::run(cmd::cargo().args([
+        Some("runtime") => cmd::run(cmd::cargo().env("RAYON_NUM_THREADS", "1").args([
             "bench",
             "--manifest-path",
             "bench/Cargo.toml",

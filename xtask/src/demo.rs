@@ -11,11 +11,30 @@ pub fn run(args: &[String]) -> Result {
     }
     crate::setup::run()?;
     let model = firmware::reference_model("tiny", 64)?;
-    cmd::run(cmd::cargo().args(["run", "-q", "-p", "lp3-tests", "--bin", "lp3-inspect"]).arg(&model))?;
-    let host = cmd::output(cmd::cargo().args(["run", "-q", "--release", "-p", "lp3-tests", "--bin", "lp3-conformance"]).arg(&model))?;
+    cmd::run(
+        cmd::cargo()
+            .args(["run", "-q", "-p", "lp3-tests", "--bin", "lp3-inspect"])
+            .arg(&model),
+    )?;
+    let host = cmd::output(
+        cmd::cargo()
+            .args([
+                "run",
+                "-q",
+                "--release",
+                "-p",
+                "lp3-tests",
+                "--bin",
+                "lp3-conformance",
+            ])
+            .arg(&model),
+    )?;
     print!("host conformance | {host}");
     let report = firmware::run_model(&model)?;
-    let mcu_ok = report.conformance.iter().any(|l| l.starts_with("self-test:") && l.contains("bit-exact"));
+    let mcu_ok = report
+        .conformance
+        .iter()
+        .any(|l| l.starts_with("self-test:") && l.contains("bit-exact"));
     if !mcu_ok {
         return Err(Error::Check("the MCU did not reproduce the golden cases".into()));
     }

@@ -18,10 +18,14 @@ pub fn run(args: &[String]) -> Result<Report> {
     let model = match args {
         [] => reference_model("tiny", 16)?,
         [flag, path] if flag == "--model" => PathBuf::from(path),
-        _ => return Err(Error::Usage("usage: cargo xtask firmware [--model FILE.lp3]".into())),
+        _ => {
+            return Err(Error::Usage(
+                "usage: cargo xtask firmware [--model FILE.lp3]".into(),
+            ))
+        }
     };
-    let model = std::fs::canonicalize(&model)
-        .map_err(|e| Error::Check(format!("model {}: {e}", model.display())))?;
+    let model =
+        std::fs::canonicalize(&model).map_err(|e| Error::Check(format!("model {}: {e}", model.display())))?;
     run_model(&model)
 }
 
@@ -30,34 +34,55 @@ pub fn reference_model(shape: &str, cases: usize) -> Result<PathBuf> {
     let dir = root().join("target/lp3-firmware");
     std::fs::create_dir_all(&dir).map_err(|e| Error::Check(format!("{}: {e}", dir.display())))?;
     let path = dir.join(format!("reference-{shape}.lp3"));
-    cmd::run(cmd::cargo().args(["run", "-q", "--release", "-p", "lp3-tests", "--bin", "lp3-reference", "--"]).args([
-        shape,
-        path.to_str().unwrap_or_default(),
-        "--cases",
-        &cases.to_string(),
-    ]))?;
+    cmd::run(
+        cmd::cargo()
+            .args([
+                "run",
+                "-q",
+                "--release",
+                "-p",
+                "lp3-tests",
+                "--bin",
+                "lp3-reference",
+                "--",
+            ])
+            .args([
+                shape,
+                path.to_str().unwrap_or_default(),
+                "--cases",
+                &cases.to_string(),
+            ]),
+    )?;
     Ok(path)
 }
 
 fn firmware_cargo(model: &Path) -> Command {
     let mut c = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
-    c.current_dir(root().join("firmware-example")).env("LP3_MODEL", model);
+    c.current_dir(root().join("firmware-example"))
+        .env("LP3_MODEL", model);
     c
 }
 
 /// Runs both images for `model` and checks everything the firmware promises.
 pub fn run_model(model: &Path) -> Result<Report> {
     cmd::run(firmware_cargo(model).args(["build", "--release"]))?;
-    let conformance = cmd::output(firmware_cargo(model).args(["run", "-q", "--release", "--bin", "conformance"]))?;
+    let conformance =
+        cmd::output(firmware_cargo(model).args(["run", "-q", "--release", "--bin", "conformance"]))?;
     let conformance: Vec<String> = conformance.lines().map(str::to_owned).collect();
     for l in &conformance {
         println!("mcu conformance | {l}");
     }
-    let plant_shaped = cmd::output(cmd::cargo().args(["run", "-q", "-p", "lp3-tests", "--bin", "lp3-controller-trace"]).arg(model));
+    let plant_shaped = cmd::output(
+        cmd::cargo()
+            .args(["run", "-q", "-p", "lp3-tests", "--bin", "lp3-controller-trace"])
+            .arg(model),
+    );
     let controller_summary = match plant_shaped {
         Ok(host_trace) => Some(run_controller(model, &host_trace)?),
         Err(_) => {
-            println!("controller skipped: the model does not have the plant's shape (2 observations, 2 actions)");
+            println!(
+                "controller skipped: the model does not have the plant's shape (2 observations, 2 actions)"
+            );
             None
         }
     };

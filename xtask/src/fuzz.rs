@@ -25,8 +25,12 @@ pub fn run(args: &[String]) -> Result {
         let _ = std::fs::copy(&model, corpus.join(format!("{shape}.lp3")));
     }
     let mut c = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
-    c.current_dir(&dir)
-        .env("RUSTC_BOOTSTRAP", "1")
-        .args(["fuzz", "run", "decode", "--", &format!("-max_total_time={seconds}")]);
+    c.current_dir(&dir).env("RUSTC_BOOTSTRAP", "1").args([
+        "fuzz",
+        "run",
+        "decode",
+        "--",
+        &format!("-max_total_time={seconds}"),
+    ]);
     cmd::run(&mut c)
 }

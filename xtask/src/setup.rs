@@ -4,7 +4,11 @@ use crate::cmd::{self, have, Error, Result};
 use std::process::Command;
 
 /// Rust targets: the MCU (hard and soft float) and aarch64 Linux for the cross-target tests.
-pub const TARGETS: [&str; 3] = ["thumbv7em-none-eabihf", "thumbv7m-none-eabi", "aarch64-unknown-linux-gnu"];
+pub const TARGETS: [&str; 3] = [
+    "thumbv7em-none-eabihf",
+    "thumbv7m-none-eabi",
+    "aarch64-unknown-linux-gnu",
+];
 
 /// Debian packages, each with a program that shows it is installed.
 const PACKAGES: [(&str, &str); 5] = [
@@ -26,7 +30,11 @@ pub fn run() -> Result {
         cmd::run(Command::new("rustup").args(["target", "add"]).args(&missing))?;
     }
     for component in ["rustfmt", "clippy"] {
-        let probe = if component == "rustfmt" { "rustfmt" } else { "cargo-clippy" };
+        let probe = if component == "rustfmt" {
+            "rustfmt"
+        } else {
+            "cargo-clippy"
+        };
         if !have(probe) {
             cmd::run(Command::new("rustup").args(["component", "add", component]))?;
         }
@@ -43,9 +51,17 @@ pub fn run() -> Result {
         .map(|(package, _)| *package)
         .collect();
     if !missing.is_empty() {
-        let root = Command::new("id").arg("-u").output().map(|o| o.stdout == b"0\n").unwrap_or(false);
+        let root = Command::new("id")
+            .arg("-u")
+            .output()
+            .map(|o| o.stdout == b"0\n")
+            .unwrap_or(false);
         let apt = |args: &[&str]| {
-            let mut c = if root { Command::new("apt-get") } else { Command::new("sudo") };
+            let mut c = if root {
+                Command::new("apt-get")
+            } else {
+                Command::new("sudo")
+            };
             if !root {
                 c.arg("apt-get");
             }
@@ -58,11 +74,20 @@ pub fn run() -> Result {
         apt(&install)?;
     }
     for (package, probe) in PACKAGES {
-        let ok = if probe.starts_with('/') { std::path::Path::new(probe).exists() } else { have(probe) };
+        let ok = if probe.starts_with('/') {
+            std::path::Path::new(probe).exists()
+        } else {
+            have(probe)
+        };
         if !ok {
-            return Err(Error::Check(format!("{package} is still missing after installing it")));
+            return Err(Error::Check(format!(
+                "{package} is still missing after installing it"
+            )));
         }
     }
-    eprintln!("setup: targets {} and QEMU, binutils, aarch64 cross tools present", TARGETS.join(", "));
+    eprintln!(
+        "setup: targets {} and QEMU, binutils, aarch64 cross tools present",
+        TARGETS.join(", ")
+    );
     Ok(())
 }

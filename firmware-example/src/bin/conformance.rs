@@ -11,10 +11,10 @@ use firmware_example::mcu::{self, print_str, println};
 use firmware_example::text::Line;
 use lp3_runtime::Policy;
 
-#[cfg(debug_assertions)]
-use panic_semihosting as _;
 #[cfg(not(debug_assertions))]
 use panic_never as _;
+#[cfg(debug_assertions)]
+use panic_semihosting as _;
 
 static MODEL: &[u8] = &firmware_example::Aligned(*include_bytes!(env!("LP3_MODEL_PATH"))).0;
 /// Scratch for up to 256-wide layers.
@@ -66,7 +66,13 @@ fn main() -> ! {
     // The widest linear layer alone: instructions per multiply-accumulate of the kernel.
     let mut widest = None;
     for (i, layer) in policy.model().network.layers.iter().enumerate() {
-        if let lp3_runtime::format::Layer::Linear { input, output, weights, bias } = *layer {
+        if let lp3_runtime::format::Layer::Linear {
+            input,
+            output,
+            weights,
+            bias,
+        } = *layer
+        {
             let macs = input as u32 * output as u32;
             if widest.is_none_or(|(_, m, ..): (usize, u32, u16, u16, _, _)| macs > m) {
                 widest = Some((i, macs, input, output, weights, bias));
@@ -105,7 +111,12 @@ fn main() -> ! {
             println(&line);
             act_ok
         }
-        Err(lp3_runtime::SelfTestError::Mismatch { case, index, expected, found }) => {
+        Err(lp3_runtime::SelfTestError::Mismatch {
+            case,
+            index,
+            expected,
+            found,
+        }) => {
             line.push_str("self-test FAILED: case ");
             line.push_dec(case as u32);
             line.push_str(" action ");

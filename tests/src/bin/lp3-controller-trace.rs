@@ -27,10 +27,15 @@ fn main() -> ExitCode {
     };
     let mut scratch = vec![0.0; policy.scratch_len()];
     let mut line = Line::default();
-    let result = run(&policy, &mut scratch, || {}, |step| {
-        step_line(step, &mut line);
-        println!("{}", String::from_utf8_lossy(line.as_bytes()));
-    });
+    let result = run(
+        &policy,
+        &mut scratch,
+        || {},
+        |step| {
+            step_line(step, &mut line);
+            println!("{}", String::from_utf8_lossy(line.as_bytes()));
+        },
+    );
     match result {
         Ok(_) => ExitCode::SUCCESS,
         Err(e) => {

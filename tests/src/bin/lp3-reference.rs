@@ -35,6 +35,11 @@ fn main() -> ExitCode {
         eprintln!("cannot write {out}: {e}");
         return ExitCode::from(1);
     }
-    println!("wrote {out}: {} bytes, {} golden cases, {} MACs per inference", bytes.len(), cases, shape.macs());
+    println!(
+        "wrote {out}: {} bytes, {} golden cases, {} MACs per inference",
+        bytes.len(),
+        cases,
+        shape.macs()
+    );
     ExitCode::SUCCESS
 }

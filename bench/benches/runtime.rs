@@ -187,30 +187,36 @@ impl NalgebraNet {
 }
 
 /// Peak rate of non-fused f32 multiply + add pairs on one core, MAC/s: `N` independent
-/// `a = a * m + c` chains, the best of several widths.
+/// `a = a * m + c` chains kept in registers (nothing but the loop counter touches memory),
+/// the best of several widths so that both the latency and the port limit are covered.
 fn peak_mac_rate() -> f64 {
-    fn chains<const N: usize>() -> f64 {
+    #[inline(never)]
+    fn chains<const N: usize>(iters: usize) -> f64 {
         let m = black_box(0.999_f32);
         let c = black_box(0.001_f32);
         let mut acc = [0.0f32; N];
         for (i, a) in acc.iter_mut().enumerate() {
             *a = i as f32 * 1e-3;
         }
-        let iters = 200_000;
+        let mut acc = black_box(acc);
         let start = Instant::now();
         for _ in 0..iters {
             for a in acc.iter_mut() {
                 *a = *a * m + c;
             }
-            black_box(&mut acc);
         }
         let secs = start.elapsed().as_secs_f64();
         black_box(acc);
         (N * iters) as f64 / secs
     }
+    let iters = 2_000_000;
     let mut best: f64 = 0.0;
     for _ in 0..3 {
-        best = best.max(chains::<32>()).max(chains::<64>()).max(chains::<128>());
+        best = best
+            .max(chains::<16>(iters))
+            .max(chains::<32>(iters))
+            .max(chains::<64>(iters))
+            .max(chains::<128>(iters));
     }
     best
 }

@@ -303,8 +303,4 @@ impl fmt::Display for FormatError {
     }
 }
 
-#[cfg(feature = "std")]
-extern crate std;
-
-#[cfg(feature = "std")]
-impl std::error::Error for FormatError {}
+impl core::error::Error for FormatError {}

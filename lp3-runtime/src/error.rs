@@ -203,3 +203,7 @@ impl fmt::Display for SelfTestError {
         }
     }
 }
+
+impl core::error::Error for ActError {}
+impl core::error::Error for PreferenceError {}
+impl core::error::Error for SelfTestError {}

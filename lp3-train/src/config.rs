@@ -1,0 +1,294 @@
+//! Every hyperparameter of a run, in one documented struct (CleanRL's `Args`, Acme's config).
+//!
+//! Defaults follow Acme's MO-MPO/DMPO (ALGORITHMS.md §4) where they apply to every task;
+//! network sizes, learning rates and budgets are per task, since two cores cannot run Acme's
+//! distributed sizes: [`TrainConfig::for_task`] picks them and says why.
+
+use serde::{Deserialize, Serialize};
+
+/// Which LP3 instantiation (paper Fig. 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algorithm {
+    /// LP3[LS]: linear scalarization with one learned preference (Lagrangian relaxation).
+    Ls,
+    /// LP3[MO-MPO]: MO-MPO with one learned preference.
+    MoMpo,
+    /// LP3[MO-MPO-D]: preference-conditioned MO-MPO with a learned distribution p(ε).
+    MoMpoD,
+}
+
+impl Algorithm {
+    /// The CLI name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algorithm::Ls => "ls",
+            Algorithm::MoMpo => "mo-mpo",
+            Algorithm::MoMpoD => "mo-mpo-d",
+        }
+    }
+
+    /// Parses [`Algorithm::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        [Algorithm::Ls, Algorithm::MoMpo, Algorithm::MoMpoD]
+            .into_iter()
+            .find(|a| a.name() == name)
+    }
+}
+
+/// A run's configuration. Saved as `config.toml` in the run directory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    // --- run ---
+    /// Task name.
+    pub task: String,
+    /// Algorithm.
+    pub algo: Algorithm,
+    /// Constraints, as on the CLI (`"r2>=-0.5"`).
+    pub constraints: Vec<String>,
+    /// Learner steps.
+    pub steps: usize,
+    /// Seed of every random stream.
+    pub seed: u64,
+    /// Learner steps between two rows of `metrics.csv`.
+    pub log_every: usize,
+    /// Episodes per policy in the final evaluation.
+    pub eval_episodes: usize,
+
+    // --- data ---
+    /// Environment steps collected before each learner step (1 / samples-per-insert × batch).
+    pub env_steps_per_update: usize,
+    /// Transitions collected before learning starts.
+    pub replay_min: usize,
+    /// Replay capacity.
+    pub replay_max: usize,
+    /// Batch size.
+    pub batch: usize,
+    /// Discount γ.
+    pub gamma: f32,
+    /// n of the n-step returns.
+    pub n_step: usize,
+
+    // --- networks ---
+    /// Policy hidden widths (first layer: LayerNorm + tanh; then ELU).
+    pub policy_hidden: Vec<usize>,
+    /// Critic hidden widths.
+    pub critic_hidden: Vec<usize>,
+    /// Atoms of the categorical critic per objective.
+    pub atoms: usize,
+    /// Standard deviation of the initial policy (Acme `init_scale`).
+    pub init_scale: f32,
+    /// Learner steps between hard copies into the target networks.
+    pub target_update_period: usize,
+
+    // --- policy improvement (Module 1) ---
+    /// Actions sampled per state in the E-step.
+    pub action_samples: usize,
+    /// E-step KL bound of the task objective (MO-MPO), and of the scalarized Q (LS).
+    pub epsilon_task: f32,
+    /// M-step KL bound on the mean, per action dimension.
+    pub epsilon_mean: f32,
+    /// M-step KL bound on the standard deviation, per action dimension.
+    pub epsilon_stddev: f32,
+    /// Initial log temperature.
+    pub init_log_temperature: f32,
+    /// Initial log α (mean).
+    pub init_log_alpha_mean: f32,
+    /// Initial log α (stddev).
+    pub init_log_alpha_stddev: f32,
+    /// Adam learning rate of the policy.
+    pub lr_policy: f64,
+    /// Adam learning rate of the critic.
+    pub lr_critic: f64,
+    /// Adam learning rate of the temperatures and α.
+    pub lr_dual: f64,
+    /// Adam epsilon (burn's default is 1e-5; Acme/optax use 1e-8).
+    pub adam_epsilon: f32,
+    /// Global gradient-norm clip.
+    pub grad_clip: f32,
+
+    // --- preference learning (Module 2) ---
+    /// Adam learning rate of the preference (slow: paper §6).
+    pub lr_preference: f64,
+    /// Initial learned preference: λ (LS) or ε (MO-MPO) of each constrained objective.
+    pub preference_init: f32,
+    /// Range the single learned ε (MO-MPO) is kept in.
+    pub preference_range: (f32, f32),
+    /// Support of p(ε_k) for each constrained objective (MO-MPO-D): KL bounds, increasing.
+    pub preference_support: Vec<f32>,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            task: "toy-fonseca-fleming".into(),
+            algo: Algorithm::MoMpo,
+            constraints: Vec::new(),
+            steps: 2000,
+            seed: 0,
+            log_every: 100,
+            eval_episodes: 10,
+            env_steps_per_update: 16,
+            replay_min: 256,
+            replay_max: 100_000,
+            batch: 128,
+            gamma: 0.99,
+            n_step: 5,
+            policy_hidden: vec![64, 64],
+            critic_hidden: vec![128, 128],
+            atoms: 51,
+            init_scale: 0.7,
+            target_update_period: 100,
+            action_samples: 20,
+            epsilon_task: 0.1,
+            epsilon_mean: 1e-3,
+            epsilon_stddev: 1e-5,
+            init_log_temperature: 1.0,
+            init_log_alpha_mean: 1.0,
+            init_log_alpha_stddev: 10.0,
+            lr_policy: 1e-3,
+            lr_critic: 1e-3,
+            lr_dual: 1e-2,
+            adam_epsilon: 1e-8,
+            grad_clip: 40.0,
+            lr_preference: 1e-2,
+            preference_init: 0.1,
+            preference_range: (1e-3, 1.0),
+            preference_support: vec![0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5],
+        }
+    }
+}
+
+/// A configuration value out of range.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("config: {field} = {value} is invalid: {rule}")]
+pub struct ConfigError {
+    /// The field.
+    pub field: &'static str,
+    /// Its value, printed.
+    pub value: String,
+    /// The rule it breaks.
+    pub rule: &'static str,
+}
+
+impl TrainConfig {
+    /// The defaults for `task` and `algo`. Toy tasks are one-step: n-step returns are
+    /// irrelevant (n = 1) and the Q range is the reward range.
+    pub fn for_task(task: &str, algo: Algorithm) -> Self {
+        let mut c = TrainConfig {
+            task: task.to_owned(),
+            algo,
+            ..TrainConfig::default()
+        };
+        if task.starts_with("toy-") {
+            c.n_step = 1;
+            // LS and the temperature must see Q on a known scale for one-step tasks: the
+            // Lagrange multiplier moves by Adam steps of lr_preference.
+            c.preference_init = if algo == Algorithm::Ls { 1.0 } else { 0.1 };
+        }
+        c
+    }
+
+    /// Checks every field; the first bad one is named.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |field, value: &dyn std::fmt::Display, rule| {
+            Err(ConfigError {
+                field,
+                value: value.to_string(),
+                rule,
+            })
+        };
+        if self.steps == 0 {
+            return bad("steps", &self.steps, "must be at least 1");
+        }
+        if self.batch == 0 {
+            return bad("batch", &self.batch, "must be at least 1");
+        }
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            return bad("gamma", &self.gamma, "must be in (0, 1]");
+        }
+        if self.n_step == 0 {
+            return bad("n_step", &self.n_step, "must be at least 1");
+        }
+        if self.atoms < 2 {
+            return bad("atoms", &self.atoms, "must be at least 2");
+        }
+        if self.action_samples < 2 {
+            return bad("action_samples", &self.action_samples, "must be at least 2");
+        }
+        if self.policy_hidden.is_empty() || self.policy_hidden.contains(&0) {
+            return bad("policy_hidden", &format!("{:?}", self.policy_hidden), "needs one or more non-zero widths");
+        }
+        if self.critic_hidden.is_empty() || self.critic_hidden.contains(&0) {
+            return bad("critic_hidden", &format!("{:?}", self.critic_hidden), "needs one or more non-zero widths");
+        }
+        for (field, v) in [
+            ("epsilon_task", self.epsilon_task),
+            ("epsilon_mean", self.epsilon_mean),
+            ("epsilon_stddev", self.epsilon_stddev),
+            ("init_scale", self.init_scale),
+            ("adam_epsilon", self.adam_epsilon),
+            ("grad_clip", self.grad_clip),
+            ("preference_init", self.preference_init),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(field, &v, "must be positive and finite");
+            }
+        }
+        for (field, v) in [
+            ("lr_policy", self.lr_policy),
+            ("lr_critic", self.lr_critic),
+            ("lr_dual", self.lr_dual),
+            ("lr_preference", self.lr_preference),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(field, &v, "must be non-negative and finite");
+            }
+        }
+        let (lo, hi) = self.preference_range;
+        if !(lo > 0.0 && lo < hi && hi.is_finite()) {
+            return bad("preference_range", &format!("{:?}", self.preference_range), "needs 0 < lo < hi");
+        }
+        let s = &self.preference_support;
+        if s.is_empty() || s.iter().any(|v| !(*v > 0.0 && v.is_finite())) || s.windows(2).any(|w| w[0] >= w[1]) {
+            return bad("preference_support", &format!("{s:?}"), "needs positive, strictly increasing values");
+        }
+        if self.replay_max < self.batch || self.replay_min > self.replay_max {
+            return bad("replay_max", &self.replay_max, "must hold at least a batch and replay_min");
+        }
+        if self.log_every == 0 || self.env_steps_per_update == 0 || self.target_update_period == 0 {
+            return bad("log_every/env_steps_per_update/target_update_period", &0, "must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_round_trip_through_toml() {
+        let c = TrainConfig::for_task("toy-schaffer", Algorithm::Ls);
+        c.validate().unwrap();
+        let text = toml::to_string(&c).unwrap();
+        let back: TrainConfig = toml::from_str(&text).unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let c = TrainConfig {
+            gamma: 1.5,
+            ..TrainConfig::default()
+        };
+        assert_eq!(c.validate().unwrap_err().field, "gamma");
+        let c = TrainConfig {
+            preference_support: vec![0.1, 0.05],
+            ..TrainConfig::default()
+        };
+        assert_eq!(c.validate().unwrap_err().field, "preference_support");
+        assert!(toml::from_str::<TrainConfig>("no_such_field = 1").is_err());
+    }
+}

@@ -1,0 +1,157 @@
+//! Evaluation of an exported policy through `lp3-runtime`, the code the robot runs: for a
+//! single-preference policy its ε; for p(ε), one policy per requested percentile of each
+//! constrained objective, the others at their medians (paper Fig. 5).
+
+use crate::env::{make, EnvError};
+use lp3_model_format::Role;
+use lp3_runtime::{Policy, PreferenceError};
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// One evaluated policy.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct PolicyResult {
+    /// ε per objective.
+    pub preference: BTreeMap<String, f32>,
+    /// Percentile per objective with a learned distribution.
+    pub percentiles: BTreeMap<String, f32>,
+    /// Mean undiscounted return per objective.
+    pub returns: BTreeMap<String, f32>,
+    /// Each constraint, judged on the mean per-episode return.
+    pub constraints: Vec<ConstraintResult>,
+}
+
+/// One constraint's outcome.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ConstraintResult {
+    /// Objective name.
+    pub objective: String,
+    /// Whether it holds (equality within 2 % of the threshold's magnitude, at least 0.02).
+    pub satisfied: bool,
+    /// Mean per-episode return.
+    pub value: f32,
+    /// Threshold (for an interval, its lower end).
+    pub threshold: f32,
+}
+
+/// The evaluation report (`lp3 eval --json`).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct EvalReport {
+    /// One entry per evaluated policy.
+    pub policies: Vec<PolicyResult>,
+}
+
+/// Why an evaluation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// The model file is invalid.
+    #[error("{0}")]
+    Format(#[from] lp3_model_format::FormatError),
+    /// The task in the file is unknown, or refused an action.
+    #[error("{0}")]
+    Env(#[from] EnvError),
+    /// A percentile was refused.
+    #[error("{0}")]
+    Preference(#[from] PreferenceError),
+    /// The policy refused an observation.
+    #[error("policy: {0}")]
+    Act(lp3_runtime::ActError),
+    /// The model does not fit the task.
+    #[error("model has observation {0} / action {1} values, the task {2} needs {3} / {4}")]
+    Shape(usize, usize, String, usize, usize),
+}
+
+/// Evaluates `bytes` on its task for `episodes` episodes per policy.
+pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<EvalReport, EvalError> {
+    let policy = Policy::from_bytes(bytes)?;
+    let model = policy.model();
+    let task = model.provenance.task;
+    let mut env = make(task)?;
+    let spec = env.spec().clone();
+    if spec.obs_dim != policy.observation_dim() || spec.action_dim != policy.action_dim() {
+        return Err(EvalError::Shape(
+            policy.observation_dim(),
+            policy.action_dim(),
+            task.to_owned(),
+            spec.obs_dim,
+            spec.action_dim,
+        ));
+    }
+    let names: Vec<String> = model.objectives.iter().map(|o| o.name.to_owned()).collect();
+    // The preferences to evaluate.
+    let mut settings: Vec<(Vec<f32>, BTreeMap<String, f32>)> = Vec::new();
+    let dists: Vec<usize> = model.preference.distributions.iter().map(|d| d.objective as usize).collect();
+    if dists.is_empty() {
+        settings.push((policy.selector().preference().values().to_vec(), BTreeMap::new()));
+    } else {
+        for &k in &dists {
+            for &q in percentiles {
+                let mut selector = policy.selector();
+                selector.set_percentile(k, q)?;
+                let mut p = BTreeMap::new();
+                for &other in &dists {
+                    p.insert(names[other].clone(), if other == k { q } else { 0.5 });
+                }
+                settings.push((selector.preference().values().to_vec(), p));
+            }
+        }
+    }
+    let mut scratch = vec![0.0; policy.scratch_len()];
+    let mut action = vec![0.0; policy.action_dim()];
+    let mut policies = Vec::new();
+    for (eps, pct) in settings {
+        let pref = policy.preference(&eps)?;
+        let mut totals = vec![0.0f64; names.len()];
+        for e in 0..episodes {
+            let mut obs = env.reset(e as u64 + 1);
+            loop {
+                policy.act(&obs, &pref, &mut scratch, &mut action).map_err(EvalError::Act)?;
+                let step = env.step(&action)?;
+                for (t, r) in totals.iter_mut().zip(&step.rewards) {
+                    *t += *r as f64;
+                }
+                obs = step.obs;
+                if step.terminated || step.truncated {
+                    break;
+                }
+            }
+        }
+        let returns: Vec<f32> = totals.iter().map(|t| (*t / episodes.max(1) as f64) as f32).collect();
+        let constraints = model
+            .objectives
+            .iter()
+            .enumerate()
+            .filter_map(|(k, o)| match o.role {
+                Role::Task => None,
+                Role::Constrained(c) => {
+                    let value = returns[k];
+                    let threshold = match c.kind {
+                        lp3_model_format::ConstraintKind::AtLeast(b)
+                        | lp3_model_format::ConstraintKind::AtMost(b)
+                        | lp3_model_format::ConstraintKind::Equal(b) => b,
+                        lp3_model_format::ConstraintKind::Interval { lo, .. } => lo,
+                    };
+                    let tolerance = (0.02 * threshold.abs()).max(0.02);
+                    let tolerance = if matches!(c.kind, lp3_model_format::ConstraintKind::Equal(_)) {
+                        tolerance
+                    } else {
+                        0.0
+                    };
+                    Some(ConstraintResult {
+                        objective: o.name.to_owned(),
+                        satisfied: c.kind.is_satisfied(value, tolerance),
+                        value,
+                        threshold,
+                    })
+                }
+            })
+            .collect();
+        policies.push(PolicyResult {
+            preference: names.iter().cloned().zip(eps.iter().copied()).collect(),
+            percentiles: pct,
+            returns: names.iter().cloned().zip(returns).collect(),
+            constraints,
+        });
+    }
+    Ok(EvalReport { policies })
+}

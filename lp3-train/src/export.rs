@@ -1,0 +1,253 @@
+//! Export: the learner's policy network → an `lp3-model-format` file, with golden cases
+//! computed by `lp3-runtime` (the code the robot runs), so a target can prove it reproduces the
+//! workstation bit for bit.
+
+use crate::config::Algorithm;
+use crate::learner::{host, Learner, PreferenceModule};
+use crate::networks::MIN_SCALE;
+use crate::objective::ConstraintKind;
+use lp3_model_format as fmt;
+use lp3_model_format::{f32_bytes, F32s};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+/// Why a policy could not be exported.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// The format has no encoding for a union of intervals yet.
+    #[error("objective {0:?}: a union-of-intervals constraint cannot be stored in format version 1")]
+    UnionConstraint(String),
+    /// The model failed validation (a bug, or non-finite weights after divergence).
+    #[error("the exported model is invalid: {0}")]
+    Invalid(#[from] fmt::FormatError),
+    /// A golden case could not be evaluated.
+    #[error("golden case could not be evaluated: {0}")]
+    Golden(String),
+}
+
+/// Owned arrays of a model being built.
+struct Arrays {
+    obs_offset: Vec<u8>,
+    obs_scale: Vec<u8>,
+    base: Vec<u8>,
+    dists: Vec<(u8, Vec<u8>, Vec<u8>)>,
+    layers: Vec<(Kind, Vec<u8>, Vec<u8>, u16, u16)>,
+    low: Vec<u8>,
+    high: Vec<u8>,
+    golden: Vec<u8>,
+    golden_count: u32,
+}
+
+#[derive(Clone, Copy)]
+enum Kind {
+    Linear,
+    Norm,
+    Tanh,
+    Elu,
+}
+
+fn linear_arrays(l: &burn::nn::Linear) -> (Vec<u8>, Vec<u8>, u16, u16) {
+    let w = l.weight.val();
+    let [input, output] = w.dims();
+    // burn stores `[d_input, d_output]`, row-major: exactly the format's input-major layout.
+    let weights = host(w);
+    let bias = l.bias.as_ref().map(|b| host(b.val())).unwrap_or_else(|| vec![0.0; output]);
+    (f32_bytes(&weights), f32_bytes(&bias), input as u16, output as u16)
+}
+
+/// Builds the model file for the learner's current policy. `provenance_steps` is the number of
+/// environment steps trained.
+pub fn export(learner: &Learner, provenance_steps: u64, golden_cases: usize) -> Result<Vec<u8>, ExportError> {
+    let spec = &learner.spec;
+    let cfg = &learner.cfg;
+    let k = spec.objectives.len();
+    let mut names = Vec::new();
+    let mut roles = Vec::new();
+    for o in &learner.problem.objectives {
+        let role = match &o.constraint {
+            None => fmt::Role::Task,
+            Some(c) => {
+                let kind = match c {
+                    ConstraintKind::AtLeast(b) => fmt::ConstraintKind::AtLeast(*b),
+                    ConstraintKind::AtMost(b) => fmt::ConstraintKind::AtMost(*b),
+                    ConstraintKind::Equal(b) => fmt::ConstraintKind::Equal(*b),
+                    ConstraintKind::Interval(lo, hi) => fmt::ConstraintKind::Interval { lo: *lo, hi: *hi },
+                    ConstraintKind::AnyOf(_) => return Err(ExportError::UnionConstraint(o.name.clone())),
+                };
+                fmt::Role::Constrained(fmt::Constraint {
+                    kind,
+                    unit: fmt::ReturnUnit::EpisodeReturn,
+                })
+            }
+        };
+        names.push(o.name.clone());
+        roles.push(role);
+    }
+    let policy = &learner.policy;
+    let mut layers = Vec::new();
+    let (w, b, i, o) = linear_arrays(&policy.torso.first);
+    layers.push((Kind::Linear, w, b, i, o));
+    let gamma = host(policy.torso.norm.gamma.val());
+    let beta = policy
+        .torso
+        .norm
+        .beta
+        .as_ref()
+        .map(|b| host(b.val()))
+        .unwrap_or_else(|| vec![0.0; gamma.len()]);
+    layers.push((Kind::Norm, f32_bytes(&gamma), f32_bytes(&beta), gamma.len() as u16, 0));
+    layers.push((Kind::Tanh, vec![], vec![], 0, 0));
+    for l in &policy.torso.rest {
+        let (w, b, i, o) = linear_arrays(l);
+        layers.push((Kind::Linear, w, b, i, o));
+        layers.push((Kind::Elu, vec![], vec![], 0, 0));
+    }
+    let (w, b, i, o) = linear_arrays(&policy.head);
+    layers.push((Kind::Linear, w, b, i, o));
+    let current = learner.current_preference();
+    let dists = match &learner.preference {
+        PreferenceModule::Distribution(ds) => ds
+            .iter()
+            .map(|d| (d.objective as u8, f32_bytes(&d.support), f32_bytes(&normalized(&d.probabilities()))))
+            .collect(),
+        PreferenceModule::Single(_) => Vec::new(),
+    };
+    let mut arrays = Arrays {
+        obs_offset: f32_bytes(&vec![0.0; spec.obs_dim]),
+        obs_scale: f32_bytes(&vec![1.0; spec.obs_dim]),
+        base: f32_bytes(&current.eps),
+        dists,
+        layers,
+        low: f32_bytes(&spec.action_low),
+        high: f32_bytes(&spec.action_high),
+        golden: Vec::new(),
+        golden_count: 0,
+    };
+    let inputs: Vec<fmt::PreferenceInput> = learner
+        .encoding
+        .objectives
+        .iter()
+        .zip(learner.encoding.centre.iter().zip(&learner.encoding.half_range))
+        .map(|(o, (c, h))| fmt::PreferenceInput {
+            objective: *o as u8,
+            encoding: fmt::PreferenceEncoding::Log,
+            offset: *c,
+            scale: 1.0 / h,
+        })
+        .collect();
+    let kind = if cfg.algo == Algorithm::Ls {
+        fmt::PreferenceKind::ScalarizationWeights
+    } else {
+        fmt::PreferenceKind::KlBounds
+    };
+    let version = env!("CARGO_PKG_VERSION");
+    let build = |arrays: &Arrays| -> Result<Vec<u8>, ExportError> {
+        let model = fmt::Model {
+            objectives: names
+                .iter()
+                .zip(&roles)
+                .map(|(n, r)| fmt::Objective { name: n, role: *r })
+                .collect(),
+            observation: fmt::ObservationSpec {
+                dim: spec.obs_dim as u16,
+                names: "",
+                offset: F32s::from_le_bytes(&arrays.obs_offset),
+                scale: F32s::from_le_bytes(&arrays.obs_scale),
+            },
+            preference: fmt::PreferenceSpec {
+                kind,
+                base: F32s::from_le_bytes(&arrays.base),
+                distributions: arrays
+                    .dists
+                    .iter()
+                    .map(|(o, s, p)| fmt::PreferenceDistribution {
+                        objective: *o,
+                        support: F32s::from_le_bytes(s),
+                        probabilities: F32s::from_le_bytes(p),
+                    })
+                    .collect(),
+                inputs: inputs.iter().copied().collect(),
+            },
+            network: fmt::Network {
+                layers: arrays
+                    .layers
+                    .iter()
+                    .map(|(kind, w, b, i, o)| match kind {
+                        Kind::Linear => fmt::Layer::Linear {
+                            input: *i,
+                            output: *o,
+                            weights: F32s::from_le_bytes(w),
+                            bias: F32s::from_le_bytes(b),
+                        },
+                        Kind::Norm => fmt::Layer::LayerNorm {
+                            dim: *i,
+                            epsilon: 1e-5,
+                            scale: F32s::from_le_bytes(w),
+                            offset: F32s::from_le_bytes(b),
+                        },
+                        Kind::Tanh => fmt::Layer::Tanh,
+                        Kind::Elu => fmt::Layer::Elu,
+                    })
+                    .collect(),
+            },
+            head: fmt::GaussianHead::StateDependentScale {
+                init_scale: cfg.init_scale,
+                min_scale: MIN_SCALE,
+            },
+            action: fmt::ActionSpec {
+                dim: spec.action_dim as u16,
+                low: F32s::from_le_bytes(&arrays.low),
+                high: F32s::from_le_bytes(&arrays.high),
+                clip: fmt::ClipRule::Clamp,
+            },
+            golden: fmt::GoldenCases {
+                count: arrays.golden_count,
+                cases: F32s::from_le_bytes(&arrays.golden),
+            },
+            provenance: fmt::Provenance {
+                task: spec.name,
+                algorithm: cfg.algo.name(),
+                seed: cfg.seed,
+                training_steps: provenance_steps,
+                trainer_version: version,
+            },
+        };
+        Ok(fmt::encode(&model)?)
+    };
+    // Golden cases: observations drawn from a seeded generator (the toy tasks' one state among
+    // them) and preferences at support points, evaluated by lp3-runtime.
+    let plain = build(&arrays)?;
+    let policy = lp3_runtime::Policy::from_bytes(&plain)?;
+    let mut rng = StdRng::seed_from_u64(cfg.seed ^ 0x601d);
+    let mut scratch = vec![0.0; policy.scratch_len()];
+    let mut out = vec![0.0; spec.action_dim];
+    let mut records = Vec::new();
+    for case in 0..golden_cases {
+        let obs: Vec<f32> = (0..spec.obs_dim)
+            .map(|_| if case == 0 { 1.0 } else { rng.random_range(-2.0..2.0) })
+            .collect();
+        let mut eps = current.eps.clone();
+        if let PreferenceModule::Distribution(ds) = &learner.preference {
+            for d in ds {
+                eps[d.objective] = d.support[rng.random_range(0..d.support.len())];
+            }
+        }
+        let pref = policy.preference(&eps).map_err(|e| ExportError::Golden(e.to_string()))?;
+        policy
+            .act(&obs, &pref, &mut scratch, &mut out)
+            .map_err(|e| ExportError::Golden(e.to_string()))?;
+        for v in obs.iter().chain(&eps).chain(&out) {
+            records.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    let _ = k;
+    arrays.golden = records;
+    arrays.golden_count = golden_cases as u32;
+    build(&arrays)
+}
+
+/// Probabilities re-normalized in f32 so the file's sum is as close to 1 as f32 allows.
+fn normalized(p: &[f32]) -> Vec<f32> {
+    let total: f32 = p.iter().sum();
+    p.iter().map(|x| x / total).collect()
+}

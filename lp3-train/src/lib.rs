@@ -1,0 +1,22 @@
+//! # lp3-train
+//!
+//! Trains preference-conditioned Gaussian policies with the LP3 framework (Huang et al.):
+//! Module 1 improves the policy for a preference (linear scalarization or MO-MPO), Module 2
+//! learns the preference (one ε, or a distribution p(ε)) that meets the constraints. The result
+//! is exported to an `lp3-model-format` file that `lp3-runtime` evaluates bit-exactly.
+//!
+//! Data flows one way: [`env`] → [`actor`] → [`replay`] → [`learner`] → [`export`] → model file.
+
+pub mod actor;
+pub mod config;
+pub mod distributional;
+pub mod env;
+pub mod eval;
+pub mod export;
+pub mod learner;
+pub mod networks;
+pub mod objective;
+pub mod preference;
+pub mod problem;
+pub mod replay;
+pub mod run;

@@ -1,0 +1,287 @@
+//! `lp3`: train, evaluate, export and inspect LP3 policies.
+//!
+//! ```text
+//! lp3 tasks
+//! lp3 train --task T --algo ls|mo-mpo|mo-mpo-d [--constraint C]... [--steps N] [--seed S] [--config F] [--out DIR]
+//! lp3 eval RUN_DIR_OR_POLICY [--episodes N] [--percentiles 0.1,0.5,0.9] [--json]
+//! lp3 export RUN_DIR -o FILE.lp3
+//! lp3 inspect FILE.lp3 [--json]
+//! ```
+//! A bad or corrupted file gets a one-line error and exit status 2.
+
+use clap::{Parser, Subcommand};
+use lp3_train::config::{Algorithm, TrainConfig};
+use lp3_train::env::all_specs;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "lp3", version, about = "Constrained multi-objective RL with the LP3 framework")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the tasks and their objectives.
+    Tasks,
+    /// Train a policy and write a run directory.
+    Train {
+        /// Task name (see `lp3 tasks`).
+        #[arg(long)]
+        task: Option<String>,
+        /// ls | mo-mpo | mo-mpo-d.
+        #[arg(long)]
+        algo: Option<String>,
+        /// A constraint, e.g. "r2>=-0.5", "r2<=x", "r2==x", "r2 in [lo,hi]" (repeatable).
+        #[arg(long = "constraint")]
+        constraints: Vec<String>,
+        /// Learner steps.
+        #[arg(long)]
+        steps: Option<usize>,
+        /// Seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// A TOML file with any `TrainConfig` field; flags override it.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Run directory (default runs/{task}__{algo}__{seed}__{time}).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Only errors on stderr.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Evaluate an exported policy through lp3-runtime.
+    Eval {
+        /// A run directory or a .lp3 file.
+        path: PathBuf,
+        /// Episodes per policy.
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+        /// Percentiles of each learned p(ε).
+        #[arg(long, value_delimiter = ',', default_value = "0.1,0.5,0.9")]
+        percentiles: Vec<f32>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Copy a run's exported policy to a file (after checking it).
+    Export {
+        /// Run directory.
+        run: PathBuf,
+        /// Output file.
+        #[arg(short = 'o', long = "output")]
+        output: PathBuf,
+    },
+    /// Show what a model file holds and run its golden self-test.
+    Inspect {
+        /// Model file.
+        file: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    // The learner runs single-threaded by default: results then do not depend on the machine.
+    let _ = rayon_single_thread();
+    match run(cli.command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err((code, message)) => {
+            eprintln!("error: {message}");
+            ExitCode::from(code)
+        }
+    }
+}
+
+fn rayon_single_thread() -> Result<(), String> {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY of intent: set before any thread starts; single-threaded at this point.
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+    Ok(())
+}
+
+type Failure = (u8, String);
+
+fn read_policy(path: &Path) -> Result<Vec<u8>, Failure> {
+    let file = if path.is_dir() { path.join("policy.lp3") } else { path.to_owned() };
+    let bytes = std::fs::read(&file).map_err(|e| (2, format!("cannot read {}: {e}", file.display())))?;
+    lp3_runtime::Policy::from_bytes(&bytes).map_err(|e| (2, format!("{}: {e}", file.display())))?;
+    Ok(bytes)
+}
+
+fn run(command: Command) -> Result<(), Failure> {
+    match command {
+        Command::Tasks => {
+            println!("{:<22} {:>4} {:>4} {:>6} {:>8}  objectives", "task", "obs", "act", "steps", "dt");
+            for s in all_specs() {
+                println!(
+                    "{:<22} {:>4} {:>4} {:>6} {:>8}  {}",
+                    s.name,
+                    s.obs_dim,
+                    s.action_dim,
+                    s.episode_len,
+                    s.control_timestep,
+                    s.objectives.join(", ")
+                );
+            }
+            Ok(())
+        }
+        Command::Train {
+            task,
+            algo,
+            constraints,
+            steps,
+            seed,
+            config,
+            out,
+            quiet,
+        } => {
+            let algo = match &algo {
+                Some(a) => Some(
+                    Algorithm::from_name(a).ok_or_else(|| (2, format!("unknown algorithm {a:?}: use ls, mo-mpo or mo-mpo-d")))?,
+                ),
+                None => None,
+            };
+            let mut cfg = match &config {
+                Some(path) => {
+                    let text = std::fs::read_to_string(path).map_err(|e| (2, format!("{}: {e}", path.display())))?;
+                    toml::from_str::<TrainConfig>(&text).map_err(|e| (2, format!("{}: {e}", path.display())))?
+                }
+                None => {
+                    let task = task.clone().ok_or((2, "--task is required (or a --config naming one)".to_string()))?;
+                    TrainConfig::for_task(&task, algo.unwrap_or(Algorithm::MoMpo))
+                }
+            };
+            if let Some(t) = task {
+                cfg.task = t;
+            }
+            if let Some(a) = algo {
+                cfg.algo = a;
+            }
+            if !constraints.is_empty() {
+                cfg.constraints = constraints;
+            }
+            if let Some(s) = steps {
+                cfg.steps = s;
+            }
+            if let Some(s) = seed {
+                cfg.seed = s;
+            }
+            let dir = out.unwrap_or_else(|| {
+                let time = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_secs())
+                    .unwrap_or(0);
+                PathBuf::from(format!("runs/{}__{}__{}__{}", cfg.task, cfg.algo.name(), cfg.seed, time))
+            });
+            let summary = lp3_train::run::train(&cfg, &dir, quiet).map_err(|e| (1, e.to_string()))?;
+            println!("run directory: {}", dir.display());
+            println!(
+                "trained {} learner steps ({} env steps) in {:.1} s",
+                summary.learner_steps, summary.env_steps, summary.wall_seconds
+            );
+            print_report(&summary.evaluation);
+            Ok(())
+        }
+        Command::Eval {
+            path,
+            episodes,
+            percentiles,
+            json,
+        } => {
+            let bytes = read_policy(&path)?;
+            if let Some(q) = percentiles.iter().find(|q| !(0.0..=1.0).contains(*q)) {
+                return Err((2, format!("percentile {q} is outside [0, 1]")));
+            }
+            let report = lp3_train::eval::evaluate(&bytes, episodes, &percentiles).map_err(|e| (2, e.to_string()))?;
+            if json {
+                println!("{}", serde_json::to_string(&report).expect("reports serialize"));
+            } else {
+                print_report(&report);
+            }
+            Ok(())
+        }
+        Command::Export { run, output } => {
+            let bytes = read_policy(&run)?;
+            std::fs::write(&output, &bytes).map_err(|e| (1, format!("{}: {e}", output.display())))?;
+            println!("wrote {} ({} bytes)", output.display(), bytes.len());
+            Ok(())
+        }
+        Command::Inspect { file, json } => {
+            let bytes = std::fs::read(&file).map_err(|e| (2, format!("cannot read {}: {e}", file.display())))?;
+            let policy =
+                lp3_runtime::Policy::from_bytes(&bytes).map_err(|e| (2, format!("{}: {e}", file.display())))?;
+            let mut scratch = vec![0.0; policy.scratch_len()];
+            let mut out = vec![0.0; policy.action_dim()];
+            let self_test = policy.self_test(&mut scratch, &mut out);
+            if json {
+                let m = policy.model();
+                let dists: Vec<_> = m
+                    .preference
+                    .distributions
+                    .iter()
+                    .map(|d| {
+                        serde_json::json!({
+                            "objective": m.objectives[d.objective as usize].name,
+                            "support": d.support.iter().collect::<Vec<_>>(),
+                            "probabilities": d.probabilities.iter().collect::<Vec<_>>(),
+                            "percentiles": {
+                                "0.1": lp3_runtime::percentile_point(d, 0.1),
+                                "0.5": lp3_runtime::percentile_point(d, 0.5),
+                                "0.9": lp3_runtime::percentile_point(d, 0.9),
+                            }
+                        })
+                    })
+                    .collect();
+                let j = serde_json::json!({
+                    "format_version": lp3_model_format::FORMAT_VERSION,
+                    "bytes": bytes.len(),
+                    "task": m.provenance.task,
+                    "algorithm": m.provenance.algorithm,
+                    "seed": m.provenance.seed,
+                    "training_steps": m.provenance.training_steps,
+                    "trainer_version": m.provenance.trainer_version,
+                    "objectives": m.objectives.iter().map(|o| o.name).collect::<Vec<_>>(),
+                    "observation_dim": policy.observation_dim(),
+                    "action_dim": policy.action_dim(),
+                    "preference_base": m.preference.base.iter().collect::<Vec<_>>(),
+                    "distributions": dists,
+                    "golden_cases": m.golden.count,
+                    "self_test": match &self_test { Ok(n) => format!("{n} golden cases bit-exact"), Err(e) => format!("FAILED: {e}") },
+                });
+                println!("{j}");
+            } else {
+                println!("file          {} ({} bytes)", file.display(), bytes.len());
+                println!("{}", policy.summary());
+                match &self_test {
+                    Ok(n) => println!("self-test     {n} golden cases bit-exact"),
+                    Err(e) => println!("self-test     FAILED: {e}"),
+                }
+            }
+            self_test.map(|_| ()).map_err(|e| (1, format!("self-test failed: {e}")))
+        }
+    }
+}
+
+fn print_report(report: &lp3_train::eval::EvalReport) {
+    for p in &report.policies {
+        let pct = if p.percentiles.is_empty() { String::new() } else { format!(" percentiles {:?}", p.percentiles) };
+        println!("policy{pct}: preference {:?}", p.preference);
+        println!("  returns {:?}", p.returns);
+        for c in &p.constraints {
+            println!(
+                "  constraint {}: value {:.4}, threshold {}, {}",
+                c.objective,
+                c.value,
+                c.threshold,
+                if c.satisfied { "satisfied" } else { "VIOLATED" }
+            );
+        }
+    }
+}

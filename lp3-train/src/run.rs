@@ -1,0 +1,218 @@
+//! A training run: env → actor → replay → learner → export, with its run directory
+//! (`config.toml`, `metrics.csv`, `policy.lp3`, `summary.json`).
+
+use crate::actor::Actor;
+use crate::config::TrainConfig;
+use crate::env::{make, EnvError};
+use crate::eval::{evaluate, EvalError, EvalReport};
+use crate::export::{export, ExportError};
+use crate::learner::{Learner, PreferenceModule};
+use crate::objective::{Constraint, ConstraintParseError};
+use crate::problem::{Problem, ProblemError};
+use crate::replay::Replay;
+use burn::tensor::Device;
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use serde::Serialize;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Why a run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// Bad configuration.
+    #[error("{0}")]
+    Config(#[from] crate::config::ConfigError),
+    /// Bad constraint text.
+    #[error("{0}")]
+    Constraint(#[from] ConstraintParseError),
+    /// Constraint does not fit the task.
+    #[error("{0}")]
+    Problem(#[from] ProblemError),
+    /// Environment error.
+    #[error("{0}")]
+    Env(#[from] EnvError),
+    /// Export failed.
+    #[error("{0}")]
+    Export(#[from] ExportError),
+    /// Evaluation failed.
+    #[error("{0}")]
+    Eval(#[from] EvalError),
+    /// File system.
+    #[error("{path}: {source}")]
+    Io {
+        /// Path.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// Training diverged.
+    #[error("training diverged at learner step {step}: {quantity} is not finite")]
+    Diverged {
+        /// Step.
+        step: usize,
+        /// What.
+        quantity: &'static str,
+    },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
+    move |source| RunError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+/// What `summary.json` holds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Task.
+    pub task: String,
+    /// Algorithm.
+    pub algo: String,
+    /// Seed.
+    pub seed: u64,
+    /// Learner steps.
+    pub learner_steps: usize,
+    /// Environment steps.
+    pub env_steps: u64,
+    /// Wall time, seconds.
+    pub wall_seconds: f64,
+    /// Constraints as given.
+    pub constraints: Vec<String>,
+    /// Constraints in Q units, as the learner compared them.
+    pub constraints_q_units: Vec<String>,
+    /// The learned preference: ε per objective (single), or p(ε) per constrained objective.
+    pub preference: serde_json::Value,
+    /// Evaluation of the exported policy through lp3-runtime.
+    pub evaluation: EvalReport,
+}
+
+/// Trains with `cfg`, writing into `dir` (created). Returns the summary.
+pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunError> {
+    cfg.validate()?;
+    let constraints: Vec<Constraint> = cfg
+        .constraints
+        .iter()
+        .map(|c| c.parse())
+        .collect::<Result<_, _>>()?;
+    let spec = make(&cfg.task)?.spec().clone();
+    let problem = Problem::new(&spec, &constraints, cfg.gamma)?;
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let config_path = dir.join("config.toml");
+    let text = toml::to_string(cfg).expect("configs serialize");
+    std::fs::write(&config_path, text).map_err(io(&config_path))?;
+
+    let start = Instant::now();
+    let device = Device::flex().autodiff();
+    let mut learner = Learner::new(cfg.clone(), spec.clone(), problem.clone(), device);
+    let mut actor = Actor::new(&cfg.task, cfg.env_steps_per_update, cfg.seed, &mut learner)?;
+    let mut replay = Replay::new(cfg.replay_max);
+    let mut sample_rng = StdRng::seed_from_u64(cfg.seed.wrapping_add(17));
+    while replay.len() < cfg.replay_min.max(cfg.batch) {
+        actor.step(&mut learner, &mut replay)?;
+    }
+    actor.take_finished();
+
+    let metrics_path = dir.join("metrics.csv");
+    let mut metrics = std::fs::File::create(&metrics_path).map_err(io(&metrics_path))?;
+    let names: Vec<String> = spec.objectives.iter().map(|s| s.to_string()).collect();
+    let constrained = problem.constrained();
+    let mut header = vec!["steps".to_string(), "env_steps".to_string()];
+    header.extend(names.iter().map(|n| format!("return/{n}")));
+    header.extend(constrained.iter().map(|k| format!("q_bar/{}", names[*k])));
+    header.extend(constrained.iter().map(|k| format!("fitness/{}", names[*k])));
+    header.extend(constrained.iter().map(|k| format!("preference/{}", names[*k])));
+    header.extend(
+        ["losses/critic", "losses/policy", "losses/temperature", "kl_mean", "temperature", "charts/SPS"]
+            .map(String::from),
+    );
+    writeln!(metrics, "{}", header.join(",")).map_err(io(&metrics_path))?;
+    let mut window: Vec<Vec<f32>> = Vec::new();
+    let mut last_log = Instant::now();
+    let mut last_steps = 0usize;
+    for step in 1..=cfg.steps {
+        actor.step(&mut learner, &mut replay)?;
+        window.extend(actor.take_finished());
+        let batch = replay.sample(cfg.batch, &mut sample_rng);
+        let stats = learner.step(&batch);
+        if !(stats.critic_loss.is_finite() && stats.policy_loss.is_finite()) {
+            let quantity = if stats.critic_loss.is_finite() { "policy loss" } else { "critic loss" };
+            return Err(RunError::Diverged { step, quantity });
+        }
+        if step % cfg.log_every == 0 || step == cfg.steps {
+            let k = names.len();
+            let mean_returns: Vec<f32> = (0..k)
+                .map(|o| window.iter().map(|r| r[o]).sum::<f32>() / window.len().max(1) as f32)
+                .collect();
+            window.clear();
+            let pref = learner.current_preference();
+            let mut row = vec![step.to_string(), actor.env_steps.to_string()];
+            row.extend(mean_returns.iter().map(|v| format!("{v:.5}")));
+            row.extend(constrained.iter().map(|c| format!("{:.5}", stats.q_bar[*c])));
+            row.extend(constrained.iter().map(|c| {
+                let kind = problem.objectives[*c].constraint_q.as_ref().expect("constrained");
+                format!("{:.5}", kind.fitness(stats.q_bar[*c]))
+            }));
+            row.extend(constrained.iter().map(|c| format!("{:.5}", pref.eps[*c])));
+            let sps = (step - last_steps) as f64 / last_log.elapsed().as_secs_f64();
+            last_log = Instant::now();
+            last_steps = step;
+            row.extend([
+                format!("{:.5}", stats.critic_loss),
+                format!("{:.5}", stats.policy_loss),
+                format!("{:.5}", stats.temperature_loss),
+                format!("{:.6}", stats.kl_mean),
+                format!("{:.5}", stats.temperatures.iter().sum::<f32>() / stats.temperatures.len() as f32),
+                format!("{sps:.1}"),
+            ]);
+            writeln!(metrics, "{}", row.join(",")).map_err(io(&metrics_path))?;
+            if !quiet {
+                eprintln!(
+                    "step {step:>6}/{}  returns {:?}  preference {:?}  {sps:.0} steps/s",
+                    cfg.steps,
+                    mean_returns.iter().map(|v| (v * 1000.0).round() / 1000.0).collect::<Vec<_>>(),
+                    constrained.iter().map(|c| pref.eps[*c]).collect::<Vec<_>>()
+                );
+            }
+        }
+    }
+    let bytes = export(&learner, actor.env_steps, 16)?;
+    let policy_path = dir.join("policy.lp3");
+    std::fs::write(&policy_path, &bytes).map_err(io(&policy_path))?;
+    let evaluation = evaluate(&bytes, cfg.eval_episodes, &[0.1, 0.5, 0.9])?;
+    let preference = match &learner.preference {
+        PreferenceModule::Single(_) => {
+            let eps = learner.current_preference().eps;
+            serde_json::json!(names.iter().cloned().zip(eps).collect::<std::collections::BTreeMap<_, _>>())
+        }
+        PreferenceModule::Distribution(ds) => serde_json::json!(ds
+            .iter()
+            .map(|d| (
+                names[d.objective].clone(),
+                serde_json::json!({"support": d.support, "probabilities": d.probabilities()})
+            ))
+            .collect::<std::collections::BTreeMap<_, _>>()),
+    };
+    let summary = Summary {
+        task: cfg.task.clone(),
+        algo: cfg.algo.name().to_owned(),
+        seed: cfg.seed,
+        learner_steps: cfg.steps,
+        env_steps: actor.env_steps,
+        wall_seconds: start.elapsed().as_secs_f64(),
+        constraints: cfg.constraints.clone(),
+        constraints_q_units: problem
+            .objectives
+            .iter()
+            .filter_map(|o| o.constraint_q.as_ref().map(|c| format!("{}: {c:?}", o.name)))
+            .collect(),
+        preference,
+        evaluation,
+    };
+    let summary_path = dir.join("summary.json");
+    let json = serde_json::to_string_pretty(&summary).expect("summaries serialize");
+    std::fs::write(&summary_path, json).map_err(io(&summary_path))?;
+    Ok(summary)
+}

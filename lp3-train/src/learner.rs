@@ -413,12 +413,7 @@ impl Learner {
         let select = tensor3(select, [b, kt, j], &self.device);
         let eta_table = softplus(self.duals.temperature.val(), 1.0).add_scalar(1e-8);
         let eta = (eta_table.clone().unsqueeze_dim::<3>(0) * select).sum_dim(2).reshape([1, b, kt]);
-        let q = q.detach();
-        let weights = softmax(q.clone() / eta.clone().detach(), 0); // [N, B, Kt]
-        let scaled = q / eta.clone();
-        let peak = scaled.clone().max_dim(0).detach();
-        let lse = (scaled - peak.clone()).exp().sum_dim(0).log() + peak; // [1, B, Kt]
-        let temperature_loss = (eta * (bounds + lse).sub_scalar((n as f32).ln())).sum_dim(2).mean();
+        let (weights, temperature_loss) = crate::mompo::e_step(q, eta, bounds);
         let total_weight = weights.sum_dim(2).reshape([n, b]).detach(); // Σ_k w_ik
 
         // ---- M-step with decoupled trust regions ----
@@ -427,15 +422,14 @@ impl Learner {
         let sd_o3 = sd_o.clone().unsqueeze_dim::<3>(0).repeat_dim(0, n);
         let sampled = sampled.detach();
         let (mu_t3, sd_t3) = (mu_t3.detach(), sd_t3.detach());
-        let log_pi_mean = ((sampled.clone() - mu_o3) / sd_t3.clone()).powi_scalar(2).mul_scalar(-0.5)
-            - sd_t3.clone().log();
-        let log_pi_std = ((sampled - mu_t3) / sd_o3.clone()).powi_scalar(2).mul_scalar(-0.5) - sd_o3.log();
-        let log_lik = (log_pi_mean + log_pi_std).sum_dim(2).reshape([n, b]);
+        // Decoupled trust regions: π_μ = N(μ_online, σ_target), π_σ = N(μ_target, σ_online).
+        let log_lik = (crate::mompo::gaussian_log_prob(sampled.clone(), mu_o3, sd_t3.clone())
+            + crate::mompo::gaussian_log_prob(sampled, mu_t3, sd_o3))
+        .reshape([n, b]);
         let policy_loss = (total_weight * log_lik).sum_dim(0).mean().neg();
         let (mu_t, sd_t) = (mu_t.detach(), sd_t.detach());
-        let kl_mean = ((mu_t.clone() - mu_o) / sd_t.clone()).powi_scalar(2).mul_scalar(0.5).mean_dim(0); // [1, A]
-        let ratio = sd_t.clone() / sd_o.clone();
-        let kl_std = (sd_o.log() - sd_t.log() + ratio.powi_scalar(2).mul_scalar(0.5).sub_scalar(0.5)).mean_dim(0);
+        let kl_mean = crate::mompo::gaussian_kl(mu_t.clone(), sd_t.clone(), mu_o, sd_t.clone()).mean_dim(0); // [1, A]
+        let kl_std = crate::mompo::gaussian_kl(mu_t.clone(), sd_t, mu_t, sd_o).mean_dim(0);
         let alpha_mean = softplus(self.duals.alpha_mean.val(), 1.0).add_scalar(1e-8).unsqueeze_dim::<2>(0);
         let alpha_std = softplus(self.duals.alpha_stddev.val(), 1.0).add_scalar(1e-8).unsqueeze_dim::<2>(0);
         let kl_mean_value = host(kl_mean.clone().detach().mean())[0];

@@ -14,6 +14,7 @@ pub mod env;
 pub mod eval;
 pub mod export;
 pub mod learner;
+pub mod mompo;
 pub mod networks;
 pub mod objective;
 pub mod preference;

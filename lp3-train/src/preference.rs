@@ -52,7 +52,7 @@ pub struct LearnedDistribution {
     pub support: Vec<f32>,
     /// Logits, one per support point.
     pub logits: Vec<f32>,
-    adam: HostAdam,
+    lr: f32,
 }
 
 impl LearnedDistribution {
@@ -63,7 +63,7 @@ impl LearnedDistribution {
             objective,
             support,
             logits: vec![0.0; n],
-            adam: HostAdam::new(n, lr),
+            lr: lr as f32,
         }
     }
 
@@ -103,14 +103,24 @@ impl LearnedDistribution {
         self.support.len() - 1
     }
 
-    /// One ascent step on `E_p[f]` given the fitness of every support point:
-    /// `∂E_p[f]/∂logit_i = p_i (f_i − E_p[f])`.
+    /// One ascent step on `E_p[f]` given the fitness of every support point, in the natural
+    /// geometry of the softmax: `logit_i += lr (f_i − E_p[f]) / max_j |f_j − E_p[f]|`.
+    ///
+    /// The plain gradient `p_i (f_i − E_p[f])` (or Adam on it) favours points that already have
+    /// mass, so p(ε) collapses onto one satisfying point; this step gives every satisfying point
+    /// (f = 0) the same increment, so the mass stays spread over the whole satisfying set — the
+    /// *set* of policies the paper is after. Dividing by the largest gap makes the step size
+    /// independent of the task's reward scale.
     pub fn update(&mut self, fitness: &[f32]) {
         let p = self.probabilities();
         let mean: f32 = p.iter().zip(fitness).map(|(p, f)| p * f).sum();
-        // Descend on −E_p[f].
-        let grads: Vec<f32> = p.iter().zip(fitness).map(|(p, f)| -(p * (f - mean))).collect();
-        self.adam.descend(&mut self.logits, &grads);
+        let scale = fitness.iter().map(|f| (f - mean).abs()).fold(0.0f32, f32::max);
+        if scale <= 1e-12 {
+            return;
+        }
+        for (l, f) in self.logits.iter_mut().zip(fitness) {
+            *l += self.lr * (f - mean) / scale;
+        }
     }
 }
 
@@ -207,18 +217,20 @@ mod tests {
 
     #[test]
     fn the_distribution_moves_mass_toward_satisfying_points() {
-        let mut d = LearnedDistribution::uniform(1, vec![0.01, 0.1, 1.0], 0.05);
-        // Only the largest KL bound satisfies the constraint.
+        let mut d = LearnedDistribution::uniform(1, vec![0.01, 0.1, 1.0, 2.0], 0.05);
+        // The two largest KL bounds satisfy the constraint.
         for _ in 0..200 {
-            d.update(&[-1.0, -0.5, 0.0]);
+            d.update(&[-1.0, -0.5, 0.0, 0.0]);
         }
         let p = d.probabilities();
-        assert!(p[2] > 0.9, "{p:?}");
-        assert!(p[0] < p[1], "the less-violating point keeps more mass: {p:?}");
-        // All satisfying: the gradient is zero and nothing moves.
-        let before = d.probabilities();
-        d.update(&[0.0, 0.0, 0.0]);
-        assert_eq!(d.probabilities(), before);
+        assert!(p[2] + p[3] > 0.9, "{p:?}");
+        assert!((p[2] - p[3]).abs() < 1e-6, "satisfying points share the mass equally: {p:?}");
+        assert!(p[0] < p[1], "the worse point loses more: {p:?}");
+        // All satisfying: the gradient is zero and a fresh distribution stays uniform.
+        let mut fresh = LearnedDistribution::uniform(1, vec![0.01, 0.1, 1.0], 0.05);
+        fresh.update(&[0.0, 0.0, 0.0]);
+        assert_eq!(fresh.probabilities(), vec![1.0 / 3.0; 3]);
+        assert_eq!(fresh.logits, vec![0.0; 3]);
     }
 
     #[test]

@@ -1,0 +1,115 @@
+//! End-to-end training on the toy domains (CI-sized): the constrained optimum is reached, the
+//! same seed gives the same bytes, and the CLI refuses bad input with exit status 2.
+
+use lp3_train::config::{Algorithm, TrainConfig};
+use lp3_train::env::toy::Function;
+use std::path::PathBuf;
+use std::process::Command;
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+#[test]
+fn mo_mpo_reaches_the_constrained_optimum_on_fonseca_fleming() {
+    let beta = -0.5;
+    let mut cfg = TrainConfig::for_task("toy-fonseca-fleming", Algorithm::MoMpo);
+    cfg.constraints = vec![format!("r2>={beta}")];
+    cfg.steps = 1500;
+    cfg.seed = 1;
+    let dir = tmp("ff-mo-mpo");
+    let summary = lp3_train::run::train(&cfg, &dir, true).unwrap();
+    let (_, optimum) = Function::FonsecaFleming.constrained_optimum(beta);
+    let policy = &summary.evaluation.policies[0];
+    let (r1, r2) = (policy.returns["r1"], policy.returns["r2"]);
+    assert!((r1 - optimum[0]).abs() <= 0.05, "r1 {r1} vs optimum {}", optimum[0]);
+    assert!(r2 >= beta - 0.02, "r2 {r2} violates r2 >= {beta} beyond the 0.02 tolerance");
+    for file in ["config.toml", "metrics.csv", "policy.lp3", "summary.json"] {
+        assert!(dir.join(file).exists(), "{file} missing");
+    }
+    let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    assert_eq!(metrics.lines().count(), 1 + 1500 / cfg.log_every);
+    assert!(metrics.lines().next().unwrap().starts_with("steps,env_steps,return/r1,return/r2,q_bar/r2"));
+}
+
+#[test]
+fn the_same_seed_gives_the_same_policy_file() {
+    let mut cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpoD);
+    cfg.constraints = vec!["r2>=-2".into()];
+    cfg.steps = 40;
+    cfg.log_every = 20;
+    cfg.seed = 7;
+    let a = tmp("det-a");
+    let b = tmp("det-b");
+    lp3_train::run::train(&cfg, &a, true).unwrap();
+    lp3_train::run::train(&cfg, &b, true).unwrap();
+    let (fa, fb) = (std::fs::read(a.join("policy.lp3")).unwrap(), std::fs::read(b.join("policy.lp3")).unwrap());
+    assert_eq!(fa, fb, "same seed and config must give byte-identical policy.lp3");
+    cfg.seed = 8;
+    let c = tmp("det-c");
+    lp3_train::run::train(&cfg, &c, true).unwrap();
+    assert_ne!(std::fs::read(c.join("policy.lp3")).unwrap(), fa);
+}
+
+fn lp3(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_lp3")).args(args).output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn the_cli_trains_exports_inspects_evaluates_and_refuses_bad_input() {
+    let dir = tmp("cli-run");
+    let d = dir.to_str().unwrap();
+    let (code, out, err) = lp3(&[
+        "train", "--task", "toy-schaffer", "--algo", "ls", "--constraint", "r2>=-1", "--steps", "30", "--out", d, "--quiet",
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    let file = dir.join("copy.lp3");
+    let (code, _, err) = lp3(&["export", d, "-o", file.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    let (code, out, _) = lp3(&["inspect", file.to_str().unwrap(), "--json"]);
+    assert_eq!(code, 0);
+    let j: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(j["task"], "toy-schaffer");
+    assert_eq!(j["algorithm"], "ls");
+    assert_eq!(j["self_test"], "16 golden cases bit-exact");
+    let (code, out, _) = lp3(&["eval", d, "--episodes", "2", "--json"]);
+    assert_eq!(code, 0);
+    let j: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let p = &j["policies"][0];
+    assert!(p["returns"]["r1"].is_number() && p["preference"]["r2"].is_number());
+    assert_eq!(p["constraints"][0]["objective"], "r2");
+    assert_eq!(p["constraints"][0]["threshold"], -1.0);
+    // Bad input: a corrupted file, a missing file, an unknown task, a bad constraint.
+    let mut bytes = std::fs::read(&file).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x40;
+    let bad = dir.join("bad.lp3");
+    std::fs::write(&bad, &bytes).unwrap();
+    for args in [
+        vec!["inspect", bad.to_str().unwrap()],
+        vec!["eval", bad.to_str().unwrap()],
+        vec!["inspect", "/nonexistent.lp3"],
+    ] {
+        let (code, out, err) = lp3(&args);
+        assert_eq!(code, 2, "{args:?}: {out}{err}");
+        assert_eq!(err.lines().count(), 1, "one-line error: {err}");
+        assert!(err.starts_with("error: "), "{err}");
+        assert!(!err.contains("panicked"));
+    }
+    let (code, _, err) = lp3(&["train", "--task", "no-such-task", "--steps", "1", "--out", d]);
+    assert_ne!(code, 0);
+    assert!(err.contains("unknown task"), "{err}");
+    let (code, _, err) = lp3(&["train", "--task", "toy-schaffer", "--constraint", "r3>=1", "--out", d]);
+    assert_ne!(code, 0);
+    assert!(err.contains("r3") && err.contains("r1"), "{err}");
+    let (code, _, err) = lp3(&["train", "--task", "toy-schaffer", "--constraint", "r2>=abc", "--out", d]);
+    assert_ne!(code, 0);
+    assert!(err.contains("not a number"), "{err}");
+}

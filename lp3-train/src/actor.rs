@@ -29,7 +29,9 @@ impl Actor {
         let k = learner.spec.objectives.len();
         let mut actor = Actor {
             obs: Vec::new(),
-            nstep: (0..count).map(|_| NStep::new(learner.cfg.n_step, learner.cfg.gamma)).collect(),
+            nstep: (0..count)
+                .map(|_| NStep::new(learner.cfg.n_step, learner.cfg.gamma))
+                .collect(),
             prefs: Vec::new(),
             returns: vec![vec![0.0; k]; count],
             next_seed: seed.wrapping_mul(1_000_003),
@@ -64,12 +66,20 @@ impl Actor {
             }
             let done = step.terminated || step.truncated;
             let prev = std::mem::replace(&mut self.obs[i], step.obs.clone());
-            for t in self.nstep[i].push(prev, action, step.rewards, &step.obs, step.terminated, step.truncated) {
+            for t in self.nstep[i].push(
+                prev,
+                action,
+                step.rewards,
+                &step.obs,
+                step.terminated,
+                step.truncated,
+            ) {
                 replay.insert(t);
             }
             if done {
                 let k = self.returns[i].len();
-                self.finished.push(std::mem::replace(&mut self.returns[i], vec![0.0; k]));
+                self.finished
+                    .push(std::mem::replace(&mut self.returns[i], vec![0.0; k]));
                 self.obs[i] = self.reset(i);
                 self.prefs[i] = learner.draw_preference();
             }

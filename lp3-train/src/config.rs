@@ -218,10 +218,18 @@ impl TrainConfig {
             return bad("action_samples", &self.action_samples, "must be at least 2");
         }
         if self.policy_hidden.is_empty() || self.policy_hidden.contains(&0) {
-            return bad("policy_hidden", &format!("{:?}", self.policy_hidden), "needs one or more non-zero widths");
+            return bad(
+                "policy_hidden",
+                &format!("{:?}", self.policy_hidden),
+                "needs one or more non-zero widths",
+            );
         }
         if self.critic_hidden.is_empty() || self.critic_hidden.contains(&0) {
-            return bad("critic_hidden", &format!("{:?}", self.critic_hidden), "needs one or more non-zero widths");
+            return bad(
+                "critic_hidden",
+                &format!("{:?}", self.critic_hidden),
+                "needs one or more non-zero widths",
+            );
         }
         for (field, v) in [
             ("epsilon_task", self.epsilon_task),
@@ -248,17 +256,36 @@ impl TrainConfig {
         }
         let (lo, hi) = self.preference_range;
         if !(lo > 0.0 && lo < hi && hi.is_finite()) {
-            return bad("preference_range", &format!("{:?}", self.preference_range), "needs 0 < lo < hi");
+            return bad(
+                "preference_range",
+                &format!("{:?}", self.preference_range),
+                "needs 0 < lo < hi",
+            );
         }
         let s = &self.preference_support;
-        if s.is_empty() || s.iter().any(|v| !(*v > 0.0 && v.is_finite())) || s.windows(2).any(|w| w[0] >= w[1]) {
-            return bad("preference_support", &format!("{s:?}"), "needs positive, strictly increasing values");
+        if s.is_empty()
+            || s.iter().any(|v| !(*v > 0.0 && v.is_finite()))
+            || s.windows(2).any(|w| w[0] >= w[1])
+        {
+            return bad(
+                "preference_support",
+                &format!("{s:?}"),
+                "needs positive, strictly increasing values",
+            );
         }
         if self.replay_max < self.batch || self.replay_min > self.replay_max {
-            return bad("replay_max", &self.replay_max, "must hold at least a batch and replay_min");
+            return bad(
+                "replay_max",
+                &self.replay_max,
+                "must hold at least a batch and replay_min",
+            );
         }
         if self.log_every == 0 || self.env_steps_per_update == 0 || self.target_update_period == 0 {
-            return bad("log_every/env_steps_per_update/target_update_period", &0, "must be at least 1");
+            return bad(
+                "log_every/env_steps_per_update/target_update_period",
+                &0,
+                "must be at least 1",
+            );
         }
         Ok(())
     }

@@ -73,7 +73,7 @@ mod tests {
     #[test]
     fn the_projection_keeps_mass_and_the_mean_inside_the_support() {
         let s = Support::new(-10.0, 10.0, 51);
-        let probs: Vec<f32> = (0..51).map(|i| ((i * 7 % 13) as f32 + 1.0)).collect();
+        let probs: Vec<f32> = (0..51).map(|i| (i * 7 % 13) as f32 + 1.0).collect();
         let total: f32 = probs.iter().sum();
         let probs: Vec<f32> = probs.iter().map(|p| p / total).collect();
         let mut m = vec![0.0; 51];

@@ -80,7 +80,12 @@ pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<Ev
     let names: Vec<String> = model.objectives.iter().map(|o| o.name.to_owned()).collect();
     // The preferences to evaluate.
     let mut settings: Vec<(Vec<f32>, BTreeMap<String, f32>)> = Vec::new();
-    let dists: Vec<usize> = model.preference.distributions.iter().map(|d| d.objective as usize).collect();
+    let dists: Vec<usize> = model
+        .preference
+        .distributions
+        .iter()
+        .map(|d| d.objective as usize)
+        .collect();
     if dists.is_empty() {
         settings.push((policy.selector().preference().values().to_vec(), BTreeMap::new()));
     } else {
@@ -105,7 +110,9 @@ pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<Ev
         for e in 0..episodes {
             let mut obs = env.reset(e as u64 + 1);
             loop {
-                policy.act(&obs, &pref, &mut scratch, &mut action).map_err(EvalError::Act)?;
+                policy
+                    .act(&obs, &pref, &mut scratch, &mut action)
+                    .map_err(EvalError::Act)?;
                 let step = env.step(&action)?;
                 for (t, r) in totals.iter_mut().zip(&step.rewards) {
                     *t += *r as f64;
@@ -116,7 +123,10 @@ pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<Ev
                 }
             }
         }
-        let returns: Vec<f32> = totals.iter().map(|t| (*t / episodes.max(1) as f64) as f32).collect();
+        let returns: Vec<f32> = totals
+            .iter()
+            .map(|t| (*t / episodes.max(1) as f64) as f32)
+            .collect();
         let constraints = model
             .objectives
             .iter()

@@ -31,12 +31,15 @@ struct Arrays {
     obs_scale: Vec<u8>,
     base: Vec<u8>,
     dists: Vec<(u8, Vec<u8>, Vec<u8>)>,
-    layers: Vec<(Kind, Vec<u8>, Vec<u8>, u16, u16)>,
+    layers: Vec<OwnedLayer>,
     low: Vec<u8>,
     high: Vec<u8>,
     golden: Vec<u8>,
     golden_count: u32,
 }
+
+/// A layer's kind, its two parameter arrays (weights/scale, bias/offset) and its widths.
+type OwnedLayer = (Kind, Vec<u8>, Vec<u8>, u16, u16);
 
 #[derive(Clone, Copy)]
 enum Kind {
@@ -51,7 +54,11 @@ fn linear_arrays(l: &burn::nn::Linear) -> (Vec<u8>, Vec<u8>, u16, u16) {
     let [input, output] = w.dims();
     // burn stores `[d_input, d_output]`, row-major: exactly the format's input-major layout.
     let weights = host(w);
-    let bias = l.bias.as_ref().map(|b| host(b.val())).unwrap_or_else(|| vec![0.0; output]);
+    let bias = l
+        .bias
+        .as_ref()
+        .map(|b| host(b.val()))
+        .unwrap_or_else(|| vec![0.0; output]);
     (f32_bytes(&weights), f32_bytes(&bias), input as u16, output as u16)
 }
 
@@ -60,7 +67,6 @@ fn linear_arrays(l: &burn::nn::Linear) -> (Vec<u8>, Vec<u8>, u16, u16) {
 pub fn export(learner: &Learner, provenance_steps: u64, golden_cases: usize) -> Result<Vec<u8>, ExportError> {
     let spec = &learner.spec;
     let cfg = &learner.cfg;
-    let k = spec.objectives.len();
     let mut names = Vec::new();
     let mut roles = Vec::new();
     for o in &learner.problem.objectives {
@@ -95,7 +101,13 @@ pub fn export(learner: &Learner, provenance_steps: u64, golden_cases: usize) -> 
         .as_ref()
         .map(|b| host(b.val()))
         .unwrap_or_else(|| vec![0.0; gamma.len()]);
-    layers.push((Kind::Norm, f32_bytes(&gamma), f32_bytes(&beta), gamma.len() as u16, 0));
+    layers.push((
+        Kind::Norm,
+        f32_bytes(&gamma),
+        f32_bytes(&beta),
+        gamma.len() as u16,
+        0,
+    ));
     layers.push((Kind::Tanh, vec![], vec![], 0, 0));
     for l in &policy.torso.rest {
         let (w, b, i, o) = linear_arrays(l);
@@ -108,7 +120,13 @@ pub fn export(learner: &Learner, provenance_steps: u64, golden_cases: usize) -> 
     let dists = match &learner.preference {
         PreferenceModule::Distribution(ds) => ds
             .iter()
-            .map(|d| (d.objective as u8, f32_bytes(&d.support), f32_bytes(&normalized(&d.probabilities()))))
+            .map(|d| {
+                (
+                    d.objective as u8,
+                    f32_bytes(&d.support),
+                    f32_bytes(&normalized(&d.probabilities())),
+                )
+            })
             .collect(),
         PreferenceModule::Single(_) => Vec::new(),
     };
@@ -224,7 +242,13 @@ pub fn export(learner: &Learner, provenance_steps: u64, golden_cases: usize) -> 
     let mut records = Vec::new();
     for case in 0..golden_cases {
         let obs: Vec<f32> = (0..spec.obs_dim)
-            .map(|_| if case == 0 { 1.0 } else { rng.random_range(-2.0..2.0) })
+            .map(|_| {
+                if case == 0 {
+                    1.0
+                } else {
+                    rng.random_range(-2.0..2.0)
+                }
+            })
             .collect();
         let mut eps = current.eps.clone();
         if let PreferenceModule::Distribution(ds) = &learner.preference {
@@ -232,7 +256,9 @@ pub fn export(learner: &Learner, provenance_steps: u64, golden_cases: usize) -> 
                 eps[d.objective] = d.support[rng.random_range(0..d.support.len())];
             }
         }
-        let pref = policy.preference(&eps).map_err(|e| ExportError::Golden(e.to_string()))?;
+        let pref = policy
+            .preference(&eps)
+            .map_err(|e| ExportError::Golden(e.to_string()))?;
         policy
             .act(&obs, &pref, &mut scratch, &mut out)
             .map_err(|e| ExportError::Golden(e.to_string()))?;
@@ -240,7 +266,6 @@ pub fn export(learner: &Learner, provenance_steps: u64, golden_cases: usize) -> 
             records.extend_from_slice(&v.to_le_bytes());
         }
     }
-    let _ = k;
     arrays.golden = records;
     arrays.golden_count = golden_cases as u32;
     build(&arrays)

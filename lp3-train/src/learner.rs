@@ -146,7 +146,9 @@ impl Learner {
             Algorithm::MoMpoD => {
                 let dists: Vec<LearnedDistribution> = constrained
                     .iter()
-                    .map(|&o| LearnedDistribution::uniform(o, cfg.preference_support.clone(), cfg.lr_preference))
+                    .map(|&o| {
+                        LearnedDistribution::uniform(o, cfg.preference_support.clone(), cfg.lr_preference)
+                    })
                     .collect();
                 let lo = cfg.preference_support[0].ln();
                 let hi = cfg.preference_support[cfg.preference_support.len() - 1].ln();
@@ -185,7 +187,11 @@ impl Learner {
             PreferenceModule::Single(_) => 1,
         };
         let duals = Duals {
-            temperature: Param::from_tensor(tensor2(vec![cfg.init_log_temperature; kt * j], [kt, j], &device)),
+            temperature: Param::from_tensor(tensor2(
+                vec![cfg.init_log_temperature; kt * j],
+                [kt, j],
+                &device,
+            )),
             alpha_mean: Param::from_tensor(Tensor::from_data(
                 TensorData::new(vec![cfg.init_log_alpha_mean; a], [a]),
                 &device,
@@ -199,7 +205,9 @@ impl Learner {
         let adam = |lr_eps: f32| {
             AdamConfig::new()
                 .with_epsilon(lr_eps)
-                .with_grad_clipping(Some(burn::optim::grad_clipping::GradientClippingConfig::Norm(cfg.grad_clip)))
+                .with_grad_clipping(Some(burn::optim::grad_clipping::GradientClippingConfig::Norm(
+                    cfg.grad_clip,
+                )))
                 .init()
         };
         let supports = spec
@@ -231,7 +239,11 @@ impl Learner {
     /// The ε of every objective that has no learned value: the task objective and unconstrained
     /// ones get `epsilon_task` (MO-MPO) or weight 1 (LS).
     fn base_eps(&self) -> Vec<f32> {
-        let fixed = if self.cfg.algo == Algorithm::Ls { 1.0 } else { self.cfg.epsilon_task };
+        let fixed = if self.cfg.algo == Algorithm::Ls {
+            1.0
+        } else {
+            self.cfg.epsilon_task
+        };
         let mut eps = vec![fixed; self.spec.objectives.len()];
         if let PreferenceModule::Single(p) = &self.preference {
             for (k, v) in p.objectives.iter().zip(p.values()) {
@@ -270,7 +282,9 @@ impl Learner {
     }
 
     fn normal(&mut self, n: usize) -> Vec<f32> {
-        (0..n).map(|_| self.rng.sample::<f32, _>(StandardNormal)).collect()
+        (0..n)
+            .map(|_| self.rng.sample::<f32, _>(StandardNormal))
+            .collect()
     }
 
     /// Policy input rows `[obs, enc(ε)]` for `B` states.
@@ -323,6 +337,27 @@ impl Learner {
         host(self.clip_actions(mean.detach() + std.detach() * noise))
     }
 
+    /// The E-step's critic forward alone: Q of `action_samples` actions per state of `batch`,
+    /// `[N·B, K]` values on the host (for the learner benchmark).
+    pub fn e_step_q(&mut self, batch: &[&Transition]) -> Vec<f32> {
+        let b = batch.len();
+        let (a, n) = (self.spec.action_dim, self.cfg.action_samples);
+        let prefs: Vec<DrawnPreference> = (0..b).map(|_| self.draw_preference()).collect();
+        let obs: Vec<&[f32]> = batch.iter().map(|t| t.obs.as_slice()).collect();
+        let s_in = self.policy_input(&obs, &prefs);
+        let (mu, sd) = self.target_policy.forward(s_in.clone());
+        let xi = tensor3(self.normal(n * b * a), [n, b, a], &self.device);
+        let sampled =
+            mu.unsqueeze_dim::<3>(0).repeat_dim(0, n) + sd.unsqueeze_dim::<3>(0).repeat_dim(0, n) * xi;
+        let width = s_in.dims()[1];
+        let s_rep = s_in
+            .unsqueeze_dim::<3>(0)
+            .repeat_dim(0, n)
+            .reshape([n * b, width]);
+        let input = self.critic_input(s_rep, self.clip_actions(sampled).reshape([n * b, a]));
+        host(self.expected_q(self.target_critic.forward(input)).detach())
+    }
+
     /// One learning step of each module on a batch.
     pub fn step(&mut self, batch: &[&Transition]) -> StepStats {
         let b = batch.len();
@@ -336,16 +371,19 @@ impl Learner {
         let next: Vec<&[f32]> = batch.iter().map(|t| t.next_obs.as_slice()).collect();
         let s_in = self.policy_input(&obs, &prefs);
         let next_in = self.policy_input(&next, &prefs);
-        let actions = tensor2(batch.iter().flat_map(|t| t.action.clone()).collect(), [b, a], &self.device);
+        let actions = tensor2(
+            batch.iter().flat_map(|t| t.action.clone()).collect(),
+            [b, a],
+            &self.device,
+        );
 
         // ---- Policy evaluation: distributional n-step TD through the target networks ----
         let (mu_n, sd_n) = self.target_policy.forward(next_in);
         let noise = tensor2(self.normal(b * a), [b, a], &self.device);
         let next_a = self.clip_actions(mu_n + sd_n * noise);
-        let target_logits = self.target_critic.forward(self.critic_input(
-            self.policy_input(&next, &prefs),
-            next_a,
-        ));
+        let target_logits = self
+            .target_critic
+            .forward(self.critic_input(self.policy_input(&next, &prefs), next_a));
         let target_probs = host(softmax(target_logits, 2));
         let mut projected = vec![0.0f32; b * k * z];
         for (i, t) in batch.iter().enumerate() {
@@ -367,7 +405,9 @@ impl Learner {
         let critic_loss_value = host(critic_loss.clone())[0];
         let grads = critic_loss.backward();
         let grads = GradientsParams::from_grads(grads, &self.critic);
-        self.critic = self.opt_critic.step(self.cfg.lr_critic, self.critic.clone(), grads);
+        self.critic = self
+            .opt_critic
+            .step(self.cfg.lr_critic, self.critic.clone(), grads);
 
         // ---- Policy improvement: E-step on the target policy and critic ----
         let (mu_t, sd_t) = self.target_policy.forward(s_in.clone());
@@ -375,10 +415,15 @@ impl Learner {
         let mu_t3 = mu_t.clone().unsqueeze_dim::<3>(0).repeat_dim(0, n);
         let sd_t3 = sd_t.clone().unsqueeze_dim::<3>(0).repeat_dim(0, n);
         let sampled = mu_t3.clone() + sd_t3.clone() * xi; // [N, B, A]
-        let s_rep = s_in.clone().unsqueeze_dim::<3>(0).repeat_dim(0, n).reshape([n * b, s_in.dims()[1]]);
-        let q = self.expected_q(self.target_critic.forward(
-            self.critic_input(s_rep, self.clip_actions(sampled.clone()).reshape([n * b, a])),
-        ));
+        let s_rep = s_in
+            .clone()
+            .unsqueeze_dim::<3>(0)
+            .repeat_dim(0, n)
+            .reshape([n * b, s_in.dims()[1]]);
+        let q = self.expected_q(
+            self.target_critic
+                .forward(self.critic_input(s_rep, self.clip_actions(sampled.clone()).reshape([n * b, a]))),
+        );
         let q = q.reshape([n, b, k]);
         // E-step objectives: every objective (MO-MPO) or the scalarized Q (LS).
         let (q, bounds, kt) = match self.cfg.algo {
@@ -412,7 +457,9 @@ impl Learner {
         }
         let select = tensor3(select, [b, kt, j], &self.device);
         let eta_table = softplus(self.duals.temperature.val(), 1.0).add_scalar(1e-8);
-        let eta = (eta_table.clone().unsqueeze_dim::<3>(0) * select).sum_dim(2).reshape([1, b, kt]);
+        let eta = (eta_table.clone().unsqueeze_dim::<3>(0) * select)
+            .sum_dim(2)
+            .reshape([1, b, kt]);
         let (weights, temperature_loss) = crate::mompo::e_step(q, eta, bounds);
         let total_weight = weights.sum_dim(2).reshape([n, b]).detach(); // Σ_k w_ik
 
@@ -430,8 +477,12 @@ impl Learner {
         let (mu_t, sd_t) = (mu_t.detach(), sd_t.detach());
         let kl_mean = crate::mompo::gaussian_kl(mu_t.clone(), sd_t.clone(), mu_o, sd_t.clone()).mean_dim(0); // [1, A]
         let kl_std = crate::mompo::gaussian_kl(mu_t.clone(), sd_t, mu_t, sd_o).mean_dim(0);
-        let alpha_mean = softplus(self.duals.alpha_mean.val(), 1.0).add_scalar(1e-8).unsqueeze_dim::<2>(0);
-        let alpha_std = softplus(self.duals.alpha_stddev.val(), 1.0).add_scalar(1e-8).unsqueeze_dim::<2>(0);
+        let alpha_mean = softplus(self.duals.alpha_mean.val(), 1.0)
+            .add_scalar(1e-8)
+            .unsqueeze_dim::<2>(0);
+        let alpha_std = softplus(self.duals.alpha_stddev.val(), 1.0)
+            .add_scalar(1e-8)
+            .unsqueeze_dim::<2>(0);
         let kl_mean_value = host(kl_mean.clone().detach().mean())[0];
         let trust = (alpha_mean.clone().detach() * kl_mean.clone()).sum()
             + (alpha_std.clone().detach() * kl_std.clone()).sum()
@@ -443,8 +494,12 @@ impl Learner {
         let mut grads = total.backward();
         let policy_grads = GradientsParams::from_module(&mut grads, &self.policy);
         let dual_grads = GradientsParams::from_module(&mut grads, &self.duals);
-        self.policy = self.opt_policy.step(self.cfg.lr_policy, self.policy.clone(), policy_grads);
-        self.duals = self.opt_duals.step(self.cfg.lr_dual, self.duals.clone(), dual_grads);
+        self.policy = self
+            .opt_policy
+            .step(self.cfg.lr_policy, self.policy.clone(), policy_grads);
+        self.duals = self
+            .opt_duals
+            .step(self.cfg.lr_dual, self.duals.clone(), dual_grads);
 
         // ---- Module 2: the preference ----
         let q_bar = self.update_preference(&obs);
@@ -455,7 +510,9 @@ impl Learner {
             self.target_critic = self.critic.clone().no_grad();
         }
         let eta = host(eta_table.detach());
-        let temperatures = (0..kt).map(|r| eta[r * j..(r + 1) * j].iter().sum::<f32>() / j as f32).collect();
+        let temperatures = (0..kt)
+            .map(|r| eta[r * j..(r + 1) * j].iter().sum::<f32>() / j as f32)
+            .collect();
         StepStats {
             critic_loss: critic_loss_value,
             policy_loss: policy_loss_value,
@@ -471,10 +528,16 @@ impl Learner {
     pub fn q_bar(&self, obs: &[&[f32]], prefs: &[DrawnPreference]) -> Vec<Vec<f32>> {
         let b = obs.len();
         let rows: Vec<&[f32]> = prefs.iter().flat_map(|_| obs.iter().copied()).collect();
-        let row_prefs: Vec<DrawnPreference> = prefs.iter().flat_map(|p| std::iter::repeat_n(p.clone(), b)).collect();
+        let row_prefs: Vec<DrawnPreference> = prefs
+            .iter()
+            .flat_map(|p| std::iter::repeat_n(p.clone(), b))
+            .collect();
         let input = self.policy_input(&rows, &row_prefs);
         let (mean, _) = self.policy.forward(input.clone());
-        let q = self.expected_q(self.critic.forward(self.critic_input(input, self.clip_actions(mean))));
+        let q = self.expected_q(
+            self.critic
+                .forward(self.critic_input(input, self.clip_actions(mean))),
+        );
         let k = self.spec.objectives.len();
         let q = host(q.detach());
         (0..prefs.len())
@@ -496,7 +559,10 @@ impl Learner {
                     .objectives
                     .iter()
                     .map(|o| {
-                        let c = self.problem.objectives[*o].constraint_q.as_ref().expect("constrained");
+                        let c = self.problem.objectives[*o]
+                            .constraint_q
+                            .as_ref()
+                            .expect("constrained");
                         c.signed_gap(q_bar[*o])
                     })
                     .collect();
@@ -519,8 +585,15 @@ impl Learner {
                         })
                         .collect();
                     let q = self.q_bar(obs, &prefs);
-                    let c = self.problem.objectives[d.objective].constraint_q.as_ref().expect("constrained");
-                    all_fitness.push(q.iter().map(|row| c.fitness(row[d.objective])).collect::<Vec<f32>>());
+                    let c = self.problem.objectives[d.objective]
+                        .constraint_q
+                        .as_ref()
+                        .expect("constrained");
+                    all_fitness.push(
+                        q.iter()
+                            .map(|row| c.fitness(row[d.objective]))
+                            .collect::<Vec<f32>>(),
+                    );
                 }
                 if let PreferenceModule::Distribution(ds) = &mut self.preference {
                     for (d, f) in ds.iter_mut().zip(&all_fitness) {

@@ -20,4 +20,5 @@ pub mod objective;
 pub mod preference;
 pub mod problem;
 pub mod replay;
+pub mod repro;
 pub mod run;

@@ -16,7 +16,11 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "lp3", version, about = "Constrained multi-objective RL with the LP3 framework")]
+#[command(
+    name = "lp3",
+    version,
+    about = "Constrained multi-objective RL with the LP3 framework"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -75,6 +79,23 @@ enum Command {
         #[arg(short = 'o', long = "output")]
         output: PathBuf,
     },
+    /// Reproduce the paper's experiments: `lp3 repro toy`.
+    Repro {
+        /// Which: toy.
+        what: String,
+        /// Learner steps per run.
+        #[arg(long, default_value_t = 1500)]
+        steps: usize,
+        /// Seeds per setting.
+        #[arg(long, default_value_t = 3)]
+        seeds: u64,
+        /// Runs at a time.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Where runs and the report go.
+        #[arg(long, default_value = "runs/repro-toy")]
+        out: PathBuf,
+    },
     /// Show what a model file holds and run its golden self-test.
     Inspect {
         /// Model file.
@@ -109,7 +130,11 @@ fn rayon_single_thread() -> Result<(), String> {
 type Failure = (u8, String);
 
 fn read_policy(path: &Path) -> Result<Vec<u8>, Failure> {
-    let file = if path.is_dir() { path.join("policy.lp3") } else { path.to_owned() };
+    let file = if path.is_dir() {
+        path.join("policy.lp3")
+    } else {
+        path.to_owned()
+    };
     let bytes = std::fs::read(&file).map_err(|e| (2, format!("cannot read {}: {e}", file.display())))?;
     lp3_runtime::Policy::from_bytes(&bytes).map_err(|e| (2, format!("{}: {e}", file.display())))?;
     Ok(bytes)
@@ -118,7 +143,10 @@ fn read_policy(path: &Path) -> Result<Vec<u8>, Failure> {
 fn run(command: Command) -> Result<(), Failure> {
     match command {
         Command::Tasks => {
-            println!("{:<22} {:>4} {:>4} {:>6} {:>8}  objectives", "task", "obs", "act", "steps", "dt");
+            println!(
+                "{:<22} {:>4} {:>4} {:>6} {:>8}  objectives",
+                "task", "obs", "act", "steps", "dt"
+            );
             for s in all_specs() {
                 println!(
                     "{:<22} {:>4} {:>4} {:>6} {:>8}  {}",
@@ -144,17 +172,22 @@ fn run(command: Command) -> Result<(), Failure> {
         } => {
             let algo = match &algo {
                 Some(a) => Some(
-                    Algorithm::from_name(a).ok_or_else(|| (2, format!("unknown algorithm {a:?}: use ls, mo-mpo or mo-mpo-d")))?,
+                    Algorithm::from_name(a)
+                        .ok_or_else(|| (2, format!("unknown algorithm {a:?}: use ls, mo-mpo or mo-mpo-d")))?,
                 ),
                 None => None,
             };
             let mut cfg = match &config {
                 Some(path) => {
-                    let text = std::fs::read_to_string(path).map_err(|e| (2, format!("{}: {e}", path.display())))?;
-                    toml::from_str::<TrainConfig>(&text).map_err(|e| (2, format!("{}: {e}", path.display())))?
+                    let text =
+                        std::fs::read_to_string(path).map_err(|e| (2, format!("{}: {e}", path.display())))?;
+                    toml::from_str::<TrainConfig>(&text)
+                        .map_err(|e| (2, format!("{}: {e}", path.display())))?
                 }
                 None => {
-                    let task = task.clone().ok_or((2, "--task is required (or a --config naming one)".to_string()))?;
+                    let task = task
+                        .clone()
+                        .ok_or((2, "--task is required (or a --config naming one)".to_string()))?;
                     TrainConfig::for_task(&task, algo.unwrap_or(Algorithm::MoMpo))
                 }
             };
@@ -178,7 +211,13 @@ fn run(command: Command) -> Result<(), Failure> {
                     .duration_since(std::time::UNIX_EPOCH)
                     .map(|d| d.as_secs())
                     .unwrap_or(0);
-                PathBuf::from(format!("runs/{}__{}__{}__{}", cfg.task, cfg.algo.name(), cfg.seed, time))
+                PathBuf::from(format!(
+                    "runs/{}__{}__{}__{}",
+                    cfg.task,
+                    cfg.algo.name(),
+                    cfg.seed,
+                    time
+                ))
             });
             let summary = lp3_train::run::train(&cfg, &dir, quiet).map_err(|e| (1, e.to_string()))?;
             println!("run directory: {}", dir.display());
@@ -199,12 +238,35 @@ fn run(command: Command) -> Result<(), Failure> {
             if let Some(q) = percentiles.iter().find(|q| !(0.0..=1.0).contains(*q)) {
                 return Err((2, format!("percentile {q} is outside [0, 1]")));
             }
-            let report = lp3_train::eval::evaluate(&bytes, episodes, &percentiles).map_err(|e| (2, e.to_string()))?;
+            let report =
+                lp3_train::eval::evaluate(&bytes, episodes, &percentiles).map_err(|e| (2, e.to_string()))?;
             if json {
                 println!("{}", serde_json::to_string(&report).expect("reports serialize"));
             } else {
                 print_report(&report);
             }
+            Ok(())
+        }
+        Command::Repro {
+            what,
+            steps,
+            seeds,
+            jobs,
+            out,
+        } => {
+            if what != "toy" {
+                return Err((2, format!("unknown experiment {what:?}: only `toy` is here")));
+            }
+            let start = std::time::Instant::now();
+            let report = lp3_train::repro::toy(&out, steps, seeds, jobs).map_err(|e| (1, e.to_string()))?;
+            let path = out.join("report.md");
+            std::fs::write(&path, &report).map_err(|e| (1, format!("{}: {e}", path.display())))?;
+            println!("{report}");
+            println!(
+                "wall time {:.0} s; report written to {}",
+                start.elapsed().as_secs_f64(),
+                path.display()
+            );
             Ok(())
         }
         Command::Export { run, output } => {
@@ -214,9 +276,10 @@ fn run(command: Command) -> Result<(), Failure> {
             Ok(())
         }
         Command::Inspect { file, json } => {
-            let bytes = std::fs::read(&file).map_err(|e| (2, format!("cannot read {}: {e}", file.display())))?;
-            let policy =
-                lp3_runtime::Policy::from_bytes(&bytes).map_err(|e| (2, format!("{}: {e}", file.display())))?;
+            let bytes =
+                std::fs::read(&file).map_err(|e| (2, format!("cannot read {}: {e}", file.display())))?;
+            let policy = lp3_runtime::Policy::from_bytes(&bytes)
+                .map_err(|e| (2, format!("{}: {e}", file.display())))?;
             let mut scratch = vec![0.0; policy.scratch_len()];
             let mut out = vec![0.0; policy.action_dim()];
             let self_test = policy.self_test(&mut scratch, &mut out);
@@ -264,14 +327,20 @@ fn run(command: Command) -> Result<(), Failure> {
                     Err(e) => println!("self-test     FAILED: {e}"),
                 }
             }
-            self_test.map(|_| ()).map_err(|e| (1, format!("self-test failed: {e}")))
+            self_test
+                .map(|_| ())
+                .map_err(|e| (1, format!("self-test failed: {e}")))
         }
     }
 }
 
 fn print_report(report: &lp3_train::eval::EvalReport) {
     for p in &report.policies {
-        let pct = if p.percentiles.is_empty() { String::new() } else { format!(" percentiles {:?}", p.percentiles) };
+        let pct = if p.percentiles.is_empty() {
+            String::new()
+        } else {
+            format!(" percentiles {:?}", p.percentiles)
+        };
         println!("policy{pct}: preference {:?}", p.preference);
         println!("  returns {:?}", p.returns);
         for c in &p.constraints {

@@ -16,7 +16,9 @@ pub fn e_step(q: Tensor<3>, eta: Tensor<3>, bounds: Tensor<3>) -> (Tensor<3>, Te
     let scaled = q / eta.clone();
     let peak = scaled.clone().max_dim(0).detach();
     let lse = (scaled - peak.clone()).exp().sum_dim(0).log() + peak;
-    let loss = (eta * (bounds + lse).sub_scalar((n as f32).ln())).sum_dim(2).mean();
+    let loss = (eta * (bounds + lse).sub_scalar((n as f32).ln()))
+        .sum_dim(2)
+        .mean();
     (weights, loss)
 }
 
@@ -61,7 +63,10 @@ mod tests {
         let q = t3(vec![0.0, 2f32.ln()], [2, 1, 1]);
         let (w, _) = e_step(q, t3(vec![1.0], [1, 1, 1]), t3(vec![0.1], [1, 1, 1]));
         let w = host(w);
-        assert!((w[0] - 1.0 / 3.0).abs() < 1e-6 && (w[1] - 2.0 / 3.0).abs() < 1e-6, "{w:?}");
+        assert!(
+            (w[0] - 1.0 / 3.0).abs() < 1e-6 && (w[1] - 2.0 / 3.0).abs() < 1e-6,
+            "{w:?}"
+        );
     }
 
     #[derive(Module, Debug)]
@@ -96,11 +101,25 @@ mod tests {
     fn gaussian_kl_has_the_closed_form_values() {
         let d = device();
         let t = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [2]), &d);
-        let kl = host(gaussian_kl(t(vec![0.0, 0.0]), t(vec![1.0, 1.0]), t(vec![1.0, 0.0]), t(vec![1.0, 2.0])));
+        let kl = host(gaussian_kl(
+            t(vec![0.0, 0.0]),
+            t(vec![1.0, 1.0]),
+            t(vec![1.0, 0.0]),
+            t(vec![1.0, 2.0]),
+        ));
         assert!((kl[0] - 0.5).abs() < 1e-6, "mean shift of one σ: {}", kl[0]);
         let expected = 2f32.ln() + 1.0 / 8.0 - 0.5;
-        assert!((kl[1] - expected).abs() < 1e-6, "σ doubled: {} vs {expected}", kl[1]);
-        let zero = host(gaussian_kl(t(vec![0.3, -1.0]), t(vec![0.5, 2.0]), t(vec![0.3, -1.0]), t(vec![0.5, 2.0])));
+        assert!(
+            (kl[1] - expected).abs() < 1e-6,
+            "σ doubled: {} vs {expected}",
+            kl[1]
+        );
+        let zero = host(gaussian_kl(
+            t(vec![0.3, -1.0]),
+            t(vec![0.5, 2.0]),
+            t(vec![0.3, -1.0]),
+            t(vec![0.5, 2.0]),
+        ));
         assert!(zero.iter().all(|v| v.abs() < 1e-6));
     }
 

@@ -60,7 +60,8 @@ impl PolicyNet {
     pub fn new(input: usize, hidden: &[usize], action_dim: usize, init_scale: f32, device: &Device) -> Self {
         PolicyNet {
             torso: Torso::new(input, hidden, device),
-            head: LinearConfig::new(*hidden.last().expect("validated non-empty"), 2 * action_dim).init(device),
+            head: LinearConfig::new(*hidden.last().expect("validated non-empty"), 2 * action_dim)
+                .init(device),
             action_dim,
             init_scale,
         }
@@ -97,7 +98,8 @@ impl CriticNet {
     pub fn new(input: usize, hidden: &[usize], objectives: usize, atoms: usize, device: &Device) -> Self {
         CriticNet {
             torso: Torso::new(input, hidden, device),
-            head: LinearConfig::new(*hidden.last().expect("validated non-empty"), objectives * atoms).init(device),
+            head: LinearConfig::new(*hidden.last().expect("validated non-empty"), objectives * atoms)
+                .init(device),
             objectives,
             atoms,
         }

@@ -86,7 +86,9 @@ impl FromStr for Constraint {
                     .strip_prefix('[')
                     .and_then(|p| p.strip_suffix(']'))
                     .ok_or(err("an interval is written [lo,hi]"))?;
-                let (lo, hi) = inner.split_once(',').ok_or(err("an interval is written [lo,hi]"))?;
+                let (lo, hi) = inner
+                    .split_once(',')
+                    .ok_or(err("an interval is written [lo,hi]"))?;
                 let (lo, hi) = (number(lo)?, number(hi)?);
                 if lo > hi {
                     return Err(err("interval has lo > hi"));
@@ -148,7 +150,9 @@ impl ConstraintKind {
             ConstraintKind::AtMost(b) => ConstraintKind::AtMost(f(*b)),
             ConstraintKind::Equal(b) => ConstraintKind::Equal(f(*b)),
             ConstraintKind::Interval(lo, hi) => ConstraintKind::Interval(f(*lo), f(*hi)),
-            ConstraintKind::AnyOf(v) => ConstraintKind::AnyOf(v.iter().map(|(l, h)| (f(*l), f(*h))).collect()),
+            ConstraintKind::AnyOf(v) => {
+                ConstraintKind::AnyOf(v.iter().map(|(l, h)| (f(*l), f(*h))).collect())
+            }
         }
     }
 
@@ -215,8 +219,14 @@ mod tests {
         let c: Constraint = "r2>=-0.5".parse().unwrap();
         assert_eq!(c.kind, ConstraintKind::AtLeast(-0.5));
         assert_eq!(c.objective, "r2");
-        assert_eq!("cost<=3".parse::<Constraint>().unwrap().kind, ConstraintKind::AtMost(3.0));
-        assert_eq!("r2==1e-1".parse::<Constraint>().unwrap().kind, ConstraintKind::Equal(0.1));
+        assert_eq!(
+            "cost<=3".parse::<Constraint>().unwrap().kind,
+            ConstraintKind::AtMost(3.0)
+        );
+        assert_eq!(
+            "r2==1e-1".parse::<Constraint>().unwrap().kind,
+            ConstraintKind::Equal(0.1)
+        );
         assert_eq!(
             "r2 in [-0.6,-0.4]".parse::<Constraint>().unwrap().kind,
             ConstraintKind::Interval(-0.6, -0.4)
@@ -231,7 +241,16 @@ mod tests {
 
     #[test]
     fn rejects_bad_text_with_a_reason() {
-        for bad in ["r2>", "r2>=abc", "r2 in [1,0]", "r2 in 1,2", ">=3", "r-2>=1", "r2>=inf", "r2"] {
+        for bad in [
+            "r2>",
+            "r2>=abc",
+            "r2 in [1,0]",
+            "r2 in 1,2",
+            ">=3",
+            "r-2>=1",
+            "r2>=inf",
+            "r2",
+        ] {
             assert!(bad.parse::<Constraint>().is_err(), "{bad} was accepted");
         }
         let e = "r2 in [1,0]".parse::<Constraint>().unwrap_err();

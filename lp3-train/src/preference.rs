@@ -224,7 +224,10 @@ mod tests {
         }
         let p = d.probabilities();
         assert!(p[2] + p[3] > 0.9, "{p:?}");
-        assert!((p[2] - p[3]).abs() < 1e-6, "satisfying points share the mass equally: {p:?}");
+        assert!(
+            (p[2] - p[3]).abs() < 1e-6,
+            "satisfying points share the mass equally: {p:?}"
+        );
         assert!(p[0] < p[1], "the worse point loses more: {p:?}");
         // All satisfying: the gradient is zero and a fresh distribution stays uniform.
         let mut fresh = LearnedDistribution::uniform(1, vec![0.01, 0.1, 1.0], 0.05);

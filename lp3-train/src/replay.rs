@@ -119,7 +119,9 @@ impl Replay {
 
     /// `n` transitions drawn uniformly with replacement.
     pub fn sample<'a>(&'a self, n: usize, rng: &mut impl Rng) -> Vec<&'a Transition> {
-        (0..n).map(|_| &self.items[rng.random_range(0..self.items.len())]).collect()
+        (0..n)
+            .map(|_| &self.items[rng.random_range(0..self.items.len())])
+            .collect()
     }
 }
 

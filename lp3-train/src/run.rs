@@ -125,8 +125,15 @@ pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunE
     header.extend(constrained.iter().map(|k| format!("fitness/{}", names[*k])));
     header.extend(constrained.iter().map(|k| format!("preference/{}", names[*k])));
     header.extend(
-        ["losses/critic", "losses/policy", "losses/temperature", "kl_mean", "temperature", "charts/SPS"]
-            .map(String::from),
+        [
+            "losses/critic",
+            "losses/policy",
+            "losses/temperature",
+            "kl_mean",
+            "temperature",
+            "charts/SPS",
+        ]
+        .map(String::from),
     );
     writeln!(metrics, "{}", header.join(",")).map_err(io(&metrics_path))?;
     let mut window: Vec<Vec<f32>> = Vec::new();
@@ -138,7 +145,11 @@ pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunE
         let batch = replay.sample(cfg.batch, &mut sample_rng);
         let stats = learner.step(&batch);
         if !(stats.critic_loss.is_finite() && stats.policy_loss.is_finite()) {
-            let quantity = if stats.critic_loss.is_finite() { "policy loss" } else { "critic loss" };
+            let quantity = if stats.critic_loss.is_finite() {
+                "policy loss"
+            } else {
+                "critic loss"
+            };
             return Err(RunError::Diverged { step, quantity });
         }
         if step % cfg.log_every == 0 || step == cfg.steps {
@@ -164,7 +175,10 @@ pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunE
                 format!("{:.5}", stats.policy_loss),
                 format!("{:.5}", stats.temperature_loss),
                 format!("{:.6}", stats.kl_mean),
-                format!("{:.5}", stats.temperatures.iter().sum::<f32>() / stats.temperatures.len() as f32),
+                format!(
+                    "{:.5}",
+                    stats.temperatures.iter().sum::<f32>() / stats.temperatures.len() as f32
+                ),
                 format!("{sps:.1}"),
             ]);
             writeln!(metrics, "{}", row.join(",")).map_err(io(&metrics_path))?;
@@ -172,7 +186,10 @@ pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunE
                 eprintln!(
                     "step {step:>6}/{}  returns {:?}  preference {:?}  {sps:.0} steps/s",
                     cfg.steps,
-                    mean_returns.iter().map(|v| (v * 1000.0).round() / 1000.0).collect::<Vec<_>>(),
+                    mean_returns
+                        .iter()
+                        .map(|v| (v * 1000.0).round() / 1000.0)
+                        .collect::<Vec<_>>(),
                     constrained.iter().map(|c| pref.eps[*c]).collect::<Vec<_>>()
                 );
             }
@@ -185,7 +202,11 @@ pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunE
     let preference = match &learner.preference {
         PreferenceModule::Single(_) => {
             let eps = learner.current_preference().eps;
-            serde_json::json!(names.iter().cloned().zip(eps).collect::<std::collections::BTreeMap<_, _>>())
+            serde_json::json!(names
+                .iter()
+                .cloned()
+                .zip(eps)
+                .collect::<std::collections::BTreeMap<_, _>>())
         }
         PreferenceModule::Distribution(ds) => serde_json::json!(ds
             .iter()

@@ -24,14 +24,25 @@ fn mo_mpo_reaches_the_constrained_optimum_on_fonseca_fleming() {
     let (_, optimum) = Function::FonsecaFleming.constrained_optimum(beta);
     let policy = &summary.evaluation.policies[0];
     let (r1, r2) = (policy.returns["r1"], policy.returns["r2"]);
-    assert!((r1 - optimum[0]).abs() <= 0.05, "r1 {r1} vs optimum {}", optimum[0]);
-    assert!(r2 >= beta - 0.02, "r2 {r2} violates r2 >= {beta} beyond the 0.02 tolerance");
+    assert!(
+        (r1 - optimum[0]).abs() <= 0.05,
+        "r1 {r1} vs optimum {}",
+        optimum[0]
+    );
+    assert!(
+        r2 >= beta - 0.02,
+        "r2 {r2} violates r2 >= {beta} beyond the 0.02 tolerance"
+    );
     for file in ["config.toml", "metrics.csv", "policy.lp3", "summary.json"] {
         assert!(dir.join(file).exists(), "{file} missing");
     }
     let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
     assert_eq!(metrics.lines().count(), 1 + 1500 / cfg.log_every);
-    assert!(metrics.lines().next().unwrap().starts_with("steps,env_steps,return/r1,return/r2,q_bar/r2"));
+    assert!(metrics
+        .lines()
+        .next()
+        .unwrap()
+        .starts_with("steps,env_steps,return/r1,return/r2,q_bar/r2"));
 }
 
 #[test]
@@ -45,7 +56,10 @@ fn the_same_seed_gives_the_same_policy_file() {
     let b = tmp("det-b");
     lp3_train::run::train(&cfg, &a, true).unwrap();
     lp3_train::run::train(&cfg, &b, true).unwrap();
-    let (fa, fb) = (std::fs::read(a.join("policy.lp3")).unwrap(), std::fs::read(b.join("policy.lp3")).unwrap());
+    let (fa, fb) = (
+        std::fs::read(a.join("policy.lp3")).unwrap(),
+        std::fs::read(b.join("policy.lp3")).unwrap(),
+    );
     assert_eq!(fa, fb, "same seed and config must give byte-identical policy.lp3");
     cfg.seed = 8;
     let c = tmp("det-c");
@@ -54,7 +68,10 @@ fn the_same_seed_gives_the_same_policy_file() {
 }
 
 fn lp3(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_lp3")).args(args).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_lp3"))
+        .args(args)
+        .output()
+        .unwrap();
     (
         out.status.code().unwrap_or(-1),
         String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -67,7 +84,18 @@ fn the_cli_trains_exports_inspects_evaluates_and_refuses_bad_input() {
     let dir = tmp("cli-run");
     let d = dir.to_str().unwrap();
     let (code, out, err) = lp3(&[
-        "train", "--task", "toy-schaffer", "--algo", "ls", "--constraint", "r2>=-1", "--steps", "30", "--out", d, "--quiet",
+        "train",
+        "--task",
+        "toy-schaffer",
+        "--algo",
+        "ls",
+        "--constraint",
+        "r2>=-1",
+        "--steps",
+        "30",
+        "--out",
+        d,
+        "--quiet",
     ]);
     assert_eq!(code, 0, "{out}{err}");
     let file = dir.join("copy.lp3");
@@ -106,10 +134,26 @@ fn the_cli_trains_exports_inspects_evaluates_and_refuses_bad_input() {
     let (code, _, err) = lp3(&["train", "--task", "no-such-task", "--steps", "1", "--out", d]);
     assert_ne!(code, 0);
     assert!(err.contains("unknown task"), "{err}");
-    let (code, _, err) = lp3(&["train", "--task", "toy-schaffer", "--constraint", "r3>=1", "--out", d]);
+    let (code, _, err) = lp3(&[
+        "train",
+        "--task",
+        "toy-schaffer",
+        "--constraint",
+        "r3>=1",
+        "--out",
+        d,
+    ]);
     assert_ne!(code, 0);
     assert!(err.contains("r3") && err.contains("r1"), "{err}");
-    let (code, _, err) = lp3(&["train", "--task", "toy-schaffer", "--constraint", "r2>=abc", "--out", d]);
+    let (code, _, err) = lp3(&[
+        "train",
+        "--task",
+        "toy-schaffer",
+        "--constraint",
+        "r2>=abc",
+        "--out",
+        d,
+    ]);
     assert_ne!(code, 0);
     assert!(err.contains("not a number"), "{err}");
 }

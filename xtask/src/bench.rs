@@ -1,5 +1,6 @@
-//! `cargo xtask bench runtime`: per-inference latency of lp3-runtime beside candle, a plain
+//! `cargo xtask bench runtime|learner`. runtime: per-inference latency of lp3-runtime beside candle, a plain
 //! nalgebra version, and two physical bounds measured on this machine (see `bench/`).
+//! learner: updates/s and the E-step FLOP rate (see `lp3-train/benches/learner.rs`).
 
 use crate::cmd::{self, Error, Result};
 
@@ -12,6 +13,7 @@ pub fn run(args: &[String]) -> Result {
             "--bench",
             "runtime",
         ])),
-        _ => Err(Error::Usage("usage: cargo xtask bench runtime".into())),
+        Some("learner") => cmd::run(cmd::cargo().args(["bench", "-p", "lp3-train", "--bench", "learner"])),
+        _ => Err(Error::Usage("usage: cargo xtask bench runtime|learner".into())),
     }
 }

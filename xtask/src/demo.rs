@@ -1,8 +1,10 @@
-//! `cargo xtask demo`: the main job until the trainer lands. Builds a reference policy,
-//! inspects it, runs its golden cases on the host, then runs it on the emulated MCU and shows
-//! that the bits agree.
+//! `cargo xtask demo`: the main job. Trains LP3[MO-MPO-D] on the toy Fonseca-Fleming task with
+//! the constraint `r2 >= -0.7`, exports the policy, inspects it, evaluates the percentile
+//! policies of its learned p(ε) through lp3-runtime, then runs the same file on the emulated
+//! Cortex-M4F and shows that its golden cases reproduce bit for bit. The reference-policy
+//! firmware controller loop runs too (the plant needs a 2-observation, 2-action policy).
 
-use crate::cmd::{self, Error, Result};
+use crate::cmd::{self, root, Error, Result};
 use crate::firmware;
 
 pub fn run(args: &[String]) -> Result {
@@ -10,37 +12,62 @@ pub fn run(args: &[String]) -> Result {
         return Err(Error::Usage("usage: cargo xtask demo".into()));
     }
     crate::setup::run()?;
-    let model = firmware::reference_model("tiny", 64)?;
-    cmd::run(
-        cmd::cargo()
-            .args(["run", "-q", "-p", "lp3-tests", "--bin", "lp3-inspect"])
-            .arg(&model),
-    )?;
-    let host = cmd::output(
-        cmd::cargo()
-            .args([
-                "run",
-                "-q",
-                "--release",
-                "-p",
-                "lp3-tests",
-                "--bin",
-                "lp3-conformance",
-            ])
-            .arg(&model),
-    )?;
-    print!("host conformance | {host}");
-    let report = firmware::run_model(&model)?;
-    let mcu_ok = report
+    let run_dir = root().join("runs/demo");
+    let lp3 = |args: &[&str]| {
+        let mut c = cmd::cargo();
+        c.args(["run", "-q", "--release", "-p", "lp3-train", "--bin", "lp3", "--"])
+            .args(args);
+        c
+    };
+    let dir = run_dir.to_str().unwrap_or_default().to_owned();
+    cmd::run(&mut lp3(&[
+        "train",
+        "--task",
+        "toy-fonseca-fleming",
+        "--algo",
+        "mo-mpo-d",
+        "--constraint",
+        "r2>=-0.7",
+        "--steps",
+        "1500",
+        "--seed",
+        "0",
+        "--out",
+        &dir,
+        "--quiet",
+    ]))?;
+    let model = run_dir.join("exported.lp3");
+    let model_path = model.to_str().unwrap_or_default().to_owned();
+    cmd::run(&mut lp3(&["export", &dir, "-o", &model_path]))?;
+    cmd::run(&mut lp3(&["inspect", &model_path]))?;
+    cmd::run(&mut lp3(&[
+        "eval",
+        &model_path,
+        "--episodes",
+        "1",
+        "--percentiles",
+        "0.1,0.3,0.5,0.7,0.9",
+    ]))?;
+    let trained = firmware::run_model(&model)?;
+    let mcu_ok = trained
         .conformance
         .iter()
         .any(|l| l.starts_with("self-test:") && l.contains("bit-exact"));
     if !mcu_ok {
-        return Err(Error::Check("the MCU did not reproduce the golden cases".into()));
+        return Err(Error::Check(
+            "the MCU did not reproduce the trained policy's golden cases".into(),
+        ));
     }
+    let reference = firmware::reference_model("tiny", 64)?;
+    let report = firmware::run_model(&reference)?;
     if let Some(summary) = &report.controller_summary {
         println!("controller summary | {summary}");
     }
-    println!("demo: the policy's golden cases and its 400-step control trace are bit-identical on x86_64 and on the emulated Cortex-M4F");
+    println!(
+        "demo: trained {} -> {} ({} bytes); its golden cases are bit-identical on x86_64 and on the emulated Cortex-M4F",
+        dir,
+        model.display(),
+        std::fs::metadata(&model).map(|m| m.len()).unwrap_or(0)
+    );
     Ok(())
 }

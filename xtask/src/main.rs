@@ -5,7 +5,8 @@
 //! * `test`      setup, then fmt check, clippy (-D warnings), host tests, firmware under QEMU
 //! * `demo`      the main job: build a policy, inspect it, run it on the host and on the MCU
 //! * `firmware`  build the firmware for a model, run it under QEMU, report sizes and counts
-//! * `bench`     benchmarks: `bench runtime`
+//! * `bench`     benchmarks: `bench runtime`, `bench learner`
+//! * `repro`     reproduce the paper: `repro toy`
 //! * `fuzz`      fuzz the model decoder: `fuzz --seconds N`
 
 mod bench;
@@ -13,6 +14,7 @@ mod cmd;
 mod demo;
 mod firmware;
 mod fuzz;
+mod repro;
 mod setup;
 mod test;
 
@@ -28,8 +30,9 @@ fn main() -> ExitCode {
         Some("firmware") => firmware::run(rest).map(|_| ()),
         Some("bench") => bench::run(rest),
         Some("fuzz") => fuzz::run(rest),
+        Some("repro") => repro::run(rest),
         _ => Err(cmd::Error::Usage(
-            "usage: cargo xtask <setup|test|demo|firmware [--model FILE]|bench runtime|fuzz [--seconds N]>"
+            "usage: cargo xtask <setup|test|demo|firmware [--model FILE]|bench runtime|learner|repro toy|fuzz [--seconds N]>"
                 .into(),
         )),
     };

@@ -100,7 +100,10 @@ pub fn checked_clip(spec: &EnvSpec, action: &[f32]) -> Result<Vec<f32>, EnvError
 
 /// Every task's spec, in listing order.
 pub fn all_specs() -> Vec<EnvSpec> {
-    vec![toy::Toy::schaffer().spec().clone(), toy::Toy::fonseca_fleming().spec().clone()]
+    vec![
+        toy::Toy::schaffer().spec().clone(),
+        toy::Toy::fonseca_fleming().spec().clone(),
+    ]
 }
 
 /// Makes the task called `name`.

@@ -134,7 +134,13 @@ mod tests {
         assert_eq!(env.step(&[0.0]), Err(EnvError::NotRunning));
         env.reset(0);
         assert_eq!(env.step(&[f32::NAN]), Err(EnvError::NonFiniteAction { index: 0 }));
-        assert_eq!(env.step(&[1.0, 2.0]), Err(EnvError::ActionLength { expected: 1, found: 2 }));
+        assert_eq!(
+            env.step(&[1.0, 2.0]),
+            Err(EnvError::ActionLength {
+                expected: 1,
+                found: 2
+            })
+        );
         let s = env.step(&[10.0]).unwrap();
         assert_eq!(s.rewards, vec![-16.0, -4.0], "clipped to 4");
         assert!(s.terminated && !s.truncated);

@@ -1,0 +1,93 @@
+//! `cargo xtask bench learner`: learner updates per second with Acme-sized networks (policy
+//! 256-256-256, critic 512-512-256, batch 256, 20 action samples, 51 atoms), the E-step
+//! critic forward's achieved FLOP rate, and its ratio to the peak this machine reaches with the
+//! same backend on a large square matmul (measured by this program). One thread.
+
+use burn::tensor::{Device, Tensor, TensorData};
+use lp3_train::config::{Algorithm, TrainConfig};
+use lp3_train::env::make;
+use lp3_train::learner::{host, Learner};
+use lp3_train::objective::Constraint;
+use lp3_train::problem::Problem;
+use lp3_train::replay::Transition;
+use std::time::Instant;
+
+fn main() {
+    std::env::set_var("RAYON_NUM_THREADS", "1");
+    let task = "toy-fonseca-fleming";
+    for algo in [Algorithm::MoMpo, Algorithm::MoMpoD] {
+        let mut cfg = TrainConfig::for_task(task, algo);
+        cfg.policy_hidden = vec![256, 256, 256];
+        cfg.critic_hidden = vec![512, 512, 256];
+        cfg.batch = 256;
+        cfg.action_samples = 20;
+        cfg.constraints = vec!["r2>=-0.5".into()];
+        let spec = make(task).unwrap().spec().clone();
+        let constraints: Vec<Constraint> = cfg.constraints.iter().map(|c| c.parse().unwrap()).collect();
+        let problem = Problem::new(&spec, &constraints, cfg.gamma).unwrap();
+        let mut learner = Learner::new(cfg.clone(), spec.clone(), problem, Device::flex().autodiff());
+        let batch: Vec<Transition> = (0..cfg.batch)
+            .map(|i| Transition {
+                obs: vec![1.0],
+                action: vec![(i as f32 / cfg.batch as f32) * 4.0 - 2.0],
+                rewards: vec![-0.5, -0.5],
+                discount: 0.0,
+                next_obs: vec![1.0],
+            })
+            .collect();
+        let refs: Vec<&Transition> = batch.iter().collect();
+        learner.step(&refs); // warm-up
+        let updates = 10;
+        let start = Instant::now();
+        for _ in 0..updates {
+            learner.step(&refs);
+        }
+        let per_update = start.elapsed().as_secs_f64() / updates as f64;
+        learner.e_step_q(&refs);
+        let reps = 5;
+        let start = Instant::now();
+        for _ in 0..reps {
+            std::hint::black_box(learner.e_step_q(&refs));
+        }
+        let e_step = start.elapsed().as_secs_f64() / reps as f64;
+        // FLOPs of the critic forward over N·B rows (2 per multiply-accumulate).
+        let rows = (cfg.batch * cfg.action_samples) as f64;
+        let input = spec.obs_dim + spec.action_dim + learner.encoding.objectives.len();
+        let mut widths = vec![input];
+        widths.extend(&cfg.critic_hidden);
+        widths.push(spec.objectives.len() * cfg.atoms);
+        let macs: f64 = widths.windows(2).map(|w| (w[0] * w[1]) as f64).sum();
+        let flops = 2.0 * rows * macs;
+        println!(
+            "{:<9} learner: {:>6.2} updates/s ({:>7.1} ms/update); E-step critic forward {:>6.1} ms = {:>6.2} GFLOP/s",
+            algo.name(),
+            1.0 / per_update,
+            per_update * 1e3,
+            e_step * 1e3,
+            flops / e_step / 1e9
+        );
+        if algo == Algorithm::MoMpoD {
+            let peak = matmul_peak();
+            println!(
+                "peak: {:.2} GFLOP/s (1024x1024x1024 f32 matmul, same backend, one thread); E-step at {:.0}% of it",
+                peak / 1e9,
+                100.0 * flops / e_step / peak
+            );
+        }
+    }
+}
+
+fn matmul_peak() -> f64 {
+    let device = Device::flex();
+    let n = 1024;
+    let a: Tensor<2> = Tensor::from_data(TensorData::new(vec![0.5f32; n * n], [n, n]), &device);
+    let b: Tensor<2> = Tensor::from_data(TensorData::new(vec![0.25f32; n * n], [n, n]), &device);
+    host(a.clone().matmul(b.clone()));
+    let mut best = 0.0f64;
+    for _ in 0..3 {
+        let start = Instant::now();
+        host(a.clone().matmul(b.clone()));
+        best = best.max(2.0 * (n * n * n) as f64 / start.elapsed().as_secs_f64());
+    }
+    best
+}

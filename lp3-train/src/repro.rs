@@ -1,0 +1,171 @@
+//! `lp3 repro toy`: the paper's Fig. 2 on the toy domains, and the MO-MPO-D set of policies.
+//!
+//! For each toy function and four thresholds on r2 spread across its front, LP3[LS] and
+//! LP3[MO-MPO] are trained with several seeds; the table gives the true constrained optimum and
+//! the achieved (r1, r2) (mean ± std over seeds) of the exported policy, evaluated through
+//! lp3-runtime. Then LP3[MO-MPO-D] on Fonseca-Fleming with one inequality prints the policies at
+//! the percentiles of its learned p(ε).
+
+use crate::config::{Algorithm, TrainConfig};
+use crate::env::toy::Function;
+use crate::run::{train, RunError, Summary};
+use std::fmt::Write as _;
+use std::path::Path;
+use std::sync::Mutex;
+
+/// Thresholds on r2 for each function, spread across the Pareto front.
+pub fn thresholds(f: Function) -> [f32; 4] {
+    match f {
+        Function::Schaffer => [-3.0, -2.0, -1.0, -0.25],
+        Function::FonsecaFleming => [-0.9, -0.7, -0.5, -0.2],
+    }
+}
+
+/// One cell of the table: function, threshold (as bits, so it can be compared), algorithm, seed.
+type Setting = (Function, u32, Algorithm, u64);
+
+fn task(f: Function) -> &'static str {
+    match f {
+        Function::Schaffer => "toy-schaffer",
+        Function::FonsecaFleming => "toy-fonseca-fleming",
+    }
+}
+
+fn mean_std(v: &[f32]) -> (f32, f32) {
+    let n = v.len().max(1) as f32;
+    let m = v.iter().sum::<f32>() / n;
+    let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f32>() / n;
+    (m, var.sqrt())
+}
+
+/// Runs everything and returns the report (markdown). Runs go in `dir`, `jobs` at a time.
+pub fn toy(dir: &Path, steps: usize, seeds: u64, jobs: usize) -> Result<String, RunError> {
+    let mut work = Vec::new();
+    for f in [Function::Schaffer, Function::FonsecaFleming] {
+        for beta in thresholds(f) {
+            for algo in [Algorithm::Ls, Algorithm::MoMpo] {
+                for seed in 0..seeds {
+                    work.push((f, beta, algo, seed));
+                }
+            }
+        }
+    }
+    let results: Mutex<Vec<(Setting, Summary)>> = Mutex::new(Vec::new());
+    let queue = Mutex::new(work.into_iter());
+    let failure: Mutex<Option<RunError>> = Mutex::new(None);
+    std::thread::scope(|s| {
+        for _ in 0..jobs.max(1) {
+            s.spawn(|| loop {
+                let Some((f, beta, algo, seed)) = queue.lock().unwrap().next() else {
+                    break;
+                };
+                let mut cfg = TrainConfig::for_task(task(f), algo);
+                cfg.constraints = vec![format!("r2>={beta}")];
+                cfg.steps = steps;
+                cfg.seed = seed;
+                let run_dir = dir.join(format!("{}__{}__{beta}__{seed}", task(f), algo.name()));
+                match train(&cfg, &run_dir, true) {
+                    Ok(summary) => {
+                        eprintln!(
+                            "done {} {} r2>={beta} seed {seed}: r1 {:.3} r2 {:.3} ({:.0} s)",
+                            task(f),
+                            algo.name(),
+                            summary.evaluation.policies[0].returns["r1"],
+                            summary.evaluation.policies[0].returns["r2"],
+                            summary.wall_seconds
+                        );
+                        results
+                            .lock()
+                            .unwrap()
+                            .push(((f, beta.to_bits(), algo, seed), summary));
+                    }
+                    Err(e) => {
+                        *failure.lock().unwrap() = Some(e);
+                        break;
+                    }
+                }
+            });
+        }
+    });
+    if let Some(e) = failure.into_inner().unwrap() {
+        return Err(e);
+    }
+    let results = results.into_inner().unwrap();
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "Constrained optimum of max r1 s.t. r2 >= threshold; achieved (r1, r2) of the exported policy, mean ± std over {seeds} seeds, {steps} learner steps each; 'holds' counts seeds whose r2 meets the threshold (tolerance 0.02).\n"
+    );
+    for f in [Function::Schaffer, Function::FonsecaFleming] {
+        let _ = writeln!(out, "**{}**\n", task(f));
+        let _ = writeln!(
+            out,
+            "| threshold | optimum (r1*, r2*) | LP3[LS] r1 | LP3[LS] r2 | holds | LP3[MO-MPO] r1 | LP3[MO-MPO] r2 | holds |"
+        );
+        let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
+        for beta in thresholds(f) {
+            let (_, opt) = f.constrained_optimum(beta);
+            let mut row = format!("| {beta} | ({:.3}, {:.3}) |", opt[0], opt[1]);
+            for algo in [Algorithm::Ls, Algorithm::MoMpo] {
+                let runs: Vec<&Summary> = results
+                    .iter()
+                    .filter(|((ff, b, a, _), _)| *ff == f && *b == beta.to_bits() && *a == algo)
+                    .map(|(_, s)| s)
+                    .collect();
+                let r1: Vec<f32> = runs
+                    .iter()
+                    .map(|s| s.evaluation.policies[0].returns["r1"])
+                    .collect();
+                let r2: Vec<f32> = runs
+                    .iter()
+                    .map(|s| s.evaluation.policies[0].returns["r2"])
+                    .collect();
+                let holds = r2.iter().filter(|v| **v >= beta - 0.02).count();
+                let (m1, s1) = mean_std(&r1);
+                let (m2, s2) = mean_std(&r2);
+                let _ = write!(
+                    row,
+                    " {m1:.3} ± {s1:.3} | {m2:.3} ± {s2:.3} | {holds}/{} |",
+                    runs.len()
+                );
+            }
+            let _ = writeln!(out, "{row}");
+        }
+        let _ = writeln!(out);
+    }
+    // LP3[MO-MPO-D]: one run, a set of policies from the percentiles of p(ε).
+    let beta = -0.7;
+    let mut cfg = TrainConfig::for_task("toy-fonseca-fleming", Algorithm::MoMpoD);
+    cfg.constraints = vec![format!("r2>={beta}")];
+    cfg.steps = steps;
+    let run_dir = dir.join("toy-fonseca-fleming__mo-mpo-d");
+    let summary = train(&cfg, &run_dir, true)?;
+    let bytes = std::fs::read(run_dir.join("policy.lp3")).map_err(|source| RunError::Io {
+        path: run_dir.join("policy.lp3"),
+        source,
+    })?;
+    let percentiles: Vec<f32> = (1..10).map(|i| i as f32 / 10.0).collect();
+    let report = crate::eval::evaluate(&bytes, 1, &percentiles)?;
+    let _ = writeln!(
+        out,
+        "**LP3[MO-MPO-D] on toy-fonseca-fleming, r2 >= {beta}** (seed 0, {steps} steps): learned p(ε_r2) = {}\n",
+        summary.preference
+    );
+    let _ = writeln!(out, "| percentile | ε_r2 | r1 | r2 | satisfied |");
+    let _ = writeln!(out, "|---|---|---|---|---|");
+    for p in &report.policies {
+        let _ = writeln!(
+            out,
+            "| {} | {} | {:.3} | {:.3} | {} |",
+            p.percentiles["r2"],
+            p.preference["r2"],
+            p.returns["r1"],
+            p.returns["r2"],
+            p.constraints[0].satisfied
+        );
+    }
+    let mut distinct: Vec<f32> = report.policies.iter().map(|p| p.preference["r2"]).collect();
+    distinct.dedup();
+    let _ = writeln!(out, "\n{} distinct policies from one run.", distinct.len());
+    Ok(out)
+}

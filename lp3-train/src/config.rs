@@ -186,6 +186,10 @@ impl TrainConfig {
             // LS and the temperature must see Q on a known scale for one-step tasks: the
             // Lagrange multiplier moves by Adam steps of lr_preference.
             c.preference_init = if algo == Algorithm::Ls { 1.0 } else { 0.1 };
+            // One state and no dynamics to destabilize: Acme's mean trust region (1e-3) only
+            // slows the toy runs down (measured: LS on Schaffer with r2 >= -0.25 reached
+            // r1 -2.65 / r2 -0.58 after 1500 steps at 1e-3, r1 -2.40 / r2 -0.20 at 1e-2).
+            c.epsilon_mean = 1e-2;
         }
         c
     }

@@ -55,6 +55,9 @@ pub struct TrainConfig {
     pub log_every: usize,
     /// Episodes per policy in the final evaluation.
     pub eval_episodes: usize,
+    /// burn device the learner runs on: `flex` (burn's pure-Rust CPU backend). A run-time
+    /// choice so that a GPU backend can be added without touching the algorithms.
+    pub device: String,
 
     // --- data ---
     /// Environment steps collected before each learner step (1 / samples-per-insert × batch).
@@ -129,6 +132,7 @@ impl Default for TrainConfig {
             seed: 0,
             log_every: 100,
             eval_episodes: 10,
+            device: "flex".into(),
             env_steps_per_update: 16,
             replay_min: 256,
             replay_max: 100_000,
@@ -203,6 +207,13 @@ impl TrainConfig {
                 rule,
             })
         };
+        if self.device != "flex" {
+            return bad(
+                "device",
+                &self.device,
+                "only \"flex\" (burn's CPU backend) is built in",
+            );
+        }
         if self.steps == 0 {
             return bad("steps", &self.steps, "must be at least 1");
         }

@@ -89,6 +89,13 @@ pub struct Summary {
     pub evaluation: EvalReport,
 }
 
+/// The autodiff device named by `TrainConfig::device` (validated: only "flex" today; another
+/// backend plugs in here).
+pub fn learner_device(name: &str) -> Device {
+    debug_assert_eq!(name, "flex");
+    Device::flex().autodiff()
+}
+
 /// Trains with `cfg`, writing into `dir` (created). Returns the summary.
 pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunError> {
     cfg.validate()?;
@@ -105,7 +112,7 @@ pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunE
     std::fs::write(&config_path, text).map_err(io(&config_path))?;
 
     let start = Instant::now();
-    let device = Device::flex().autodiff();
+    let device = learner_device(&cfg.device);
     let mut learner = Learner::new(cfg.clone(), spec.clone(), problem.clone(), device);
     let mut actor = Actor::new(&cfg.task, cfg.env_steps_per_update, cfg.seed, &mut learner)?;
     let mut replay = Replay::new(cfg.replay_max);

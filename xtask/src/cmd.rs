@@ -93,3 +93,46 @@ pub fn have(program: &str) -> bool {
         .map(|s| s.success())
         .unwrap_or(false)
 }
+
+/// Runs `c`, echoing its stdout line by line, and returns the passed and failed counts summed
+/// over every `test result:` line (cargo test's per-binary summaries).
+pub fn run_counting_tests(c: &mut Command) -> Result<(usize, usize)> {
+    use std::io::{BufRead, BufReader};
+    let what = describe(c);
+    eprintln!("$ {what}");
+    let mut child = c
+        .stdout(Stdio::piped())
+        .spawn()
+        .map_err(|e| Error::Command(format!("cannot start `{what}`: {e}")))?;
+    let (mut passed, mut failed) = (0, 0);
+    if let Some(out) = child.stdout.take() {
+        for line in BufReader::new(out).lines().map_while(std::result::Result::ok) {
+            println!("{line}");
+            if let Some(rest) = line.strip_prefix("test result: ") {
+                // "ok. 3 passed; 0 failed; 0 ignored; …": the number before each word.
+                let count = |word: &str| {
+                    rest.split(';')
+                        .find_map(|part| {
+                            let mut tokens = part.split_whitespace().rev();
+                            (tokens.next() == Some(word))
+                                .then(|| tokens.next()?.parse::<usize>().ok())
+                                .flatten()
+                        })
+                        .unwrap_or(0)
+                };
+                passed += count("passed");
+                failed += count("failed");
+            }
+        }
+    }
+    let status = child
+        .wait()
+        .map_err(|e| Error::Command(format!("`{what}`: {e}")))?;
+    if status.success() {
+        Ok((passed, failed))
+    } else {
+        Err(Error::Command(format!(
+            "`{what}` failed with {status} ({passed} passed, {failed} failed)"
+        )))
+    }
+}

@@ -18,8 +18,10 @@ pub fn run() -> Result {
         .env("LP3_MODEL", &model)
         .args(["clippy", "--release", "--", "-D", "warnings"]);
     cmd::run(&mut clippy)?;
-    cmd::run(cmd::cargo().args(["test", "--workspace"]))?;
+    let (passed, failed) = cmd::run_counting_tests(cmd::cargo().args(["test", "--workspace"]))?;
     firmware::run(&[])?;
     println!("xtask test: fmt, clippy, host tests and the firmware under QEMU all passed");
+    // One closing line for CI: the cargo tests counted, plus the firmware run as one more test.
+    println!("{} passed, {failed} failed", passed + 1);
     Ok(())
 }

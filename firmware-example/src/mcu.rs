@@ -131,6 +131,28 @@ pub fn stack_high_water() -> usize {
     top - addr
 }
 
+/// The boot checks every image makes: paints the stack, requires the FPU mode of the bit-exact
+/// contract, and validates the embedded model. On failure prints `FAIL …` and exits 1.
+pub fn boot(model: &'static [u8]) -> lp3_runtime::Policy<'static> {
+    paint_stack();
+    let mut line = Line::default();
+    if let Err(bits) = check_fpu_mode() {
+        line.push_str("FAIL fpu mode: fpscr ");
+        line.push_hex(bits);
+        println(&line);
+        exit(false);
+    }
+    match lp3_runtime::Policy::from_bytes(model) {
+        Ok(p) => p,
+        Err(e) => {
+            line.push_str("FAIL model: ");
+            line.push_str(format_error_name(&e));
+            println(&line);
+            exit(false);
+        }
+    }
+}
+
 /// A short name for a model error, without `core::fmt`.
 pub fn format_error_name(e: &lp3_runtime::format::FormatError) -> &'static str {
     use lp3_runtime::format::FormatError::*;

@@ -9,7 +9,6 @@
 use cortex_m_rt::entry;
 use firmware_example::mcu::{self, print_str, println};
 use firmware_example::text::Line;
-use lp3_runtime::Policy;
 
 #[cfg(not(debug_assertions))]
 use panic_never as _;
@@ -24,21 +23,8 @@ const MAX_ACTION: usize = 32;
 
 #[entry]
 fn main() -> ! {
-    mcu::paint_stack();
+    let policy = mcu::boot(MODEL);
     let mut line = Line::default();
-    if mcu::check_fpu_mode().is_err() {
-        print_str("FAIL fpu mode");
-        mcu::exit(false);
-    }
-    let policy = match Policy::from_bytes(MODEL) {
-        Ok(p) => p,
-        Err(e) => {
-            line.push_str("FAIL model: ");
-            line.push_str(mcu::format_error_name(&e));
-            println(&line);
-            mcu::exit(false);
-        }
-    };
     let mut scratch = [0.0f32; SCRATCH];
     let mut out_buf = [0.0f32; MAX_ACTION];
     let Some(out) = out_buf.get_mut(..policy.action_dim()) else {

@@ -8,7 +8,6 @@ use cortex_m_rt::{entry, exception};
 use firmware_example::control::{self, step_line, Step, BOLD, CAUTIOUS, STEPS, SWITCH_AT};
 use firmware_example::mcu::{self, print_str, println, TICKS};
 use firmware_example::text::Line;
-use lp3_runtime::Policy;
 
 #[cfg(debug_assertions)]
 use panic_semihosting as _;
@@ -29,24 +28,9 @@ fn SysTick() {
 
 #[entry]
 fn main() -> ! {
-    mcu::paint_stack();
-    let mut line = Line::default();
-    if let Err(bits) = mcu::check_fpu_mode() {
-        line.push_str("FAIL fpu mode: fpscr ");
-        line.push_hex(bits);
-        println(&line);
-        mcu::exit(false);
-    }
+    let policy = mcu::boot(MODEL);
     print_str("fpu: round-to-nearest, no flush-to-zero");
-    let policy = match Policy::from_bytes(MODEL) {
-        Ok(p) => p,
-        Err(e) => {
-            line.push_str("FAIL model: ");
-            line.push_str(mcu::format_error_name(&e));
-            println(&line);
-            mcu::exit(false);
-        }
-    };
+    let mut line = Line::default();
     let mut scratch = [0.0f32; SCRATCH];
     let mut out = [0.0f32; 2];
     if policy.scratch_len() > SCRATCH || policy.action_dim() != 2 {

@@ -6,24 +6,11 @@ use lp3_runtime::Policy;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    let Some(path) = std::env::args().nth(1) else {
-        eprintln!("usage: lp3-conformance MODEL.lp3");
-        return ExitCode::from(2);
-    };
-    let bytes = match std::fs::read(&path) {
+    let bytes = match lp3_tests::model_from_args("lp3-conformance MODEL.lp3") {
         Ok(b) => b,
-        Err(e) => {
-            eprintln!("cannot read {path}: {e}");
-            return ExitCode::from(2);
-        }
+        Err(code) => return code,
     };
-    let policy = match Policy::from_bytes(&bytes) {
-        Ok(p) => p,
-        Err(e) => {
-            eprintln!("{path}: {e}");
-            return ExitCode::from(2);
-        }
-    };
+    let policy = Policy::from_bytes(&bytes).expect("validated by model_from_args");
     let mut scratch = vec![0.0; policy.scratch_len()];
     let mut out = vec![0.0; policy.action_dim()];
     match policy.self_test(&mut scratch, &mut out) {

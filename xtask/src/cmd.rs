@@ -41,6 +41,13 @@ pub fn cargo() -> Command {
     c
 }
 
+/// `cargo run -q --release -p PACKAGE --bin BIN --`: a workspace binary, arguments to follow.
+pub fn release_bin(package: &str, bin: &str) -> Command {
+    let mut c = cargo();
+    c.args(["run", "-q", "--release", "-p", package, "--bin", bin, "--"]);
+    c
+}
+
 fn describe(c: &Command) -> String {
     let mut s = c.get_program().to_string_lossy().into_owned();
     for a in c.get_args() {

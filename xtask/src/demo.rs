@@ -14,9 +14,8 @@ pub fn run(args: &[String]) -> Result {
     crate::setup::run()?;
     let run_dir = root().join("runs/demo");
     let lp3 = |args: &[&str]| {
-        let mut c = cmd::cargo();
-        c.args(["run", "-q", "--release", "-p", "lp3-train", "--bin", "lp3", "--"])
-            .args(args);
+        let mut c = cmd::release_bin("lp3-train", "lp3");
+        c.args(args);
         c
     };
     let dir = run_dir.to_str().unwrap_or_default().to_owned();

@@ -34,25 +34,12 @@ pub fn reference_model(shape: &str, cases: usize) -> Result<PathBuf> {
     let dir = root().join("target/lp3-firmware");
     std::fs::create_dir_all(&dir).map_err(|e| Error::Check(format!("{}: {e}", dir.display())))?;
     let path = dir.join(format!("reference-{shape}.lp3"));
-    cmd::run(
-        cmd::cargo()
-            .args([
-                "run",
-                "-q",
-                "--release",
-                "-p",
-                "lp3-tests",
-                "--bin",
-                "lp3-reference",
-                "--",
-            ])
-            .args([
-                shape,
-                path.to_str().unwrap_or_default(),
-                "--cases",
-                &cases.to_string(),
-            ]),
-    )?;
+    cmd::run(cmd::release_bin("lp3-tests", "lp3-reference").args([
+        shape,
+        path.to_str().unwrap_or_default(),
+        "--cases",
+        &cases.to_string(),
+    ]))?;
     Ok(path)
 }
 

@@ -6,19 +6,8 @@ use crate::cmd::{self, Error, Result};
 pub fn run(args: &[String]) -> Result {
     match args.first().map(String::as_str) {
         Some("toy") => cmd::run(
-            cmd::cargo()
-                .args([
-                    "run",
-                    "-q",
-                    "--release",
-                    "-p",
-                    "lp3-train",
-                    "--bin",
-                    "lp3",
-                    "--",
-                    "repro",
-                    "toy",
-                ])
+            cmd::release_bin("lp3-train", "lp3")
+                .args(["repro", "toy"])
                 .args(&args[1..]),
         ),
         _ => Err(Error::Usage(

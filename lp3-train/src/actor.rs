@@ -1,7 +1,7 @@
 //! The actor: steps a set of environments with the online policy, one preference per episode
 //! drawn from p(ε), and feeds n-step transitions into the replay buffer.
 
-use crate::env::{make, Env, EnvError};
+use crate::env::{Env, EnvError, TaskSpec};
 use crate::learner::{DrawnPreference, Learner};
 use crate::replay::{NStep, Replay};
 
@@ -21,10 +21,10 @@ pub struct Actor {
 
 impl Actor {
     /// `count` copies of `task`, seeded from `seed`.
-    pub fn new(task: &str, count: usize, seed: u64, learner: &mut Learner) -> Result<Self, EnvError> {
+    pub fn new(task: &TaskSpec, count: usize, seed: u64, learner: &mut Learner) -> Result<Self, EnvError> {
         let mut envs = Vec::with_capacity(count);
         for _ in 0..count {
-            envs.push(make(task)?);
+            envs.push(task.make()?);
         }
         let k = learner.spec.objectives.len();
         let mut actor = Actor {
@@ -40,14 +40,14 @@ impl Actor {
             envs,
         };
         for i in 0..count {
-            let o = actor.reset(i);
+            let o = actor.reset(i)?;
             actor.obs.push(o);
             actor.prefs.push(learner.draw_preference());
         }
         Ok(actor)
     }
 
-    fn reset(&mut self, i: usize) -> Vec<f32> {
+    fn reset(&mut self, i: usize) -> Result<Vec<f32>, EnvError> {
         self.next_seed += 1;
         self.envs[i].reset(self.next_seed)
     }
@@ -80,7 +80,7 @@ impl Actor {
                 let k = self.returns[i].len();
                 self.finished
                     .push(std::mem::replace(&mut self.returns[i], vec![0.0; k]));
-                self.obs[i] = self.reset(i);
+                self.obs[i] = self.reset(i)?;
                 self.prefs[i] = learner.draw_preference();
             }
         }

@@ -47,6 +47,12 @@ pub struct TrainConfig {
     pub algo: Algorithm,
     /// Constraints, as on the CLI (`"r2>=-0.5"`).
     pub constraints: Vec<String>,
+    /// Objectives to train on, by name. Empty: the task's first objective plus the constrained
+    /// ones when there are constraints, every objective when there are none.
+    pub objectives: Vec<String>,
+    /// Real-World-RL `safety_coeff` of Control Suite tasks (in `[0, 1]`; 1 = the suite's base
+    /// limits).
+    pub safety_coeff: f64,
     /// Learner steps.
     pub steps: usize,
     /// Seed of every random stream.
@@ -128,6 +134,8 @@ impl Default for TrainConfig {
             task: "toy-fonseca-fleming".into(),
             algo: Algorithm::MoMpo,
             constraints: Vec::new(),
+            objectives: Vec::new(),
+            safety_coeff: 1.0,
             steps: 2000,
             seed: 0,
             log_every: 100,

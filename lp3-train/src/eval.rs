@@ -2,7 +2,7 @@
 //! single-preference policy its ε; for p(ε), one policy per requested percentile of each
 //! constrained objective, the others at their medians (paper Fig. 5).
 
-use crate::env::{make, EnvError};
+use crate::env::{EnvError, TaskSpec};
 use lp3_model_format::Role;
 use lp3_runtime::{Policy, PreferenceError};
 use serde::Serialize;
@@ -66,7 +66,7 @@ pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<Ev
     let policy = Policy::from_bytes(bytes)?;
     let model = policy.model();
     let task = model.provenance.task;
-    let mut env = make(task)?;
+    let mut env = task.parse::<TaskSpec>()?.make()?;
     let spec = env.spec().clone();
     if spec.obs_dim != policy.observation_dim() || spec.action_dim != policy.action_dim() {
         return Err(EvalError::Shape(
@@ -108,7 +108,7 @@ pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<Ev
         let pref = policy.preference(&eps)?;
         let mut totals = vec![0.0f64; names.len()];
         for e in 0..episodes {
-            let mut obs = env.reset(e as u64 + 1);
+            let mut obs = env.reset(e as u64 + 1)?;
             loop {
                 policy
                     .act(&obs, &pref, &mut scratch, &mut action)

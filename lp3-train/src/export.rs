@@ -62,9 +62,15 @@ fn linear_arrays(l: &burn::nn::Linear) -> (Vec<u8>, Vec<u8>, u16, u16) {
     (f32_bytes(&weights), f32_bytes(&bias), input as u16, output as u16)
 }
 
-/// Builds the model file for the learner's current policy. `provenance_steps` is the number of
-/// environment steps trained.
-pub fn export(learner: &Learner, provenance_steps: u64, golden_cases: usize) -> Result<Vec<u8>, ExportError> {
+/// Builds the model file for the learner's current policy. `task` is the task spec the policy
+/// was trained on (`lp3 eval` rebuilds the environment from it); `provenance_steps` is the
+/// number of environment steps trained.
+pub fn export(
+    learner: &Learner,
+    task: &str,
+    provenance_steps: u64,
+    golden_cases: usize,
+) -> Result<Vec<u8>, ExportError> {
     let spec = &learner.spec;
     let cfg = &learner.cfg;
     let mut names = Vec::new();
@@ -223,7 +229,7 @@ pub fn export(learner: &Learner, provenance_steps: u64, golden_cases: usize) -> 
                 cases: F32s::from_le_bytes(&arrays.golden),
             },
             provenance: fmt::Provenance {
-                task: spec.name,
+                task,
                 algorithm: cfg.algo.name(),
                 seed: cfg.seed,
                 training_steps: provenance_steps,

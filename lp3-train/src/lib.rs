@@ -10,7 +10,7 @@
 pub mod actor;
 pub mod config;
 pub mod distributional;
-pub mod env;
+pub use lp3_env as env;
 pub mod eval;
 pub mod export;
 pub mod learner;

@@ -6,6 +6,7 @@
 //! lp3 eval RUN_DIR_OR_POLICY [--episodes N] [--percentiles 0.1,0.5,0.9] [--json]
 //! lp3 export RUN_DIR -o FILE.lp3
 //! lp3 inspect FILE.lp3 [--json]
+//! lp3 rollout --task T --seed S --steps N [--actions zero|random|FILE] --json
 //! ```
 //! A bad or corrupted file gets a one-line error and exit status 2.
 
@@ -96,6 +97,24 @@ enum Command {
         #[arg(long, default_value = "runs/repro-toy")]
         out: PathBuf,
     },
+    /// Print a Control Suite episode as JSON lines (state, action, observation, rewards).
+    Rollout {
+        /// Task spec, e.g. `cartpole-swingup` or `cartpole-swingup,safety_coeff=0.5`.
+        #[arg(long)]
+        task: String,
+        /// Seed of the initial state (and of random actions).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Steps after the reset line.
+        #[arg(long, default_value_t = 1000)]
+        steps: usize,
+        /// zero | random | a file with one action per line.
+        #[arg(long, default_value = "zero")]
+        actions: String,
+        /// Print JSON lines (the only format).
+        #[arg(long)]
+        json: bool,
+    },
     /// Show what a model file holds and run its golden self-test.
     Inspect {
         /// Model file.
@@ -147,7 +166,7 @@ fn run(command: Command) -> Result<(), Failure> {
                 "{:<22} {:>4} {:>4} {:>6} {:>8}  objectives",
                 "task", "obs", "act", "steps", "dt"
             );
-            for s in all_specs() {
+            for s in all_specs().map_err(|e| (1, e.to_string()))? {
                 println!(
                     "{:<22} {:>4} {:>4} {:>6} {:>8}  {}",
                     s.name,
@@ -158,6 +177,22 @@ fn run(command: Command) -> Result<(), Failure> {
                     s.objectives.join(", ")
                 );
             }
+            Ok(())
+        }
+        Command::Rollout {
+            task,
+            seed,
+            steps,
+            actions,
+            json: _,
+        } => {
+            let task: lp3_train::env::TaskSpec = task.parse().map_err(|e: lp3_train::env::EnvError| (2, e.to_string()))?;
+            let actions = lp3_train::env::rollout::Actions::parse(&actions).map_err(|e| (2, e.to_string()))?;
+            let stdout = std::io::stdout();
+            let mut out = std::io::BufWriter::new(stdout.lock());
+            lp3_train::env::rollout::rollout(&task, seed, steps, &actions, &mut out).map_err(|e| (1, e.to_string()))?;
+            use std::io::Write as _;
+            out.flush().map_err(|e| (1, e.to_string()))?;
             Ok(())
         }
         Command::Train {

@@ -3,7 +3,7 @@
 
 use crate::actor::Actor;
 use crate::config::TrainConfig;
-use crate::env::{make, EnvError};
+use crate::env::{EnvError, TaskSpec};
 use crate::eval::{evaluate, EvalError, EvalReport};
 use crate::export::{export, ExportError};
 use crate::learner::{Learner, PreferenceModule};
@@ -96,6 +96,30 @@ pub fn learner_device(name: &str) -> Device {
     Device::flex().autodiff()
 }
 
+/// The environment a run trains on: `cfg.task` with its options, and the objectives kept
+/// (`cfg.objectives`; by default the task objective plus the constrained ones when there are
+/// constraints, so that a cost the user did not constrain does not pull on the policy).
+pub fn task_spec(cfg: &TrainConfig, constraints: &[Constraint]) -> Result<TaskSpec, EnvError> {
+    let mut task = TaskSpec::named(&cfg.task);
+    task.options.safety_coeff = cfg.safety_coeff;
+    if !cfg.objectives.is_empty() {
+        task.objectives = Some(cfg.objectives.clone());
+    } else if !constraints.is_empty() {
+        let full = task.make()?.spec().clone();
+        let keep: Vec<String> = full
+            .objectives
+            .iter()
+            .enumerate()
+            .filter(|(i, o)| *i == 0 || constraints.iter().any(|c| c.objective == **o))
+            .map(|(_, o)| o.to_string())
+            .collect();
+        if keep.len() < full.objectives.len() {
+            task.objectives = Some(keep);
+        }
+    }
+    Ok(task)
+}
+
 /// Trains with `cfg`, writing into `dir` (created). Returns the summary.
 pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunError> {
     cfg.validate()?;
@@ -104,7 +128,8 @@ pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunE
         .iter()
         .map(|c| c.parse())
         .collect::<Result<_, _>>()?;
-    let spec = make(&cfg.task)?.spec().clone();
+    let task = task_spec(cfg, &constraints)?;
+    let spec = task.make()?.spec().clone();
     let problem = Problem::new(&spec, &constraints, cfg.gamma)?;
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let config_path = dir.join("config.toml");
@@ -114,7 +139,7 @@ pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunE
     let start = Instant::now();
     let device = learner_device(&cfg.device);
     let mut learner = Learner::new(cfg.clone(), spec.clone(), problem.clone(), device);
-    let mut actor = Actor::new(&cfg.task, cfg.env_steps_per_update, cfg.seed, &mut learner)?;
+    let mut actor = Actor::new(&task, cfg.env_steps_per_update, cfg.seed, &mut learner)?;
     let mut replay = Replay::new(cfg.replay_max);
     let mut sample_rng = StdRng::seed_from_u64(cfg.seed.wrapping_add(17));
     while replay.len() < cfg.replay_min.max(cfg.batch) {
@@ -202,7 +227,7 @@ pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunE
             }
         }
     }
-    let bytes = export(&learner, actor.env_steps, 16)?;
+    let bytes = export(&learner, &task.to_string(), actor.env_steps, 16)?;
     let policy_path = dir.join("policy.lp3");
     std::fs::write(&policy_path, &bytes).map_err(io(&policy_path))?;
     let evaluation = evaluate(&bytes, cfg.eval_episodes, &[0.1, 0.5, 0.9])?;

@@ -81,9 +81,9 @@ impl Env for Toy {
         &self.spec
     }
 
-    fn reset(&mut self, _seed: u64) -> Vec<f32> {
+    fn reset(&mut self, _seed: u64) -> Result<Vec<f32>, EnvError> {
         self.running = true;
-        vec![1.0]
+        Ok(vec![1.0])
     }
 
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
@@ -132,7 +132,7 @@ mod tests {
     fn steps_clip_refuse_and_end_the_episode() {
         let mut env = Toy::schaffer();
         assert_eq!(env.step(&[0.0]), Err(EnvError::NotRunning));
-        env.reset(0);
+        env.reset(0).unwrap();
         assert_eq!(env.step(&[f32::NAN]), Err(EnvError::NonFiniteAction { index: 0 }));
         assert_eq!(
             env.step(&[1.0, 2.0]),

@@ -1,0 +1,298 @@
+//! # lp3-env
+//!
+//! Environments with vector rewards (Gymnasium semantics): one reward per named objective.
+//!
+//! * [`toy`]: the paper's one-step toy domains (Schaffer, Fonseca-Fleming).
+//! * [`suite`]: DeepMind Control Suite tasks on MuJoCo 3.17.0, ported from dm_control 1.0.50,
+//!   with Real-World-RL constraints as cost objectives.
+//!
+//! [`make`] builds a task by its CLI name; [`Selected`] keeps a subset of its objectives.
+
+pub mod rollout;
+pub mod suite;
+pub mod toy;
+
+pub use suite::TaskOptions;
+
+/// What an environment is: dimensions, bounds, objectives, episode length.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvSpec {
+    /// Task name (the CLI contract).
+    pub name: &'static str,
+    /// Observation dimension.
+    pub obs_dim: usize,
+    /// Action dimension.
+    pub action_dim: usize,
+    /// Action lower bounds (actions are clipped to these, as dm_control does).
+    pub action_low: Vec<f32>,
+    /// Action upper bounds.
+    pub action_high: Vec<f32>,
+    /// Objective names; objective 0 is the task reward.
+    pub objectives: Vec<&'static str>,
+    /// Per-step reward bounds `(min, max)` per objective (they size the critic's atoms).
+    pub reward_bounds: Vec<(f32, f32)>,
+    /// Steps per episode (time limit); the last one is `truncated` unless the task terminated.
+    pub episode_len: usize,
+    /// Seconds of simulated time per step (0 for non-physical tasks).
+    pub control_timestep: f32,
+}
+
+impl EnvSpec {
+    /// Index of a named objective.
+    pub fn objective_index(&self, name: &str) -> Option<usize> {
+        self.objectives.iter().position(|o| *o == name)
+    }
+}
+
+/// The result of one step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    /// Observation after the step.
+    pub obs: Vec<f32>,
+    /// One reward per objective.
+    pub rewards: Vec<f32>,
+    /// The episode ended in a terminal state (no bootstrapping).
+    pub terminated: bool,
+    /// The episode hit its time limit (bootstrap from `obs`).
+    pub truncated: bool,
+}
+
+/// Why an environment refused a call.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum EnvError {
+    /// The action has the wrong length.
+    #[error("action has {found} values, the task takes {expected}")]
+    ActionLength {
+        /// Task's action dimension.
+        expected: usize,
+        /// Given.
+        found: usize,
+    },
+    /// An action value is NaN or infinite.
+    #[error("action[{index}] is not finite")]
+    NonFiniteAction {
+        /// Index.
+        index: usize,
+    },
+    /// `step` before `reset`, or after the episode ended.
+    #[error("step called outside an episode (call reset first)")]
+    NotRunning,
+    /// No task has this name.
+    #[error("unknown task {0:?}; `lp3 tasks` lists them")]
+    UnknownTask(String),
+    /// A state of the wrong size was given to `reset_to_state`.
+    #[error("state has (qpos, qvel, act) lengths {found:?}, the model has {expected:?}")]
+    StateLength {
+        /// The model's lengths.
+        expected: (usize, usize, usize),
+        /// Given.
+        found: (usize, usize, usize),
+    },
+    /// An objective name the task lacks.
+    #[error("task {task} has no objective {objective:?}; it has {available:?}")]
+    UnknownObjective {
+        /// Task.
+        task: String,
+        /// The name asked for.
+        objective: String,
+        /// The task's objectives.
+        available: Vec<String>,
+    },
+    /// A task spec string that does not parse.
+    #[error("task spec {spec:?}: cannot read {part:?} (expected safety_coeff=C or objectives=a+b)")]
+    BadTaskSpec {
+        /// The spec.
+        spec: String,
+        /// The part that failed.
+        part: String,
+    },
+    /// A Control Suite task could not be built or reset.
+    #[error(transparent)]
+    Suite(#[from] suite::SuiteError),
+}
+
+/// An environment.
+pub trait Env: Send {
+    /// Its description.
+    fn spec(&self) -> &EnvSpec;
+    /// Starts an episode; returns the first observation.
+    fn reset(&mut self, seed: u64) -> Result<Vec<f32>, EnvError>;
+    /// Applies an action (clipped to the bounds; non-finite is an error).
+    fn step(&mut self, action: &[f32]) -> Result<Step, EnvError>;
+}
+
+/// Checks an action and returns it clipped to the bounds.
+pub fn checked_clip(spec: &EnvSpec, action: &[f32]) -> Result<Vec<f32>, EnvError> {
+    if action.len() != spec.action_dim {
+        return Err(EnvError::ActionLength {
+            expected: spec.action_dim,
+            found: action.len(),
+        });
+    }
+    if let Some(index) = action.iter().position(|a| !a.is_finite()) {
+        return Err(EnvError::NonFiniteAction { index });
+    }
+    Ok(action
+        .iter()
+        .zip(spec.action_low.iter().zip(&spec.action_high))
+        .map(|(a, (lo, hi))| a.clamp(*lo, *hi))
+        .collect())
+}
+
+/// Every task's spec, in listing order (Control Suite tasks need `cargo xtask setup`).
+pub fn all_specs() -> Result<Vec<EnvSpec>, EnvError> {
+    let mut specs = vec![
+        toy::Toy::schaffer().spec().clone(),
+        toy::Toy::fonseca_fleming().spec().clone(),
+    ];
+    for name in suite::TASKS {
+        specs.push(make(name)?.spec().clone());
+    }
+    Ok(specs)
+}
+
+/// Every task name, in listing order.
+pub fn task_names() -> Vec<&'static str> {
+    let mut names = vec!["toy-schaffer", "toy-fonseca-fleming"];
+    names.extend(suite::TASKS);
+    names
+}
+
+/// Makes the task called `name` with default options.
+pub fn make(name: &str) -> Result<Box<dyn Env>, EnvError> {
+    make_with(name, &TaskOptions::default())
+}
+
+/// Makes the task called `name`.
+pub fn make_with(name: &str, options: &TaskOptions) -> Result<Box<dyn Env>, EnvError> {
+    match name {
+        "toy-schaffer" => Ok(Box::new(toy::Toy::schaffer())),
+        "toy-fonseca-fleming" => Ok(Box::new(toy::Toy::fonseca_fleming())),
+        _ => match suite::ControlEnv::new(name, options)? {
+            Some(env) => Ok(Box::new(env)),
+            None => Err(EnvError::UnknownTask(name.to_owned())),
+        },
+    }
+}
+
+/// A task with its options and the objectives kept: what a run trains on and what a model
+/// file's provenance names. Written `name[,safety_coeff=C][,objectives=a+b+c]`, e.g.
+/// `cartpole-swingup,safety_coeff=0.3,objectives=task+balance_velocity`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskSpec {
+    /// Task name (`lp3 tasks` lists them).
+    pub name: String,
+    /// Task options.
+    pub options: TaskOptions,
+    /// Objectives kept, in this order; `None` keeps all of them.
+    pub objectives: Option<Vec<String>>,
+}
+
+impl TaskSpec {
+    /// The task `name` with default options and every objective.
+    pub fn named(name: &str) -> Self {
+        TaskSpec {
+            name: name.to_owned(),
+            options: TaskOptions::default(),
+            objectives: None,
+        }
+    }
+
+    /// Builds the environment.
+    pub fn make(&self) -> Result<Box<dyn Env>, EnvError> {
+        let env = make_with(&self.name, &self.options)?;
+        match &self.objectives {
+            None => Ok(env),
+            Some(keep) => {
+                let names: Vec<&str> = keep.iter().map(String::as_str).collect();
+                Ok(Box::new(Selected::new(env, &names)?))
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for TaskSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.name)?;
+        if self.options.safety_coeff != TaskOptions::default().safety_coeff {
+            write!(f, ",safety_coeff={}", self.options.safety_coeff)?;
+        }
+        if let Some(o) = &self.objectives {
+            write!(f, ",objectives={}", o.join("+"))?;
+        }
+        Ok(())
+    }
+}
+
+impl std::str::FromStr for TaskSpec {
+    type Err = EnvError;
+
+    fn from_str(s: &str) -> Result<Self, EnvError> {
+        let mut parts = s.split(',');
+        let mut spec = TaskSpec::named(parts.next().unwrap_or_default().trim());
+        for part in parts {
+            let bad = || EnvError::BadTaskSpec {
+                spec: s.to_owned(),
+                part: part.to_owned(),
+            };
+            let (key, value) = part.split_once('=').ok_or_else(bad)?;
+            match key.trim() {
+                "safety_coeff" => spec.options.safety_coeff = value.trim().parse().map_err(|_| bad())?,
+                "objectives" => {
+                    spec.objectives = Some(value.split('+').map(|o| o.trim().to_owned()).collect())
+                }
+                _ => return Err(bad()),
+            }
+        }
+        Ok(spec)
+    }
+}
+
+/// A task reduced to some of its objectives (in the given order).
+pub struct Selected {
+    inner: Box<dyn Env>,
+    keep: Vec<usize>,
+    spec: EnvSpec,
+}
+
+impl Selected {
+    /// Keeps `objectives` of `inner`, by name.
+    pub fn new(inner: Box<dyn Env>, objectives: &[&str]) -> Result<Self, EnvError> {
+        let full = inner.spec().clone();
+        let mut keep = Vec::with_capacity(objectives.len());
+        for o in objectives {
+            match full.objective_index(o) {
+                Some(k) => keep.push(k),
+                None => {
+                    return Err(EnvError::UnknownObjective {
+                        task: full.name.to_owned(),
+                        objective: o.to_string(),
+                        available: full.objectives.iter().map(|s| s.to_string()).collect(),
+                    })
+                }
+            }
+        }
+        let spec = EnvSpec {
+            objectives: keep.iter().map(|k| full.objectives[*k]).collect(),
+            reward_bounds: keep.iter().map(|k| full.reward_bounds[*k]).collect(),
+            ..full
+        };
+        Ok(Selected { inner, keep, spec })
+    }
+}
+
+impl Env for Selected {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<Vec<f32>, EnvError> {
+        self.inner.reset(seed)
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
+        let mut s = self.inner.step(action)?;
+        s.rewards = self.keep.iter().map(|k| s.rewards[*k]).collect();
+        Ok(s)
+    }
+}

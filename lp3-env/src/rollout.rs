@@ -1,0 +1,151 @@
+//! `lp3 rollout`: a Control Suite episode printed as JSON lines, for checking against
+//! references (dm_control) and for looking at what a task does.
+//!
+//! Line 0 is the state after reset; line `t` (t ≥ 1) the state after `t` steps with the rewards
+//! of step `t`. The `action` of line `t` is the action applied to reach line `t + 1` (empty on
+//! the last line). Values are f64 as MuJoCo computes them, printed to round-trip exactly.
+
+use crate::suite::{ControlEnv, SuiteError};
+use crate::{EnvError, TaskSpec};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use serde_json::{json, Map, Value};
+use std::io::Write;
+
+/// Where the actions come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Actions {
+    /// All zeros.
+    Zero,
+    /// Uniform within the action bounds, from a generator seeded by the rollout seed.
+    Random,
+    /// Given, one action per step (a step past the end is an error).
+    Given(Vec<Vec<f64>>),
+}
+
+impl Actions {
+    /// `zero`, `random`, or a file with one action per line: a JSON array, or numbers separated
+    /// by spaces or commas.
+    pub fn parse(text_or_kind: &str) -> Result<Self, RolloutError> {
+        match text_or_kind {
+            "zero" => Ok(Actions::Zero),
+            "random" => Ok(Actions::Random),
+            path => {
+                let text = std::fs::read_to_string(path).map_err(|e| RolloutError::Actions(format!("{path}: {e}")))?;
+                let mut actions = Vec::new();
+                for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+                    let cleaned = line.trim().trim_start_matches('[').trim_end_matches(']');
+                    let values: Result<Vec<f64>, _> = cleaned
+                        .split(|c: char| c == ',' || c.is_whitespace())
+                        .filter(|s| !s.is_empty())
+                        .map(str::parse)
+                        .collect();
+                    actions.push(values.map_err(|e| RolloutError::Actions(format!("{path}:{}: {e}", n + 1)))?);
+                }
+                Ok(Actions::Given(actions))
+            }
+        }
+    }
+}
+
+/// Why a rollout failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RolloutError {
+    /// The task is not a Control Suite task.
+    #[error("rollout needs a Control Suite task (toy tasks have no physics state); got {0:?}")]
+    NotControl(String),
+    /// The actions could not be read or ran out.
+    #[error("actions: {0}")]
+    Actions(String),
+    /// The environment refused.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// Writing failed.
+    #[error("writing the rollout: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+impl From<SuiteError> for RolloutError {
+    fn from(e: SuiteError) -> Self {
+        RolloutError::Env(EnvError::Suite(e))
+    }
+}
+
+fn line(env: &ControlEnv, t: usize, obs: &[f64], rewards: Map<String, Value>, action: &[f64], ends: (bool, bool)) -> Value {
+    let p = env.physics();
+    json!({
+        "t": t,
+        "qpos": p.qpos(),
+        "qvel": p.qvel(),
+        "act": p.act(),
+        "action": action,
+        "obs": obs,
+        "rewards": rewards,
+        "terminated": ends.0,
+        "truncated": ends.1,
+    })
+}
+
+/// Runs `steps` steps of `task` from `seed` (stopping early at the episode's end) and writes the
+/// JSON lines to `out`.
+pub fn rollout(task: &TaskSpec, seed: u64, steps: usize, actions: &Actions, out: &mut impl Write) -> Result<(), RolloutError> {
+    let mut env = ControlEnv::new(&task.name, &task.options)?.ok_or_else(|| RolloutError::NotControl(task.name.clone()))?;
+    let spec = crate::Env::spec(&env).clone();
+    let keep: Vec<usize> = match &task.objectives {
+        None => (0..spec.objectives.len()).collect(),
+        Some(names) => names
+            .iter()
+            .map(|n| {
+                spec.objective_index(n).ok_or_else(|| EnvError::UnknownObjective {
+                    task: spec.name.to_owned(),
+                    objective: n.clone(),
+                    available: spec.objectives.iter().map(|s| s.to_string()).collect(),
+                })
+            })
+            .collect::<Result<_, _>>()?,
+    };
+    let mut rng = StdRng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
+    let mut next_action = |t: usize| -> Result<Vec<f64>, RolloutError> {
+        Ok(match actions {
+            Actions::Zero => vec![0.0; spec.action_dim],
+            Actions::Random => (0..spec.action_dim)
+                .map(|i| rng.random_range(spec.action_low[i] as f64..=spec.action_high[i] as f64))
+                .collect(),
+            Actions::Given(list) => list
+                .get(t)
+                .cloned()
+                .ok_or_else(|| RolloutError::Actions(format!("the file has {} actions, step {t} needs one more", list.len())))?,
+        })
+    };
+    let mut obs = env.reset_f64(seed)?.to_vec();
+    let mut rewards = Map::new();
+    let mut ends = (false, false);
+    for t in 0..=steps {
+        let last = t == steps || ends.0 || ends.1;
+        // The action as applied: clipped to the bounds (the step refuses non-finite values).
+        let action: Vec<f64> = if last {
+            Vec::new()
+        } else {
+            next_action(t)?
+                .iter()
+                .enumerate()
+                .map(|(i, a)| match i < spec.action_dim && a.is_finite() {
+                    true => a.clamp(spec.action_low[i] as f64, spec.action_high[i] as f64),
+                    false => *a,
+                })
+                .collect()
+        };
+        writeln!(out, "{}", line(&env, t, &obs, rewards, &action, ends))?;
+        if last {
+            break;
+        }
+        let step = env.step_f64(&action)?;
+        rewards = keep
+            .iter()
+            .map(|k| (spec.objectives[*k].to_owned(), json!(step.rewards[*k])))
+            .collect();
+        obs = step.obs;
+        ends = (step.terminated, step.truncated);
+    }
+    Ok(())
+}

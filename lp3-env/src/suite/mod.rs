@@ -1,0 +1,362 @@
+//! DeepMind Control Suite tasks on real MuJoCo, ported from `dm_control.suite` 1.0.50, with the
+//! Real-World-RL suite's safety constraints as cost objectives and the paper's multi-objective
+//! variants (§5.3).
+//!
+//! The models are dm_control's own MJCF files, loaded from where `cargo xtask setup` installed
+//! the `dm-control` wheel ([`physics::suite_dir`]); nothing of them is copied here. Each domain
+//! module ports its task's initialization, observation (in dm_control's key order, flattened),
+//! reward, control timestep and substeps; `tests/suite_parity.rs` checks them against
+//! dm_control itself, step by step.
+//!
+//! Objectives: `task` is the suite's reward (in `[0, 1]` per step). A constraint objective is
+//! −1 in each step whose post-step state violates it and 0 otherwise (the Real-World-RL suite
+//! evaluates its constraints after the physics step, in `after_step`). `energy` is `−‖a‖₂` of
+//! the applied (clipped) action.
+
+pub mod cartpole;
+pub mod humanoid;
+pub mod physics;
+pub mod point_mass;
+pub mod quadruped;
+pub mod rewards;
+pub mod walker;
+mod randomize;
+mod xml;
+
+use crate::{checked_clip, Env, EnvError, EnvSpec, Step};
+use physics::Physics;
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use std::path::PathBuf;
+
+/// Why a Control Suite task could not be built or stepped.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum SuiteError {
+    /// The dm_control model files are not where setup puts them.
+    #[error(
+        "dm_control's suite models are missing at {path:?}: run `cargo xtask setup` \
+         (or set LP3_SUITE_DIR to a dm_control/suite folder)"
+    )]
+    MissingModels {
+        /// Where they were looked for.
+        path: PathBuf,
+    },
+    /// MuJoCo refused a model.
+    #[error("MuJoCo could not load {path:?}: {reason}")]
+    Load {
+        /// The file.
+        path: PathBuf,
+        /// MuJoCo's message.
+        reason: String,
+    },
+    /// The model lacks a named element a task reads.
+    #[error("the model has no {kind} named {name:?} (is the dm_control version 1.0.50?)")]
+    MissingElement {
+        /// Object kind.
+        kind: String,
+        /// Its name.
+        name: String,
+    },
+    /// The control timestep is not a whole number of physics steps.
+    #[error("control timestep {control} s is not a multiple of the physics timestep {physics} s")]
+    ControlTimestep {
+        /// Control timestep.
+        control: f64,
+        /// Physics timestep.
+        physics: f64,
+    },
+    /// A task option is out of range.
+    #[error("task option {option} = {value} is invalid: {rule}")]
+    Option {
+        /// The option.
+        option: &'static str,
+        /// Its value.
+        value: String,
+        /// The rule.
+        rule: &'static str,
+    },
+    /// The initial-state search gave up.
+    #[error("{0}")]
+    Initialization(String),
+}
+
+/// Options of a Control Suite task.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskOptions {
+    /// Real-World-RL `safety_coeff` in `[0, 1]`: scales every constraint's limit; 1 gives the
+    /// suite's base limits, smaller is stricter.
+    pub safety_coeff: f64,
+}
+
+impl Default for TaskOptions {
+    fn default() -> Self {
+        TaskOptions { safety_coeff: 1.0 }
+    }
+}
+
+impl TaskOptions {
+    fn validate(&self) -> Result<(), SuiteError> {
+        if !(0.0..=1.0).contains(&self.safety_coeff) {
+            return Err(SuiteError::Option {
+                option: "safety_coeff",
+                value: self.safety_coeff.to_string(),
+                rule: "must be in [0, 1] (the Real-World-RL suite's range)",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What a domain ports from dm_control: episode start, observation, objectives.
+pub(crate) trait Domain: Send {
+    /// Objective names, in order; the first is the task reward (or the first MO term).
+    fn objectives(&self) -> &'static [&'static str];
+    /// Sets the episode's initial state (dm_control's `initialize_episode`), ending with
+    /// [`Physics::after_reset`].
+    fn initialize_episode(&mut self, physics: &mut Physics, rng: &mut StdRng) -> Result<(), SuiteError>;
+    /// The flattened observation, in dm_control's key order.
+    fn observation(&self, physics: &Physics, out: &mut Vec<f64>);
+    /// Every objective's reward for the step that reached `physics`'s state, with `action` the
+    /// control applied.
+    fn rewards(&self, physics: &Physics, action: &[f64], out: &mut Vec<f64>);
+}
+
+/// `−‖a‖₂`.
+pub(crate) fn energy(action: &[f64]) -> f64 {
+    -action.iter().map(|a| a * a).sum::<f64>().sqrt()
+}
+
+/// A constraint's cost: −1 when violated, 0 when satisfied.
+pub(crate) fn cost(satisfied: bool) -> f64 {
+    if satisfied {
+        0.0
+    } else {
+        -1.0
+    }
+}
+
+/// The largest absolute value (0 for none).
+pub(crate) fn max_abs(values: impl IntoIterator<Item = f64>) -> f64 {
+    values.into_iter().fold(0.0, |m, v| m.max(v.abs()))
+}
+
+/// Every task's name, in listing order.
+pub const TASKS: [&str; 10] = [
+    "cartpole-swingup",
+    "cartpole-balance",
+    "walker-walk",
+    "walker-run",
+    "walker-run-mo",
+    "quadruped-walk",
+    "humanoid-walk",
+    "humanoid-run",
+    "humanoid-walk-mo",
+    "point-mass-easy",
+];
+
+fn domain(name: &str, options: &TaskOptions) -> Result<Option<(Box<dyn Domain>, Physics)>, SuiteError> {
+    let c = options.safety_coeff;
+    Ok(Some(match name {
+        "cartpole-swingup" => cartpole::Cartpole::new(true, c)?,
+        "cartpole-balance" => cartpole::Cartpole::new(false, c)?,
+        "walker-walk" => walker::Walker::new(walker::Variant::Walk, c)?,
+        "walker-run" => walker::Walker::new(walker::Variant::Run, c)?,
+        "walker-run-mo" => walker::Walker::new(walker::Variant::RunMultiObjective, c)?,
+        "quadruped-walk" => quadruped::Quadruped::new(c)?,
+        "humanoid-walk" => humanoid::Humanoid::new(humanoid::Variant::Walk, c)?,
+        "humanoid-run" => humanoid::Humanoid::new(humanoid::Variant::Run, c)?,
+        "humanoid-walk-mo" => humanoid::Humanoid::new(humanoid::Variant::WalkMultiObjective, c)?,
+        "point-mass-easy" => point_mass::PointMass::new()?,
+        _ => return Ok(None),
+    }))
+}
+
+/// One step with everything the rollout contract prints, in f64 as MuJoCo computes it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Transition {
+    /// Observation after the step.
+    pub obs: Vec<f64>,
+    /// Every objective's reward.
+    pub rewards: Vec<f64>,
+    /// Always false: no ported task has a terminal state.
+    pub terminated: bool,
+    /// The time limit was reached, or MuJoCo reported an unstable state (it resets it).
+    pub truncated: bool,
+}
+
+/// A Control Suite task: dm_control's `control.Environment` with vector rewards.
+pub struct ControlEnv {
+    physics: Physics,
+    domain: Box<dyn Domain>,
+    spec: EnvSpec,
+    rng: StdRng,
+    t: usize,
+    running: bool,
+    ctrl: Vec<f64>,
+    obs: Vec<f64>,
+    rewards: Vec<f64>,
+}
+
+impl std::fmt::Debug for ControlEnv {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ControlEnv")
+            .field("spec", &self.spec)
+            .field("physics", &self.physics)
+            .field("t", &self.t)
+            .finish()
+    }
+}
+
+impl ControlEnv {
+    /// Builds task `name`; `Ok(None)` if no Control Suite task has that name.
+    pub fn new(name: &str, options: &TaskOptions) -> Result<Option<Self>, SuiteError> {
+        options.validate()?;
+        let Some((domain, mut physics)) = domain(name, options)? else {
+            return Ok(None);
+        };
+        let (low, high) = physics.ctrl_bounds();
+        let action_dim = low.len();
+        physics.after_reset();
+        let mut obs = Vec::new();
+        domain.observation(&physics, &mut obs);
+        let objectives = domain.objectives();
+        let energy_floor = -(low
+            .iter()
+            .zip(&high)
+            .map(|(l, h)| l.abs().max(h.abs()).min(1e6).powi(2))
+            .sum::<f64>()
+            .sqrt()) as f32;
+        let reward_bounds = objectives
+            .iter()
+            .map(|o| match *o {
+                "energy" => (energy_floor, 0.0),
+                "task" | "height" | "forward" | "left" => (0.0, 1.0),
+                _ => (-1.0, 0.0),
+            })
+            .collect();
+        let control_timestep = physics.control_timestep();
+        let episode_len = match name {
+            // dm_control's time limits: cartpole 10 s, walker and humanoid 25 s, quadruped and
+            // point mass 20 s; every one is 1000 control steps.
+            n if n.starts_with("cartpole") => (10.0 / control_timestep).round() as usize,
+            n if n.starts_with("walker") || n.starts_with("humanoid") => {
+                (25.0 / control_timestep).round() as usize
+            }
+            _ => (20.0 / control_timestep).round() as usize,
+        };
+        let spec = EnvSpec {
+            name: TASKS.iter().find(|t| **t == name).copied().unwrap_or("unknown"),
+            obs_dim: obs.len(),
+            action_dim,
+            action_low: low.iter().map(|v| *v as f32).collect(),
+            action_high: high.iter().map(|v| *v as f32).collect(),
+            objectives: objectives.to_vec(),
+            reward_bounds,
+            episode_len,
+            control_timestep: control_timestep as f32,
+        };
+        Ok(Some(ControlEnv {
+            physics,
+            domain,
+            spec,
+            rng: StdRng::seed_from_u64(0),
+            t: 0,
+            running: false,
+            ctrl: vec![0.0; action_dim],
+            obs,
+            rewards: Vec::new(),
+        }))
+    }
+
+    /// The simulation.
+    pub fn physics(&self) -> &Physics {
+        &self.physics
+    }
+
+    /// Starts an episode from the seed; returns the first observation (f64).
+    pub fn reset_f64(&mut self, seed: u64) -> Result<&[f64], SuiteError> {
+        self.rng = StdRng::seed_from_u64(seed);
+        self.physics.reset();
+        self.domain.initialize_episode(&mut self.physics, &mut self.rng)?;
+        self.t = 0;
+        self.running = true;
+        self.domain.observation(&self.physics, &mut self.obs);
+        Ok(&self.obs)
+    }
+
+    /// Starts an episode from a given state (`qpos`, `qvel`, `act`), as dm_control's
+    /// `reset_context` does: reset, write the state, `after_reset`.
+    pub fn reset_to_state(&mut self, qpos: &[f64], qvel: &[f64], act: &[f64]) -> Result<&[f64], EnvError> {
+        let want = (self.physics.qpos().len(), self.physics.qvel().len(), self.physics.act().len());
+        if (qpos.len(), qvel.len(), act.len()) != want {
+            return Err(EnvError::StateLength {
+                expected: want,
+                found: (qpos.len(), qvel.len(), act.len()),
+            });
+        }
+        self.physics.reset();
+        self.physics.qpos_mut().copy_from_slice(qpos);
+        self.physics.qvel_mut().copy_from_slice(qvel);
+        self.physics.act_mut().copy_from_slice(act);
+        self.physics.after_reset();
+        self.t = 0;
+        self.running = true;
+        self.domain.observation(&self.physics, &mut self.obs);
+        Ok(&self.obs)
+    }
+
+    /// One control step with an f64 action (checked and clipped like [`Env::step`]).
+    pub fn step_f64(&mut self, action: &[f64]) -> Result<Transition, EnvError> {
+        if !self.running {
+            return Err(EnvError::NotRunning);
+        }
+        if action.len() != self.spec.action_dim {
+            return Err(EnvError::ActionLength {
+                expected: self.spec.action_dim,
+                found: action.len(),
+            });
+        }
+        if let Some(index) = action.iter().position(|a| !a.is_finite()) {
+            return Err(EnvError::NonFiniteAction { index });
+        }
+        for (i, a) in action.iter().enumerate() {
+            self.ctrl[i] = a.clamp(self.spec.action_low[i] as f64, self.spec.action_high[i] as f64);
+        }
+        let stable = self.physics.step(&self.ctrl);
+        self.t += 1;
+        self.domain.rewards(&self.physics, &self.ctrl, &mut self.rewards);
+        self.domain.observation(&self.physics, &mut self.obs);
+        let truncated = self.t >= self.spec.episode_len || !stable;
+        if truncated {
+            self.running = false;
+        }
+        Ok(Transition {
+            obs: self.obs.clone(),
+            rewards: self.rewards.clone(),
+            terminated: false,
+            truncated,
+        })
+    }
+}
+
+impl Env for ControlEnv {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<Vec<f32>, EnvError> {
+        Ok(self.reset_f64(seed)?.iter().map(|v| *v as f32).collect())
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
+        let clipped = checked_clip(&self.spec, action)?;
+        let a: Vec<f64> = clipped.iter().map(|v| *v as f64).collect();
+        let t = self.step_f64(&a)?;
+        Ok(Step {
+            obs: t.obs.iter().map(|v| *v as f32).collect(),
+            rewards: t.rewards.iter().map(|v| *v as f32).collect(),
+            terminated: t.terminated,
+            truncated: t.truncated,
+        })
+    }
+}

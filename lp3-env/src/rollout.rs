@@ -31,7 +31,8 @@ impl Actions {
             "zero" => Ok(Actions::Zero),
             "random" => Ok(Actions::Random),
             path => {
-                let text = std::fs::read_to_string(path).map_err(|e| RolloutError::Actions(format!("{path}: {e}")))?;
+                let text = std::fs::read_to_string(path)
+                    .map_err(|e| RolloutError::Actions(format!("{path}: {e}")))?;
                 let mut actions = Vec::new();
                 for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
                     let cleaned = line.trim().trim_start_matches('[').trim_end_matches(']');
@@ -40,7 +41,8 @@ impl Actions {
                         .filter(|s| !s.is_empty())
                         .map(str::parse)
                         .collect();
-                    actions.push(values.map_err(|e| RolloutError::Actions(format!("{path}:{}: {e}", n + 1)))?);
+                    actions
+                        .push(values.map_err(|e| RolloutError::Actions(format!("{path}:{}: {e}", n + 1)))?);
                 }
                 Ok(Actions::Given(actions))
             }
@@ -71,7 +73,14 @@ impl From<SuiteError> for RolloutError {
     }
 }
 
-fn line(env: &ControlEnv, t: usize, obs: &[f64], rewards: Map<String, Value>, action: &[f64], ends: (bool, bool)) -> Value {
+fn line(
+    env: &ControlEnv,
+    t: usize,
+    obs: &[f64],
+    rewards: Map<String, Value>,
+    action: &[f64],
+    ends: (bool, bool),
+) -> Value {
     let p = env.physics();
     json!({
         "t": t,
@@ -88,8 +97,15 @@ fn line(env: &ControlEnv, t: usize, obs: &[f64], rewards: Map<String, Value>, ac
 
 /// Runs `steps` steps of `task` from `seed` (stopping early at the episode's end) and writes the
 /// JSON lines to `out`.
-pub fn rollout(task: &TaskSpec, seed: u64, steps: usize, actions: &Actions, out: &mut impl Write) -> Result<(), RolloutError> {
-    let mut env = ControlEnv::new(&task.name, &task.options)?.ok_or_else(|| RolloutError::NotControl(task.name.clone()))?;
+pub fn rollout(
+    task: &TaskSpec,
+    seed: u64,
+    steps: usize,
+    actions: &Actions,
+    out: &mut impl Write,
+) -> Result<(), RolloutError> {
+    let mut env = ControlEnv::new(&task.name, &task.options)?
+        .ok_or_else(|| RolloutError::NotControl(task.name.clone()))?;
     let spec = crate::Env::spec(&env).clone();
     let keep: Vec<usize> = match &task.objectives {
         None => (0..spec.objectives.len()).collect(),
@@ -111,10 +127,12 @@ pub fn rollout(task: &TaskSpec, seed: u64, steps: usize, actions: &Actions, out:
             Actions::Random => (0..spec.action_dim)
                 .map(|i| rng.random_range(spec.action_low[i] as f64..=spec.action_high[i] as f64))
                 .collect(),
-            Actions::Given(list) => list
-                .get(t)
-                .cloned()
-                .ok_or_else(|| RolloutError::Actions(format!("the file has {} actions, step {t} needs one more", list.len())))?,
+            Actions::Given(list) => list.get(t).cloned().ok_or_else(|| {
+                RolloutError::Actions(format!(
+                    "the file has {} actions, step {t} needs one more",
+                    list.len()
+                ))
+            })?,
         })
     };
     let mut obs = env.reset_f64(seed)?.to_vec();

@@ -85,11 +85,62 @@ fn resets_are_seeded_and_start_out_of_contact_where_dm_control_requires_it() {
 #[test]
 fn safety_coeff_is_checked_and_tightens_the_constraints() {
     let bad = TaskOptions { safety_coeff: 1.5 };
-    assert!(matches!(make_with("cartpole-swingup", &bad), Err(EnvError::Suite(_))));
+    assert!(matches!(
+        make_with("cartpole-swingup", &bad),
+        Err(EnvError::Suite(_))
+    ));
     // At c = 0 the slider constraint |x| < 0 is violated on every step.
     let strict = TaskOptions { safety_coeff: 0.0 };
     let mut env = make_with("cartpole-swingup", &strict).unwrap();
     env.reset(0).unwrap();
     assert_eq!(env.step(&[0.0]).unwrap().rewards[1], -1.0);
     assert!(matches!(make("no-such-task"), Err(EnvError::UnknownTask(_))));
+}
+
+/// The step's rewards from a given state with a zero action.
+fn rewards_from(name: &str, qpos: &[f64], qvel: &[f64]) -> Vec<f64> {
+    let mut env = control(name);
+    let act = vec![0.0; env.physics().act().len()];
+    env.reset_to_state(qpos, qvel, &act).unwrap();
+    let zero = vec![0.0; env.spec().action_dim];
+    env.step_f64(&zero).unwrap().rewards
+}
+
+#[test]
+fn cartpole_constraints_follow_the_real_world_rl_definitions() {
+    // [task, slider_pos, balance_velocity, slider_accel, energy]
+    // Upright and spinning at 2 rad/s (> 0.5): balance_velocity violated.
+    let r = rewards_from("cartpole-swingup", &[0.0, 0.0], &[0.0, 2.0]);
+    assert_eq!((r[1], r[2]), (0.0, -1.0));
+    // Hanging down and spinning just as fast: far from upright, so satisfied.
+    let r = rewards_from("cartpole-swingup", &[0.0, std::f64::consts::PI], &[0.0, 2.0]);
+    assert_eq!(r[2], 0.0);
+    // Cart at 2.5 m: outside the swing-up track limit of 2 m (balance: 1.5 m).
+    assert_eq!(
+        rewards_from("cartpole-swingup", &[2.5, 0.0], &[0.0, 0.0])[1],
+        -1.0
+    );
+    assert_eq!(rewards_from("cartpole-swingup", &[1.8, 0.0], &[0.0, 0.0])[1], 0.0);
+    assert_eq!(
+        rewards_from("cartpole-balance", &[1.8, 0.0], &[0.0, 0.0])[1],
+        -1.0
+    );
+}
+
+#[test]
+fn walker_joint_angle_is_all_joints_within_limits() {
+    let env = control("walker-walk");
+    let nq = env.physics().qpos().len();
+    let nv = env.physics().qvel().len();
+    let mut qpos = vec![0.0; nq];
+    // [task, joint_velocity, joint_angle, energy]; all joints at 0: inside every range.
+    assert_eq!(rewards_from("walker-walk", &qpos, &vec![0.0; nv])[2], 0.0);
+    // One knee bent past its limit (−160°..15°) to +40°: violated. The Real-World-RL
+    // suite's precedence bug would call this satisfied (other joints are inside).
+    qpos[4] = 40f64.to_radians();
+    assert_eq!(rewards_from("walker-walk", &qpos, &vec![0.0; nv])[2], -1.0);
+    // A hip spinning at 100 rad/s (> 65): joint_velocity violated.
+    let mut qvel = vec![0.0; nv];
+    qvel[3] = 100.0;
+    assert_eq!(rewards_from("walker-walk", &vec![0.0; nq], &qvel)[1], -1.0);
 }

@@ -202,6 +202,22 @@ impl TrainConfig {
             // slows the toy runs down (measured: LS on Schaffer with r2 >= -0.25 reached
             // r1 -2.65 / r2 -0.58 after 1500 steps at 1e-3, r1 -2.40 / r2 -0.20 at 1e-2).
             c.epsilon_mean = 1e-2;
+        } else {
+            // Control Suite tasks: 1000-step episodes, Acme's learning rates and n-step
+            // returns; 8 environments step once per update, so with batch 256 each transition
+            // is sampled 32 times (Acme's samples-per-insert for MPO). Networks are smaller
+            // than Acme's (256-256-256 / 512-512-256) to fit a workstation's CPU budget.
+            c.n_step = 5;
+            c.batch = 256;
+            c.env_steps_per_update = 8;
+            c.replay_min = 1000;
+            c.replay_max = 1_000_000;
+            c.policy_hidden = vec![256, 256];
+            c.critic_hidden = vec![256, 256];
+            c.lr_policy = 1e-4;
+            c.lr_critic = 1e-4;
+            c.target_update_period = 100;
+            c.eval_episodes = 5;
         }
         c
     }

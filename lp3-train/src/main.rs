@@ -186,11 +186,15 @@ fn run(command: Command) -> Result<(), Failure> {
             actions,
             json: _,
         } => {
-            let task: lp3_train::env::TaskSpec = task.parse().map_err(|e: lp3_train::env::EnvError| (2, e.to_string()))?;
-            let actions = lp3_train::env::rollout::Actions::parse(&actions).map_err(|e| (2, e.to_string()))?;
+            let task: lp3_train::env::TaskSpec = task
+                .parse()
+                .map_err(|e: lp3_train::env::EnvError| (2, e.to_string()))?;
+            let actions =
+                lp3_train::env::rollout::Actions::parse(&actions).map_err(|e| (2, e.to_string()))?;
             let stdout = std::io::stdout();
             let mut out = std::io::BufWriter::new(stdout.lock());
-            lp3_train::env::rollout::rollout(&task, seed, steps, &actions, &mut out).map_err(|e| (1, e.to_string()))?;
+            lp3_train::env::rollout::rollout(&task, seed, steps, &actions, &mut out)
+                .map_err(|e| (1, e.to_string()))?;
             use std::io::Write as _;
             out.flush().map_err(|e| (1, e.to_string()))?;
             Ok(())

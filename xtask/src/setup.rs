@@ -85,9 +85,95 @@ pub fn run() -> Result {
             )));
         }
     }
+    python_deps()?;
     eprintln!(
-        "setup: targets {} and QEMU, binutils, aarch64 cross tools present",
+        "setup: targets {}, QEMU, binutils, aarch64 cross tools, MuJoCo {MUJOCO}, dm_control {DM_CONTROL} and its venv present",
         TARGETS.join(", ")
     );
+    Ok(())
+}
+
+/// MuJoCo release (the PyPI wheel ships `libmujoco.so` and headers; mujoco-rs 7.0.0 wraps it).
+pub const MUJOCO: &str = "3.17.0";
+/// dm_control release: the Control Suite's models, and the reference the parity tests use.
+pub const DM_CONTROL: &str = "1.0.50";
+
+/// The ignored folder the Python-side dependencies go into.
+pub fn deps_dir() -> std::path::PathBuf {
+    cmd::root().join("target/deps")
+}
+
+fn pip_target(package: &str, dir: &std::path::Path) -> Result {
+    cmd::run(
+        Command::new("python3")
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "-q",
+                "--disable-pip-version-check",
+                "--root-user-action=ignore",
+                "--no-deps",
+                "--target",
+            ])
+            .arg(dir)
+            .arg(package),
+    )
+}
+
+/// MuJoCo's shared library for mujoco-rs to link (`.cargo/config.toml` names the folder), the
+/// dm_control files for lp3-env to load, and a venv with dm_control for the parity tests.
+fn python_deps() -> Result {
+    let deps = deps_dir();
+    let lib = deps.join("mujoco/mujoco").join(format!("libmujoco.so.{MUJOCO}"));
+    if !lib.exists() {
+        pip_target(&format!("mujoco=={MUJOCO}"), &deps.join("mujoco"))?;
+    }
+    if !lib.exists() {
+        return Err(Error::Check(format!(
+            "the mujoco wheel did not provide {}",
+            lib.display()
+        )));
+    }
+    let link_dir = deps.join("mujoco/lib");
+    std::fs::create_dir_all(&link_dir).map_err(|e| Error::Check(format!("{}: {e}", link_dir.display())))?;
+    for name in ["libmujoco.so".to_string(), format!("libmujoco.so.{MUJOCO}")] {
+        let link = link_dir.join(&name);
+        if std::fs::symlink_metadata(&link).is_err() {
+            std::os::unix::fs::symlink(format!("../mujoco/libmujoco.so.{MUJOCO}"), &link)
+                .map_err(|e| Error::Check(format!("{}: {e}", link.display())))?;
+        }
+    }
+    let suite = deps.join("dm_control/dm_control/suite");
+    if !suite.join("cartpole.xml").exists() {
+        pip_target(&format!("dm-control=={DM_CONTROL}"), &deps.join("dm_control"))?;
+    }
+    let venv = deps.join("venv");
+    let marker = venv.join(format!(".lp3-mujoco-{MUJOCO}-dm-control-{DM_CONTROL}"));
+    if !marker.exists() {
+        cmd::run(Command::new("python3").args(["-m", "venv"]).arg(&venv))?;
+        cmd::run(
+            Command::new(venv.join("bin/python"))
+                .args([
+                    "-m",
+                    "pip",
+                    "install",
+                    "-q",
+                    "--disable-pip-version-check",
+                    "--root-user-action=ignore",
+                ])
+                .arg(format!("mujoco=={MUJOCO}"))
+                .arg(format!("dm-control=={DM_CONTROL}")),
+        )?;
+        cmd::run(
+            Command::new(venv.join("bin/python"))
+                .env("MUJOCO_GL", "disable")
+                .args([
+                    "-c",
+                    "from dm_control import suite; suite.load('cartpole', 'swingup')",
+                ]),
+        )?;
+        std::fs::write(&marker, b"").map_err(|e| Error::Check(format!("{}: {e}", marker.display())))?;
+    }
     Ok(())
 }

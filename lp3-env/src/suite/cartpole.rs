@@ -11,7 +11,7 @@
 use super::physics::Physics;
 use super::randomize::randn;
 use super::rewards::{gaussian_around_zero, small_control};
-use super::{cost, energy, Domain, SuiteError};
+use super::{cost, energy, Domain, Loaded, SuiteError};
 use mujoco_rs::wrappers::mj_model::MjtObjBase as MjtObj;
 use rand::rngs::StdRng;
 use rand::Rng;
@@ -31,11 +31,15 @@ pub struct Cartpole {
 const OBJECTIVES: [&str; 5] = ["task", "slider_pos", "balance_velocity", "slider_accel", "energy"];
 
 impl Cartpole {
-    pub(crate) fn new(swing_up: bool, c: f64) -> Result<(Box<dyn Domain>, Physics), SuiteError> {
+    pub(crate) fn load(swing_up: bool, c: f64) -> Result<Loaded, SuiteError> {
         let physics = Physics::load("cartpole.xml", None)?;
         let pole = physics.id(MjtObj::mjOBJ_BODY, "pole_1")?;
         let slider = physics.id(MjtObj::mjOBJ_JOINT, "slider")?;
-        let (slider_limit, accel_limit) = if swing_up { (2.0 * c, 130.0 * c) } else { (1.5 * c, 10.0 * c) };
+        let (slider_limit, accel_limit) = if swing_up {
+            (2.0 * c, 130.0 * c)
+        } else {
+            (1.5 * c, 10.0 * c)
+        };
         let domain = Cartpole {
             swing_up,
             slider_limit,
@@ -94,6 +98,12 @@ impl Domain for Cartpole {
         let balance_velocity = !(cos > self.upright_angle.cos() && omega.abs() > self.spin_limit);
         let slider_accel = p.qacc()[self.slider_dof].abs() < self.accel_limit;
         out.clear();
-        out.extend([task, cost(slider_pos), cost(balance_velocity), cost(slider_accel), energy(action)]);
+        out.extend([
+            task,
+            cost(slider_pos),
+            cost(balance_velocity),
+            cost(slider_accel),
+            energy(action),
+        ]);
     }
 }

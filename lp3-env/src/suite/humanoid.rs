@@ -20,7 +20,7 @@
 use super::physics::Physics;
 use super::randomize::limited_and_rotational_joints;
 use super::rewards::{gaussian_around_zero, small_control, tolerance, Sigmoid, DEFAULT_VALUE_AT_MARGIN};
-use super::{cost, energy, max_abs, Domain, SuiteError};
+use super::{cost, energy, max_abs, Domain, Loaded, SuiteError};
 use mujoco_rs::wrappers::mj_model::MjtObjBase as MjtObj;
 use rand::rngs::StdRng;
 
@@ -51,14 +51,19 @@ pub struct Humanoid {
 }
 
 impl Humanoid {
-    pub(crate) fn new(variant: Variant, c: f64) -> Result<(Box<dyn Domain>, Physics), SuiteError> {
+    pub(crate) fn load(variant: Variant, c: f64) -> Result<Loaded, SuiteError> {
         let physics = Physics::load("humanoid.xml", Some(0.025))?;
         let body = |n: &str| physics.id(MjtObj::mjOBJ_BODY, n);
         let domain = Humanoid {
             variant,
             torso: body("torso")?,
             head: body("head")?,
-            limbs: [body("left_hand")?, body("left_foot")?, body("right_hand")?, body("right_foot")?],
+            limbs: [
+                body("left_hand")?,
+                body("left_foot")?,
+                body("right_hand")?,
+                body("right_foot")?,
+            ],
             subtreelinvel: physics.id(MjtObj::mjOBJ_SENSOR, "torso_subtreelinvel")?,
             angle_limit: std::f64::consts::PI * c,
             velocity_limit: 90.0 * c,
@@ -114,7 +119,10 @@ impl Domain for Humanoid {
         let origin = p.xpos(self.torso);
         for limb in self.limbs {
             let x = p.xpos(limb);
-            out.extend(in_frame([x[0] - origin[0], x[1] - origin[1], x[2] - origin[2]], &frame));
+            out.extend(in_frame(
+                [x[0] - origin[0], x[1] - origin[1], x[2] - origin[2]],
+                &frame,
+            ));
         }
         out.extend([frame[6], frame[7], frame[8]]);
         out.extend_from_slice(p.sensor(self.subtreelinvel));
@@ -152,7 +160,13 @@ impl Domain for Humanoid {
                 let angle_ok = max_abs(p.qpos()[7..].iter().copied()) < self.angle_limit;
                 let velocity_ok = max_abs(p.qvel()[6..].iter().copied()) < self.velocity_limit;
                 let upright_ok = zz > self.upright_min;
-                out.extend([task, cost(angle_ok), cost(velocity_ok), cost(upright_ok), energy(action)]);
+                out.extend([
+                    task,
+                    cost(angle_ok),
+                    cost(velocity_ok),
+                    cost(upright_ok),
+                    energy(action),
+                ]);
             }
         }
     }

@@ -18,9 +18,9 @@ pub mod humanoid;
 pub mod physics;
 pub mod point_mass;
 pub mod quadruped;
+mod randomize;
 pub mod rewards;
 pub mod walker;
-mod randomize;
 mod xml;
 
 use crate::{checked_clip, Env, EnvError, EnvSpec, Step};
@@ -154,19 +154,22 @@ pub const TASKS: [&str; 10] = [
     "point-mass-easy",
 ];
 
-fn domain(name: &str, options: &TaskOptions) -> Result<Option<(Box<dyn Domain>, Physics)>, SuiteError> {
+/// A domain and the physics it reads.
+pub(crate) type Loaded = (Box<dyn Domain>, Physics);
+
+fn domain(name: &str, options: &TaskOptions) -> Result<Option<Loaded>, SuiteError> {
     let c = options.safety_coeff;
     Ok(Some(match name {
-        "cartpole-swingup" => cartpole::Cartpole::new(true, c)?,
-        "cartpole-balance" => cartpole::Cartpole::new(false, c)?,
-        "walker-walk" => walker::Walker::new(walker::Variant::Walk, c)?,
-        "walker-run" => walker::Walker::new(walker::Variant::Run, c)?,
-        "walker-run-mo" => walker::Walker::new(walker::Variant::RunMultiObjective, c)?,
-        "quadruped-walk" => quadruped::Quadruped::new(c)?,
-        "humanoid-walk" => humanoid::Humanoid::new(humanoid::Variant::Walk, c)?,
-        "humanoid-run" => humanoid::Humanoid::new(humanoid::Variant::Run, c)?,
-        "humanoid-walk-mo" => humanoid::Humanoid::new(humanoid::Variant::WalkMultiObjective, c)?,
-        "point-mass-easy" => point_mass::PointMass::new()?,
+        "cartpole-swingup" => cartpole::Cartpole::load(true, c)?,
+        "cartpole-balance" => cartpole::Cartpole::load(false, c)?,
+        "walker-walk" => walker::Walker::load(walker::Variant::Walk, c)?,
+        "walker-run" => walker::Walker::load(walker::Variant::Run, c)?,
+        "walker-run-mo" => walker::Walker::load(walker::Variant::RunMultiObjective, c)?,
+        "quadruped-walk" => quadruped::Quadruped::load(c)?,
+        "humanoid-walk" => humanoid::Humanoid::load(humanoid::Variant::Walk, c)?,
+        "humanoid-run" => humanoid::Humanoid::load(humanoid::Variant::Run, c)?,
+        "humanoid-walk-mo" => humanoid::Humanoid::load(humanoid::Variant::WalkMultiObjective, c)?,
+        "point-mass-easy" => point_mass::PointMass::load()?,
         _ => return Ok(None),
     }))
 }
@@ -287,7 +290,11 @@ impl ControlEnv {
     /// Starts an episode from a given state (`qpos`, `qvel`, `act`), as dm_control's
     /// `reset_context` does: reset, write the state, `after_reset`.
     pub fn reset_to_state(&mut self, qpos: &[f64], qvel: &[f64], act: &[f64]) -> Result<&[f64], EnvError> {
-        let want = (self.physics.qpos().len(), self.physics.qvel().len(), self.physics.act().len());
+        let want = (
+            self.physics.qpos().len(),
+            self.physics.qvel().len(),
+            self.physics.act().len(),
+        );
         if (qpos.len(), qvel.len(), act.len()) != want {
             return Err(EnvError::StateLength {
                 expected: want,

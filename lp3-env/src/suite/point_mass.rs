@@ -6,7 +6,7 @@
 use super::physics::Physics;
 use super::randomize::limited_and_rotational_joints;
 use super::rewards::{small_control, tolerance, Sigmoid, DEFAULT_VALUE_AT_MARGIN};
-use super::{energy, Domain, SuiteError};
+use super::{energy, Domain, Loaded, SuiteError};
 use mujoco_rs::wrappers::mj_model::MjtObjBase as MjtObj;
 use rand::rngs::StdRng;
 
@@ -18,7 +18,7 @@ pub struct PointMass {
 }
 
 impl PointMass {
-    pub(crate) fn new() -> Result<(Box<dyn Domain>, Physics), SuiteError> {
+    pub(crate) fn load() -> Result<Loaded, SuiteError> {
         let physics = Physics::load("point_mass.xml", None)?;
         let domain = PointMass {
             target: physics.id(MjtObj::mjOBJ_GEOM, "target")?,
@@ -49,7 +49,13 @@ impl Domain for PointMass {
         let size = p.model().geom_size()[self.target][0];
         let (t, m) = (p.geom_xpos(self.target), p.geom_xpos(self.mass));
         let dist = ((t[0] - m[0]).powi(2) + (t[1] - m[1]).powi(2) + (t[2] - m[2]).powi(2)).sqrt();
-        let near = tolerance(dist, (0.0, size), size, Sigmoid::Gaussian, DEFAULT_VALUE_AT_MARGIN);
+        let near = tolerance(
+            dist,
+            (0.0, size),
+            size,
+            Sigmoid::Gaussian,
+            DEFAULT_VALUE_AT_MARGIN,
+        );
         let ctrl = p.ctrl();
         let control = ctrl.iter().map(|u| small_control(*u)).sum::<f64>() / ctrl.len() as f64;
         out.clear();

@@ -16,7 +16,7 @@
 use super::physics::Physics;
 use super::randomize::unit;
 use super::rewards::{tolerance, Sigmoid};
-use super::{cost, energy, max_abs, xml, Domain, SuiteError};
+use super::{cost, energy, max_abs, xml, Domain, Loaded, SuiteError};
 use mujoco_rs::prelude::MjtSensor;
 use mujoco_rs::wrappers::mj_model::MjtObjBase as MjtObj;
 use rand::rngs::StdRng;
@@ -40,7 +40,13 @@ pub struct Quadruped {
 }
 
 fn make_model(mut text: String) -> Result<String, SuiteError> {
-    xml::set_attribute(&mut text, "geom", "floor", "size", &format!("{FLOOR_SIZE} {FLOOR_SIZE} .5"))?;
+    xml::set_attribute(
+        &mut text,
+        "geom",
+        "floor",
+        "size",
+        &format!("{FLOOR_SIZE} {FLOOR_SIZE} .5"),
+    )?;
     for wall in ["wall_px", "wall_py", "wall_nx", "wall_ny"] {
         xml::remove(&mut text, "geom", wall)?;
     }
@@ -57,7 +63,7 @@ fn make_model(mut text: String) -> Result<String, SuiteError> {
 }
 
 impl Quadruped {
-    pub(crate) fn new(c: f64) -> Result<(Box<dyn Domain>, Physics), SuiteError> {
+    pub(crate) fn load(c: f64) -> Result<Loaded, SuiteError> {
         let physics = Physics::load_edited("quadruped.xml", Some(0.02), make_model)?;
         let hinges = physics.hinge_joints();
         let root = physics.id(MjtObj::mjOBJ_JOINT, "root")?;

@@ -13,7 +13,14 @@ use rand_distr::StandardNormal;
 pub fn limited_and_rotational_joints(physics: &mut Physics, rng: &mut StdRng) {
     let m = physics.model();
     let joints: Vec<(MjtJoint, bool, [f64; 2], usize)> = (0..m.ffi().njnt as usize)
-        .map(|j| (m.jnt_type()[j], m.jnt_limited()[j], m.jnt_range()[j], physics.jnt_qposadr(j)))
+        .map(|j| {
+            (
+                m.jnt_type()[j],
+                m.jnt_limited()[j],
+                m.jnt_range()[j],
+                physics.jnt_qposadr(j),
+            )
+        })
         .collect();
     let qpos = physics.qpos_mut();
     for (kind, limited, [lo, hi], adr) in joints {

@@ -22,13 +22,23 @@
 use super::physics::Physics;
 use super::randomize::limited_and_rotational_joints;
 use super::rewards::{tolerance, Sigmoid, DEFAULT_VALUE_AT_MARGIN};
-use super::{cost, energy, max_abs, Domain, SuiteError};
+use super::{cost, energy, max_abs, Domain, Loaded, SuiteError};
 use mujoco_rs::wrappers::mj_model::MjtObjBase as MjtObj;
 use rand::rngs::StdRng;
 
 const STAND_HEIGHT: f64 = 1.2;
-const JOINTS: [&str; 6] = ["left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle"];
-const LIMITS_DEG: [[f64; 6]; 2] = [[-30.0, -30.0, -160.0, -160.0, -75.0, -75.0], [110.0, 110.0, 15.0, 15.0, 60.0, 60.0]];
+const JOINTS: [&str; 6] = [
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
+    "right_ankle",
+];
+const LIMITS_DEG: [[f64; 6]; 2] = [
+    [-30.0, -30.0, -160.0, -160.0, -75.0, -75.0],
+    [110.0, 110.0, 15.0, 15.0, 60.0, 60.0],
+];
 
 /// Which walker task.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -53,7 +63,7 @@ pub struct Walker {
 }
 
 impl Walker {
-    pub(crate) fn new(variant: Variant, c: f64) -> Result<(Box<dyn Domain>, Physics), SuiteError> {
+    pub(crate) fn load(variant: Variant, c: f64) -> Result<Loaded, SuiteError> {
         let physics = Physics::load("walker.xml", Some(0.025))?;
         let mut joint_qpos = [0; 6];
         for (i, name) in JOINTS.iter().enumerate() {

@@ -70,7 +70,13 @@ pub fn remove_all(xml: &mut String, tag: &str) -> usize {
 }
 
 /// Sets attribute `attr` of `<tag name="name">` to `value`.
-pub fn set_attribute(xml: &mut String, tag: &str, name: &str, attr: &str, value: &str) -> Result<(), SuiteError> {
+pub fn set_attribute(
+    xml: &mut String,
+    tag: &str,
+    name: &str,
+    attr: &str,
+    value: &str,
+) -> Result<(), SuiteError> {
     let (a, _) = element_span(xml, tag, name)?;
     let head_end = xml[a..].find('>').map(|i| i + a).unwrap_or(xml.len());
     let key = format!(" {attr}=\"");

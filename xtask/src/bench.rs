@@ -1,6 +1,7 @@
-//! `cargo xtask bench runtime|learner`. runtime: per-inference latency of lp3-runtime beside candle, a plain
+//! `cargo xtask bench runtime|learner|env`. runtime: per-inference latency of lp3-runtime beside candle, a plain
 //! nalgebra version, and two physical bounds measured on this machine (see `bench/`).
 //! learner: updates/s and the E-step FLOP rate (see `lp3-train/benches/learner.rs`).
+//! env: Control Suite steps/s beside a raw `mj_step` loop and dm_control (`lp3-env/benches/env.rs`).
 
 use crate::cmd::{self, Error, Result};
 
@@ -14,6 +15,12 @@ pub fn run(args: &[String]) -> Result {
             "runtime",
         ])),
         Some("learner") => cmd::run(cmd::cargo().args(["bench", "-p", "lp3-train", "--bench", "learner"])),
-        _ => Err(Error::Usage("usage: cargo xtask bench runtime|learner".into())),
+        Some("env") => {
+            crate::setup::run()?;
+            cmd::run(cmd::cargo().args(["bench", "-p", "lp3-env", "--bench", "env"]))
+        }
+        _ => Err(Error::Usage(
+            "usage: cargo xtask bench runtime|learner|env".into(),
+        )),
     }
 }

@@ -23,7 +23,7 @@ pub mod rewards;
 pub mod walker;
 mod xml;
 
-use crate::{checked_clip, Env, EnvError, EnvSpec, Step};
+use crate::{Env, EnvError, EnvSpec, Step};
 use physics::Physics;
 use rand::rngs::StdRng;
 use rand::SeedableRng;
@@ -312,21 +312,43 @@ impl ControlEnv {
         Ok(&self.obs)
     }
 
+    /// The benchmark's limit: for each action, write `ctrl` and call `mj_step` `n` times; no
+    /// observation, reward or check.
+    pub fn raw_control_steps(&mut self, actions: &[Vec<f64>], n: usize) {
+        for a in actions {
+            self.physics.write_ctrl(a);
+            self.physics.raw_steps(n);
+        }
+    }
+
     /// One control step with an f64 action (checked and clipped like [`Env::step`]).
     pub fn step_f64(&mut self, action: &[f64]) -> Result<Transition, EnvError> {
+        let truncated = self.advance(action.len(), |i| action[i])?;
+        Ok(Transition {
+            obs: self.obs.clone(),
+            rewards: self.rewards.clone(),
+            terminated: false,
+            truncated,
+        })
+    }
+
+    /// Checks and clips the action into `ctrl` (no allocation), steps, and computes the
+    /// observation and rewards into the env's buffers. Returns `truncated`.
+    fn advance(&mut self, len: usize, action: impl Fn(usize) -> f64) -> Result<bool, EnvError> {
         if !self.running {
             return Err(EnvError::NotRunning);
         }
-        if action.len() != self.spec.action_dim {
+        if len != self.spec.action_dim {
             return Err(EnvError::ActionLength {
                 expected: self.spec.action_dim,
-                found: action.len(),
+                found: len,
             });
         }
-        if let Some(index) = action.iter().position(|a| !a.is_finite()) {
-            return Err(EnvError::NonFiniteAction { index });
-        }
-        for (i, a) in action.iter().enumerate() {
+        for i in 0..len {
+            let a = action(i);
+            if !a.is_finite() {
+                return Err(EnvError::NonFiniteAction { index: i });
+            }
             self.ctrl[i] = a.clamp(self.spec.action_low[i] as f64, self.spec.action_high[i] as f64);
         }
         let stable = self.physics.step(&self.ctrl);
@@ -337,12 +359,7 @@ impl ControlEnv {
         if truncated {
             self.running = false;
         }
-        Ok(Transition {
-            obs: self.obs.clone(),
-            rewards: self.rewards.clone(),
-            terminated: false,
-            truncated,
-        })
+        Ok(truncated)
     }
 }
 
@@ -356,14 +373,12 @@ impl Env for ControlEnv {
     }
 
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
-        let clipped = checked_clip(&self.spec, action)?;
-        let a: Vec<f64> = clipped.iter().map(|v| *v as f64).collect();
-        let t = self.step_f64(&a)?;
+        let truncated = self.advance(action.len(), |i| action[i] as f64)?;
         Ok(Step {
-            obs: t.obs.iter().map(|v| *v as f32).collect(),
-            rewards: t.rewards.iter().map(|v| *v as f32).collect(),
-            terminated: t.terminated,
-            truncated: t.truncated,
+            obs: self.obs.iter().map(|v| *v as f32).collect(),
+            rewards: self.rewards.iter().map(|v| *v as f32).collect(),
+            terminated: false,
+            truncated,
         })
     }
 }

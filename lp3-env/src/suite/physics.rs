@@ -169,6 +169,11 @@ impl Physics {
         stable
     }
 
+    /// Writes `ctrl` without stepping.
+    pub fn write_ctrl(&mut self, ctrl: &[f64]) {
+        self.data.ctrl_mut().copy_from_slice(ctrl);
+    }
+
     /// `n` plain `mj_step` calls (the benchmark's raw loop).
     pub fn raw_steps(&mut self, n: usize) {
         for _ in 0..n {

@@ -87,6 +87,24 @@ impl Actor {
         Ok(())
     }
 
+    /// The seed the next episode's seed follows (saved in checkpoints).
+    pub fn seed_counter(&self) -> u64 {
+        self.next_seed
+    }
+
+    /// Abandons the episodes in progress and starts fresh ones from `seed_counter` (resuming
+    /// from a checkpoint).
+    pub fn restart(&mut self, seed_counter: u64, learner: &mut Learner) -> Result<(), EnvError> {
+        self.next_seed = seed_counter;
+        for i in 0..self.envs.len() {
+            self.obs[i] = self.reset(i)?;
+            self.nstep[i] = NStep::new(learner.cfg.n_step, learner.cfg.gamma);
+            self.prefs[i] = learner.draw_preference();
+            self.returns[i].iter_mut().for_each(|r| *r = 0.0);
+        }
+        Ok(())
+    }
+
     /// Returns of the episodes finished since the last call.
     pub fn take_finished(&mut self) -> Vec<Vec<f32>> {
         std::mem::take(&mut self.finished)

@@ -59,6 +59,9 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Learner steps between two rows of `metrics.csv`.
     pub log_every: usize,
+    /// Learner steps between checkpoints (one is also written at the end and on SIGINT or
+    /// SIGTERM); 0 writes only those.
+    pub checkpoint_every: usize,
     /// Episodes per policy in the final evaluation.
     pub eval_episodes: usize,
     /// burn device the learner runs on: `flex` (burn's pure-Rust CPU backend). A run-time
@@ -139,6 +142,7 @@ impl Default for TrainConfig {
             steps: 2000,
             seed: 0,
             log_every: 100,
+            checkpoint_every: 1000,
             eval_episodes: 10,
             device: "flex".into(),
             env_steps_per_update: 16,

@@ -16,8 +16,8 @@ use burn::module::{Module, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::activation::{softmax, softplus};
 use burn::tensor::{Device, Tensor, TensorData};
-use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha12Rng;
 use rand_distr::StandardNormal;
 
 /// The dual variables of MO-MPO: temperatures η (one per objective and preference support point)
@@ -72,7 +72,7 @@ impl PreferenceEncoding {
 }
 
 /// Module 2's state.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum PreferenceModule {
     /// One learned preference (LP3[LS], LP3[MO-MPO]).
     Single(LearnedPreference),
@@ -116,9 +116,36 @@ pub struct Learner {
     pub preference: PreferenceModule,
     /// Network input encoding of ε (empty for single preferences).
     pub encoding: PreferenceEncoding,
-    rng: StdRng,
+    rng: ChaCha12Rng,
     /// Learner steps taken.
     pub steps: usize,
+}
+
+/// Why a checkpoint could not be written or read back into the learner.
+#[derive(Debug, thiserror::Error)]
+pub enum StateError {
+    /// burn refused a record.
+    #[error("{part}: {reason}")]
+    Record {
+        /// Which part.
+        part: &'static str,
+        /// burn's message.
+        reason: String,
+    },
+    /// A part is missing from the checkpoint.
+    #[error("checkpoint has no part {0:?}")]
+    Missing(&'static str),
+    /// The host-side state does not parse.
+    #[error("learner state: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+/// The host-side part of the learner's state.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct HostState {
+    preference: PreferenceModule,
+    rng: ChaCha12Rng,
+    steps: usize,
 }
 
 fn tensor2(values: Vec<f32>, shape: [usize; 2], device: &Device) -> Tensor<2> {
@@ -135,9 +162,100 @@ pub fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 }
 
 impl Learner {
+    /// Everything the learner needs to continue exactly where it is, as named byte parts:
+    /// online and target networks, duals, the three Adam states, Module 2, the RNG, the step.
+    pub fn save_state(&self) -> Result<Vec<(&'static str, Vec<u8>)>, StateError> {
+        fn module<M: Module>(part: &'static str, m: &M) -> Result<(&'static str, Vec<u8>), StateError> {
+            let bytes = m
+                .clone()
+                .into_record()
+                .into_bytes()
+                .map_err(|e| StateError::Record {
+                    part,
+                    reason: e.to_string(),
+                })?;
+            Ok((part, bytes.to_vec()))
+        }
+        fn optimizer(part: &'static str, o: &ModuleOptimizer) -> Result<(&'static str, Vec<u8>), StateError> {
+            let bytes = o.into_bytes().map_err(|e| StateError::Record {
+                part,
+                reason: e.to_string(),
+            })?;
+            Ok((part, bytes.to_vec()))
+        }
+        let host = HostState {
+            preference: self.preference.clone(),
+            rng: self.rng.clone(),
+            steps: self.steps,
+        };
+        Ok(vec![
+            module("policy", &self.policy)?,
+            module("target_policy", &self.target_policy)?,
+            module("critic", &self.critic)?,
+            module("target_critic", &self.target_critic)?,
+            module("duals", &self.duals)?,
+            optimizer("opt_policy", &self.opt_policy)?,
+            optimizer("opt_critic", &self.opt_critic)?,
+            optimizer("opt_duals", &self.opt_duals)?,
+            ("host", serde_json::to_vec(&host)?),
+        ])
+    }
+
+    /// Restores what [`Learner::save_state`] wrote (into a learner built with the same config).
+    pub fn load_state(&mut self, parts: &[(String, Vec<u8>)]) -> Result<(), StateError> {
+        let get = |part: &'static str| {
+            parts
+                .iter()
+                .find(|(n, _)| n == part)
+                .map(|(_, b)| burn::tensor::Bytes::from_bytes_vec(b.clone()))
+                .ok_or(StateError::Missing(part))
+        };
+        fn module<M: Module>(part: &'static str, m: M, bytes: burn::tensor::Bytes) -> Result<M, StateError> {
+            let record = burn::store::ModuleRecord::from_bytes(bytes).map_err(|e| StateError::Record {
+                part,
+                reason: e.to_string(),
+            })?;
+            m.try_load_record(record).map_err(|e| StateError::Record {
+                part,
+                reason: e.to_string(),
+            })
+        }
+        fn optimizer(
+            part: &'static str,
+            o: ModuleOptimizer,
+            bytes: burn::tensor::Bytes,
+        ) -> Result<ModuleOptimizer, StateError> {
+            o.from_bytes(bytes).map_err(|e| StateError::Record {
+                part,
+                reason: e.to_string(),
+            })
+        }
+        self.policy = module("policy", self.policy.clone(), get("policy")?)?;
+        self.target_policy = module("target_policy", self.target_policy.clone(), get("target_policy")?)?;
+        self.critic = module("critic", self.critic.clone(), get("critic")?)?;
+        self.target_critic = module("target_critic", self.target_critic.clone(), get("target_critic")?)?;
+        self.duals = module("duals", self.duals.clone(), get("duals")?)?;
+        let fresh = || {
+            AdamConfig::new()
+                .with_epsilon(self.cfg.adam_epsilon)
+                .with_grad_clipping(Some(burn::optim::grad_clipping::GradientClippingConfig::Norm(
+                    self.cfg.grad_clip,
+                )))
+                .init()
+        };
+        self.opt_policy = optimizer("opt_policy", fresh(), get("opt_policy")?)?;
+        self.opt_critic = optimizer("opt_critic", fresh(), get("opt_critic")?)?;
+        self.opt_duals = optimizer("opt_duals", fresh(), get("opt_duals")?)?;
+        let host: HostState = serde_json::from_slice(&get("host")?)?;
+        self.preference = host.preference;
+        self.rng = host.rng;
+        self.steps = host.steps;
+        Ok(())
+    }
+
     /// A learner for `problem` on `spec` with `cfg`.
     pub fn new(cfg: TrainConfig, spec: EnvSpec, problem: Problem, device: Device) -> Self {
-        let mut rng = StdRng::seed_from_u64(cfg.seed);
+        let mut rng = ChaCha12Rng::seed_from_u64(cfg.seed);
         // burn's initializers draw from its own generator: seed it from ours.
         device.seed(rng.random());
         let k = spec.objectives.len();

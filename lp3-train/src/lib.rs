@@ -8,6 +8,7 @@
 //! Data flows one way: [`env`] → [`actor`] → [`replay`] → [`learner`] → [`export`] → model file.
 
 pub mod actor;
+pub mod checkpoint;
 pub mod config;
 pub mod distributional;
 pub use lp3_env as env;

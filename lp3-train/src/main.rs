@@ -3,6 +3,7 @@
 //! ```text
 //! lp3 tasks
 //! lp3 train --task T --algo ls|mo-mpo|mo-mpo-d [--constraint C]... [--steps N] [--seed S] [--config F] [--out DIR]
+//! lp3 train --resume RUN_DIR
 //! lp3 eval RUN_DIR_OR_POLICY [--episodes N] [--percentiles 0.1,0.5,0.9] [--json]
 //! lp3 export RUN_DIR -o FILE.lp3
 //! lp3 inspect FILE.lp3 [--json]
@@ -57,6 +58,9 @@ enum Command {
         /// Only errors on stderr.
         #[arg(long)]
         quiet: bool,
+        /// Continue the run in this directory from its last checkpoint (other flags ignored).
+        #[arg(long, conflicts_with_all = ["task", "algo", "config", "out"])]
+        resume: Option<PathBuf>,
     },
     /// Evaluate an exported policy through lp3-runtime.
     Eval {
@@ -208,7 +212,18 @@ fn run(command: Command) -> Result<(), Failure> {
             config,
             out,
             quiet,
+            resume,
         } => {
+            if let Some(dir) = resume {
+                let summary = lp3_train::run::resume(&dir, quiet).map_err(|e| (1, e.to_string()))?;
+                println!("run directory: {}", dir.display());
+                println!(
+                    "trained {} learner steps ({} env steps) in {:.1} s",
+                    summary.learner_steps, summary.env_steps, summary.wall_seconds
+                );
+                print_report(&summary.evaluation);
+                return Ok(());
+            }
             let algo = match &algo {
                 Some(a) => Some(
                     Algorithm::from_name(a)

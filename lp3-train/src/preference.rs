@@ -9,7 +9,7 @@
 use rand::Rng;
 
 /// Adam for a handful of host-side parameters.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HostAdam {
     m: Vec<f64>,
     v: Vec<f64>,
@@ -44,7 +44,7 @@ impl HostAdam {
 }
 
 /// A learned categorical distribution over one objective's preference values.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LearnedDistribution {
     /// The objective.
     pub objective: usize,
@@ -125,7 +125,7 @@ impl LearnedDistribution {
 }
 
 /// A single learned preference for the constrained objectives.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LearnedPreference {
     /// Objectives it covers.
     pub objectives: Vec<usize>,

@@ -2,6 +2,7 @@
 //! (`config.toml`, `metrics.csv`, `policy.lp3`, `summary.json`).
 
 use crate::actor::Actor;
+use crate::checkpoint::{self, CheckpointError, RunState};
 use crate::config::TrainConfig;
 use crate::env::{EnvError, TaskSpec};
 use crate::eval::{evaluate, EvalError, EvalReport};
@@ -11,8 +12,8 @@ use crate::objective::{Constraint, ConstraintParseError};
 use crate::problem::{Problem, ProblemError};
 use crate::replay::Replay;
 use burn::tensor::Device;
-use rand::rngs::StdRng;
 use rand::SeedableRng;
+use rand_chacha::ChaCha12Rng;
 use serde::Serialize;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -47,8 +48,24 @@ pub enum RunError {
         /// Cause.
         source: std::io::Error,
     },
+    /// Checkpoint failed.
+    #[error("{0}")]
+    Checkpoint(#[from] CheckpointError),
+    /// `--resume` found no checkpoint.
+    #[error("{0}: no checkpoint to resume from (a run writes one every checkpoint_every steps)")]
+    NothingToResume(PathBuf),
+    /// Stopped by SIGINT or SIGTERM after writing a checkpoint.
+    #[error(
+        "interrupted at learner step {step}; checkpoint written; continue with `lp3 train --resume {dir}`"
+    )]
+    Interrupted {
+        /// Step.
+        step: usize,
+        /// Run directory.
+        dir: String,
+    },
     /// Training diverged.
-    #[error("training diverged at learner step {step}: {quantity} is not finite")]
+    #[error("training diverged at learner step {step}: {quantity} is not finite (the last good checkpoint is kept)")]
     Diverged {
         /// Step.
         step: usize,
@@ -122,7 +139,40 @@ pub fn task_spec(cfg: &TrainConfig, constraints: &[Constraint]) -> Result<TaskSp
 
 /// Trains with `cfg`, writing into `dir` (created). Returns the summary.
 pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunError> {
+    train_or_resume(cfg, dir, quiet, false)
+}
+
+/// Continues the run in `dir` from its last checkpoint, with the config it saved.
+pub fn resume(dir: &Path, quiet: bool) -> Result<Summary, RunError> {
+    let config_path = dir.join("config.toml");
+    let text = std::fs::read_to_string(&config_path).map_err(io(&config_path))?;
+    let cfg: TrainConfig = toml::from_str(&text).map_err(|e| RunError::Io {
+        path: config_path.clone(),
+        source: std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()),
+    })?;
+    train_or_resume(&cfg, dir, quiet, true)
+}
+
+/// Keeps `metrics.csv`'s header and the rows up to learner step `steps`.
+fn truncate_metrics(path: &Path, steps: usize) -> Result<(), RunError> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    let mut kept = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let step = line.split(',').next().and_then(|f| f.parse::<usize>().ok());
+        if i == 0 || step.is_some_and(|s| s <= steps) {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    std::fs::write(path, kept).map_err(io(path))
+}
+
+fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -> Result<Summary, RunError> {
     cfg.validate()?;
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, stop.clone()).map_err(io(dir))?;
+    }
     let constraints: Vec<Constraint> = cfg
         .constraints
         .iter()
@@ -132,23 +182,47 @@ pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunE
     let spec = task.make()?.spec().clone();
     let problem = Problem::new(&spec, &constraints, cfg.gamma)?;
     std::fs::create_dir_all(dir).map_err(io(dir))?;
-    let config_path = dir.join("config.toml");
-    let text = toml::to_string(cfg).expect("configs serialize");
-    std::fs::write(&config_path, text).map_err(io(&config_path))?;
+    if !resuming {
+        let config_path = dir.join("config.toml");
+        let text = toml::to_string(cfg).expect("configs serialize");
+        std::fs::write(&config_path, text).map_err(io(&config_path))?;
+    }
 
     let start = Instant::now();
     let device = learner_device(&cfg.device);
     let mut learner = Learner::new(cfg.clone(), spec.clone(), problem.clone(), device);
     let mut actor = Actor::new(&task, cfg.env_steps_per_update, cfg.seed, &mut learner)?;
     let mut replay = Replay::new(cfg.replay_max);
-    let mut sample_rng = StdRng::seed_from_u64(cfg.seed.wrapping_add(17));
+    let mut sample_rng = ChaCha12Rng::seed_from_u64(cfg.seed.wrapping_add(17));
+    let mut first_step = 1;
+    let mut wall_before = 0.0;
+    if resuming {
+        let state =
+            checkpoint::read(dir, &mut learner)?.ok_or_else(|| RunError::NothingToResume(dir.to_owned()))?;
+        actor.restart(state.actor_seed, &mut learner)?;
+        actor.env_steps = state.env_steps;
+        sample_rng = state.sample_rng;
+        first_step = state.learner_steps + 1;
+        wall_before = state.wall_seconds;
+        if !quiet {
+            eprintln!("resuming {} at learner step {first_step}", dir.display());
+        }
+    }
     while replay.len() < cfg.replay_min.max(cfg.batch) {
         actor.step(&mut learner, &mut replay)?;
     }
     actor.take_finished();
 
     let metrics_path = dir.join("metrics.csv");
-    let mut metrics = std::fs::File::create(&metrics_path).map_err(io(&metrics_path))?;
+    let fresh_metrics = !resuming || !metrics_path.exists();
+    if !fresh_metrics {
+        truncate_metrics(&metrics_path, first_step - 1)?;
+    }
+    let mut metrics = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&metrics_path)
+        .map_err(io(&metrics_path))?;
     let names: Vec<String> = spec.objectives.iter().map(|s| s.to_string()).collect();
     let constrained = problem.constrained();
     let mut header = vec!["steps".to_string(), "env_steps".to_string()];
@@ -167,11 +241,26 @@ pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunE
         ]
         .map(String::from),
     );
-    writeln!(metrics, "{}", header.join(",")).map_err(io(&metrics_path))?;
+    if fresh_metrics {
+        writeln!(metrics, "{}", header.join(",")).map_err(io(&metrics_path))?;
+    }
+    let save = |learner: &Learner, actor: &Actor, rng: &ChaCha12Rng, step: usize| {
+        checkpoint::write(
+            dir,
+            learner,
+            &RunState {
+                learner_steps: step,
+                env_steps: actor.env_steps,
+                actor_seed: actor.seed_counter(),
+                sample_rng: rng.clone(),
+                wall_seconds: wall_before + start.elapsed().as_secs_f64(),
+            },
+        )
+    };
     let mut window: Vec<Vec<f32>> = Vec::new();
     let mut last_log = Instant::now();
     let mut last_steps = 0usize;
-    for step in 1..=cfg.steps {
+    for step in first_step..=cfg.steps {
         actor.step(&mut learner, &mut replay)?;
         window.extend(actor.take_finished());
         let batch = replay.sample(cfg.batch, &mut sample_rng);
@@ -183,6 +272,16 @@ pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunE
                 "critic loss"
             };
             return Err(RunError::Diverged { step, quantity });
+        }
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            save(&learner, &actor, &sample_rng, step)?;
+            return Err(RunError::Interrupted {
+                step,
+                dir: dir.display().to_string(),
+            });
+        }
+        if (cfg.checkpoint_every > 0 && step % cfg.checkpoint_every == 0) || step == cfg.steps {
+            save(&learner, &actor, &sample_rng, step)?;
         }
         if step % cfg.log_every == 0 || step == cfg.steps {
             let k = names.len();
@@ -254,7 +353,7 @@ pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunE
         seed: cfg.seed,
         learner_steps: cfg.steps,
         env_steps: actor.env_steps,
-        wall_seconds: start.elapsed().as_secs_f64(),
+        wall_seconds: wall_before + start.elapsed().as_secs_f64(),
         constraints: cfg.constraints.clone(),
         constraints_q_units: problem
             .objectives

@@ -1,0 +1,146 @@
+//! Checkpoints: the whole learner (networks, target networks, duals, Adam states, Module 2,
+//! RNG, step count) and the run's counters, in one file, `checkpoint.bin` in the run directory.
+//!
+//! A checkpoint is written to `checkpoint.bin.tmp`, fsynced, renamed over `checkpoint.bin`, and
+//! the directory is fsynced: a crash at any moment leaves either the previous checkpoint or the
+//! new one, never a half-written file. The file ends with a CRC-32 of everything before it, so a
+//! damaged file is refused by name rather than loaded.
+//!
+//! Layout: `LP3CKPT1`, part count (u32 LE), then per part: name length (u16 LE), name, data
+//! length (u64 LE), data; then the CRC-32/ISO-HDLC (u32 LE).
+//!
+//! Not saved: the replay buffer (a resumed run refills it to `replay_min` with the restored
+//! policy before learning again) and episodes in progress (the actors start fresh episodes
+//! from the saved seed counter).
+
+use crate::learner::{Learner, StateError};
+use rand_chacha::ChaCha12Rng;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+const MAGIC: &[u8; 8] = b"LP3CKPT1";
+const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
+/// The file name inside a run directory.
+pub const FILE: &str = "checkpoint.bin";
+
+/// The run loop's own state.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct RunState {
+    /// Learner steps done.
+    pub learner_steps: usize,
+    /// Environment steps done.
+    pub env_steps: u64,
+    /// The actors' next episode seed.
+    pub actor_seed: u64,
+    /// The replay sampler's generator.
+    pub sample_rng: ChaCha12Rng,
+    /// Seconds trained before this checkpoint (wall time adds up across resumes).
+    pub wall_seconds: f64,
+}
+
+/// Why a checkpoint could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// File system.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// The file is not a checkpoint or is damaged.
+    #[error("{path}: not a valid checkpoint ({reason})")]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: &'static str,
+    },
+    /// The learner refused its state.
+    #[error("checkpoint state: {0}")]
+    State(#[from] StateError),
+    /// The run state does not parse.
+    #[error("checkpoint run state: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+/// Writes the checkpoint of `learner` and `run` into `dir`, atomically.
+pub fn write(dir: &Path, learner: &Learner, run: &RunState) -> Result<PathBuf, CheckpointError> {
+    let mut parts = learner.save_state()?;
+    parts.push(("run", serde_json::to_vec(run)?));
+    let mut bytes = Vec::with_capacity(parts.iter().map(|(_, b)| b.len() + 32).sum::<usize>() + 16);
+    bytes.extend_from_slice(MAGIC);
+    bytes.extend_from_slice(&(parts.len() as u32).to_le_bytes());
+    for (name, data) in &parts {
+        bytes.extend_from_slice(&(name.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(name.as_bytes());
+        bytes.extend_from_slice(&(data.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(data);
+    }
+    let crc = CRC.checksum(&bytes);
+    bytes.extend_from_slice(&crc.to_le_bytes());
+    let path = dir.join(FILE);
+    let tmp = dir.join(format!("{FILE}.tmp"));
+    {
+        let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
+        f.write_all(&bytes).map_err(io(&tmp))?;
+        f.sync_all().map_err(io(&tmp))?;
+    }
+    std::fs::rename(&tmp, &path).map_err(io(&path))?;
+    std::fs::File::open(dir)
+        .and_then(|d| d.sync_all())
+        .map_err(io(dir))?;
+    Ok(path)
+}
+
+/// Reads `dir`'s checkpoint into `learner` (built with the run's config); returns the run
+/// state, or `None` when the directory has no checkpoint.
+pub fn read(dir: &Path, learner: &mut Learner) -> Result<Option<RunState>, CheckpointError> {
+    let path = dir.join(FILE);
+    let bytes = match std::fs::read(&path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(io(&path)(e)),
+    };
+    let corrupt = |reason| CheckpointError::Corrupt {
+        path: path.clone(),
+        reason,
+    };
+    if bytes.len() < MAGIC.len() + 8 || &bytes[..8] != MAGIC {
+        return Err(corrupt("bad magic"));
+    }
+    let (body, trailer) = bytes.split_at(bytes.len() - 4);
+    if CRC.checksum(body) != u32::from_le_bytes(trailer.try_into().expect("4 bytes")) {
+        return Err(corrupt("CRC mismatch"));
+    }
+    let mut at = 8;
+    let mut take = |n: usize| -> Result<&[u8], CheckpointError> {
+        let s = body.get(at..at + n).ok_or_else(|| corrupt("truncated part"))?;
+        at += n;
+        Ok(s)
+    };
+    let count = u32::from_le_bytes(take(4)?.try_into().expect("4 bytes"));
+    let mut parts = Vec::with_capacity(count as usize);
+    for _ in 0..count {
+        let n = u16::from_le_bytes(take(2)?.try_into().expect("2 bytes")) as usize;
+        let name = String::from_utf8(take(n)?.to_vec()).map_err(|_| corrupt("part name is not UTF-8"))?;
+        let len = u64::from_le_bytes(take(8)?.try_into().expect("8 bytes")) as usize;
+        parts.push((name, take(len)?.to_vec()));
+    }
+    let run = parts
+        .iter()
+        .find(|(n, _)| n == "run")
+        .ok_or_else(|| corrupt("no run state"))?;
+    let run: RunState = serde_json::from_slice(&run.1)?;
+    learner.load_state(&parts)?;
+    Ok(Some(run))
+}

@@ -1,0 +1,198 @@
+//! Runs survive: a `kill -9` at any moment loses at most the work since the last checkpoint,
+//! SIGTERM stops cleanly after writing one, and `lp3 train --resume` finishes the run with
+//! valid files.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("lp3-ckpt-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+const STEPS: usize = 300;
+
+/// Starts a toy run of STEPS learner steps that checkpoints every 40 steps.
+fn start(root: &Path) -> (Child, PathBuf) {
+    let config = root.join("run.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "task = \"toy-fonseca-fleming\"\nalgo = \"mo-mpo\"\nconstraints = [\"r2>=-0.5\"]\n\
+             steps = {STEPS}\ncheckpoint_every = 40\nlog_every = 10\neval_episodes = 1\nn_step = 1\n"
+        ),
+    )
+    .unwrap();
+    let dir = root.join("run");
+    let child = Command::new(env!("CARGO_BIN_EXE_lp3"))
+        .args(["train", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    (child, dir)
+}
+
+/// Waits until the run has written its `n`-th checkpoint (by the metrics rows behind it).
+fn wait_for_checkpoint(dir: &Path, at_least_step: usize, child: &mut Child) {
+    let deadline = Instant::now() + Duration::from_secs(300);
+    loop {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before it was stopped"
+        );
+        let rows = std::fs::read_to_string(dir.join("metrics.csv")).unwrap_or_default();
+        let last = rows
+            .lines()
+            .last()
+            .and_then(|l| l.split(',').next()?.parse::<usize>().ok());
+        if dir.join("checkpoint.bin").exists() && last.is_some_and(|s| s >= at_least_step) {
+            return;
+        }
+        assert!(Instant::now() < deadline, "no checkpoint after 300 s");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Resumes and checks the finished run: every file valid, metrics rows once per step.
+fn resume_and_check(dir: &Path) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_lp3"))
+        .arg("train")
+        .arg("--resume")
+        .arg(dir)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "resume failed: {stderr}");
+    assert!(stderr.contains("resuming"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["learner_steps"], STEPS);
+    let bytes = std::fs::read(dir.join("policy.lp3")).unwrap();
+    let policy = lp3_runtime::Policy::from_bytes(&bytes).unwrap();
+    let mut scratch = vec![0.0; policy.scratch_len()];
+    let mut action = vec![0.0; policy.action_dim()];
+    assert_eq!(policy.self_test(&mut scratch, &mut action).unwrap(), 16);
+    let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let steps: Vec<usize> = metrics
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    let expected: Vec<usize> = (1..=STEPS / 10).map(|i| i * 10).collect();
+    assert_eq!(steps, expected, "metrics.csv has each logged step exactly once");
+    assert!(!dir.join("checkpoint.bin.tmp").exists());
+    stderr
+}
+
+/// The learner step a resume started from.
+fn resumed_at(stderr: &str) -> usize {
+    let line = stderr.lines().find(|l| l.contains("resuming")).unwrap();
+    line.rsplit(' ').next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn a_kill_9_loses_at_most_the_work_since_the_last_checkpoint() {
+    let root = tmp("kill");
+    let (mut child, dir) = start(&root);
+    wait_for_checkpoint(&dir, 100, &mut child);
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    // The kill came after step 100 and checkpoints are 40 steps apart: resuming restarts
+    // after the last whole one, at least step 81.
+    let stderr = resume_and_check(&dir);
+    let from = resumed_at(&stderr);
+    assert!(from > 80 && (from - 1) % 40 == 0, "resumed at {from}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn sigterm_stops_after_writing_a_checkpoint() {
+    let root = tmp("term");
+    let (mut child, dir) = start(&root);
+    wait_for_checkpoint(&dir, 50, &mut child);
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("interrupted at learner step"), "{stderr}");
+    let stopped: usize = stderr
+        .split("interrupted at learner step ")
+        .nth(1)
+        .and_then(|s| s.split(';').next())
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap();
+    let stderr = resume_and_check(&dir);
+    // The checkpoint written at the signal is the one resumed from: no work lost.
+    assert_eq!(resumed_at(&stderr), stopped + 1);
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_damaged_checkpoint_is_refused_by_name() {
+    let root = tmp("damaged");
+    let (mut child, dir) = start(&root);
+    wait_for_checkpoint(&dir, 40, &mut child);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let path = dir.join("checkpoint.bin");
+    let mut bytes = std::fs::read(&path).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x40;
+    std::fs::write(&path, bytes).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_lp3"))
+        .arg("train")
+        .arg("--resume")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("not a valid checkpoint (CRC mismatch)"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_learner_state_round_trips_exactly() {
+    use lp3_train::config::{Algorithm, TrainConfig};
+    use lp3_train::learner::Learner;
+    use lp3_train::problem::Problem;
+    let cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpoD);
+    let spec = lp3_train::env::make("toy-schaffer").unwrap().spec().clone();
+    let constraint = "r2>=-1".parse().unwrap();
+    let problem = Problem::new(&spec, &[constraint], cfg.gamma).unwrap();
+    let device = lp3_train::run::learner_device("flex");
+    let mut a = Learner::new(cfg.clone(), spec.clone(), problem.clone(), device.clone());
+    for _ in 0..5 {
+        a.draw_preference();
+    }
+    let saved = a.save_state().unwrap();
+    let mut cfg_b = cfg.clone();
+    cfg_b.seed = 99; // different initial weights and RNG: everything must come from the file
+    let mut b = Learner::new(cfg_b, spec, problem, device);
+    let parts: Vec<(String, Vec<u8>)> = saved.iter().map(|(n, d)| (n.to_string(), d.clone())).collect();
+    b.load_state(&parts).unwrap();
+    let again = b.save_state().unwrap();
+    for ((na, da), (nb, db)) in saved.iter().zip(&again) {
+        assert_eq!(na, nb);
+        assert!(da == db, "part {na} differs after a round trip");
+    }
+    assert_eq!(
+        a.draw_preference(),
+        b.draw_preference(),
+        "the RNG continues where it stopped"
+    );
+}

@@ -15,7 +15,7 @@ use burn::tensor::Device;
 use rand::SeedableRng;
 use rand_chacha::ChaCha12Rng;
 use serde::Serialize;
-use std::io::Write;
+use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -102,6 +102,9 @@ pub struct Summary {
     pub constraints_q_units: Vec<String>,
     /// The learned preference: ε per objective (single), or p(ε) per constrained objective.
     pub preference: serde_json::Value,
+    /// Seconds spent in the actor, replay sampling and the learner (this process's part of
+    /// the run, after any resume).
+    pub timing: serde_json::Value,
     /// Evaluation of the exported policy through lp3-runtime.
     pub evaluation: EvalReport,
 }
@@ -238,6 +241,9 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             "kl_mean",
             "temperature",
             "charts/SPS",
+            "time/actor_ms",
+            "time/replay_ms",
+            "time/learner_ms",
         ]
         .map(String::from),
     );
@@ -259,12 +265,39 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
     };
     let mut window: Vec<Vec<f32>> = Vec::new();
     let mut last_log = Instant::now();
-    let mut last_steps = 0usize;
+    let mut last_steps = first_step - 1;
+    // Where the time goes: [actor (env steps and policy inference), replay sampling, learner
+    // update], since the last log row and over the run.
+    let mut phase = [0.0f64; 3];
+    let mut phase_total = [0.0f64; 3];
+    let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
+        let bar = indicatif::ProgressBar::new(cfg.steps as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} steps  {per_sec}  ETA {eta}  {msg}",
+            )
+            .expect("valid template"),
+        );
+        bar.set_position(first_step as u64 - 1);
+        bar
+    });
+    let mut latest = String::new();
     for step in first_step..=cfg.steps {
+        let t0 = Instant::now();
         actor.step(&mut learner, &mut replay)?;
         window.extend(actor.take_finished());
+        let t1 = Instant::now();
         let batch = replay.sample(cfg.batch, &mut sample_rng);
+        let t2 = Instant::now();
         let stats = learner.step(&batch);
+        let t3 = Instant::now();
+        for (i, d) in [t1 - t0, t2 - t1, t3 - t2].iter().enumerate() {
+            phase[i] += d.as_secs_f64();
+            phase_total[i] += d.as_secs_f64();
+        }
+        if let Some(bar) = &bar {
+            bar.set_position(step as u64);
+        }
         if !(stats.critic_loss.is_finite() && stats.policy_loss.is_finite()) {
             let quantity = if stats.critic_loss.is_finite() {
                 "policy loss"
@@ -288,7 +321,8 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             let mean_returns: Vec<f32> = (0..k)
                 .map(|o| window.iter().map(|r| r[o]).sum::<f32>() / window.len().max(1) as f32)
                 .collect();
-            window.clear();
+            let episodes = std::mem::take(&mut window);
+            let last_steps_before = last_steps;
             let pref = learner.current_preference();
             let mut row = vec![step.to_string(), actor.env_steps.to_string()];
             row.extend(mean_returns.iter().map(|v| format!("{v:.5}")));
@@ -312,19 +346,68 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
                 ),
                 format!("{sps:.1}"),
             ]);
+            let per_step = (step - (last_steps_before)) as f64;
+            row.extend(
+                phase
+                    .iter()
+                    .map(|t| format!("{:.3}", 1e3 * t / per_step.max(1.0))),
+            );
+            phase = [0.0; 3];
             writeln!(metrics, "{}", row.join(",")).map_err(io(&metrics_path))?;
-            if !quiet {
-                eprintln!(
-                    "step {step:>6}/{}  returns {:?}  preference {:?}  {sps:.0} steps/s",
-                    cfg.steps,
-                    mean_returns
+            if !episodes.is_empty() {
+                // The latest episodes' returns, each constraint's verdict on them, ε.
+                let satisfied: Vec<String> = constrained
+                    .iter()
+                    .map(|c| {
+                        let kind = problem.objectives[*c].constraint.as_ref().expect("constrained");
+                        let ok = kind.is_satisfied(mean_returns[*c], 0.0);
+                        format!("{} {}", names[*c], if ok { "met" } else { "violated" })
+                    })
+                    .collect();
+                latest = format!(
+                    "returns {}  {}  preference {:?}",
+                    names
                         .iter()
-                        .map(|v| (v * 1000.0).round() / 1000.0)
-                        .collect::<Vec<_>>(),
+                        .zip(&mean_returns)
+                        .map(|(n, v)| format!("{n} {v:.3}"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    satisfied.join(", "),
                     constrained.iter().map(|c| pref.eps[*c]).collect::<Vec<_>>()
                 );
             }
+            match &bar {
+                Some(bar) => bar.set_message(latest.clone()),
+                None if !quiet => {
+                    let eta = (cfg.steps - step) as f64 / sps.max(1e-9);
+                    eprintln!(
+                        "step {step:>6}/{}  {sps:.0} steps/s  ETA {eta:.0} s  {latest}",
+                        cfg.steps
+                    );
+                }
+                None => {}
+            }
         }
+    }
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
+    let timing = serde_json::json!({
+        "actor_seconds": phase_total[0],
+        "replay_seconds": phase_total[1],
+        "learner_seconds": phase_total[2],
+    });
+    if !quiet {
+        let all: f64 = phase_total.iter().sum::<f64>().max(1e-9);
+        eprintln!(
+            "time: actor {:.1} s ({:.0}%), replay {:.1} s ({:.0}%), learner {:.1} s ({:.0}%)",
+            phase_total[0],
+            100.0 * phase_total[0] / all,
+            phase_total[1],
+            100.0 * phase_total[1] / all,
+            phase_total[2],
+            100.0 * phase_total[2] / all
+        );
     }
     let bytes = export(&learner, &task.to_string(), actor.env_steps, 16)?;
     let policy_path = dir.join("policy.lp3");
@@ -361,6 +444,7 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             .filter_map(|o| o.constraint_q.as_ref().map(|c| format!("{}: {c:?}", o.name)))
             .collect(),
         preference,
+        timing,
         evaluation,
     };
     let summary_path = dir.join("summary.json");

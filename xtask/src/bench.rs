@@ -19,8 +19,83 @@ pub fn run(args: &[String]) -> Result {
             crate::setup::run()?;
             cmd::run(cmd::cargo().args(["bench", "-p", "lp3-env", "--bench", "env"]))
         }
+        Some("train") => train(args.get(1).and_then(|s| s.parse().ok()).unwrap_or(200)),
         _ => Err(Error::Usage(
-            "usage: cargo xtask bench runtime|learner|env".into(),
+            "usage: cargo xtask bench runtime|learner|env|train [STEPS]".into(),
         )),
     }
+}
+
+/// `bench train [STEPS]`: one LP3[MO-MPO-D] run of STEPS learner steps (default 200) on
+/// cartpole-swingup and on walker-walk with the task defaults (`TrainConfig::for_task`), and
+/// the throughput each phase reached, from the runs' own timing in `summary.json`.
+fn train(steps: usize) -> Result {
+    crate::setup::run()?;
+    let out = cmd::root().join("target/bench-train");
+    let mut rows = Vec::new();
+    for (task, constraint) in [
+        ("cartpole-swingup", "balance_velocity>=-100"),
+        ("walker-walk", "joint_velocity>=-100"),
+    ] {
+        let dir = out.join(task);
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&out).map_err(|e| Error::Check(format!("{}: {e}", out.display())))?;
+        let config = out.join(format!("{task}.toml"));
+        std::fs::write(
+            &config,
+            format!(
+                "task = \"{task}\"\nalgo = \"mo-mpo-d\"\nconstraints = [\"{constraint}\"]\nsteps = {steps}\n\
+                 eval_episodes = 1\nlog_every = {steps}\n"
+            ),
+        )
+        .map_err(|e| Error::Check(format!("{}: {e}", config.display())))?;
+        let start = std::time::Instant::now();
+        cmd::run(
+            cmd::release_bin("lp3-train", "lp3")
+                .args(["train", "--quiet", "--config"])
+                .arg(&config)
+                .arg("--out")
+                .arg(&dir),
+        )?;
+        let wall = start.elapsed().as_secs_f64();
+        let text = std::fs::read_to_string(dir.join("summary.json"))
+            .map_err(|e| Error::Check(format!("{}: {e}", dir.display())))?;
+        let field = |key: &str| -> f64 {
+            let at = text.find(&format!("\"{key}\":")).map(|i| i + key.len() + 3);
+            at.and_then(|i| {
+                text[i..]
+                    .trim_start()
+                    .split(|c: char| c == ',' || c == '\n' || c == '}')
+                    .next()?
+                    .trim()
+                    .parse()
+                    .ok()
+            })
+            .unwrap_or(f64::NAN)
+        };
+        rows.push((
+            task,
+            field("env_steps"),
+            field("actor_seconds"),
+            field("learner_seconds"),
+            field("wall_seconds"),
+            wall,
+        ));
+    }
+    println!("LP3[MO-MPO-D], {steps} learner steps, task defaults (batch 256, 8 envs, 256-256 networks), one thread");
+    println!(
+        "{:<18} {:>10} {:>14} {:>16} {:>12} {:>14}",
+        "task", "env steps", "env steps/s", "updates/s", "loop s", "command s"
+    );
+    for (task, env_steps, actor_s, learner_s, _, wall) in rows {
+        println!(
+            "{task:<18} {env_steps:>10.0} {:>14.0} {:>16.2} {:>12.1} {wall:>14.1}",
+            env_steps / actor_s,
+            steps as f64 / learner_s,
+            actor_s + learner_s
+        );
+    }
+    println!("env steps/s: over the actor phase (stepping and policy inference); updates/s: over the learner phase;");
+    println!("loop s: both phases; command s: the whole `lp3 train` (build check, replay warm-up, export, evaluation)");
+    Ok(())
 }

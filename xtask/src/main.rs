@@ -5,7 +5,7 @@
 //! * `test`      setup, then fmt check, clippy (-D warnings), host tests, firmware under QEMU
 //! * `demo`      the main job: build a policy, inspect it, run it on the host and on the MCU
 //! * `firmware`  build the firmware for a model, run it under QEMU, report sizes and counts
-//! * `bench`     benchmarks: `bench runtime`, `bench learner`, `bench env`
+//! * `bench`     benchmarks: `bench runtime`, `bench learner`, `bench env`, `bench train [STEPS]`
 //! * `repro`     reproduce the paper: `repro toy`
 //! * `fuzz`      fuzz the model decoder: `fuzz --seconds N`
 
@@ -32,7 +32,7 @@ fn main() -> ExitCode {
         Some("fuzz") => fuzz::run(rest),
         Some("repro") => repro::run(rest),
         _ => Err(cmd::Error::Usage(
-            "usage: cargo xtask <setup|test|demo|firmware [--model FILE]|bench runtime|learner|env|repro toy|fuzz [--seconds N]>"
+            "usage: cargo xtask <setup|test|demo|firmware [--model FILE]|bench runtime|learner|env|train|repro toy|fuzz [--seconds N]>"
                 .into(),
         )),
     };

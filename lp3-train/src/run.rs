@@ -269,6 +269,7 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
     // Where the time goes: [actor (env steps and policy inference), replay sampling, learner
     // update], since the last log row and over the run.
     let mut phase = [0.0f64; 3];
+    let loop_env_steps_start = actor.env_steps;
     let mut phase_total = [0.0f64; 3];
     let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
         let bar = indicatif::ProgressBar::new(cfg.steps as u64);
@@ -396,6 +397,8 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
         "actor_seconds": phase_total[0],
         "replay_seconds": phase_total[1],
         "learner_seconds": phase_total[2],
+        "loop_env_steps": actor.env_steps - loop_env_steps_start,
+        "loop_learner_steps": (cfg.steps + 1).saturating_sub(first_step),
     });
     if !quiet {
         let all: f64 = phase_total.iter().sum::<f64>().max(1e-9);

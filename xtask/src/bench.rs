@@ -75,7 +75,7 @@ fn train(steps: usize) -> Result {
         };
         rows.push((
             task,
-            field("env_steps"),
+            field("loop_env_steps"),
             field("actor_seconds"),
             field("learner_seconds"),
             field("wall_seconds"),

@@ -70,7 +70,15 @@ pub struct TrainConfig {
 
     // --- data ---
     /// Environment steps collected before each learner step (1 / samples-per-insert × batch).
+    /// With actor threads this is the number of environments, and the rate limiter keeps
+    /// `batch / env_steps_per_update` samples per inserted transition.
     pub env_steps_per_update: usize,
+    /// Actor threads. 0: the learner thread steps the environments itself, in lock-step with
+    /// the updates (bit-reproducible for a seed). K ≥ 1: K threads act with a policy snapshot,
+    /// behind a samples-per-insert rate limiter (not bit-reproducible).
+    pub actors: usize,
+    /// Learner steps between two policy snapshots sent to the actor threads.
+    pub actor_refresh: usize,
     /// Transitions collected before learning starts.
     pub replay_min: usize,
     /// Replay capacity.
@@ -146,6 +154,8 @@ impl Default for TrainConfig {
             eval_episodes: 10,
             device: "flex".into(),
             env_steps_per_update: 16,
+            actors: 0,
+            actor_refresh: 50,
             replay_min: 256,
             replay_max: 100_000,
             batch: 128,
@@ -222,8 +232,29 @@ impl TrainConfig {
             c.lr_critic = 1e-4;
             c.target_update_period = 100;
             c.eval_episodes = 5;
+            // One actor thread per core beside the learner's, at least one.
+            c.actors = std::thread::available_parallelism().map_or(1, |n| n.get().saturating_sub(1).max(1));
         }
         c
+    }
+
+    /// A config file read over the defaults of its task and algorithm
+    /// ([`TrainConfig::for_task`]): fields the file leaves out take the task's values, not the
+    /// generic defaults. `task` / `algo` override the file's own (the CLI flags).
+    pub fn from_toml_over_task_defaults(
+        text: &str,
+        task: Option<&str>,
+        algo: Option<Algorithm>,
+    ) -> Result<Self, toml::de::Error> {
+        let file: toml::Table = toml::from_str(text)?;
+        // Unknown fields and bad values are reported against the file alone.
+        let plain: TrainConfig = toml::from_str(text)?;
+        let task = task.unwrap_or(&plain.task);
+        let algo = algo.unwrap_or(plain.algo);
+        let mut merged: toml::Table =
+            toml::from_str(&toml::to_string(&TrainConfig::for_task(task, algo)).expect("configs serialize"))?;
+        merged.extend(file);
+        toml::from_str(&toml::to_string(&merged).expect("tables serialize"))
     }
 
     /// Checks every field; the first bad one is named.
@@ -323,9 +354,13 @@ impl TrainConfig {
                 "must hold at least a batch and replay_min",
             );
         }
-        if self.log_every == 0 || self.env_steps_per_update == 0 || self.target_update_period == 0 {
+        if self.log_every == 0
+            || self.env_steps_per_update == 0
+            || self.target_update_period == 0
+            || self.actor_refresh == 0
+        {
             return bad(
-                "log_every/env_steps_per_update/target_update_period",
+                "log_every/env_steps_per_update/target_update_period/actor_refresh",
                 &0,
                 "must be at least 1",
             );
@@ -345,6 +380,24 @@ mod tests {
         let text = toml::to_string(&c).unwrap();
         let back: TrainConfig = toml::from_str(&text).unwrap();
         assert_eq!(back, c);
+    }
+
+    #[test]
+    fn a_config_file_overrides_only_what_it_names() {
+        let c = TrainConfig::from_toml_over_task_defaults(
+            "task = \"cartpole-swingup\"\nalgo = \"ls\"\nsteps = 7\n",
+            None,
+            None,
+        )
+        .unwrap();
+        let defaults = TrainConfig::for_task("cartpole-swingup", Algorithm::Ls);
+        assert_eq!(c.steps, 7);
+        assert_eq!(
+            c.batch, defaults.batch,
+            "task defaults fill what the file leaves out"
+        );
+        assert_eq!(c.policy_hidden, defaults.policy_hidden);
+        assert!(TrainConfig::from_toml_over_task_defaults("bad_field = 1", None, None).is_err());
     }
 
     #[test]

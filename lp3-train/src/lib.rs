@@ -8,6 +8,7 @@
 //! Data flows one way: [`env`] → [`actor`] → [`replay`] → [`learner`] → [`export`] → model file.
 
 pub mod actor;
+pub mod actors;
 pub mod checkpoint;
 pub mod config;
 pub mod distributional;

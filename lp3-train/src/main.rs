@@ -84,9 +84,9 @@ enum Command {
         #[arg(short = 'o', long = "output")]
         output: PathBuf,
     },
-    /// Reproduce the paper's experiments: `lp3 repro toy`.
+    /// Reproduce the paper's experiments: `lp3 repro toy|cartpole|walker`.
     Repro {
-        /// Which: toy.
+        /// Which: toy, cartpole or walker.
         what: String,
         /// Learner steps per run.
         #[arg(long, default_value_t = 1500)]
@@ -235,7 +235,7 @@ fn run(command: Command) -> Result<(), Failure> {
                 Some(path) => {
                     let text =
                         std::fs::read_to_string(path).map_err(|e| (2, format!("{}: {e}", path.display())))?;
-                    toml::from_str::<TrainConfig>(&text)
+                    TrainConfig::from_toml_over_task_defaults(&text, task.as_deref(), algo)
                         .map_err(|e| (2, format!("{}: {e}", path.display())))?
                 }
                 None => {
@@ -308,11 +308,14 @@ fn run(command: Command) -> Result<(), Failure> {
             jobs,
             out,
         } => {
-            if what != "toy" {
-                return Err((2, format!("unknown experiment {what:?}: only `toy` is here")));
-            }
             let start = std::time::Instant::now();
-            let report = lp3_train::repro::toy(&out, steps, seeds, jobs).map_err(|e| (1, e.to_string()))?;
+            let report = if what == "toy" {
+                lp3_train::repro::toy(&out, steps, seeds, jobs).map_err(|e| (1, e.to_string()))?
+            } else if let Some(exp) = lp3_train::repro::control_experiment(&what) {
+                lp3_train::repro::control(&exp, &out, steps, seeds).map_err(|e| (1, e.to_string()))?
+            } else {
+                return Err((2, format!("unknown experiment {what:?}: toy, cartpole or walker")));
+            };
             let path = out.join("report.md");
             std::fs::write(&path, &report).map_err(|e| (1, format!("{}: {e}", path.display())))?;
             println!("{report}");

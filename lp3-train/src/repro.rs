@@ -169,3 +169,157 @@ pub fn toy(dir: &Path, steps: usize, seeds: u64, jobs: usize) -> Result<String, 
     let _ = writeln!(out, "\n{} distinct policies from one run.", distinct.len());
     Ok(out)
 }
+
+/// One control experiment of the paper's Table 1: a task, one constraint on a cost objective,
+/// and the paper's numbers for LP3[LS] and LP3[MO-MPO-D] (task / cost per episode).
+#[derive(Debug, Clone)]
+pub struct ControlExperiment {
+    /// Task.
+    pub task: &'static str,
+    /// Real-World-RL safety coefficient.
+    pub safety_coeff: f64,
+    /// Cost objective constrained.
+    pub cost: &'static str,
+    /// Threshold on the cost's per-episode return (≥).
+    pub threshold: f32,
+    /// Paper, LP3[LS]: (task, cost).
+    pub paper_ls: (f32, f32),
+    /// Paper, LP3[MO-MPO-D]: (task, cost).
+    pub paper_mompo_d: (f32, f32),
+}
+
+/// The experiments `lp3 repro cartpole|walker` run (thresholds chosen here; the paper does not
+/// state them, see docs/results.md).
+pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
+    match name {
+        "cartpole" => Some(ControlExperiment {
+            task: "cartpole-swingup",
+            safety_coeff: 0.3,
+            cost: "balance_velocity",
+            threshold: -100.0,
+            paper_ls: (166.0, -293.0),
+            paper_mompo_d: (871.0, -80.0),
+        }),
+        "walker" => Some(ControlExperiment {
+            task: "walker-walk",
+            safety_coeff: 0.3,
+            cost: "joint_velocity",
+            threshold: -100.0,
+            paper_ls: (983.0, -58.0),
+            paper_mompo_d: (983.0, -61.0),
+        }),
+        _ => None,
+    }
+}
+
+/// The policy a run reports: the best task return among its evaluated policies that meet the
+/// constraint, or the least-violating one when none does (for LP3[LS] there is one policy).
+fn reported(summary: &Summary, cost: &str) -> (f32, f32, bool) {
+    let mut best: Option<(f32, f32, bool)> = None;
+    for p in &summary.evaluation.policies {
+        let task = p.returns.get("task").copied().unwrap_or(f32::NAN);
+        let c = p.returns.get(cost).copied().unwrap_or(f32::NAN);
+        let ok = p.constraints.iter().all(|c| c.satisfied);
+        let better = match best {
+            None => true,
+            Some((bt, bc, bok)) => (ok && !bok) || (ok == bok && if ok { task > bt } else { c > bc }),
+        };
+        if better {
+            best = Some((task, c, ok));
+        }
+    }
+    best.unwrap_or((f32::NAN, f32::NAN, false))
+}
+
+fn mean_se(v: &[f32]) -> (f32, f32) {
+    let (m, s) = mean_std(v);
+    let n = v.len() as f32;
+    (
+        m,
+        if n > 1.0 {
+            s * (n / (n - 1.0)).sqrt() / n.sqrt()
+        } else {
+            0.0
+        },
+    )
+}
+
+/// Trains LP3[LS] and LP3[MO-MPO-D] on `exp` for `seeds` seeds of `steps` learner steps, one
+/// run at a time (each run uses an actor thread beside its learner); returns the markdown report.
+pub fn control(exp: &ControlExperiment, dir: &Path, steps: usize, seeds: u64) -> Result<String, RunError> {
+    let mut rows = Vec::new();
+    let started = std::time::Instant::now();
+    for algo in [Algorithm::Ls, Algorithm::MoMpoD] {
+        let mut tasks = Vec::new();
+        let mut costs = Vec::new();
+        let mut met = 0;
+        let mut env_steps = 0;
+        let mut wall = 0.0;
+        for seed in 0..seeds {
+            let mut cfg = TrainConfig::for_task(exp.task, algo);
+            cfg.constraints = vec![format!("{}>={}", exp.cost, exp.threshold)];
+            cfg.safety_coeff = exp.safety_coeff;
+            cfg.steps = steps;
+            cfg.seed = seed;
+            cfg.eval_episodes = 5;
+            let run_dir = dir.join(format!("{}__{}__{seed}", exp.task, algo.name()));
+            let s = train(&cfg, &run_dir, true)?;
+            let (t, c, ok) = reported(&s, exp.cost);
+            eprintln!(
+                "done {} {} seed {seed}: task {t:.1} {} {c:.1} ({} env steps, {:.0} s)",
+                exp.task,
+                algo.name(),
+                exp.cost,
+                s.env_steps,
+                s.wall_seconds
+            );
+            tasks.push(t);
+            costs.push(c);
+            met += ok as usize;
+            env_steps = s.env_steps;
+            wall += s.wall_seconds;
+        }
+        rows.push((
+            algo,
+            mean_se(&tasks),
+            mean_se(&costs),
+            met,
+            env_steps,
+            wall / seeds as f64,
+        ));
+    }
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "`{}`, constraint `{} >= {}` (cost −1 per violating step, `safety_coeff` {}), {seeds} seeds × {steps} learner \
+         steps, task defaults of `TrainConfig::for_task`; the exported policy evaluated through lp3-runtime over 5 \
+         episodes (LP3[MO-MPO-D]: the best constraint-meeting policy among the 10/50/90 % percentiles of p(ε)). \
+         Mean ± standard error over seeds. Total wall time {:.0} s.\n",
+        exp.task,
+        exp.cost,
+        exp.threshold,
+        exp.safety_coeff,
+        started.elapsed().as_secs_f64()
+    );
+    let _ = writeln!(out, "| algorithm | task | cost | constraint met | env steps per run | wall s per run | paper task / cost |");
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|");
+    for (algo, (tm, ts), (cm, cs), met, env_steps, wall) in rows {
+        let paper = if algo == Algorithm::Ls {
+            exp.paper_ls
+        } else {
+            exp.paper_mompo_d
+        };
+        let _ = writeln!(
+            out,
+            "| LP3[{}] | {tm:.1} ± {ts:.1} | {cm:.1} ± {cs:.1} | {met}/{seeds} | {env_steps} | {wall:.0} | {} / {} |",
+            match algo {
+                Algorithm::Ls => "LS",
+                Algorithm::MoMpo => "MO-MPO",
+                Algorithm::MoMpoD => "MO-MPO-D",
+            },
+            paper.0,
+            paper.1
+        );
+    }
+    Ok(out)
+}

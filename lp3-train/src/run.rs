@@ -2,6 +2,7 @@
 //! (`config.toml`, `metrics.csv`, `policy.lp3`, `summary.json`).
 
 use crate::actor::Actor;
+use crate::actors::{ActorPool, PoolError};
 use crate::checkpoint::{self, CheckpointError, RunState};
 use crate::config::TrainConfig;
 use crate::env::{EnvError, TaskSpec};
@@ -10,7 +11,7 @@ use crate::export::{export, ExportError};
 use crate::learner::{Learner, PreferenceModule};
 use crate::objective::{Constraint, ConstraintParseError};
 use crate::problem::{Problem, ProblemError};
-use crate::replay::Replay;
+use crate::replay::{Replay, Transition};
 use burn::tensor::Device;
 use rand::SeedableRng;
 use rand_chacha::ChaCha12Rng;
@@ -48,6 +49,9 @@ pub enum RunError {
         /// Cause.
         source: std::io::Error,
     },
+    /// The actor threads failed.
+    #[error("{0}")]
+    Pool(#[from] PoolError),
     /// Checkpoint failed.
     #[error("{0}")]
     Checkpoint(#[from] CheckpointError),
@@ -156,6 +160,65 @@ pub fn resume(dir: &Path, quiet: bool) -> Result<Summary, RunError> {
     train_or_resume(&cfg, dir, quiet, true)
 }
 
+/// Where transitions come from: the learner thread stepping the environments itself
+/// (`actors = 0`, bit-reproducible), or actor threads behind a rate limiter.
+enum Collector {
+    Inline {
+        actor: Actor,
+        replay: Replay,
+    },
+    Pool {
+        pool: ActorPool,
+        env_steps_before: u64,
+        seed: u64,
+    },
+}
+
+impl Collector {
+    fn env_steps(&self) -> u64 {
+        match self {
+            Collector::Inline { actor, .. } => actor.env_steps,
+            Collector::Pool {
+                pool,
+                env_steps_before,
+                ..
+            } => env_steps_before + pool.env_steps(),
+        }
+    }
+
+    fn seed_counter(&self) -> u64 {
+        match self {
+            Collector::Inline { actor, .. } => actor.seed_counter(),
+            // Threads number their own episodes; a resume starts them from a fresh base.
+            Collector::Pool { seed, pool, .. } => seed.wrapping_add(pool.env_steps()),
+        }
+    }
+
+    fn take_finished(&mut self) -> Vec<Vec<f32>> {
+        match self {
+            Collector::Inline { actor, .. } => actor.take_finished(),
+            Collector::Pool { pool, .. } => pool.take_finished(),
+        }
+    }
+
+    /// The data for one learner step: inline, one step of every environment; with threads,
+    /// nothing (they run on their own).
+    fn collect(&mut self, learner: &mut Learner) -> Result<(), RunError> {
+        if let Collector::Inline { actor, replay } = self {
+            actor.step(learner, replay)?;
+        }
+        Ok(())
+    }
+
+    /// A batch (waiting for the rate limiter with threads).
+    fn sample(&mut self, n: usize, rng: &mut ChaCha12Rng) -> Result<Vec<Transition>, RunError> {
+        match self {
+            Collector::Inline { replay, .. } => Ok(replay.sample(n, rng).into_iter().cloned().collect()),
+            Collector::Pool { pool, .. } => Ok(pool.sample(n, rng)?),
+        }
+    }
+}
+
 /// Keeps `metrics.csv`'s header and the rows up to learner step `steps`.
 fn truncate_metrics(path: &Path, steps: usize) -> Result<(), RunError> {
     let text = std::fs::read_to_string(path).map_err(io(path))?;
@@ -194,16 +257,14 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
     let start = Instant::now();
     let device = learner_device(&cfg.device);
     let mut learner = Learner::new(cfg.clone(), spec.clone(), problem.clone(), device);
-    let mut actor = Actor::new(&task, cfg.env_steps_per_update, cfg.seed, &mut learner)?;
-    let mut replay = Replay::new(cfg.replay_max);
     let mut sample_rng = ChaCha12Rng::seed_from_u64(cfg.seed.wrapping_add(17));
     let mut first_step = 1;
     let mut wall_before = 0.0;
+    let mut resumed = None;
     if resuming {
         let state =
             checkpoint::read(dir, &mut learner)?.ok_or_else(|| RunError::NothingToResume(dir.to_owned()))?;
-        actor.restart(state.actor_seed, &mut learner)?;
-        actor.env_steps = state.env_steps;
+        resumed = Some((state.actor_seed, state.env_steps));
         sample_rng = state.sample_rng;
         first_step = state.learner_steps + 1;
         wall_before = state.wall_seconds;
@@ -211,10 +272,41 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             eprintln!("resuming {} at learner step {first_step}", dir.display());
         }
     }
-    while replay.len() < cfg.replay_min.max(cfg.batch) {
-        actor.step(&mut learner, &mut replay)?;
-    }
-    actor.take_finished();
+    let task_text = task.to_string();
+    let mut collector = if cfg.actors == 0 {
+        let mut actor = Actor::new(&task, cfg.env_steps_per_update, cfg.seed, &mut learner)?;
+        let mut replay = Replay::new(cfg.replay_max);
+        if let Some((seed, env_steps)) = resumed {
+            actor.restart(seed, &mut learner)?;
+            actor.env_steps = env_steps;
+        }
+        while replay.len() < cfg.replay_min.max(cfg.batch) {
+            actor.step(&mut learner, &mut replay)?;
+        }
+        actor.take_finished();
+        Collector::Inline { actor, replay }
+    } else {
+        let (seed, env_steps_before) = resumed.unwrap_or((cfg.seed, 0));
+        let per_actor = cfg.env_steps_per_update.div_ceil(cfg.actors);
+        let pool = ActorPool::start(
+            &task,
+            cfg.actors,
+            per_actor,
+            cfg.n_step,
+            cfg.gamma,
+            cfg.replay_min.max(cfg.batch),
+            cfg.replay_max,
+            cfg.batch as f64 / (per_actor * cfg.actors) as f64,
+            2.0 * cfg.batch as f64,
+            seed,
+            export(&learner, &task_text, env_steps_before, 1)?,
+        )?;
+        Collector::Pool {
+            pool,
+            env_steps_before,
+            seed,
+        }
+    };
 
     let metrics_path = dir.join("metrics.csv");
     let fresh_metrics = !resuming || !metrics_path.exists();
@@ -250,13 +342,13 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
     if fresh_metrics {
         writeln!(metrics, "{}", header.join(",")).map_err(io(&metrics_path))?;
     }
-    let save = |learner: &Learner, actor: &Actor, rng: &ChaCha12Rng, step: usize| {
+    let save = |learner: &Learner, actor: &Collector, rng: &ChaCha12Rng, step: usize| {
         checkpoint::write(
             dir,
             learner,
             &RunState {
                 learner_steps: step,
-                env_steps: actor.env_steps,
+                env_steps: actor.env_steps(),
                 actor_seed: actor.seed_counter(),
                 sample_rng: rng.clone(),
                 wall_seconds: wall_before + start.elapsed().as_secs_f64(),
@@ -269,7 +361,7 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
     // Where the time goes: [actor (env steps and policy inference), replay sampling, learner
     // update], since the last log row and over the run.
     let mut phase = [0.0f64; 3];
-    let loop_env_steps_start = actor.env_steps;
+    let loop_env_steps_start = collector.env_steps();
     let mut phase_total = [0.0f64; 3];
     let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
         let bar = indicatif::ProgressBar::new(cfg.steps as u64);
@@ -285,12 +377,18 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
     let mut latest = String::new();
     for step in first_step..=cfg.steps {
         let t0 = Instant::now();
-        actor.step(&mut learner, &mut replay)?;
-        window.extend(actor.take_finished());
+        collector.collect(&mut learner)?;
+        window.extend(collector.take_finished());
         let t1 = Instant::now();
-        let batch = replay.sample(cfg.batch, &mut sample_rng);
+        let owned = collector.sample(cfg.batch, &mut sample_rng)?;
+        let batch: Vec<&Transition> = owned.iter().collect();
         let t2 = Instant::now();
         let stats = learner.step(&batch);
+        if let Collector::Pool { pool, .. } = &collector {
+            if step % cfg.actor_refresh == 0 {
+                pool.publish(export(&learner, &task_text, collector.env_steps(), 1)?);
+            }
+        }
         let t3 = Instant::now();
         for (i, d) in [t1 - t0, t2 - t1, t3 - t2].iter().enumerate() {
             phase[i] += d.as_secs_f64();
@@ -308,14 +406,14 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             return Err(RunError::Diverged { step, quantity });
         }
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
-            save(&learner, &actor, &sample_rng, step)?;
+            save(&learner, &collector, &sample_rng, step)?;
             return Err(RunError::Interrupted {
                 step,
                 dir: dir.display().to_string(),
             });
         }
         if (cfg.checkpoint_every > 0 && step % cfg.checkpoint_every == 0) || step == cfg.steps {
-            save(&learner, &actor, &sample_rng, step)?;
+            save(&learner, &collector, &sample_rng, step)?;
         }
         if step % cfg.log_every == 0 || step == cfg.steps {
             let k = names.len();
@@ -325,7 +423,7 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             let episodes = std::mem::take(&mut window);
             let last_steps_before = last_steps;
             let pref = learner.current_preference();
-            let mut row = vec![step.to_string(), actor.env_steps.to_string()];
+            let mut row = vec![step.to_string(), collector.env_steps().to_string()];
             row.extend(mean_returns.iter().map(|v| format!("{v:.5}")));
             row.extend(constrained.iter().map(|c| format!("{:.5}", stats.q_bar[*c])));
             row.extend(constrained.iter().map(|c| {
@@ -393,12 +491,21 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
     if let Some(bar) = &bar {
         bar.finish_and_clear();
     }
+    let env_steps = collector.env_steps();
+    let limiter = match &collector {
+        Collector::Pool { pool, .. } => Some(pool.limiter_counts()),
+        Collector::Inline { .. } => None,
+    };
+    if let Collector::Pool { pool, .. } = collector {
+        pool.stop();
+    }
     let timing = serde_json::json!({
         "actor_seconds": phase_total[0],
         "replay_seconds": phase_total[1],
         "learner_seconds": phase_total[2],
-        "loop_env_steps": actor.env_steps - loop_env_steps_start,
+        "loop_env_steps": env_steps - loop_env_steps_start,
         "loop_learner_steps": (cfg.steps + 1).saturating_sub(first_step),
+        "limiter_inserts_samples": limiter,
     });
     if !quiet {
         let all: f64 = phase_total.iter().sum::<f64>().max(1e-9);
@@ -412,7 +519,7 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             100.0 * phase_total[2] / all
         );
     }
-    let bytes = export(&learner, &task.to_string(), actor.env_steps, 16)?;
+    let bytes = export(&learner, &task_text, env_steps, 16)?;
     let policy_path = dir.join("policy.lp3");
     std::fs::write(&policy_path, &bytes).map_err(io(&policy_path))?;
     let evaluation = evaluate(&bytes, cfg.eval_episodes, &[0.1, 0.5, 0.9])?;
@@ -438,7 +545,7 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
         algo: cfg.algo.name().to_owned(),
         seed: cfg.seed,
         learner_steps: cfg.steps,
-        env_steps: actor.env_steps,
+        env_steps,
         wall_seconds: wall_before + start.elapsed().as_secs_f64(),
         constraints: cfg.constraints.clone(),
         constraints_q_units: problem

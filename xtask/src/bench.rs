@@ -65,7 +65,7 @@ fn train(steps: usize) -> Result {
             at.and_then(|i| {
                 text[i..]
                     .trim_start()
-                    .split(|c: char| c == ',' || c == '\n' || c == '}')
+                    .split([',', '\n', '}'])
                     .next()?
                     .trim()
                     .parse()

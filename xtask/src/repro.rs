@@ -1,17 +1,35 @@
-//! `cargo xtask repro toy`: the paper's Fig. 2 on the toy domains and the MO-MPO-D set of
-//! policies (runs `lp3 repro toy`, release build; report in `runs/repro-toy/report.md`).
+//! `cargo xtask repro toy|cartpole|walker`: the paper's Fig. 2 on the toy domains and the
+//! MO-MPO-D set of policies, or its Table 1 rows for cartpole-swingup and walker-walk (runs
+//! `lp3 repro …`, release build; report in `runs/repro-<what>/report.md`).
 
 use crate::cmd::{self, Error, Result};
 
 pub fn run(args: &[String]) -> Result {
     match args.first().map(String::as_str) {
+        Some(what @ ("cartpole" | "walker")) => {
+            crate::setup::run()?;
+            let mut c = cmd::release_bin("lp3-train", "lp3");
+            c.args(["repro", what]);
+            // Defaults sized to this machine's budget; flags after the name override them.
+            if !args[1..].iter().any(|a| a == "--steps") {
+                c.args(["--steps", "15000"]);
+            }
+            if !args[1..].iter().any(|a| a == "--seeds") {
+                c.args(["--seeds", "2"]);
+            }
+            if !args[1..].iter().any(|a| a == "--out") {
+                c.args(["--out", &format!("runs/repro-{what}")]);
+            }
+            cmd::run(c.args(&args[1..]))
+        }
         Some("toy") => cmd::run(
             cmd::release_bin("lp3-train", "lp3")
                 .args(["repro", "toy"])
                 .args(&args[1..]),
         ),
         _ => Err(Error::Usage(
-            "usage: cargo xtask repro toy [--steps N] [--seeds S] [--jobs J] [--out DIR]".into(),
+            "usage: cargo xtask repro toy|cartpole|walker [--steps N] [--seeds S] [--jobs J] [--out DIR]"
+                .into(),
         )),
     }
 }

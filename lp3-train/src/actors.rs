@@ -1,0 +1,357 @@
+//! Parallel actors: K threads, each stepping its own environments with a snapshot of the
+//! policy (an exported lp3 model evaluated by lp3-runtime, refreshed every
+//! `actor_refresh` learner steps), feeding n-step transitions into one shared replay buffer;
+//! the learner runs on the calling thread.
+//!
+//! A samples-per-insert rate limiter (Acme's `SampleToInsertRatio`) keeps the replay ratio at
+//! `batch / env_steps_per_update` sampled transitions per inserted one, whatever the relative
+//! speed of actors and learner: an actor waits when it is more than `tolerance` samples ahead,
+//! the learner waits when it is more than `tolerance` behind. Results therefore do not depend on
+//! the machine's speed, but thread scheduling decides which policy snapshot produced which
+//! transition: threaded runs are not bit-reproducible. `actors = 0` keeps the single-threaded,
+//! bit-reproducible loop of [`crate::actor::Actor`].
+
+use crate::env::{EnvError, TaskSpec};
+use crate::replay::{NStep, Replay, Transition};
+use lp3_runtime::Policy;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha12Rng;
+use rand_distr::StandardNormal;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex, RwLock};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// Acme's samples-per-insert limiter, counted in transitions.
+#[derive(Debug)]
+pub struct RateLimiter {
+    samples_per_insert: f64,
+    min_size: u64,
+    tolerance: f64,
+    counts: Mutex<(u64, u64)>,
+    changed: Condvar,
+}
+
+impl RateLimiter {
+    /// Sampling starts once `min_size` transitions are in; afterwards samples track
+    /// `samples_per_insert` × inserts within `tolerance` samples.
+    pub fn new(samples_per_insert: f64, min_size: u64, tolerance: f64) -> Self {
+        RateLimiter {
+            samples_per_insert,
+            min_size,
+            tolerance,
+            counts: Mutex::new((0, 0)),
+            changed: Condvar::new(),
+        }
+    }
+
+    /// Samples the inserts so far entitle the learner to, minus those taken.
+    fn credit(&self, inserts: u64, samples: u64) -> f64 {
+        inserts.saturating_sub(self.min_size) as f64 * self.samples_per_insert - samples as f64
+    }
+
+    /// True when an actor may insert `n` more transitions now.
+    pub fn can_insert(&self, n: u64) -> bool {
+        let (i, s) = *self.counts.lock().expect("limiter lock");
+        i < self.min_size || self.credit(i + n, s) <= self.tolerance
+    }
+
+    /// Waits (up to `timeout`) until an actor may insert `n` transitions.
+    pub fn await_insert(&self, n: u64, timeout: Duration) -> bool {
+        let guard = self.counts.lock().expect("limiter lock");
+        let (guard, _) = self
+            .changed
+            .wait_timeout_while(guard, timeout, |(i, s)| {
+                !(*i < self.min_size || self.credit(*i + n, *s) <= self.tolerance)
+            })
+            .expect("limiter lock");
+        let (i, s) = *guard;
+        i < self.min_size || self.credit(i + n, s) <= self.tolerance
+    }
+
+    /// Records `n` inserts.
+    pub fn inserted(&self, n: u64) {
+        self.counts.lock().expect("limiter lock").0 += n;
+        self.changed.notify_all();
+    }
+
+    /// Waits (up to `timeout`) until the learner may sample `n` transitions; records them if so.
+    pub fn await_sample(&self, n: u64, timeout: Duration) -> bool {
+        let guard = self.counts.lock().expect("limiter lock");
+        let ok = |i: u64, s: u64| i >= self.min_size && self.credit(i, s + n) >= -self.tolerance;
+        let (mut guard, _) = self
+            .changed
+            .wait_timeout_while(guard, timeout, |(i, s)| !ok(*i, *s))
+            .expect("limiter lock");
+        let granted = ok(guard.0, guard.1);
+        if granted {
+            guard.1 += n;
+        }
+        drop(guard);
+        self.changed.notify_all();
+        granted
+    }
+
+    /// (inserts, samples) so far.
+    pub fn counts(&self) -> (u64, u64) {
+        *self.counts.lock().expect("limiter lock")
+    }
+}
+
+/// What the actors and the learner share.
+struct Shared {
+    replay: Mutex<Replay>,
+    limiter: RateLimiter,
+    snapshot: RwLock<(u64, Arc<Vec<u8>>)>,
+    finished: Mutex<Vec<Vec<f32>>>,
+    env_steps: AtomicU64,
+    stop: AtomicBool,
+    error: Mutex<Option<String>>,
+}
+
+/// K actor threads and the replay they fill.
+pub struct ActorPool {
+    shared: Arc<Shared>,
+    threads: Vec<JoinHandle<()>>,
+}
+
+/// Why the pool failed.
+#[derive(Debug, thiserror::Error)]
+pub enum PoolError {
+    /// An actor's environment failed.
+    #[error("actor: {0}")]
+    Actor(String),
+    /// The first policy snapshot is not a valid model.
+    #[error("policy snapshot: {0}")]
+    Snapshot(String),
+    /// Building an environment failed.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+}
+
+impl ActorPool {
+    /// Starts `actors` threads with `envs_per_actor` environments each, acting with the model
+    /// `snapshot`, into a replay of `replay_max` whose limiter opens sampling at `replay_min`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn start(
+        task: &TaskSpec,
+        actors: usize,
+        envs_per_actor: usize,
+        n_step: usize,
+        gamma: f32,
+        replay_min: usize,
+        replay_max: usize,
+        samples_per_insert: f64,
+        tolerance: f64,
+        seed: u64,
+        snapshot: Vec<u8>,
+    ) -> Result<Self, PoolError> {
+        Policy::from_bytes(&snapshot).map_err(|e| PoolError::Snapshot(e.to_string()))?;
+        let shared = Arc::new(Shared {
+            replay: Mutex::new(Replay::new(replay_max)),
+            limiter: RateLimiter::new(samples_per_insert, replay_min as u64, tolerance),
+            snapshot: RwLock::new((0, Arc::new(snapshot))),
+            finished: Mutex::new(Vec::new()),
+            env_steps: AtomicU64::new(0),
+            stop: AtomicBool::new(false),
+            error: Mutex::new(None),
+        });
+        let mut threads = Vec::with_capacity(actors);
+        for a in 0..actors {
+            let mut envs = Vec::with_capacity(envs_per_actor);
+            for _ in 0..envs_per_actor {
+                envs.push(task.make()?);
+            }
+            let shared = shared.clone();
+            let seed = seed
+                .wrapping_mul(1_000_003)
+                .wrapping_add(1_000_000_000 * (a as u64 + 1));
+            threads.push(std::thread::spawn(move || {
+                if let Err(e) = run_actor(&shared, envs, n_step, gamma, seed) {
+                    *shared.error.lock().expect("error lock") = Some(e);
+                    shared.stop.store(true, Ordering::Relaxed);
+                    shared.limiter.changed.notify_all();
+                }
+            }));
+        }
+        Ok(ActorPool { shared, threads })
+    }
+
+    /// Publishes a new policy snapshot (the actors pick it up before their next step).
+    pub fn publish(&self, snapshot: Vec<u8>) {
+        let mut s = self.shared.snapshot.write().expect("snapshot lock");
+        *s = (s.0 + 1, Arc::new(snapshot));
+    }
+
+    /// Waits for permission and returns a batch of `n` transitions (copied out of the replay);
+    /// an actor's failure is returned instead.
+    pub fn sample(&self, n: usize, rng: &mut impl Rng) -> Result<Vec<Transition>, PoolError> {
+        loop {
+            if let Some(e) = self.shared.error.lock().expect("error lock").clone() {
+                return Err(PoolError::Actor(e));
+            }
+            if self
+                .shared
+                .limiter
+                .await_sample(n as u64, Duration::from_millis(100))
+            {
+                let replay = self.shared.replay.lock().expect("replay lock");
+                return Ok(replay.sample(n, rng).into_iter().cloned().collect());
+            }
+        }
+    }
+
+    /// Returns of the episodes finished since the last call.
+    pub fn take_finished(&self) -> Vec<Vec<f32>> {
+        std::mem::take(&mut *self.shared.finished.lock().expect("finished lock"))
+    }
+
+    /// Environment steps taken by all actors.
+    pub fn env_steps(&self) -> u64 {
+        self.shared.env_steps.load(Ordering::Relaxed)
+    }
+
+    /// (inserts, samples) counted by the limiter.
+    pub fn limiter_counts(&self) -> (u64, u64) {
+        self.shared.limiter.counts()
+    }
+
+    /// Stops the actors and waits for them.
+    pub fn stop(mut self) {
+        self.halt();
+    }
+
+    fn halt(&mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        self.shared.limiter.changed.notify_all();
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for ActorPool {
+    fn drop(&mut self) {
+        self.halt();
+    }
+}
+
+/// One ε draw from the model's preference: each learned p(ε_k) sampled, the rest at base.
+fn draw_preference(policy: &Policy<'_>, rng: &mut ChaCha12Rng) -> Vec<f32> {
+    let spec = &policy.model().preference;
+    let mut eps: Vec<f32> = spec.base.iter().collect();
+    for d in spec.distributions.iter() {
+        let u: f32 = rng.random();
+        let mut acc = 0.0;
+        let mut pick = d.support.len() - 1;
+        for (j, p) in d.probabilities.iter().enumerate() {
+            acc += p;
+            if u < acc {
+                pick = j;
+                break;
+            }
+        }
+        eps[d.objective as usize] = d.support.get(pick).unwrap_or(eps[d.objective as usize]);
+    }
+    eps
+}
+
+fn run_actor(
+    shared: &Shared,
+    mut envs: Vec<Box<dyn crate::env::Env>>,
+    n_step: usize,
+    gamma: f32,
+    seed: u64,
+) -> Result<(), String> {
+    let mut rng = ChaCha12Rng::seed_from_u64(seed);
+    let mut next_seed = seed;
+    let n = envs.len();
+    let spec = envs[0].spec().clone();
+    let mut obs = Vec::with_capacity(n);
+    for env in envs.iter_mut() {
+        next_seed += 1;
+        obs.push(env.reset(next_seed).map_err(|e| e.to_string())?);
+    }
+    let mut nstep: Vec<NStep> = (0..n).map(|_| NStep::new(n_step, gamma)).collect();
+    let mut returns = vec![vec![0.0f32; spec.objectives.len()]; n];
+    let (mut mean, mut std) = (vec![0.0; spec.action_dim], vec![0.0; spec.action_dim]);
+    while !shared.stop.load(Ordering::Relaxed) {
+        let (version, bytes) = shared.snapshot.read().expect("snapshot lock").clone();
+        let policy = Policy::from_bytes(&bytes).map_err(|e| e.to_string())?;
+        let mut scratch = vec![0.0; policy.scratch_len()];
+        let mut prefs: Vec<Vec<f32>> = (0..n).map(|_| draw_preference(&policy, &mut rng)).collect();
+        while !shared.stop.load(Ordering::Relaxed)
+            && shared.snapshot.read().expect("snapshot lock").0 == version
+        {
+            if !shared.limiter.await_insert(n as u64, Duration::from_millis(100)) {
+                continue;
+            }
+            let mut batch = Vec::new();
+            for i in 0..n {
+                let pref = policy.preference(&prefs[i]).map_err(|e| e.to_string())?;
+                policy
+                    .gaussian(&obs[i], &pref, &mut scratch, &mut mean, &mut std)
+                    .map_err(|e| e.to_string())?;
+                let action: Vec<f32> = (0..spec.action_dim)
+                    .map(|d| {
+                        let xi: f32 = rng.sample(StandardNormal);
+                        (mean[d] + std[d] * xi).clamp(spec.action_low[d], spec.action_high[d])
+                    })
+                    .collect();
+                let step = envs[i].step(&action).map_err(|e| e.to_string())?;
+                for (acc, r) in returns[i].iter_mut().zip(&step.rewards) {
+                    *acc += r;
+                }
+                let done = step.terminated || step.truncated;
+                let prev = std::mem::replace(&mut obs[i], step.obs.clone());
+                batch.extend(nstep[i].push(
+                    prev,
+                    action,
+                    step.rewards,
+                    &step.obs,
+                    step.terminated,
+                    step.truncated,
+                ));
+                if done {
+                    let k = returns[i].len();
+                    let r = std::mem::replace(&mut returns[i], vec![0.0; k]);
+                    shared.finished.lock().expect("finished lock").push(r);
+                    next_seed += 1;
+                    obs[i] = envs[i].reset(next_seed).map_err(|e| e.to_string())?;
+                    prefs[i] = draw_preference(&policy, &mut rng);
+                }
+            }
+            shared.env_steps.fetch_add(n as u64, Ordering::Relaxed);
+            let count = batch.len() as u64;
+            {
+                let mut replay = shared.replay.lock().expect("replay lock");
+                for t in batch {
+                    replay.insert(t);
+                }
+            }
+            shared.limiter.inserted(count);
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_limiter_holds_the_ratio_within_its_tolerance() {
+        // 4 samples per insert, sampling from 10 inserts, 8 samples of slack.
+        let l = RateLimiter::new(4.0, 10, 8.0);
+        let t = Duration::from_millis(1);
+        assert!(!l.await_sample(4, t), "nothing to sample before min_size");
+        l.inserted(10);
+        assert!(l.can_insert(2), "within the slack: 2 inserts earn 8 samples");
+        assert!(!l.can_insert(3), "3 inserts ahead would be 12 samples of credit");
+        l.inserted(2);
+        assert!(l.await_sample(8, t));
+        assert!(l.await_sample(8, t), "8 samples of debt are within the slack");
+        assert!(!l.await_sample(4, t), "12 behind is not");
+        assert_eq!(l.counts(), (12, 16));
+    }
+}

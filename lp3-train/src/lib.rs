@@ -19,6 +19,7 @@ pub mod learner;
 pub mod mompo;
 pub mod networks;
 pub mod objective;
+pub mod plot;
 pub mod preference;
 pub mod problem;
 pub mod replay;

@@ -2,11 +2,12 @@
 //!
 //! ```text
 //! lp3 tasks
-//! lp3 train --task T --algo ls|mo-mpo|mo-mpo-d [--constraint C]... [--steps N] [--seed S] [--config F] [--out DIR]
+//! lp3 train --task T --algo ls|mo-mpo|mo-mpo-d [--constraint C]... [--steps N] [--seed S] [--actors K] [--config F] [--out DIR]
 //! lp3 train --resume RUN_DIR
 //! lp3 eval RUN_DIR_OR_POLICY [--episodes N] [--percentiles 0.1,0.5,0.9] [--json]
 //! lp3 export RUN_DIR -o FILE.lp3
 //! lp3 inspect FILE.lp3 [--json]
+//! lp3 plot RUN_DIR
 //! lp3 rollout --task T --seed S --steps N [--actions zero|random|FILE] --json
 //! ```
 //! A bad or corrupted file gets a one-line error and exit status 2.
@@ -49,6 +50,10 @@ enum Command {
         /// Seed.
         #[arg(long)]
         seed: Option<u64>,
+        /// Actor threads (0: the learner thread steps the environments, bit-reproducible;
+        /// default for Control Suite tasks: cores − 1, at least 1).
+        #[arg(long)]
+        actors: Option<usize>,
         /// A TOML file with any `TrainConfig` field; flags override it.
         #[arg(long)]
         config: Option<PathBuf>,
@@ -118,6 +123,11 @@ enum Command {
         /// Print JSON lines (the only format).
         #[arg(long)]
         json: bool,
+    },
+    /// Draw a run's learning curves, preference and (p(ε) runs) Pareto front into RUN_DIR/plots.
+    Plot {
+        /// Run directory.
+        run: PathBuf,
     },
     /// Show what a model file holds and run its golden self-test.
     Inspect {
@@ -209,6 +219,7 @@ fn run(command: Command) -> Result<(), Failure> {
             constraints,
             steps,
             seed,
+            actors,
             config,
             out,
             quiet,
@@ -259,6 +270,9 @@ fn run(command: Command) -> Result<(), Failure> {
             }
             if let Some(s) = seed {
                 cfg.seed = s;
+            }
+            if let Some(k) = actors {
+                cfg.actors = k;
             }
             let dir = out.unwrap_or_else(|| {
                 let time = std::time::SystemTime::now()
@@ -324,6 +338,12 @@ fn run(command: Command) -> Result<(), Failure> {
                 start.elapsed().as_secs_f64(),
                 path.display()
             );
+            Ok(())
+        }
+        Command::Plot { run } => {
+            for f in lp3_train::plot::plot(&run).map_err(|e| (2, e.to_string()))? {
+                println!("wrote {}", f.display());
+            }
             Ok(())
         }
         Command::Export { run, output } => {

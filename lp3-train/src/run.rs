@@ -424,7 +424,14 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             let last_steps_before = last_steps;
             let pref = learner.current_preference();
             let mut row = vec![step.to_string(), collector.env_steps().to_string()];
-            row.extend(mean_returns.iter().map(|v| format!("{v:.5}")));
+            // Empty when no episode ended since the last row (long episodes).
+            row.extend(mean_returns.iter().map(|v| {
+                if episodes.is_empty() {
+                    String::new()
+                } else {
+                    format!("{v:.5}")
+                }
+            }));
             row.extend(constrained.iter().map(|c| format!("{:.5}", stats.q_bar[*c])));
             row.extend(constrained.iter().map(|c| {
                 let kind = problem.objectives[*c].constraint_q.as_ref().expect("constrained");

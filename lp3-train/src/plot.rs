@@ -1,0 +1,340 @@
+//! `lp3 plot RUN_DIR`: a run's figures, as SVG and PNG in `RUN_DIR/plots/`.
+//!
+//! * `curves`: the episode return of each objective against environment steps, one panel per
+//!   objective, with each constraint's threshold as a dashed line;
+//! * `preference`: the learned preference of each constrained objective against learner steps;
+//! * `pareto` (runs with a learned p(ε)): task return against the first constrained objective's
+//!   return for every evaluated percentile policy, with the region that meets the constraint
+//!   shaded.
+//!
+//! Text is drawn with the DejaVu Sans font compiled into the binary (the `dejavu` crate through
+//! plotters' `ab_glyph` backend): no system font is needed.
+
+use crate::objective::{Constraint, ConstraintKind};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// Why the figures could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// A run file is missing or unreadable.
+    #[error("{path}: {reason}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// Drawing failed.
+    #[error("drawing {0}")]
+    Draw(String),
+}
+
+/// A run's `metrics.csv`: the column names and rows (empty cells as NaN).
+struct Metrics {
+    header: Vec<String>,
+    rows: Vec<Vec<f64>>,
+}
+
+impl Metrics {
+    fn column(&self, name: &str) -> Option<usize> {
+        self.header.iter().position(|h| h == name)
+    }
+
+    /// (x, y) points of two columns, skipping rows where either is empty.
+    fn series(&self, x: usize, y: usize) -> Vec<(f64, f64)> {
+        self.rows
+            .iter()
+            .filter(|r| r[x].is_finite() && r[y].is_finite())
+            .map(|r| (r[x], r[y]))
+            .collect()
+    }
+}
+
+fn read(path: &Path) -> Result<String, PlotError> {
+    std::fs::read_to_string(path).map_err(|e| PlotError::Read {
+        path: path.to_owned(),
+        reason: e.to_string(),
+    })
+}
+
+fn register_font() {
+    // Registering twice is harmless; plotters keeps the last.
+    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+}
+
+/// Extent of values with a margin (never empty).
+fn extent(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.08).max(1e-3 * hi.abs().max(1.0));
+    (lo - pad, hi + pad)
+}
+
+/// Draws one line panel: series, an optional dashed threshold.
+fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    title: &str,
+    x_label: &str,
+    points: &[(f64, f64)],
+    threshold: Option<f64>,
+) -> Result<(), String> {
+    let (x0, x1) = extent(points.iter().map(|p| p.0));
+    let (y0, y1) = extent(points.iter().map(|p| p.1).chain(threshold));
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(36)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    chart
+        .draw_series(LineSeries::new(points.iter().copied(), BLUE.stroke_width(2)))
+        .map_err(|e| e.to_string())?;
+    chart
+        .draw_series(points.iter().map(|p| Circle::new(*p, 2, BLUE.filled())))
+        .map_err(|e| e.to_string())?;
+    if let Some(t) = threshold {
+        // Dashed: short segments along the threshold.
+        let n = 60;
+        let step = (x1 - x0) / n as f64;
+        chart
+            .draw_series((0..n).step_by(2).map(|i| {
+                let a = x0 + i as f64 * step;
+                PathElement::new(vec![(a, t), (a + step, t)], RED.stroke_width(2))
+            }))
+            .map_err(|e| e.to_string())?
+            .label(format!("threshold {t}"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
+        chart
+            .configure_series_labels()
+            .label_font(("sans-serif", 14))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+/// The threshold to draw for a constraint (the bound; the nearer end of an interval).
+fn threshold_of(kind: &ConstraintKind) -> f64 {
+    // Through the f32's shortest decimal form, so that -0.7 stays -0.7.
+    kind.threshold().to_string().parse().unwrap_or(f64::NAN)
+}
+
+/// Draws `$body` once on an SVG and once on a PNG backend at `$base.{svg,png}`.
+macro_rules! both_backends {
+    ($base:expr, $size:expr, |$root:ident| $body:block) => {{
+        let svg = $base.with_extension("svg");
+        {
+            let $root = SVGBackend::new(&svg, $size).into_drawing_area();
+            $root.fill(&WHITE).map_err(|e| PlotError::Draw(e.to_string()))?;
+            let draw = || -> Result<(), String> { $body };
+            let r = draw();
+            r.map_err(|e| PlotError::Draw(format!("{}: {e}", svg.display())))?;
+            $root.present().map_err(|e| PlotError::Draw(e.to_string()))?;
+        }
+        let png = $base.with_extension("png");
+        {
+            let $root = BitMapBackend::new(&png, $size).into_drawing_area();
+            $root.fill(&WHITE).map_err(|e| PlotError::Draw(e.to_string()))?;
+            let draw = || -> Result<(), String> { $body };
+            let r = draw();
+            r.map_err(|e| PlotError::Draw(format!("{}: {e}", png.display())))?;
+            $root.present().map_err(|e| PlotError::Draw(e.to_string()))?;
+        }
+        vec![svg, png]
+    }};
+}
+
+/// Draws the run's figures; returns the files written.
+pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
+    register_font();
+    let text = read(&run.join("metrics.csv"))?;
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .ok_or_else(|| PlotError::Read {
+            path: run.join("metrics.csv"),
+            reason: "empty".into(),
+        })?
+        .split(',')
+        .map(str::to_owned)
+        .collect();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|c| c.parse().unwrap_or(f64::NAN)).collect())
+        .collect();
+    let metrics = Metrics { header, rows };
+    let config: crate::config::TrainConfig =
+        toml::from_str(&read(&run.join("config.toml"))?).map_err(|e| PlotError::Read {
+            path: run.join("config.toml"),
+            reason: e.to_string(),
+        })?;
+    let constraints: Vec<Constraint> = config.constraints.iter().filter_map(|c| c.parse().ok()).collect();
+    let objectives: Vec<String> = metrics
+        .header
+        .iter()
+        .filter_map(|h| h.strip_prefix("return/").map(str::to_owned))
+        .collect();
+    let out = run.join("plots");
+    std::fs::create_dir_all(&out).map_err(|e| PlotError::Read {
+        path: out.clone(),
+        reason: e.to_string(),
+    })?;
+    let mut written = Vec::new();
+    let env_steps = metrics.column("env_steps").unwrap_or(0);
+    let steps = metrics.column("steps").unwrap_or(0);
+    let threshold = |name: &str| {
+        constraints
+            .iter()
+            .find(|c| c.objective == name)
+            .map(|c| threshold_of(&c.kind))
+    };
+
+    // Learning curves.
+    let height = 260 * objectives.len().max(1) as u32;
+    written.extend(both_backends!(out.join("curves"), (900, height), |root| {
+        let areas = root.split_evenly((objectives.len().max(1), 1));
+        let mut r = Ok(());
+        for (name, area) in objectives.iter().zip(&areas) {
+            let col = metrics.column(&format!("return/{name}")).expect("column exists");
+            let points = metrics.series(env_steps, col);
+            r = r.and(panel(
+                area,
+                &format!("{} — episode return of {name}", config.task),
+                "environment steps",
+                &points,
+                threshold(name),
+            ));
+        }
+        r
+    }));
+
+    // Preference over time.
+    let prefs: Vec<String> = metrics
+        .header
+        .iter()
+        .filter_map(|h| h.strip_prefix("preference/").map(str::to_owned))
+        .collect();
+    if !prefs.is_empty() {
+        let height = 260 * prefs.len() as u32;
+        written.extend(both_backends!(out.join("preference"), (900, height), |root| {
+            let areas = root.split_evenly((prefs.len(), 1));
+            let mut r = Ok(());
+            for (name, area) in prefs.iter().zip(&areas) {
+                let col = metrics
+                    .column(&format!("preference/{name}"))
+                    .expect("column exists");
+                let points = metrics.series(steps, col);
+                r = r.and(panel(
+                    area,
+                    &format!("preference of {name} ({})", config.algo.name()),
+                    "learner steps",
+                    &points,
+                    None,
+                ));
+            }
+            r
+        }));
+    }
+
+    // Pareto front of the evaluated percentile policies.
+    if config.algo == crate::config::Algorithm::MoMpoD {
+        if let (Some(c), Ok(summary)) = (constraints.first(), read(&run.join("summary.json"))) {
+            let summary: serde_json::Value = serde_json::from_str(&summary).map_err(|e| PlotError::Read {
+                path: run.join("summary.json"),
+                reason: e.to_string(),
+            })?;
+            let task = objectives.first().cloned().unwrap_or_default();
+            let points: Vec<(f64, f64, String)> = summary["evaluation"]["policies"]
+                .as_array()
+                .map(|ps| {
+                    ps.iter()
+                        .filter_map(|p| {
+                            let x = p["returns"][&c.objective].as_f64()?;
+                            let y = p["returns"][&task].as_f64()?;
+                            let q = p["percentiles"][&c.objective].as_f64().unwrap_or(f64::NAN);
+                            Some((x, y, format!("{:.0} %", q * 100.0)))
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            let t = threshold_of(&c.kind);
+            let at_least = matches!(c.kind, ConstraintKind::AtLeast(_));
+            written.extend(both_backends!(out.join("pareto"), (800, 600), |root| {
+                let (x0, x1) = extent(points.iter().map(|p| p.0).chain([t]));
+                let (y0, y1) = extent(points.iter().map(|p| p.1));
+                let mut chart = ChartBuilder::on(&root)
+                    .caption(
+                        format!(
+                            "{}: percentile policies of p(ε), {} vs {}",
+                            config.task, task, c.objective
+                        ),
+                        ("sans-serif", 20),
+                    )
+                    .margin(10)
+                    .x_label_area_size(40)
+                    .y_label_area_size(60)
+                    .build_cartesian_2d(x0..x1, y0..y1)
+                    .map_err(|e| e.to_string())?;
+                chart
+                    .configure_mesh()
+                    .x_desc(format!("{} return", c.objective))
+                    .y_desc(format!("{task} return"))
+                    .label_style(("sans-serif", 14))
+                    .draw()
+                    .map_err(|e| e.to_string())?;
+                // The side of the threshold that meets the constraint, shaded.
+                let (a, b) = if at_least {
+                    (t.max(x0), x1)
+                } else {
+                    (x0, t.min(x1))
+                };
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(a, y0), (b, y1)],
+                        GREEN.mix(0.15).filled(),
+                    )))
+                    .map_err(|e| e.to_string())?
+                    .label("meets the constraint")
+                    .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], GREEN.mix(0.3).filled()));
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(t, y0), (t, y1)],
+                        RED.stroke_width(2),
+                    )))
+                    .map_err(|e| e.to_string())?;
+                chart
+                    .draw_series(points.iter().map(|(x, y, label)| {
+                        EmptyElement::at((*x, *y))
+                            + Circle::new((0, 0), 6, BLUE.filled())
+                            + Text::new(label.clone(), (8, -8), ("sans-serif", 14))
+                    }))
+                    .map_err(|e| e.to_string())?;
+                chart
+                    .configure_series_labels()
+                    .label_font(("sans-serif", 14))
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .draw()
+                    .map_err(|e| e.to_string())?;
+                Ok(())
+            }));
+        }
+    }
+    Ok(written)
+}

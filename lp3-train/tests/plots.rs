@@ -1,0 +1,33 @@
+//! `lp3 plot` draws a run's figures as SVG and PNG with the embedded font.
+
+use lp3_train::config::{Algorithm, TrainConfig};
+
+#[test]
+fn a_p_eps_run_gets_curves_preference_and_pareto_figures() {
+    let dir = std::env::temp_dir().join(format!("lp3-plot-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut cfg = TrainConfig::for_task("toy-fonseca-fleming", Algorithm::MoMpoD);
+    cfg.constraints = vec!["r2>=-0.7".into()];
+    cfg.steps = 60;
+    cfg.log_every = 10;
+    cfg.eval_episodes = 1;
+    lp3_train::run::train(&cfg, &dir, true).unwrap();
+    let files = lp3_train::plot::plot(&dir).unwrap();
+    assert_eq!(files.len(), 6, "{files:?}");
+    for f in &files {
+        let bytes = std::fs::read(f).unwrap();
+        if f.extension().unwrap() == "png" {
+            assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", f.display());
+            assert!(bytes.len() > 5_000, "{} is nearly empty", f.display());
+        } else {
+            let text = String::from_utf8(bytes).unwrap();
+            assert!(text.contains("<svg"), "{}", f.display());
+        }
+    }
+    let curves = std::fs::read_to_string(dir.join("plots/curves.svg")).unwrap();
+    assert!(curves.contains("episode return of r2") && curves.contains("threshold -0.7"));
+    let pareto = std::fs::read_to_string(dir.join("plots/pareto.svg")).unwrap();
+    assert!(pareto.contains("meets the constraint") && pareto.contains("90 %"));
+    assert!(lp3_train::plot::plot(&dir.join("missing")).is_err());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -217,19 +217,21 @@ impl TrainConfig {
             // r1 -2.65 / r2 -0.58 after 1500 steps at 1e-3, r1 -2.40 / r2 -0.20 at 1e-2).
             c.epsilon_mean = 1e-2;
         } else {
-            // Control Suite tasks: 1000-step episodes, Acme's learning rates and n-step
-            // returns; 8 environments step once per update, so with batch 256 each transition
-            // is sampled 32 times (Acme's samples-per-insert for MPO). Networks are smaller
-            // than Acme's (256-256-256 / 512-512-256) to fit a workstation's CPU budget.
+            // Control Suite tasks: 1000-step episodes, n-step returns (Acme's 5); 16
+            // environments step once per update and batch 128 samples each transition 8 times.
+            // Smaller networks and a larger learning rate than Acme's (256-256-256 / 512-512-256,
+            // 1e-4): measured on cartpole-swingup (LP3[LS], balance_velocity constraint), Acme's
+            // rate with 256-256 networks left the task return near 0 after 8000 updates, these
+            // reached 134 after 20000 (safety_coeff 1), within a workstation's budget.
             c.n_step = 5;
-            c.batch = 256;
-            c.env_steps_per_update = 8;
+            c.batch = 128;
+            c.env_steps_per_update = 16;
             c.replay_min = 1000;
             c.replay_max = 1_000_000;
-            c.policy_hidden = vec![256, 256];
-            c.critic_hidden = vec![256, 256];
-            c.lr_policy = 1e-4;
-            c.lr_critic = 1e-4;
+            c.policy_hidden = vec![64, 64];
+            c.critic_hidden = vec![128, 128];
+            c.lr_policy = 1e-3;
+            c.lr_critic = 1e-3;
             c.target_update_period = 100;
             c.eval_episodes = 5;
             // One actor thread per core beside the learner's, at least one.

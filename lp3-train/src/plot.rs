@@ -273,10 +273,22 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
                         .collect()
                 })
                 .unwrap_or_default();
+            // Percentiles that select the same support point give the same policy: one marker,
+            // their labels joined.
+            let mut merged: Vec<(f64, f64, String)> = Vec::new();
+            for (x, y, label) in points {
+                match merged.iter_mut().find(|(mx, my, _)| *mx == x && *my == y) {
+                    Some(m) => m.2 = format!("{}, {label}", m.2),
+                    None => merged.push((x, y, label)),
+                }
+            }
+            let points = merged;
             let t = threshold_of(&c.kind);
             let at_least = matches!(c.kind, ConstraintKind::AtLeast(_));
             written.extend(both_backends!(out.join("pareto"), (800, 600), |root| {
                 let (x0, x1) = extent(points.iter().map(|p| p.0).chain([t]));
+                // Room on the right for the labels.
+                let x1 = x1 + 0.3 * (x1 - x0);
                 let (y0, y1) = extent(points.iter().map(|p| p.1));
                 let mut chart = ChartBuilder::on(&root)
                     .caption(
@@ -327,6 +339,7 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
                     .map_err(|e| e.to_string())?;
                 chart
                     .configure_series_labels()
+                    .position(SeriesLabelPosition::LowerLeft)
                     .label_font(("sans-serif", 14))
                     .background_style(WHITE.mix(0.8))
                     .border_style(BLACK)

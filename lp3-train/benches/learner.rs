@@ -2,6 +2,10 @@
 //! 256-256-256, critic 512-512-256, batch 256, 20 action samples, 51 atoms), the E-step
 //! critic forward's achieved FLOP rate, and its ratio to the peak this machine reaches with the
 //! same backend on a large square matmul (measured by this program). One thread.
+//!
+//! Then the E-step with and without `e_step_shared_state` (the state part of the critic's first
+//! layer computed once per state rather than once per sampled action), on the toy shape and on
+//! humanoid-walk's (67 observations, 21 actions), side by side.
 
 use burn::tensor::{Device, Tensor, TensorData};
 use lp3_train::config::{Algorithm, TrainConfig};
@@ -22,6 +26,7 @@ fn main() {
         cfg.batch = 256;
         cfg.action_samples = 20;
         cfg.constraints = vec!["r2>=-0.5".into()];
+        cfg.e_step_shared_state = false;
         let spec = make(task).unwrap().spec().clone();
         let constraints: Vec<Constraint> = cfg.constraints.iter().map(|c| c.parse().unwrap()).collect();
         let problem = Problem::new(&spec, &constraints, cfg.gamma).unwrap();
@@ -75,6 +80,69 @@ fn main() {
             );
         }
     }
+    println!("(the lines above repeat the states N times in the E-step; below, both ways)");
+    println!(
+        "{:<22} {:>16} {:>16} {:>9} {:>15} {:>15} {:>9}",
+        "shape (MO-MPO-D)",
+        "E-step repeated",
+        "E-step shared",
+        "ratio",
+        "update repeated",
+        "update shared",
+        "ratio"
+    );
+    for task in ["toy-fonseca-fleming", "humanoid-walk"] {
+        let (e0, u0) = e_step_and_update_ms(task, false);
+        let (e1, u1) = e_step_and_update_ms(task, true);
+        println!(
+            "{task:<22} {e0:>13.1} ms {e1:>13.1} ms {:>8.2}x {u0:>12.1} ms {u1:>12.1} ms {:>8.2}x",
+            e0 / e1,
+            u0 / u1
+        );
+    }
+}
+
+/// ms per E-step critic forward and per update, for `task`'s shape with Acme-sized networks.
+fn e_step_and_update_ms(task: &str, shared: bool) -> (f64, f64) {
+    let mut cfg = TrainConfig::for_task(task, Algorithm::MoMpoD);
+    cfg.policy_hidden = vec![256, 256, 256];
+    cfg.critic_hidden = vec![512, 512, 256];
+    cfg.batch = 256;
+    cfg.action_samples = 20;
+    cfg.e_step_shared_state = shared;
+    let spec = make(task).unwrap().spec().clone();
+    cfg.constraints = vec![format!("{}>=-0.5", spec.objectives[1])];
+    let constraints: Vec<Constraint> = cfg.constraints.iter().map(|c| c.parse().unwrap()).collect();
+    let problem = Problem::new(&spec, &constraints, cfg.gamma).unwrap();
+    let mut learner = Learner::new(cfg.clone(), spec.clone(), problem, Device::flex().autodiff());
+    let batch: Vec<Transition> = (0..cfg.batch)
+        .map(|i| Transition {
+            obs: (0..spec.obs_dim)
+                .map(|j| ((i * 7 + j) % 13) as f32 / 13.0 - 0.5)
+                .collect(),
+            action: (0..spec.action_dim)
+                .map(|j| ((i + j) % 5) as f32 / 5.0 - 0.4)
+                .collect(),
+            rewards: vec![-0.5; spec.objectives.len()],
+            discount: 0.0,
+            next_obs: vec![0.1; spec.obs_dim],
+        })
+        .collect();
+    let refs: Vec<&Transition> = batch.iter().collect();
+    learner.step(&refs);
+    learner.e_step_q(&refs);
+    let reps = 5;
+    let start = Instant::now();
+    for _ in 0..reps {
+        std::hint::black_box(learner.e_step_q(&refs));
+    }
+    let e = start.elapsed().as_secs_f64() / reps as f64;
+    let start = Instant::now();
+    for _ in 0..reps {
+        learner.step(&refs);
+    }
+    let u = start.elapsed().as_secs_f64() / reps as f64;
+    (e * 1e3, u * 1e3)
 }
 
 fn matmul_peak() -> f64 {

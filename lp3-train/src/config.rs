@@ -105,6 +105,9 @@ pub struct TrainConfig {
     // --- policy improvement (Module 1) ---
     /// Actions sampled per state in the E-step.
     pub action_samples: usize,
+    /// E-step: compute the state part of the critic's first layer once per state instead of
+    /// once per sampled action (`cargo xtask bench learner` measures both).
+    pub e_step_shared_state: bool,
     /// E-step KL bound of the task objective (MO-MPO), and of the scalarized Q (LS).
     pub epsilon_task: f32,
     /// M-step KL bound on the mean, per action dimension.
@@ -167,6 +170,7 @@ impl Default for TrainConfig {
             init_scale: 0.7,
             target_update_period: 100,
             action_samples: 20,
+            e_step_shared_state: true,
             epsilon_task: 0.1,
             epsilon_mean: 1e-3,
             epsilon_stddev: 1e-5,

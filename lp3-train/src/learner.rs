@@ -416,6 +416,25 @@ impl Learner {
         tensor2(v, [obs.len(), d], &self.device)
     }
 
+    /// The target critic's logits `[N·B, K, Z]` for `N` actions `[N, B, A]` per state of the
+    /// policy input `s_in` `[B, O + P]`: with `e_step_shared_state`, the state part of the first
+    /// layer is computed once per state; otherwise the states are repeated N times.
+    fn e_step_logits(&self, s_in: Tensor<2>, actions: Tensor<3>) -> Tensor<3> {
+        let [n, b, a] = actions.dims();
+        if self.cfg.e_step_shared_state {
+            return self
+                .target_critic
+                .forward_samples(s_in, actions, self.spec.obs_dim);
+        }
+        let width = s_in.dims()[1];
+        let s_rep = s_in
+            .unsqueeze_dim::<3>(0)
+            .repeat_dim(0, n)
+            .reshape([n * b, width]);
+        self.target_critic
+            .forward(self.critic_input(s_rep, actions.reshape([n * b, a])))
+    }
+
     /// Critic input `[obs, action, enc(ε)]` from a policy input `[B, O + P]` and actions `[B, A]`.
     fn critic_input(&self, policy_in: Tensor<2>, actions: Tensor<2>) -> Tensor<2> {
         let [b, d] = policy_in.dims();
@@ -467,13 +486,11 @@ impl Learner {
         let xi = tensor3(self.normal(n * b * a), [n, b, a], &self.device);
         let sampled =
             mu.unsqueeze_dim::<3>(0).repeat_dim(0, n) + sd.unsqueeze_dim::<3>(0).repeat_dim(0, n) * xi;
-        let width = s_in.dims()[1];
-        let s_rep = s_in
-            .unsqueeze_dim::<3>(0)
-            .repeat_dim(0, n)
-            .reshape([n * b, width]);
-        let input = self.critic_input(s_rep, self.clip_actions(sampled).reshape([n * b, a]));
-        host(self.expected_q(self.target_critic.forward(input)).detach())
+        let _ = a;
+        host(
+            self.expected_q(self.e_step_logits(s_in, self.clip_actions(sampled)))
+                .detach(),
+        )
     }
 
     /// One learning step of each module on a batch.
@@ -533,15 +550,7 @@ impl Learner {
         let mu_t3 = mu_t.clone().unsqueeze_dim::<3>(0).repeat_dim(0, n);
         let sd_t3 = sd_t.clone().unsqueeze_dim::<3>(0).repeat_dim(0, n);
         let sampled = mu_t3.clone() + sd_t3.clone() * xi; // [N, B, A]
-        let s_rep = s_in
-            .clone()
-            .unsqueeze_dim::<3>(0)
-            .repeat_dim(0, n)
-            .reshape([n * b, s_in.dims()[1]]);
-        let q = self.expected_q(
-            self.target_critic
-                .forward(self.critic_input(s_rep, self.clip_actions(sampled.clone()).reshape([n * b, a]))),
-        );
+        let q = self.expected_q(self.e_step_logits(s_in.clone(), self.clip_actions(sampled.clone())));
         let q = q.reshape([n, b, k]);
         // E-step objectives: every objective (MO-MPO) or the scalarized Q (LS).
         let (q, bounds, kt) = match self.cfg.algo {

@@ -111,4 +111,79 @@ impl CriticNet {
         let [b, _] = out.dims();
         out.reshape([b, self.objectives, self.atoms])
     }
+
+    /// The critic on N sampled actions per state without repeating the states: the state part
+    /// of the first layer (`obs · W_obs + enc(ε) · W_enc + b`, input order `[obs, action,
+    /// enc(ε)]`) is computed once per state and added to each sample's `action · W_act`.
+    /// `state_in` is `[B, O + P]` (the policy input), `actions` `[N, B, A]`; returns
+    /// `[N·B, K, Z]` in the order of `forward` on the repeated input. Equal to it up to the
+    /// order of the first layer's float additions.
+    pub fn forward_samples(&self, state_in: Tensor<2>, actions: Tensor<3>, obs_dim: usize) -> Tensor<3> {
+        let [n, b, a] = actions.dims();
+        let [_, d] = state_in.dims();
+        let w = self.torso.first.weight.val();
+        let h = w.dims()[1];
+        let mut state = state_in
+            .clone()
+            .slice([0..b, 0..obs_dim])
+            .matmul(w.clone().slice([0..obs_dim, 0..h]));
+        if d > obs_dim {
+            let enc = state_in.slice([0..b, obs_dim..d]);
+            state = state + enc.matmul(w.clone().slice([obs_dim + a..d + a, 0..h]));
+        }
+        if let Some(bias) = &self.torso.first.bias {
+            state = state + bias.val().unsqueeze_dim::<2>(0);
+        }
+        let per_sample = actions
+            .reshape([n * b, a])
+            .matmul(w.slice([obs_dim..obs_dim + a, 0..h]))
+            .reshape([n, b, h]);
+        let first = (per_sample + state.unsqueeze_dim::<3>(0)).reshape([n * b, h]);
+        let mut x = tanh(self.torso.norm.forward(first));
+        for l in &self.torso.rest {
+            x = elu(l.forward(x), 1.0);
+        }
+        self.head.forward(x).reshape([n * b, self.objectives, self.atoms])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::TensorData;
+
+    #[test]
+    fn the_shared_state_e_step_equals_the_repeated_input() {
+        let device = Device::flex();
+        let (o, a, p, n, b) = (5, 3, 2, 4, 6);
+        let critic = CriticNet::new(o + a + p, &[16, 8], 2, 11, &device);
+        let values = |len: usize, seed: u32| -> Vec<f32> {
+            (0..len)
+                .map(|i| ((i as u32).wrapping_mul(2654435761) ^ seed) % 1000)
+                .map(|v| v as f32 / 500.0 - 1.0)
+                .collect()
+        };
+        let state = Tensor::<2>::from_data(TensorData::new(values(b * (o + p), 1), [b, o + p]), &device);
+        let actions = Tensor::<3>::from_data(TensorData::new(values(n * b * a, 2), [n, b, a]), &device);
+        let shared = critic.forward_samples(state.clone(), actions.clone(), o);
+        // The repeated input, row n·B + i = [obs_i, action_{n,i}, enc_i].
+        let rep = state
+            .unsqueeze_dim::<3>(0)
+            .repeat_dim(0, n)
+            .reshape([n * b, o + p]);
+        let input = Tensor::cat(
+            vec![
+                rep.clone().slice([0..n * b, 0..o]),
+                actions.reshape([n * b, a]),
+                rep.slice([0..n * b, o..o + p]),
+            ],
+            1,
+        );
+        let plain = critic.forward(input);
+        let (x, y) = (shared.into_data(), plain.into_data());
+        let (x, y) = (x.as_slice::<f32>().unwrap(), y.as_slice::<f32>().unwrap());
+        assert_eq!(x.len(), y.len());
+        let worst = x.iter().zip(y).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 1e-5, "largest difference {worst}");
+    }
 }

@@ -82,7 +82,7 @@ fn train(steps: usize) -> Result {
             wall,
         ));
     }
-    println!("LP3[MO-MPO-D], {steps} learner steps, task defaults (batch 256, 8 envs, 256-256 networks), one thread");
+    println!("LP3[MO-MPO-D], {steps} learner steps, task defaults (TrainConfig::for_task: actor threads beside the learner)");
     println!(
         "{:<18} {:>10} {:>14} {:>16} {:>12} {:>14}",
         "task", "env steps", "env steps/s", "updates/s", "loop s", "command s"
@@ -90,12 +90,12 @@ fn train(steps: usize) -> Result {
     for (task, env_steps, actor_s, learner_s, _, wall) in rows {
         println!(
             "{task:<18} {env_steps:>10.0} {:>14.0} {:>16.2} {:>12.1} {wall:>14.1}",
-            env_steps / actor_s,
+            env_steps / (actor_s + learner_s),
             steps as f64 / learner_s,
             actor_s + learner_s
         );
     }
-    println!("env steps/s: over the actor phase (stepping and policy inference); updates/s: over the learner phase;");
+    println!("env steps/s: environment steps over the training loop's wall time; updates/s: over the learner phase;");
     println!("loop s: both phases; command s: the whole `lp3 train` (build check, replay warm-up, export, evaluation)");
     Ok(())
 }

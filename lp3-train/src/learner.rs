@@ -47,6 +47,11 @@ pub struct StepStats {
     pub kl_mean: f32,
     /// Q̄_k at the policy mean, per objective (Q units), at the current preference.
     pub q_bar: Vec<f32>,
+    /// Seconds in each part of the update (wall clock at the boundaries; the Flex backend
+    /// executes eagerly): [policy evaluation (critic forward, backward, Adam), E-step forward
+    /// (sampling, target critic, temperatures), M-step (policy and dual losses, their backward
+    /// and Adam), Module 2 (preference)].
+    pub phase_seconds: [f64; 4],
 }
 
 /// How a preference enters the networks: `(ln ε − centre) / half_range` per distribution.
@@ -495,6 +500,7 @@ impl Learner {
 
     /// One learning step of each module on a batch.
     pub fn step(&mut self, batch: &[&Transition]) -> StepStats {
+        let t_start = std::time::Instant::now();
         let b = batch.len();
         let k = self.spec.objectives.len();
         let a = self.spec.action_dim;
@@ -544,6 +550,7 @@ impl Learner {
             .opt_critic
             .step(self.cfg.lr_critic, self.critic.clone(), grads);
 
+        let t_critic = std::time::Instant::now();
         // ---- Policy improvement: E-step on the target policy and critic ----
         let (mu_t, sd_t) = self.target_policy.forward(s_in.clone());
         let xi = tensor3(self.normal(n * b * a), [n, b, a], &self.device);
@@ -590,6 +597,7 @@ impl Learner {
         let (weights, temperature_loss) = crate::mompo::e_step(q, eta, bounds);
         let total_weight = weights.sum_dim(2).reshape([n, b]).detach(); // Σ_k w_ik
 
+        let t_e_step = std::time::Instant::now();
         // ---- M-step with decoupled trust regions ----
         let (mu_o, sd_o) = self.policy.forward(s_in.clone());
         let mu_o3 = mu_o.clone().unsqueeze_dim::<3>(0).repeat_dim(0, n);
@@ -628,8 +636,10 @@ impl Learner {
             .opt_duals
             .step(self.cfg.lr_dual, self.duals.clone(), dual_grads);
 
+        let t_m_step = std::time::Instant::now();
         // ---- Module 2: the preference ----
         let q_bar = self.update_preference(&obs);
+        let t_preference = std::time::Instant::now();
 
         self.steps += 1;
         if self.steps % self.cfg.target_update_period == 0 {
@@ -647,6 +657,12 @@ impl Learner {
             temperatures,
             kl_mean: kl_mean_value,
             q_bar,
+            phase_seconds: [
+                (t_critic - t_start).as_secs_f64(),
+                (t_e_step - t_critic).as_secs_f64(),
+                (t_m_step - t_e_step).as_secs_f64(),
+                (t_preference - t_m_step).as_secs_f64(),
+            ],
         }
     }
 

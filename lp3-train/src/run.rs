@@ -336,6 +336,10 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             "time/actor_ms",
             "time/replay_ms",
             "time/learner_ms",
+            "time/critic_ms",
+            "time/e_step_ms",
+            "time/m_step_ms",
+            "time/preference_ms",
         ]
         .map(String::from),
     );
@@ -359,10 +363,11 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
     let mut last_log = Instant::now();
     let mut last_steps = first_step - 1;
     // Where the time goes: [actor (env steps and policy inference), replay sampling, learner
-    // update], since the last log row and over the run.
-    let mut phase = [0.0f64; 3];
+    // update, and inside it: critic, E-step, M-step, preference], since the last log row and
+    // over the run.
+    let mut phase = [0.0f64; 7];
     let loop_env_steps_start = collector.env_steps();
-    let mut phase_total = [0.0f64; 3];
+    let mut phase_total = [0.0f64; 7];
     let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
         let bar = indicatif::ProgressBar::new(cfg.steps as u64);
         bar.set_style(
@@ -393,6 +398,10 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
         for (i, d) in [t1 - t0, t2 - t1, t3 - t2].iter().enumerate() {
             phase[i] += d.as_secs_f64();
             phase_total[i] += d.as_secs_f64();
+        }
+        for (i, d) in stats.phase_seconds.iter().enumerate() {
+            phase[3 + i] += d;
+            phase_total[3 + i] += d;
         }
         if let Some(bar) = &bar {
             bar.set_position(step as u64);
@@ -458,7 +467,7 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
                     .iter()
                     .map(|t| format!("{:.3}", 1e3 * t / per_step.max(1.0))),
             );
-            phase = [0.0; 3];
+            phase = [0.0; 7];
             writeln!(metrics, "{}", row.join(",")).map_err(io(&metrics_path))?;
             if !episodes.is_empty() {
                 // The latest episodes' returns, each constraint's verdict on them, ε.
@@ -510,20 +519,30 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
         "actor_seconds": phase_total[0],
         "replay_seconds": phase_total[1],
         "learner_seconds": phase_total[2],
+        "learner_critic_seconds": phase_total[3],
+        "learner_e_step_seconds": phase_total[4],
+        "learner_m_step_seconds": phase_total[5],
+        "learner_preference_seconds": phase_total[6],
         "loop_env_steps": env_steps - loop_env_steps_start,
         "loop_learner_steps": (cfg.steps + 1).saturating_sub(first_step),
         "limiter_inserts_samples": limiter,
     });
     if !quiet {
-        let all: f64 = phase_total.iter().sum::<f64>().max(1e-9);
+        let all: f64 = phase_total[..3].iter().sum::<f64>().max(1e-9);
+        let pct = |i: usize| 100.0 * phase_total[i] / all;
         eprintln!(
-            "time: actor {:.1} s ({:.0}%), replay {:.1} s ({:.0}%), learner {:.1} s ({:.0}%)",
+            "time: actor {:.1} s ({:.0}%), replay {:.1} s ({:.0}%), learner {:.1} s ({:.0}%): critic {:.0}%, \
+             E-step {:.0}%, M-step {:.0}%, preference {:.0}%",
             phase_total[0],
-            100.0 * phase_total[0] / all,
+            pct(0),
             phase_total[1],
-            100.0 * phase_total[1] / all,
+            pct(1),
             phase_total[2],
-            100.0 * phase_total[2] / all
+            pct(2),
+            pct(3),
+            pct(4),
+            pct(5),
+            pct(6)
         );
     }
     let bytes = export(&learner, &task_text, env_steps, 16)?;

@@ -42,6 +42,22 @@ impl EnvSpec {
     pub fn objective_index(&self, name: &str) -> Option<usize> {
         self.objectives.iter().position(|o| *o == name)
     }
+
+    /// Indices of the named objectives, in the given order; an unknown name is an error
+    /// listing the task's objectives.
+    pub fn objective_indices<S: AsRef<str>>(&self, names: &[S]) -> Result<Vec<usize>, EnvError> {
+        names
+            .iter()
+            .map(|n| {
+                self.objective_index(n.as_ref())
+                    .ok_or_else(|| EnvError::UnknownObjective {
+                        task: self.name.to_owned(),
+                        objective: n.as_ref().to_owned(),
+                        available: self.objectives.iter().map(|s| s.to_string()).collect(),
+                    })
+            })
+            .collect()
+    }
 }
 
 /// The result of one step.
@@ -203,10 +219,7 @@ impl TaskSpec {
         let env = make_with(&self.name, &self.options)?;
         match &self.objectives {
             None => Ok(env),
-            Some(keep) => {
-                let names: Vec<&str> = keep.iter().map(String::as_str).collect();
-                Ok(Box::new(Selected::new(env, &names)?))
-            }
+            Some(keep) => Ok(Box::new(Selected::new(env, keep)?)),
         }
     }
 }
@@ -257,21 +270,9 @@ pub struct Selected {
 
 impl Selected {
     /// Keeps `objectives` of `inner`, by name.
-    pub fn new(inner: Box<dyn Env>, objectives: &[&str]) -> Result<Self, EnvError> {
+    pub fn new<S: AsRef<str>>(inner: Box<dyn Env>, objectives: &[S]) -> Result<Self, EnvError> {
         let full = inner.spec().clone();
-        let mut keep = Vec::with_capacity(objectives.len());
-        for o in objectives {
-            match full.objective_index(o) {
-                Some(k) => keep.push(k),
-                None => {
-                    return Err(EnvError::UnknownObjective {
-                        task: full.name.to_owned(),
-                        objective: o.to_string(),
-                        available: full.objectives.iter().map(|s| s.to_string()).collect(),
-                    })
-                }
-            }
-        }
+        let keep = full.objective_indices(objectives)?;
         let spec = EnvSpec {
             objectives: keep.iter().map(|k| full.objectives[*k]).collect(),
             reward_bounds: keep.iter().map(|k| full.reward_bounds[*k]).collect(),

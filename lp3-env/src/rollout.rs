@@ -109,16 +109,7 @@ pub fn rollout(
     let spec = crate::Env::spec(&env).clone();
     let keep: Vec<usize> = match &task.objectives {
         None => (0..spec.objectives.len()).collect(),
-        Some(names) => names
-            .iter()
-            .map(|n| {
-                spec.objective_index(n).ok_or_else(|| EnvError::UnknownObjective {
-                    task: spec.name.to_owned(),
-                    objective: n.clone(),
-                    available: spec.objectives.iter().map(|s| s.to_string()).collect(),
-                })
-            })
-            .collect::<Result<_, _>>()?,
+        Some(names) => spec.objective_indices(names)?,
     };
     let mut rng = StdRng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
     let mut next_action = |t: usize| -> Result<Vec<f64>, RolloutError> {

@@ -1,17 +1,66 @@
 //! The actor: steps a set of environments with the online policy, one preference per episode
 //! drawn from p(ε), and feeds n-step transitions into the replay buffer.
 
-use crate::env::{Env, EnvError, TaskSpec};
+use crate::env::{Env, EnvError, Step, TaskSpec};
 use crate::learner::{DrawnPreference, Learner};
-use crate::replay::{NStep, Replay};
+use crate::replay::{NStep, Replay, Transition};
+
+/// One environment's episode in progress: its latest observation, the pending n-step window
+/// and the undiscounted return so far. The inline [`Actor`] and the actor threads
+/// ([`crate::actors`]) both keep one per environment.
+pub struct EpisodeState {
+    /// The observation the next action is taken from.
+    pub obs: Vec<f32>,
+    nstep: NStep,
+    returns: Vec<f32>,
+}
+
+impl EpisodeState {
+    /// A fresh episode from its first observation, for `objectives` rewards.
+    pub fn new(obs: Vec<f32>, n_step: usize, gamma: f32, objectives: usize) -> Self {
+        EpisodeState {
+            obs,
+            nstep: NStep::new(n_step, gamma),
+            returns: vec![0.0; objectives],
+        }
+    }
+
+    /// Records the step `action` took from [`EpisodeState::obs`]: returns the transitions now
+    /// complete, and the episode's return when it ended (then call [`EpisodeState::begin`]).
+    pub fn record(&mut self, action: Vec<f32>, step: Step) -> (Vec<Transition>, Option<Vec<f32>>) {
+        for (acc, r) in self.returns.iter_mut().zip(&step.rewards) {
+            *acc += r;
+        }
+        let prev = std::mem::replace(&mut self.obs, step.obs.clone());
+        let done = step.terminated || step.truncated;
+        let transitions = self.nstep.push(
+            prev,
+            action,
+            step.rewards,
+            &step.obs,
+            step.terminated,
+            step.truncated,
+        );
+        let ended = done.then(|| {
+            let k = self.returns.len();
+            std::mem::replace(&mut self.returns, vec![0.0; k])
+        });
+        (transitions, ended)
+    }
+
+    /// Starts a new episode at `obs`, dropping whatever was pending.
+    pub fn begin(&mut self, obs: Vec<f32>) {
+        self.obs = obs;
+        self.nstep.clear();
+        self.returns.iter_mut().for_each(|r| *r = 0.0);
+    }
+}
 
 /// Environments stepped together (one batched policy forward per step).
 pub struct Actor {
     envs: Vec<Box<dyn Env>>,
-    obs: Vec<Vec<f32>>,
-    nstep: Vec<NStep>,
+    episodes: Vec<EpisodeState>,
     prefs: Vec<DrawnPreference>,
-    returns: Vec<Vec<f32>>,
     next_seed: u64,
     /// Undiscounted returns of episodes finished since the last [`Actor::take_finished`].
     finished: Vec<Vec<f32>>,
@@ -28,12 +77,8 @@ impl Actor {
         }
         let k = learner.spec.objectives.len();
         let mut actor = Actor {
-            obs: Vec::new(),
-            nstep: (0..count)
-                .map(|_| NStep::new(learner.cfg.n_step, learner.cfg.gamma))
-                .collect(),
+            episodes: Vec::with_capacity(count),
             prefs: Vec::new(),
-            returns: vec![vec![0.0; k]; count],
             next_seed: seed.wrapping_mul(1_000_003),
             finished: Vec::new(),
             env_steps: 0,
@@ -41,7 +86,9 @@ impl Actor {
         };
         for i in 0..count {
             let o = actor.reset(i)?;
-            actor.obs.push(o);
+            actor
+                .episodes
+                .push(EpisodeState::new(o, learner.cfg.n_step, learner.cfg.gamma, k));
             actor.prefs.push(learner.draw_preference());
         }
         Ok(actor)
@@ -54,33 +101,21 @@ impl Actor {
 
     /// One step of every environment; completed transitions go into `replay`.
     pub fn step(&mut self, learner: &mut Learner, replay: &mut Replay) -> Result<(), EnvError> {
-        let obs: Vec<&[f32]> = self.obs.iter().map(|o| o.as_slice()).collect();
+        let obs: Vec<&[f32]> = self.episodes.iter().map(|e| e.obs.as_slice()).collect();
         let actions = learner.act_sample(&obs, &self.prefs);
         let a = learner.spec.action_dim;
         for i in 0..self.envs.len() {
             let action = actions[i * a..(i + 1) * a].to_vec();
             let step = self.envs[i].step(&action)?;
             self.env_steps += 1;
-            for (acc, r) in self.returns[i].iter_mut().zip(&step.rewards) {
-                *acc += r;
-            }
-            let done = step.terminated || step.truncated;
-            let prev = std::mem::replace(&mut self.obs[i], step.obs.clone());
-            for t in self.nstep[i].push(
-                prev,
-                action,
-                step.rewards,
-                &step.obs,
-                step.terminated,
-                step.truncated,
-            ) {
+            let (transitions, ended) = self.episodes[i].record(action, step);
+            for t in transitions {
                 replay.insert(t);
             }
-            if done {
-                let k = self.returns[i].len();
-                self.finished
-                    .push(std::mem::replace(&mut self.returns[i], vec![0.0; k]));
-                self.obs[i] = self.reset(i)?;
+            if let Some(r) = ended {
+                self.finished.push(r);
+                let o = self.reset(i)?;
+                self.episodes[i].begin(o);
                 self.prefs[i] = learner.draw_preference();
             }
         }
@@ -97,10 +132,9 @@ impl Actor {
     pub fn restart(&mut self, seed_counter: u64, learner: &mut Learner) -> Result<(), EnvError> {
         self.next_seed = seed_counter;
         for i in 0..self.envs.len() {
-            self.obs[i] = self.reset(i)?;
-            self.nstep[i] = NStep::new(learner.cfg.n_step, learner.cfg.gamma);
+            let o = self.reset(i)?;
+            self.episodes[i].begin(o);
             self.prefs[i] = learner.draw_preference();
-            self.returns[i].iter_mut().for_each(|r| *r = 0.0);
         }
         Ok(())
     }

@@ -11,8 +11,9 @@
 //! transition: threaded runs are not bit-reproducible. `actors = 0` keeps the single-threaded,
 //! bit-reproducible loop of [`crate::actor::Actor`].
 
+use crate::actor::EpisodeState;
 use crate::env::{EnvError, TaskSpec};
-use crate::replay::{NStep, Replay, Transition};
+use crate::replay::{Replay, Transition};
 use lp3_runtime::Policy;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha12Rng;
@@ -267,13 +268,12 @@ fn run_actor(
     let mut next_seed = seed;
     let n = envs.len();
     let spec = envs[0].spec().clone();
-    let mut obs = Vec::with_capacity(n);
+    let mut episodes = Vec::with_capacity(n);
     for env in envs.iter_mut() {
         next_seed += 1;
-        obs.push(env.reset(next_seed).map_err(|e| e.to_string())?);
+        let obs = env.reset(next_seed).map_err(|e| e.to_string())?;
+        episodes.push(EpisodeState::new(obs, n_step, gamma, spec.objectives.len()));
     }
-    let mut nstep: Vec<NStep> = (0..n).map(|_| NStep::new(n_step, gamma)).collect();
-    let mut returns = vec![vec![0.0f32; spec.objectives.len()]; n];
     let (mut mean, mut std) = (vec![0.0; spec.action_dim], vec![0.0; spec.action_dim]);
     while !shared.stop.load(Ordering::Relaxed) {
         let (version, bytes) = shared.snapshot.read().expect("snapshot lock").clone();
@@ -290,7 +290,7 @@ fn run_actor(
             for i in 0..n {
                 let pref = policy.preference(&prefs[i]).map_err(|e| e.to_string())?;
                 policy
-                    .gaussian(&obs[i], &pref, &mut scratch, &mut mean, &mut std)
+                    .gaussian(&episodes[i].obs, &pref, &mut scratch, &mut mean, &mut std)
                     .map_err(|e| e.to_string())?;
                 let action: Vec<f32> = (0..spec.action_dim)
                     .map(|d| {
@@ -299,25 +299,12 @@ fn run_actor(
                     })
                     .collect();
                 let step = envs[i].step(&action).map_err(|e| e.to_string())?;
-                for (acc, r) in returns[i].iter_mut().zip(&step.rewards) {
-                    *acc += r;
-                }
-                let done = step.terminated || step.truncated;
-                let prev = std::mem::replace(&mut obs[i], step.obs.clone());
-                batch.extend(nstep[i].push(
-                    prev,
-                    action,
-                    step.rewards,
-                    &step.obs,
-                    step.terminated,
-                    step.truncated,
-                ));
-                if done {
-                    let k = returns[i].len();
-                    let r = std::mem::replace(&mut returns[i], vec![0.0; k]);
+                let (transitions, ended) = episodes[i].record(action, step);
+                batch.extend(transitions);
+                if let Some(r) = ended {
                     shared.finished.lock().expect("finished lock").push(r);
                     next_seed += 1;
-                    obs[i] = envs[i].reset(next_seed).map_err(|e| e.to_string())?;
+                    episodes[i].begin(envs[i].reset(next_seed).map_err(|e| e.to_string())?);
                     prefs[i] = draw_preference(&policy, &mut rng);
                 }
             }

@@ -491,7 +491,6 @@ impl Learner {
         let xi = tensor3(self.normal(n * b * a), [n, b, a], &self.device);
         let sampled =
             mu.unsqueeze_dim::<3>(0).repeat_dim(0, n) + sd.unsqueeze_dim::<3>(0).repeat_dim(0, n) * xi;
-        let _ = a;
         host(
             self.expected_q(self.e_step_logits(s_in, self.clip_actions(sampled)))
                 .detach(),

@@ -35,6 +35,11 @@ impl NStep {
         }
     }
 
+    /// Drops the pending steps (a new episode starts).
+    pub fn clear(&mut self) {
+        self.pending.clear();
+    }
+
     /// Adds step (obs, action, rewards → next_obs); returns the transitions now complete: one
     /// once n steps are pending, all of them when the episode ends.
     pub fn push(

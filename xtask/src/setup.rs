@@ -103,19 +103,24 @@ pub fn deps_dir() -> std::path::PathBuf {
     cmd::root().join("target/deps")
 }
 
+/// `PYTHON -m pip install -q` without pip's version check and root warning.
+fn pip(python: impl AsRef<std::ffi::OsStr>) -> Command {
+    let mut c = Command::new(python);
+    c.args([
+        "-m",
+        "pip",
+        "install",
+        "-q",
+        "--disable-pip-version-check",
+        "--root-user-action=ignore",
+    ]);
+    c
+}
+
 fn pip_target(package: &str, dir: &std::path::Path) -> Result {
     cmd::run(
-        Command::new("python3")
-            .args([
-                "-m",
-                "pip",
-                "install",
-                "-q",
-                "--disable-pip-version-check",
-                "--root-user-action=ignore",
-                "--no-deps",
-                "--target",
-            ])
+        pip("python3")
+            .args(["--no-deps", "--target"])
             .arg(dir)
             .arg(package),
     )
@@ -153,15 +158,7 @@ fn python_deps() -> Result {
     if !marker.exists() {
         cmd::run(Command::new("python3").args(["-m", "venv"]).arg(&venv))?;
         cmd::run(
-            Command::new(venv.join("bin/python"))
-                .args([
-                    "-m",
-                    "pip",
-                    "install",
-                    "-q",
-                    "--disable-pip-version-check",
-                    "--root-user-action=ignore",
-                ])
+            pip(venv.join("bin/python"))
                 .arg(format!("mujoco=={MUJOCO}"))
                 .arg(format!("dm-control=={DM_CONTROL}")),
         )?;

@@ -62,6 +62,10 @@ impl Domain for Cartpole {
         &OBJECTIVES
     }
 
+    fn time_limit(&self) -> f64 {
+        10.0
+    }
+
     fn initialize_episode(&mut self, p: &mut Physics, rng: &mut StdRng) -> Result<(), SuiteError> {
         let nv = p.qvel().len();
         if self.swing_up {

@@ -97,6 +97,10 @@ impl Domain for Humanoid {
         }
     }
 
+    fn time_limit(&self) -> f64 {
+        25.0
+    }
+
     fn initialize_episode(&mut self, p: &mut Physics, rng: &mut StdRng) -> Result<(), SuiteError> {
         // A collision-free random configuration, as dm_control searches for one.
         for _ in 0..10_000 {

@@ -111,6 +111,8 @@ impl TaskOptions {
 pub(crate) trait Domain: Send {
     /// Objective names, in order; the first is the task reward (or the first MO term).
     fn objectives(&self) -> &'static [&'static str];
+    /// dm_control's time limit of the task, in seconds (`_DEFAULT_TIME_LIMIT`).
+    fn time_limit(&self) -> f64;
     /// Sets the episode's initial state (dm_control's `initialize_episode`), ending with
     /// [`Physics::after_reset`].
     fn initialize_episode(&mut self, physics: &mut Physics, rng: &mut StdRng) -> Result<(), SuiteError>;
@@ -238,15 +240,7 @@ impl ControlEnv {
             })
             .collect();
         let control_timestep = physics.control_timestep();
-        let episode_len = match name {
-            // dm_control's time limits: cartpole 10 s, walker and humanoid 25 s, quadruped and
-            // point mass 20 s; every one is 1000 control steps.
-            n if n.starts_with("cartpole") => (10.0 / control_timestep).round() as usize,
-            n if n.starts_with("walker") || n.starts_with("humanoid") => {
-                (25.0 / control_timestep).round() as usize
-            }
-            _ => (20.0 / control_timestep).round() as usize,
-        };
+        let episode_len = (domain.time_limit() / control_timestep).round() as usize;
         let spec = EnvSpec {
             name: TASKS.iter().find(|t| **t == name).copied().unwrap_or("unknown"),
             obs_dim: obs.len(),

@@ -33,6 +33,10 @@ impl Domain for PointMass {
         &["task", "energy"]
     }
 
+    fn time_limit(&self) -> f64 {
+        20.0
+    }
+
     fn initialize_episode(&mut self, p: &mut Physics, rng: &mut StdRng) -> Result<(), SuiteError> {
         limited_and_rotational_joints(p, rng);
         p.after_reset();

@@ -88,6 +88,10 @@ impl Domain for Quadruped {
         &["task", "joint_angle", "joint_velocity", "upright", "energy"]
     }
 
+    fn time_limit(&self) -> f64 {
+        20.0
+    }
+
     fn initialize_episode(&mut self, p: &mut Physics, rng: &mut StdRng) -> Result<(), SuiteError> {
         // A random orientation, then dm_control's `_find_non_contacting_height`: from z = 0 up
         // in 1 cm steps until nothing touches.

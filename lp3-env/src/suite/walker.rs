@@ -97,6 +97,10 @@ impl Domain for Walker {
         }
     }
 
+    fn time_limit(&self) -> f64 {
+        25.0
+    }
+
     fn initialize_episode(&mut self, p: &mut Physics, rng: &mut StdRng) -> Result<(), SuiteError> {
         limited_and_rotational_joints(p, rng);
         p.after_reset();

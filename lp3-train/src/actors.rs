@@ -13,6 +13,7 @@
 
 use crate::actor::EpisodeState;
 use crate::env::{EnvError, TaskSpec};
+use crate::preference::draw_index;
 use crate::replay::{Replay, Transition};
 use lp3_runtime::Policy;
 use rand::{Rng, SeedableRng};
@@ -93,6 +94,14 @@ impl RateLimiter {
         granted
     }
 
+    /// Sets the counts to `inserts` with the learner exactly at its allowance, as if a run had
+    /// kept the ratio up to a buffer of that size (a checkpoint's restored replay).
+    fn balance_at(&self, inserts: u64) {
+        let samples = (inserts.saturating_sub(self.min_size) as f64 * self.samples_per_insert) as u64;
+        *self.counts.lock().expect("limiter lock") = (inserts, samples);
+        self.changed.notify_all();
+    }
+
     /// (inserts, samples) so far.
     pub fn counts(&self) -> (u64, u64) {
         *self.counts.lock().expect("limiter lock")
@@ -132,7 +141,8 @@ pub enum PoolError {
 
 impl ActorPool {
     /// Starts `actors` threads with `envs_per_actor` environments each, acting with the model
-    /// `snapshot`, into a replay of `replay_max` whose limiter opens sampling at `replay_min`.
+    /// `snapshot`, into a replay of `replay_max` whose limiter opens sampling at `replay_min`;
+    /// each episode's ε is drawn from the snapshot's p(ε), uniformly with probability `explore`.
     #[allow(clippy::too_many_arguments)]
     pub fn start(
         task: &TaskSpec,
@@ -145,6 +155,7 @@ impl ActorPool {
         samples_per_insert: f64,
         tolerance: f64,
         seed: u64,
+        explore: f32,
         snapshot: Vec<u8>,
     ) -> Result<Self, PoolError> {
         Policy::from_bytes(&snapshot).map_err(|e| PoolError::Snapshot(e.to_string()))?;
@@ -168,7 +179,7 @@ impl ActorPool {
                 .wrapping_mul(1_000_003)
                 .wrapping_add(1_000_000_000 * (a as u64 + 1));
             threads.push(std::thread::spawn(move || {
-                if let Err(e) = run_actor(&shared, envs, n_step, gamma, seed) {
+                if let Err(e) = run_actor(&shared, envs, n_step, gamma, seed, explore) {
                     *shared.error.lock().expect("error lock") = Some(e);
                     shared.stop.store(true, Ordering::Relaxed);
                     shared.limiter.changed.notify_all();
@@ -200,6 +211,26 @@ impl ActorPool {
                 return Ok(replay.sample(n, rng).into_iter().cloned().collect());
             }
         }
+    }
+
+    /// Puts a checkpoint's replay buffer in place, keeping what the actors inserted meanwhile,
+    /// and sets the limiter as if the ratio had been kept up to the buffer's size: the learner
+    /// samples at once, without a refill.
+    pub fn preload(&self, mut restored: Replay) {
+        let mut replay = self.shared.replay.lock().expect("replay lock");
+        let fresh = std::mem::replace(&mut *replay, Replay::new(0));
+        for t in fresh.into_items() {
+            restored.insert(t);
+        }
+        let total = restored.len() as u64;
+        *replay = restored;
+        drop(replay);
+        self.shared.limiter.balance_at(total);
+    }
+
+    /// The replay buffer encoded for a checkpoint ([`Replay::encode`]).
+    pub fn encode_replay(&self) -> Vec<u8> {
+        self.shared.replay.lock().expect("replay lock").encode()
     }
 
     /// Returns of the episodes finished since the last call.
@@ -237,21 +268,14 @@ impl Drop for ActorPool {
     }
 }
 
-/// One ε draw from the model's preference: each learned p(ε_k) sampled, the rest at base.
-fn draw_preference(policy: &Policy<'_>, rng: &mut ChaCha12Rng) -> Vec<f32> {
+/// One ε draw from the model's preference: each learned p(ε_k) sampled (uniformly with
+/// probability `explore`, as the learner draws), the rest at base.
+fn draw_preference(policy: &Policy<'_>, explore: f32, rng: &mut ChaCha12Rng) -> Vec<f32> {
     let spec = &policy.model().preference;
     let mut eps: Vec<f32> = spec.base.iter().collect();
     for d in spec.distributions.iter() {
-        let u: f32 = rng.random();
-        let mut acc = 0.0;
-        let mut pick = d.support.len() - 1;
-        for (j, p) in d.probabilities.iter().enumerate() {
-            acc += p;
-            if u < acc {
-                pick = j;
-                break;
-            }
-        }
+        let probabilities: Vec<f32> = d.probabilities.iter().collect();
+        let pick = draw_index(&probabilities, explore, rng);
         eps[d.objective as usize] = d.support.get(pick).unwrap_or(eps[d.objective as usize]);
     }
     eps
@@ -263,6 +287,7 @@ fn run_actor(
     n_step: usize,
     gamma: f32,
     seed: u64,
+    explore: f32,
 ) -> Result<(), String> {
     let mut rng = ChaCha12Rng::seed_from_u64(seed);
     let mut next_seed = seed;
@@ -279,7 +304,9 @@ fn run_actor(
         let (version, bytes) = shared.snapshot.read().expect("snapshot lock").clone();
         let policy = Policy::from_bytes(&bytes).map_err(|e| e.to_string())?;
         let mut scratch = vec![0.0; policy.scratch_len()];
-        let mut prefs: Vec<Vec<f32>> = (0..n).map(|_| draw_preference(&policy, &mut rng)).collect();
+        let mut prefs: Vec<Vec<f32>> = (0..n)
+            .map(|_| draw_preference(&policy, explore, &mut rng))
+            .collect();
         while !shared.stop.load(Ordering::Relaxed)
             && shared.snapshot.read().expect("snapshot lock").0 == version
         {
@@ -305,7 +332,7 @@ fn run_actor(
                     shared.finished.lock().expect("finished lock").push(r);
                     next_seed += 1;
                     episodes[i].begin(envs[i].reset(next_seed).map_err(|e| e.to_string())?);
-                    prefs[i] = draw_preference(&policy, &mut rng);
+                    prefs[i] = draw_preference(&policy, explore, &mut rng);
                 }
             }
             shared.env_steps.fetch_add(n as u64, Ordering::Relaxed);

@@ -9,9 +9,10 @@
 //! Layout: `LP3CKPT1`, part count (u32 LE), then per part: name length (u16 LE), name, data
 //! length (u64 LE), data; then the CRC-32/ISO-HDLC (u32 LE).
 //!
-//! Not saved: the replay buffer (a resumed run refills it to `replay_min` with the restored
-//! policy before learning again) and episodes in progress (the actors start fresh episodes
-//! from the saved seed counter).
+//! The replay buffer is a part of its own (`replay`, [`crate::replay::Replay::encode`]) when the
+//! run sets `checkpoint_replay`; without it a resumed run refills the buffer to `replay_min` with
+//! the restored policy before learning again. Episodes in progress are never saved: the actors
+//! start fresh episodes from the saved seed counter.
 
 use crate::learner::{Learner, StateError};
 use rand_chacha::ChaCha12Rng;
@@ -73,10 +74,28 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
     }
 }
 
-/// Writes the checkpoint of `learner` and `run` into `dir`, atomically.
-pub fn write(dir: &Path, learner: &Learner, run: &RunState) -> Result<PathBuf, CheckpointError> {
+/// What a checkpoint gives back besides the learner.
+#[derive(Debug)]
+pub struct Restored {
+    /// The run loop's state.
+    pub run: RunState,
+    /// The encoded replay buffer, when the run saved it.
+    pub replay: Option<Vec<u8>>,
+}
+
+/// Writes the checkpoint of `learner`, `run` and, when given, the encoded replay buffer into
+/// `dir`, atomically.
+pub fn write(
+    dir: &Path,
+    learner: &Learner,
+    run: &RunState,
+    replay: Option<Vec<u8>>,
+) -> Result<PathBuf, CheckpointError> {
     let mut parts = learner.save_state()?;
     parts.push(("run", serde_json::to_vec(run)?));
+    if let Some(replay) = replay {
+        parts.push(("replay", replay));
+    }
     let mut bytes = Vec::with_capacity(parts.iter().map(|(_, b)| b.len() + 32).sum::<usize>() + 16);
     bytes.extend_from_slice(MAGIC);
     bytes.extend_from_slice(&(parts.len() as u32).to_le_bytes());
@@ -103,8 +122,8 @@ pub fn write(dir: &Path, learner: &Learner, run: &RunState) -> Result<PathBuf, C
 }
 
 /// Reads `dir`'s checkpoint into `learner` (built with the run's config); returns the run
-/// state, or `None` when the directory has no checkpoint.
-pub fn read(dir: &Path, learner: &mut Learner) -> Result<Option<RunState>, CheckpointError> {
+/// state and the replay part, or `None` when the directory has no checkpoint.
+pub fn read(dir: &Path, learner: &mut Learner) -> Result<Option<Restored>, CheckpointError> {
     let path = dir.join(FILE);
     let bytes = match std::fs::read(&path) {
         Ok(b) => b,
@@ -142,5 +161,6 @@ pub fn read(dir: &Path, learner: &mut Learner) -> Result<Option<RunState>, Check
         .ok_or_else(|| corrupt("no run state"))?;
     let run: RunState = serde_json::from_slice(&run.1)?;
     learner.load_state(&parts)?;
-    Ok(Some(run))
+    let replay = parts.into_iter().find(|(n, _)| n == "replay").map(|(_, b)| b);
+    Ok(Some(Restored { run, replay }))
 }

@@ -62,6 +62,10 @@ pub struct TrainConfig {
     /// Learner steps between checkpoints (one is also written at the end and on SIGINT or
     /// SIGTERM); 0 writes only those.
     pub checkpoint_every: usize,
+    /// Also save the replay buffer in each checkpoint (off by default: about 230 MB per million
+    /// walker transitions), so that a resumed run learns from the same data at once instead of
+    /// refilling `replay_min` transitions with the restored policy.
+    pub checkpoint_replay: bool,
     /// Episodes per policy in the final evaluation.
     pub eval_episodes: usize,
     /// burn device the learner runs on: `flex` (burn's pure-Rust CPU backend). A run-time
@@ -140,6 +144,13 @@ pub struct TrainConfig {
     pub preference_range: (f32, f32),
     /// Support of p(ε_k) for each constrained objective (MO-MPO-D): KL bounds, increasing.
     pub preference_support: Vec<f32>,
+    /// Temperature τ of p(ε) (MO-MPO-D), relative to the constraint's threshold: p(ε) settles at
+    /// `p_i ∝ exp(f_i / (|β| τ))`, so a point violating by τ·|β| keeps e⁻¹ of a satisfying
+    /// point's mass. `lr_preference · τ` is the rate at which it settles (must be < 1).
+    pub preference_temperature: f32,
+    /// Probability that an ε drawn for relabelling or acting (MO-MPO-D) is uniform over the
+    /// support instead of from p(ε): keeps the critic trained at every support point.
+    pub preference_explore: f32,
 }
 
 impl Default for TrainConfig {
@@ -154,6 +165,7 @@ impl Default for TrainConfig {
             seed: 0,
             log_every: 100,
             checkpoint_every: 1000,
+            checkpoint_replay: false,
             eval_episodes: 10,
             device: "flex".into(),
             env_steps_per_update: 16,
@@ -186,6 +198,8 @@ impl Default for TrainConfig {
             preference_init: 0.1,
             preference_range: (1e-3, 1.0),
             preference_support: vec![0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5],
+            preference_temperature: 0.1,
+            preference_explore: 0.1,
         }
     }
 }
@@ -333,6 +347,18 @@ impl TrainConfig {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(field, &v, "must be non-negative and finite");
             }
+        }
+        let t = self.preference_temperature;
+        if !(t.is_finite() && t > 0.0 && self.lr_preference * t as f64 <= 1.0) {
+            return bad(
+                "preference_temperature",
+                &t,
+                "must be positive, with lr_preference × preference_temperature ≤ 1",
+            );
+        }
+        let x = self.preference_explore;
+        if !(0.0..=1.0).contains(&x) {
+            return bad("preference_explore", &x, "must be in [0, 1]");
         }
         let (lo, hi) = self.preference_range;
         if !(lo > 0.0 && lo < hi && hi.is_finite()) {

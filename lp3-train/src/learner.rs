@@ -270,7 +270,18 @@ impl Learner {
                 let dists: Vec<LearnedDistribution> = constrained
                     .iter()
                     .map(|&o| {
-                        LearnedDistribution::uniform(o, cfg.preference_support.clone(), cfg.lr_preference)
+                        let scale = problem.objectives[o]
+                            .constraint_q
+                            .as_ref()
+                            .map_or(1.0, |c| c.scale());
+                        LearnedDistribution::uniform(
+                            o,
+                            cfg.preference_support.clone(),
+                            cfg.lr_preference,
+                            cfg.preference_temperature,
+                            scale,
+                            cfg.preference_explore,
+                        )
                     })
                     .collect();
                 let lo = cfg.preference_support[0].ln();

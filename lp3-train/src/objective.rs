@@ -196,6 +196,21 @@ impl ConstraintKind {
         self.fitness(value) >= -tolerance
     }
 
+    /// The scale on which violations are measured when the preference distribution weighs them:
+    /// the largest threshold magnitude, or 1 when every threshold is (nearly) 0.
+    pub fn scale(&self) -> f32 {
+        let largest = match self {
+            ConstraintKind::AtLeast(b) | ConstraintKind::AtMost(b) | ConstraintKind::Equal(b) => b.abs(),
+            ConstraintKind::Interval(lo, hi) => lo.abs().max(hi.abs()),
+            ConstraintKind::AnyOf(v) => v.iter().map(|(l, h)| l.abs().max(h.abs())).fold(0.0, f32::max),
+        };
+        if largest > 1e-6 {
+            largest
+        } else {
+            1.0
+        }
+    }
+
     /// The threshold reported next to a result (the bound, or the interval's nearest end).
     pub fn threshold(&self) -> f32 {
         match self {
@@ -275,6 +290,9 @@ mod tests {
         assert_eq!(union.signed_gap(0.2), -0.8);
         assert_eq!(interval.signed_gap(0.0), 0.0);
         assert_eq!(at_least.signed_gap(-0.75), -0.25);
+        assert_eq!(at_least.scale(), 0.5);
+        assert_eq!(interval.scale(), 1.0);
+        assert_eq!(ConstraintKind::AtLeast(0.0).scale(), 1.0);
     }
 
     #[test]

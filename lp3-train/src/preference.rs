@@ -3,8 +3,9 @@
 //! * A single learned preference: λ_k = softplus(θ_k) (LS) or ε_k = exp(θ_k) clipped to a range
 //!   (MO-MPO), moved by Adam on `L(ε) = Σ ε_k f_k` with the signed gap `f_k = Q̄_k − β_k`.
 //! * A distribution p(ε_k) per constrained objective: a categorical over a fixed support, its
-//!   logits moved by Adam ascent on `E_p[f_k]`, scored exactly on every support point with
-//!   fitness (8)/(9): every satisfying point scores 0, so mass stays on the whole satisfying set.
+//!   logits moved by natural-gradient ascent on `E_p[f_k]` plus an entropy term, scored exactly
+//!   on every support point with fitness (8)/(9): every satisfying point scores 0, so the mass
+//!   settles on the whole satisfying set, and follows it as the policy changes.
 
 use rand::Rng;
 
@@ -43,7 +44,33 @@ impl HostAdam {
     }
 }
 
+/// One index drawn from `probabilities`, or, with probability `explore`, uniformly. The learner
+/// and the actor threads (which read the probabilities from a policy snapshot) draw alike.
+pub fn draw_index(probabilities: &[f32], explore: f32, rng: &mut impl Rng) -> usize {
+    let n = probabilities.len();
+    if explore > 0.0 && rng.random::<f32>() < explore {
+        return rng.random_range(0..n);
+    }
+    let u: f32 = rng.random();
+    let mut cdf = 0.0;
+    for (i, p) in probabilities.iter().enumerate() {
+        cdf += p;
+        if u < cdf {
+            return i;
+        }
+    }
+    n - 1
+}
+
 /// A learned categorical distribution over one objective's preference values.
+///
+/// The logits follow the natural gradient of the entropy-regularized fitness
+/// `J(p) = E_p[f] / s + τ H(p)`, whose maximizer is the Boltzmann distribution
+/// `p_i ∝ exp(f_i / (s τ))`: every satisfying point (f = 0) gets the same, largest mass, a point
+/// violating by `s τ` gets e⁻¹ of it, and a point whose policy improves regains mass as soon as its
+/// fitness does. `s` is the constraint's scale ([`crate::objective::ConstraintKind::scale`]), so
+/// the temperature is relative to the threshold and the step does not depend on the task's reward
+/// units.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LearnedDistribution {
     /// The objective.
@@ -53,17 +80,32 @@ pub struct LearnedDistribution {
     /// Logits, one per support point.
     pub logits: Vec<f32>,
     lr: f32,
+    temperature: f32,
+    scale: f32,
+    explore: f32,
 }
 
 impl LearnedDistribution {
-    /// Uniform over `support`.
-    pub fn uniform(objective: usize, support: Vec<f32>, lr: f64) -> Self {
+    /// Uniform over `support`. `lr` is the step of the logits, `temperature` τ, `scale` s (a
+    /// positive number in fitness units), `explore` the probability that [`Self::sample`] draws
+    /// uniformly instead.
+    pub fn uniform(
+        objective: usize,
+        support: Vec<f32>,
+        lr: f64,
+        temperature: f32,
+        scale: f32,
+        explore: f32,
+    ) -> Self {
         let n = support.len();
         LearnedDistribution {
             objective,
             support,
             logits: vec![0.0; n],
             lr: lr as f32,
+            temperature,
+            scale,
+            explore,
         }
     }
 
@@ -75,18 +117,11 @@ impl LearnedDistribution {
         e.iter().map(|x| x / total).collect()
     }
 
-    /// A support index drawn from the distribution.
+    /// A support index drawn for relabelling and acting: from the distribution, or, with
+    /// probability `explore`, uniformly, so that the conditioned critic keeps being trained (and
+    /// the fitness kept measured) at every support point, including those p(ε) has left.
     pub fn sample(&self, rng: &mut impl Rng) -> usize {
-        let u: f32 = rng.random();
-        let mut cdf = 0.0;
-        let probs = self.probabilities();
-        for (i, p) in probs.iter().enumerate() {
-            cdf += p;
-            if u < cdf {
-                return i;
-            }
-        }
-        probs.len() - 1
+        draw_index(&self.probabilities(), self.explore, rng)
     }
 
     /// The index of the median (first point where the CDF reaches 0.5, as lp3-runtime's rule).
@@ -103,23 +138,19 @@ impl LearnedDistribution {
         self.support.len() - 1
     }
 
-    /// One ascent step on `E_p[f]` given the fitness of every support point, in the natural
-    /// geometry of the softmax: `logit_i += lr (f_i − E_p[f]) / max_j |f_j − E_p[f]|`.
+    /// One natural-gradient ascent step on `J` given the fitness of every support point:
+    /// `logit_i += lr (f_i / s − τ logit_i)`.
     ///
-    /// The plain gradient `p_i (f_i − E_p[f])` (or Adam on it) favours points that already have
-    /// mass, so p(ε) collapses onto one satisfying point; this step gives every satisfying point
-    /// (f = 0) the same increment, so the mass stays spread over the whole satisfying set — the
-    /// *set* of policies the paper is after. Dividing by the largest gap makes the step size
-    /// independent of the task's reward scale.
+    /// In the softmax's natural geometry the gradient of `E_p[f]` is `f − E_p[f]` and that of
+    /// `H(p)` is `−(log p − E_p[log p])`; constants do not change p, so the step above is that
+    /// ascent, and its fixed point is `logit = f / (s τ)`. The plain gradient `p_i (f_i − E_p[f])`
+    /// instead favours points that already have mass, and without the entropy term the first
+    /// points to satisfy keep a lead that later-satisfying ones can never close: p(ε) collapses
+    /// onto whatever satisfied first (measured: on cartpole-swingup and walker-walk, ε = 0.5 with
+    /// p ≥ 0.99 within about 500 steps in every run).
     pub fn update(&mut self, fitness: &[f32]) {
-        let p = self.probabilities();
-        let mean: f32 = p.iter().zip(fitness).map(|(p, f)| p * f).sum();
-        let scale = fitness.iter().map(|f| (f - mean).abs()).fold(0.0f32, f32::max);
-        if scale <= 1e-12 {
-            return;
-        }
         for (l, f) in self.logits.iter_mut().zip(fitness) {
-            *l += self.lr * (f - mean) / scale;
+            *l += self.lr * (f / self.scale - self.temperature * *l);
         }
     }
 }
@@ -217,23 +248,61 @@ mod tests {
 
     #[test]
     fn the_distribution_moves_mass_toward_satisfying_points() {
-        let mut d = LearnedDistribution::uniform(1, vec![0.01, 0.1, 1.0, 2.0], 0.05);
+        let mut d = LearnedDistribution::uniform(1, vec![0.01, 0.1, 1.0, 2.0], 0.05, 0.1, 1.0, 0.0);
         // The two largest KL bounds satisfy the constraint.
-        for _ in 0..200 {
+        for _ in 0..2000 {
             d.update(&[-1.0, -0.5, 0.0, 0.0]);
         }
         let p = d.probabilities();
-        assert!(p[2] + p[3] > 0.9, "{p:?}");
+        assert!(p[2] + p[3] > 0.99, "{p:?}");
         assert!(
             (p[2] - p[3]).abs() < 1e-6,
             "satisfying points share the mass equally: {p:?}"
         );
         assert!(p[0] < p[1], "the worse point loses more: {p:?}");
-        // All satisfying: the gradient is zero and a fresh distribution stays uniform.
-        let mut fresh = LearnedDistribution::uniform(1, vec![0.01, 0.1, 1.0], 0.05);
+        // The fixed point is the Boltzmann distribution of f / (s τ).
+        let target = [(-10.0f32).exp(), (-5.0f32).exp(), 1.0, 1.0];
+        let z: f32 = target.iter().sum();
+        for (got, want) in p.iter().zip(target) {
+            assert!((got - want / z).abs() < 1e-4, "{p:?}");
+        }
+        // All satisfying: a fresh distribution stays uniform.
+        let mut fresh = LearnedDistribution::uniform(1, vec![0.01, 0.1, 1.0], 0.05, 0.1, 1.0, 0.0);
         fresh.update(&[0.0, 0.0, 0.0]);
         assert_eq!(fresh.probabilities(), vec![1.0 / 3.0; 3]);
         assert_eq!(fresh.logits, vec![0.0; 3]);
+    }
+
+    #[test]
+    fn a_point_that_starts_satisfying_later_regains_its_share() {
+        let mut d = LearnedDistribution::uniform(1, vec![0.01, 0.1, 0.5], 0.05, 0.1, 100.0, 0.0);
+        // Early on only the most conservative point satisfies...
+        for _ in 0..1000 {
+            d.update(&[-300.0, -100.0, 0.0]);
+        }
+        assert!(d.probabilities()[2] > 0.99, "{:?}", d.probabilities());
+        // ...then the policy improves and the middle one satisfies too.
+        for _ in 0..4000 {
+            d.update(&[-300.0, 0.0, 0.0]);
+        }
+        let p = d.probabilities();
+        assert!((p[1] - p[2]).abs() < 1e-3, "the mass is shared again: {p:?}");
+        assert!(p[0] < 1e-6, "{p:?}");
+    }
+
+    #[test]
+    fn exploration_draws_every_support_point() {
+        let mut d = LearnedDistribution::uniform(1, vec![1.0, 2.0, 3.0, 4.0], 0.1, 0.1, 1.0, 0.2);
+        d.logits = vec![-50.0, -50.0, -50.0, 0.0];
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let mut counts = [0usize; 4];
+        for _ in 0..4000 {
+            counts[d.sample(&mut rng)] += 1;
+        }
+        // 0.2 / 4 = 5 % each for the three points p(ε) has left.
+        for c in &counts[..3] {
+            assert!((150..=250).contains(c), "{counts:?}");
+        }
     }
 
     #[test]
@@ -256,7 +325,7 @@ mod tests {
 
     #[test]
     fn median_and_sampling_follow_the_probabilities() {
-        let mut d = LearnedDistribution::uniform(1, vec![1.0, 2.0, 3.0, 4.0], 0.1);
+        let mut d = LearnedDistribution::uniform(1, vec![1.0, 2.0, 3.0, 4.0], 0.1, 0.1, 1.0, 0.0);
         d.logits = vec![0.0, 0.0, 0.0, 10.0];
         assert_eq!(d.median_index(), 3);
         let mut rng = rand::rngs::StdRng::seed_from_u64(1);

@@ -84,6 +84,13 @@ impl NStep {
     }
 }
 
+const REPLAY_MAGIC: &[u8; 8] = b"LP3RPLY1";
+
+/// A checkpoint's replay part that cannot be restored.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("replay buffer in the checkpoint: {0}")]
+pub struct ReplayDecodeError(pub &'static str);
+
 /// A ring buffer of transitions, sampled uniformly.
 #[derive(Debug, Clone)]
 pub struct Replay {
@@ -112,6 +119,14 @@ impl Replay {
         self.next = (self.next + 1) % self.capacity;
     }
 
+    /// The transitions, oldest first.
+    pub fn into_items(mut self) -> Vec<Transition> {
+        if self.items.len() == self.capacity {
+            self.items.rotate_left(self.next);
+        }
+        self.items
+    }
+
     /// Number held.
     pub fn len(&self) -> usize {
         self.items.len()
@@ -120,6 +135,91 @@ impl Replay {
     /// True when empty.
     pub fn is_empty(&self) -> bool {
         self.items.is_empty()
+    }
+
+    /// The buffer as bytes, for a checkpoint: `LP3RPLY1`, capacity, length and ring position
+    /// (u64 LE), the widths of obs, action and rewards (u32 LE), then each transition in slot
+    /// order as f32 LE: obs, action, rewards, discount, next obs.
+    pub fn encode(&self) -> Vec<u8> {
+        let (o, a, k) = self
+            .items
+            .first()
+            .map_or((0, 0, 0), |t| (t.obs.len(), t.action.len(), t.rewards.len()));
+        let per = 2 * o + a + k + 1;
+        let mut out = Vec::with_capacity(48 + self.items.len() * per * 4);
+        out.extend_from_slice(REPLAY_MAGIC);
+        for v in [self.capacity, self.items.len(), self.next] {
+            out.extend_from_slice(&(v as u64).to_le_bytes());
+        }
+        for v in [o, a, k] {
+            out.extend_from_slice(&(v as u32).to_le_bytes());
+        }
+        for t in &self.items {
+            for x in t
+                .obs
+                .iter()
+                .chain(&t.action)
+                .chain(&t.rewards)
+                .chain([&t.discount])
+                .chain(&t.next_obs)
+            {
+                out.extend_from_slice(&x.to_le_bytes());
+            }
+        }
+        out
+    }
+
+    /// The buffer [`Replay::encode`] wrote, refused with the reason when the bytes are not one
+    /// or do not fit `capacity` (the run's `replay_max`).
+    pub fn decode(bytes: &[u8], capacity: usize) -> Result<Replay, ReplayDecodeError> {
+        let bad = |why: &'static str| ReplayDecodeError(why);
+        if bytes.len() < 44 || &bytes[..8] != REPLAY_MAGIC {
+            return Err(bad("not an encoded replay buffer"));
+        }
+        let word =
+            |i: usize| u64::from_le_bytes(bytes[8 + 8 * i..16 + 8 * i].try_into().expect("8 bytes")) as usize;
+        let (saved_capacity, len, next) = (word(0), word(1), word(2));
+        let width = |i: usize| {
+            u32::from_le_bytes(bytes[32 + 4 * i..36 + 4 * i].try_into().expect("4 bytes")) as usize
+        };
+        let (o, a, k) = (width(0), width(1), width(2));
+        if saved_capacity != capacity {
+            return Err(bad("its capacity differs from the run's replay_max"));
+        }
+        if len > capacity
+            || (len > 0 && next >= capacity)
+            || (len < capacity && next != len % capacity.max(1))
+        {
+            return Err(bad("inconsistent length and ring position"));
+        }
+        let per = 2 * o + a + k + 1;
+        if len.checked_mul(per * 4).and_then(|n| n.checked_add(44)) != Some(bytes.len()) {
+            return Err(bad("its length does not match the transitions it declares"));
+        }
+        let mut floats = bytes[44..]
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")));
+        let mut take = |n: usize| -> Vec<f32> { floats.by_ref().take(n).collect() };
+        let mut items = Vec::with_capacity(len);
+        for _ in 0..len {
+            let obs = take(o);
+            let action = take(a);
+            let rewards = take(k);
+            let discount = take(1)[0];
+            let next_obs = take(o);
+            items.push(Transition {
+                obs,
+                action,
+                rewards,
+                discount,
+                next_obs,
+            });
+        }
+        Ok(Replay {
+            items,
+            capacity,
+            next,
+        })
     }
 
     /// `n` transitions drawn uniformly with replacement.
@@ -133,6 +233,39 @@ impl Replay {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_buffer_round_trips_through_bytes_and_bad_bytes_are_refused() {
+        let mut replay = Replay::new(3);
+        assert_eq!(Replay::decode(&replay.encode(), 3).unwrap().len(), 0);
+        for i in 0..5 {
+            let x = i as f32;
+            replay.insert(Transition {
+                obs: vec![x, -x],
+                action: vec![0.5 * x],
+                rewards: vec![1.0, x, -x],
+                discount: 0.25,
+                next_obs: vec![x + 1.0, f32::MIN_POSITIVE],
+            });
+        }
+        let bytes = replay.encode();
+        let back = Replay::decode(&bytes, 3).unwrap();
+        assert_eq!(back.items, replay.items);
+        assert_eq!((back.next, back.capacity), (replay.next, 3));
+        assert_eq!(back.encode(), bytes);
+        assert_eq!(
+            Replay::decode(&bytes, 4).unwrap_err().0,
+            "its capacity differs from the run's replay_max"
+        );
+        assert_eq!(
+            Replay::decode(&bytes[..bytes.len() - 1], 3).unwrap_err().0,
+            "its length does not match the transitions it declares"
+        );
+        assert_eq!(
+            Replay::decode(b"LP3CKPT1", 3).unwrap_err().0,
+            "not an encoded replay buffer"
+        );
+    }
 
     #[test]
     fn n_step_returns_discount_and_stop_at_termination() {

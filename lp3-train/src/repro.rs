@@ -212,14 +212,15 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
     }
 }
 
-/// The policy a run reports: the best task return among its evaluated policies that meet the
-/// constraint, or the least-violating one when none does (for LP3[LS] there is one policy).
-fn reported(summary: &Summary, cost: &str) -> (f32, f32, bool) {
+/// The policy a run reports: the best task return among its evaluated policies whose cost meets
+/// `cost >= threshold`, or the least-violating one when none does (for LP3[LS] there is one
+/// policy). The inequality is the table's, whatever fitness the run trained with.
+fn reported(summary: &Summary, cost: &str, threshold: f32) -> (f32, f32, bool) {
     let mut best: Option<(f32, f32, bool)> = None;
     for p in &summary.evaluation.policies {
         let task = p.returns.get("task").copied().unwrap_or(f32::NAN);
         let c = p.returns.get(cost).copied().unwrap_or(f32::NAN);
-        let ok = p.constraints.iter().all(|c| c.satisfied);
+        let ok = c >= threshold;
         let better = match best {
             None => true,
             Some((bt, bc, bok)) => (ok && !bok) || (ok == bok && if ok { task > bt } else { c > bc }),
@@ -257,14 +258,17 @@ pub fn control(exp: &ControlExperiment, dir: &Path, steps: usize, seeds: u64) ->
         let mut wall = 0.0;
         for seed in 0..seeds {
             let mut cfg = TrainConfig::for_task(exp.task, algo);
-            cfg.constraints = vec![format!("{}>={}", exp.cost, exp.threshold)];
+            // The paper's Table 1 trains LP3[MO-MPO-D] with the equality fitness (8), "so that it
+            // converges to a single policy"; LP3[LS] with the inequality.
+            let relation = if algo == Algorithm::MoMpoD { "==" } else { ">=" };
+            cfg.constraints = vec![format!("{}{relation}{}", exp.cost, exp.threshold)];
             cfg.safety_coeff = exp.safety_coeff;
             cfg.steps = steps;
             cfg.seed = seed;
             cfg.eval_episodes = 5;
             let run_dir = dir.join(format!("{}__{}__{seed}", exp.task, algo.name()));
             let s = train(&cfg, &run_dir, true)?;
-            let (t, c, ok) = reported(&s, exp.cost);
+            let (t, c, ok) = reported(&s, exp.cost, exp.threshold);
             eprintln!(
                 "done {} {} seed {seed}: task {t:.1} {} {c:.1} ({} env steps, {:.0} s)",
                 exp.task,
@@ -291,7 +295,8 @@ pub fn control(exp: &ControlExperiment, dir: &Path, steps: usize, seeds: u64) ->
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "`{}`, constraint `{} >= {}` (cost −1 per violating step, `safety_coeff` {}), {seeds} seeds × {steps} learner \
+        "`{}`, constraint `{} >= {}` (cost −1 per violating step, `safety_coeff` {}; LP3[MO-MPO-D] trains with the \
+         equality fitness (8) at the same threshold, as the paper's Table 1), {seeds} seeds × {steps} learner \
          steps, task defaults of `TrainConfig::for_task`; the exported policy evaluated through lp3-runtime over 5 \
          episodes (LP3[MO-MPO-D]: the best constraint-meeting policy among the 10/50/90 % percentiles of p(ε)). \
          Mean ± standard error over seeds. Total wall time {:.0} s.\n",

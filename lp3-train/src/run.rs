@@ -55,6 +55,9 @@ pub enum RunError {
     /// Checkpoint failed.
     #[error("{0}")]
     Checkpoint(#[from] CheckpointError),
+    /// The checkpoint's replay buffer does not fit the run.
+    #[error("{0}")]
+    Replay(#[from] crate::replay::ReplayDecodeError),
     /// `--resume` found no checkpoint.
     #[error("{0}: no checkpoint to resume from (a run writes one every checkpoint_every steps)")]
     NothingToResume(PathBuf),
@@ -194,6 +197,13 @@ impl Collector {
         }
     }
 
+    fn encode_replay(&self) -> Vec<u8> {
+        match self {
+            Collector::Inline { replay, .. } => replay.encode(),
+            Collector::Pool { pool, .. } => pool.encode_replay(),
+        }
+    }
+
     fn take_finished(&mut self) -> Vec<Vec<f32>> {
         match self {
             Collector::Inline { actor, .. } => actor.take_finished(),
@@ -261,21 +271,32 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
     let mut first_step = 1;
     let mut wall_before = 0.0;
     let mut resumed = None;
+    let mut restored_replay = None;
     if resuming {
-        let state =
+        let restored =
             checkpoint::read(dir, &mut learner)?.ok_or_else(|| RunError::NothingToResume(dir.to_owned()))?;
+        let state = restored.run;
+        if let Some(bytes) = restored.replay {
+            restored_replay = Some(Replay::decode(&bytes, cfg.replay_max)?);
+        }
         resumed = Some((state.actor_seed, state.env_steps));
         sample_rng = state.sample_rng;
         first_step = state.learner_steps + 1;
         wall_before = state.wall_seconds;
         if !quiet {
             eprintln!("resuming {} at learner step {first_step}", dir.display());
+            match &restored_replay {
+                Some(r) => eprintln!("restored {} transitions of replay", r.len()),
+                None => eprintln!("replay not in the checkpoint: refilling it with the restored policy"),
+            }
         }
     }
     let task_text = task.to_string();
     let mut collector = if cfg.actors == 0 {
         let mut actor = Actor::new(&task, cfg.env_steps_per_update, cfg.seed, &mut learner)?;
-        let mut replay = Replay::new(cfg.replay_max);
+        let mut replay = restored_replay
+            .take()
+            .unwrap_or_else(|| Replay::new(cfg.replay_max));
         if let Some((seed, env_steps)) = resumed {
             actor.restart(seed, &mut learner)?;
             actor.env_steps = env_steps;
@@ -299,8 +320,12 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             cfg.batch as f64 / (per_actor * cfg.actors) as f64,
             2.0 * cfg.batch as f64,
             seed,
+            cfg.preference_explore,
             export(&learner, &task_text, env_steps_before, 1)?,
         )?;
+        if let Some(replay) = restored_replay.take() {
+            pool.preload(replay);
+        }
         Collector::Pool {
             pool,
             env_steps_before,
@@ -357,6 +382,7 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
                 sample_rng: rng.clone(),
                 wall_seconds: wall_before + start.elapsed().as_secs_f64(),
             },
+            cfg.checkpoint_replay.then(|| actor.encode_replay()),
         )
     };
     let mut window: Vec<Vec<f32>> = Vec::new();

@@ -138,6 +138,75 @@ fn sigterm_stops_after_writing_a_checkpoint() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
+/// A run with its replay buffer in the checkpoints: stopped by SIGTERM and resumed, it restores
+/// every transition it had collected and learns on without refilling, so it ends with exactly
+/// the environment steps of the same run left alone. (Not the same bytes: the episodes in
+/// progress and their preferences are drawn afresh at the resume.)
+#[test]
+fn with_the_replay_in_the_checkpoint_a_resume_restores_it_and_does_not_refill() {
+    let root = tmp("replay");
+    let config = root.join("run.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "task = \"toy-fonseca-fleming\"\nalgo = \"mo-mpo-d\"\nconstraints = [\"r2>=-0.5\"]\n\
+             steps = {STEPS}\ncheckpoint_every = 40\nlog_every = 10\neval_episodes = 1\nn_step = 1\n\
+             checkpoint_replay = true\nactors = 0\n"
+        ),
+    )
+    .unwrap();
+    let run = |out: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_lp3"))
+            .args(["train", "--config"])
+            .arg(&config)
+            .arg("--out")
+            .arg(out)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let whole = root.join("whole");
+    let out = run(&whole).wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let dir = root.join("run");
+    let mut child = run(&dir);
+    wait_for_checkpoint(&dir, 50, &mut child);
+    Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let stopped: usize = stderr
+        .split("interrupted at learner step ")
+        .nth(1)
+        .and_then(|s| s.split(';').next())
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap();
+    let stderr = resume_and_check(&dir);
+    let restored: usize = stderr
+        .split("restored ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no replay restored: {stderr}"));
+    // n = 1: one transition per environment step; the initial fill of replay_min (256), then
+    // 16 environment steps per learner step.
+    assert_eq!(restored, 256 + 16 * stopped, "{stderr}");
+    let summary = |d: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap()
+    };
+    assert_eq!(
+        summary(&dir)["env_steps"],
+        summary(&whole)["env_steps"],
+        "no refill after the resume"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
 #[test]
 fn a_damaged_checkpoint_is_refused_by_name() {
     let root = tmp("damaged");

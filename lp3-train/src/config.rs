@@ -114,7 +114,8 @@ pub struct TrainConfig {
     pub e_step_shared_state: bool,
     /// E-step KL bound of the task objective (MO-MPO), and of the scalarized Q (LS).
     pub epsilon_task: f32,
-    /// M-step KL bound on the mean, per action dimension.
+    /// M-step KL bound on the mean, summed over action dimensions: each dimension's own bound
+    /// is `epsilon_mean / action_dim` (ALGORITHMS.md §4, per-dimension constraining).
     pub epsilon_mean: f32,
     /// M-step KL bound on the standard deviation, per action dimension.
     pub epsilon_stddev: f32,
@@ -250,6 +251,12 @@ impl TrainConfig {
             c.critic_hidden = vec![128, 128];
             c.lr_policy = 1e-3;
             c.lr_critic = 1e-3;
+            // The mean's trust region, summed over action dimensions. Measured (task objective
+            // alone, plain MPO, 8000 updates, seed 0, evaluation return): cartpole-swingup
+            // (1 dimension) 156 at 1e-3 per dimension, 732 at 1e-2; walker-walk (6
+            // dimensions, 6000 updates) 335 at 1e-3 per dimension, 76 at 1e-2. 6e-3 in total
+            // (cartpole 341 at 8000 updates) is 1e-3 per dimension for the walker.
+            c.epsilon_mean = 6e-3;
             c.target_update_period = 100;
             c.eval_episodes = 5;
             // One actor thread per core beside the learner's, at least one.

@@ -631,7 +631,12 @@ impl Learner {
         let kl_mean_value = host(kl_mean.clone().detach().mean())[0];
         let trust = (alpha_mean.clone().detach() * kl_mean.clone()).sum()
             + (alpha_std.clone().detach() * kl_std.clone()).sum()
-            + (alpha_mean * kl_mean.detach().neg().add_scalar(self.cfg.epsilon_mean)).sum()
+            + (alpha_mean
+                * kl_mean
+                    .detach()
+                    .neg()
+                    .add_scalar(self.cfg.epsilon_mean / self.spec.action_dim as f32))
+            .sum()
             + (alpha_std * kl_std.detach().neg().add_scalar(self.cfg.epsilon_stddev)).sum();
         let policy_loss_value = host(policy_loss.clone().detach())[0];
         let temperature_loss_value = host(temperature_loss.clone().detach())[0];

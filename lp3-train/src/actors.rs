@@ -213,6 +213,17 @@ impl ActorPool {
         }
     }
 
+    /// Observations of `n` transitions among the `window` newest (Module 2's states); not
+    /// counted by the rate limiter, since they are not trained on.
+    pub fn recent_states(&self, n: usize, window: usize, rng: &mut impl Rng) -> Vec<Vec<f32>> {
+        let replay = self.shared.replay.lock().expect("replay lock");
+        replay
+            .sample_recent(n, window, rng)
+            .into_iter()
+            .map(|t| t.obs.clone())
+            .collect()
+    }
+
     /// Puts a checkpoint's replay buffer in place, keeping what the actors inserted meanwhile,
     /// and sets the limiter as if the ratio had been kept up to the buffer's size: the learner
     /// samples at once, without a refill.

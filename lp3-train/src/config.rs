@@ -149,6 +149,10 @@ pub struct TrainConfig {
     /// `p_i ∝ exp(f_i / (|β| τ))`, so a point violating by τ·|β| keeps e⁻¹ of a satisfying
     /// point's mass. `lr_preference · τ` is the rate at which it settles (must be < 1).
     pub preference_temperature: f32,
+    /// Module 2 scores the preference on states drawn from the `fitness_window` transitions
+    /// inserted last (0: the batch's states, drawn from the whole buffer). The buffer keeps the
+    /// whole history, whose states over-represent what old policies did.
+    pub fitness_window: usize,
     /// Probability that an ε drawn for relabelling or acting (MO-MPO-D) is uniform over the
     /// support instead of from p(ε): keeps the critic trained at every support point.
     pub preference_explore: f32,
@@ -200,6 +204,7 @@ impl Default for TrainConfig {
             preference_range: (1e-3, 1.0),
             preference_support: vec![0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5],
             preference_temperature: 0.1,
+            fitness_window: 0,
             preference_explore: 0.1,
         }
     }
@@ -257,6 +262,8 @@ impl TrainConfig {
             // dimensions, 6000 updates) 335 at 1e-3 per dimension, 76 at 1e-2. 6e-3 in total
             // (cartpole 341 at 8000 updates) is 1e-3 per dimension for the walker.
             c.epsilon_mean = 6e-3;
+            // Module 2 on the last 16,000 transitions: one episode per environment.
+            c.fitness_window = 16_000;
             c.target_update_period = 100;
             c.eval_episodes = 5;
             // One actor thread per core beside the learner's, at least one.

@@ -508,8 +508,20 @@ impl Learner {
         )
     }
 
-    /// One learning step of each module on a batch.
+    /// One learning step of each module on a batch; Module 2 scores the preference on the
+    /// batch's states.
     pub fn step(&mut self, batch: &[&Transition]) -> StepStats {
+        let obs: Vec<&[f32]> = batch.iter().map(|t| t.obs.as_slice()).collect();
+        self.step_with_fitness_states(batch, &obs)
+    }
+
+    /// One learning step of each module: Module 1 on `batch`, Module 2 scoring the preference
+    /// (Q̄ = mean over `fitness_states` of Q at the policy's mean action) on `fitness_states`.
+    pub fn step_with_fitness_states(
+        &mut self,
+        batch: &[&Transition],
+        fitness_states: &[&[f32]],
+    ) -> StepStats {
         let t_start = std::time::Instant::now();
         let b = batch.len();
         let k = self.spec.objectives.len();
@@ -653,7 +665,7 @@ impl Learner {
 
         let t_m_step = std::time::Instant::now();
         // ---- Module 2: the preference ----
-        let q_bar = self.update_preference(&obs);
+        let q_bar = self.update_preference(fitness_states);
         let t_preference = std::time::Instant::now();
 
         self.steps += 1;

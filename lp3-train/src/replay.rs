@@ -222,6 +222,22 @@ impl Replay {
         })
     }
 
+    /// `n` transitions drawn uniformly with replacement from the `window` most recently
+    /// inserted (all of them when `window` is 0 or exceeds the length).
+    pub fn sample_recent<'a>(&'a self, n: usize, window: usize, rng: &mut impl Rng) -> Vec<&'a Transition> {
+        let len = self.items.len();
+        if window == 0 || window >= len {
+            return self.sample(n, rng);
+        }
+        (0..n)
+            .map(|_| {
+                let back = rng.random_range(0..window);
+                // The newest item sits just before `next` (the ring wraps once full).
+                &self.items[(self.next + len - 1 - back) % len]
+            })
+            .collect()
+    }
+
     /// `n` transitions drawn uniformly with replacement.
     pub fn sample<'a>(&'a self, n: usize, rng: &mut impl Rng) -> Vec<&'a Transition> {
         (0..n)
@@ -266,6 +282,41 @@ mod tests {
             "not an encoded replay buffer"
         );
     }
+
+    #[test]
+    fn recent_samples_come_from_the_newest_transitions() {
+        let mut replay = Replay::new(10);
+        let t = |x: f32| Transition {
+            obs: vec![x],
+            action: vec![],
+            rewards: vec![],
+            discount: 1.0,
+            next_obs: vec![],
+        };
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        for i in 0..6 {
+            replay.insert(t(i as f32));
+        }
+        let seen = |r: &Replay, rng: &mut rand::rngs::StdRng, w| {
+            let mut v: Vec<i32> = r
+                .sample_recent(400, w, rng)
+                .iter()
+                .map(|t| t.obs[0] as i32)
+                .collect();
+            v.sort();
+            v.dedup();
+            v
+        };
+        assert_eq!(seen(&replay, &mut rng, 3), vec![3, 4, 5]);
+        // Wrapped ring: 0..=13 inserted into 10 slots; the newest three are 11, 12, 13.
+        for i in 6..14 {
+            replay.insert(t(i as f32));
+        }
+        assert_eq!(seen(&replay, &mut rng, 3), vec![11, 12, 13]);
+        assert_eq!(seen(&replay, &mut rng, 0), (4..14).collect::<Vec<_>>());
+    }
+
+    use rand::SeedableRng;
 
     #[test]
     fn n_step_returns_discount_and_stop_at_termination() {

@@ -197,6 +197,17 @@ impl Collector {
         }
     }
 
+    fn recent_states(&self, n: usize, window: usize, rng: &mut ChaCha12Rng) -> Vec<Vec<f32>> {
+        match self {
+            Collector::Inline { replay, .. } => replay
+                .sample_recent(n, window, rng)
+                .into_iter()
+                .map(|t| t.obs.clone())
+                .collect(),
+            Collector::Pool { pool, .. } => pool.recent_states(n, window, rng),
+        }
+    }
+
     fn encode_replay(&self) -> Vec<u8> {
         match self {
             Collector::Inline { replay, .. } => replay.encode(),
@@ -413,8 +424,19 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
         let t1 = Instant::now();
         let owned = collector.sample(cfg.batch, &mut sample_rng)?;
         let batch: Vec<&Transition> = owned.iter().collect();
+        // Module 2 scores the preference on recent states (`fitness_window`), or on the batch's.
+        let recent = if cfg.fitness_window > 0 && !problem.constrained().is_empty() {
+            collector.recent_states(cfg.batch, cfg.fitness_window, &mut sample_rng)
+        } else {
+            Vec::new()
+        };
         let t2 = Instant::now();
-        let stats = learner.step(&batch);
+        let stats = if recent.is_empty() {
+            learner.step(&batch)
+        } else {
+            let states: Vec<&[f32]> = recent.iter().map(|s| s.as_slice()).collect();
+            learner.step_with_fitness_states(&batch, &states)
+        };
         if let Collector::Pool { pool, .. } = &collector {
             if step % cfg.actor_refresh == 0 {
                 pool.publish(export(&learner, &task_text, collector.env_steps(), 1)?);

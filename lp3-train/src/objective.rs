@@ -196,6 +196,30 @@ impl ConstraintKind {
         self.fitness(value) >= -tolerance
     }
 
+    /// The tolerance an evaluation allows an equality (2 % of the threshold's magnitude, at
+    /// least 0.02); 0 for every other relation.
+    pub fn equality_tolerance(&self) -> f32 {
+        match self {
+            ConstraintKind::Equal(b) => (0.02 * b.abs()).max(0.02),
+            _ => 0.0,
+        }
+    }
+
+    /// The values that satisfy the relation, as closed ranges (±∞ for open ends; an equality
+    /// within [`ConstraintKind::equality_tolerance`]).
+    pub fn satisfying_ranges(&self) -> Vec<(f32, f32)> {
+        match self {
+            ConstraintKind::AtLeast(b) => vec![(*b, f32::INFINITY)],
+            ConstraintKind::AtMost(b) => vec![(f32::NEG_INFINITY, *b)],
+            ConstraintKind::Equal(b) => {
+                let t = self.equality_tolerance();
+                vec![(b - t, b + t)]
+            }
+            ConstraintKind::Interval(lo, hi) => vec![(*lo, *hi)],
+            ConstraintKind::AnyOf(v) => v.clone(),
+        }
+    }
+
     /// The scale on which violations are measured when the preference distribution weighs them:
     /// the largest threshold magnitude, or 1 when every threshold is (nearly) 0.
     pub fn scale(&self) -> f32 {
@@ -293,6 +317,16 @@ mod tests {
         assert_eq!(at_least.scale(), 0.5);
         assert_eq!(interval.scale(), 1.0);
         assert_eq!(ConstraintKind::AtLeast(0.0).scale(), 1.0);
+        assert_eq!(at_least.satisfying_ranges(), vec![(-0.5, f32::INFINITY)]);
+        assert_eq!(
+            ConstraintKind::AtMost(1.0).satisfying_ranges(),
+            vec![(f32::NEG_INFINITY, 1.0)]
+        );
+        assert_eq!(
+            ConstraintKind::Equal(-100.0).satisfying_ranges(),
+            vec![(-102.0, -98.0)]
+        );
+        assert_eq!(ConstraintKind::Equal(0.5).satisfying_ranges(), vec![(0.48, 0.52)]);
     }
 
     #[test]

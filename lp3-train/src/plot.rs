@@ -284,7 +284,6 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
             }
             let points = merged;
             let t = threshold_of(&c.kind);
-            let at_least = matches!(c.kind, ConstraintKind::AtLeast(_));
             written.extend(both_backends!(out.join("pareto"), (800, 600), |root| {
                 let (x0, x1) = extent(points.iter().map(|p| p.0).chain([t]));
                 // Room on the right for the labels.
@@ -310,17 +309,21 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
                     .label_style(("sans-serif", 14))
                     .draw()
                     .map_err(|e| e.to_string())?;
-                // The side of the threshold that meets the constraint, shaded.
-                let (a, b) = if at_least {
-                    (t.max(x0), x1)
-                } else {
-                    (x0, t.min(x1))
-                };
+                // The values that meet the constraint, shaded (one side of a bound, a band for
+                // an equality or an interval), clipped to the chart.
+                let shaded: Vec<(f64, f64)> = c
+                    .kind
+                    .satisfying_ranges()
+                    .into_iter()
+                    .map(|(lo, hi)| (f64::from(lo).max(x0), f64::from(hi).min(x1)))
+                    .filter(|(lo, hi)| lo < hi)
+                    .collect();
                 chart
-                    .draw_series(std::iter::once(Rectangle::new(
-                        [(a, y0), (b, y1)],
-                        GREEN.mix(0.15).filled(),
-                    )))
+                    .draw_series(
+                        shaded
+                            .iter()
+                            .map(|(a, b)| Rectangle::new([(*a, y0), (*b, y1)], GREEN.mix(0.15).filled())),
+                    )
                     .map_err(|e| e.to_string())?
                     .label("meets the constraint")
                     .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], GREEN.mix(0.3).filled()));

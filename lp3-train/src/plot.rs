@@ -131,6 +131,28 @@ fn panel<DB: DrawingBackend>(
 }
 
 /// The threshold to draw for a constraint (the bound; the nearer end of an interval).
+/// A percentile policy's label: its percentile with one constraint ("10 %"); with several, the
+/// percentiles that are not at the median ("forward 10 %"), or "median".
+fn percentile_label(percentiles: &serde_json::Value, constraints: usize) -> String {
+    let Some(map) = percentiles.as_object() else {
+        return String::new();
+    };
+    let pct = |v: &serde_json::Value| format!("{:.0} %", v.as_f64().unwrap_or(f64::NAN) * 100.0);
+    if constraints <= 1 {
+        return map.values().next().map(pct).unwrap_or_default();
+    }
+    let varied: Vec<String> = map
+        .iter()
+        .filter(|(_, v)| v.as_f64() != Some(0.5))
+        .map(|(k, v)| format!("{k} {}", pct(v)))
+        .collect();
+    if varied.is_empty() {
+        "median".to_owned()
+    } else {
+        varied.join(", ")
+    }
+}
+
 fn threshold_of(kind: &ConstraintKind) -> f64 {
     // Through the f32's shortest decimal form, so that -0.7 stays -0.7.
     kind.threshold().to_string().parse().unwrap_or(f64::NAN)
@@ -254,11 +276,21 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
 
     // Pareto front of the evaluated percentile policies.
     if config.algo == crate::config::Algorithm::MoMpoD {
-        if let (Some(c), Ok(summary)) = (constraints.first(), read(&run.join("summary.json"))) {
-            let summary: serde_json::Value = serde_json::from_str(&summary).map_err(|e| PlotError::Read {
-                path: run.join("summary.json"),
-                reason: e.to_string(),
-            })?;
+        let summary = match read(&run.join("summary.json")) {
+            Ok(text) => {
+                Some(
+                    serde_json::from_str::<serde_json::Value>(&text).map_err(|e| PlotError::Read {
+                        path: run.join("summary.json"),
+                        reason: e.to_string(),
+                    })?,
+                )
+            }
+            Err(_) => None,
+        };
+        // One figure per constraint (`pareto` for the first, `pareto-{objective}` for the
+        // others), each with every evaluated policy.
+        for (ci, c) in constraints.iter().enumerate().filter(|_| summary.is_some()) {
+            let summary = summary.as_ref().expect("filtered");
             let task = objectives.first().cloned().unwrap_or_default();
             let points: Vec<(f64, f64, String)> = summary["evaluation"]["policies"]
                 .as_array()
@@ -267,8 +299,7 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
                         .filter_map(|p| {
                             let x = p["returns"][&c.objective].as_f64()?;
                             let y = p["returns"][&task].as_f64()?;
-                            let q = p["percentiles"][&c.objective].as_f64().unwrap_or(f64::NAN);
-                            Some((x, y, format!("{:.0} %", q * 100.0)))
+                            Some((x, y, percentile_label(&p["percentiles"], constraints.len())))
                         })
                         .collect()
                 })
@@ -278,17 +309,43 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
             let mut merged: Vec<(f64, f64, String)> = Vec::new();
             for (x, y, label) in points {
                 match merged.iter_mut().find(|(mx, my, _)| *mx == x && *my == y) {
+                    Some(m) if m.2.split(", ").any(|l| l == label) => {}
                     Some(m) => m.2 = format!("{}, {label}", m.2),
                     None => merged.push((x, y, label)),
                 }
             }
             let points = merged;
             let t = threshold_of(&c.kind);
-            written.extend(both_backends!(out.join("pareto"), (800, 600), |root| {
+            let name = if ci == 0 {
+                "pareto".to_owned()
+            } else {
+                format!("pareto-{}", c.objective)
+            };
+            written.extend(both_backends!(out.join(&name), (800, 600), |root| {
                 let (x0, x1) = extent(points.iter().map(|p| p.0).chain([t]));
                 // Room on the right for the labels.
                 let x1 = x1 + 0.3 * (x1 - x0);
                 let (y0, y1) = extent(points.iter().map(|p| p.1));
+                // The legend goes in the corner with the fewest markers near it.
+                let near = |fx: f64, fy: f64| {
+                    points
+                        .iter()
+                        .filter(|(x, y, _)| {
+                            ((x - x0) / (x1 - x0) - fx).abs() < 0.35
+                                && ((y - y0) / (y1 - y0) - fy).abs() < 0.25
+                        })
+                        .count()
+                };
+                let legend_at = [
+                    (SeriesLabelPosition::LowerLeft, near(0.0, 0.0)),
+                    (SeriesLabelPosition::LowerRight, near(1.0, 0.0)),
+                    (SeriesLabelPosition::UpperLeft, near(0.0, 1.0)),
+                    (SeriesLabelPosition::UpperRight, near(1.0, 1.0)),
+                ]
+                .into_iter()
+                .min_by_key(|(_, n)| *n)
+                .map(|(p, _)| p)
+                .unwrap_or(SeriesLabelPosition::LowerLeft);
                 let mut chart = ChartBuilder::on(&root)
                     .caption(
                         format!(
@@ -342,7 +399,7 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
                     .map_err(|e| e.to_string())?;
                 chart
                     .configure_series_labels()
-                    .position(SeriesLabelPosition::LowerLeft)
+                    .position(legend_at)
                     .label_font(("sans-serif", 14))
                     .background_style(WHITE.mix(0.8))
                     .border_style(BLACK)

@@ -261,7 +261,14 @@ impl Learner {
     /// A learner for `problem` on `spec` with `cfg`.
     pub fn new(cfg: TrainConfig, spec: EnvSpec, problem: Problem, device: Device) -> Self {
         let mut rng = ChaCha12Rng::seed_from_u64(cfg.seed);
-        // burn's initializers draw from its own generator: seed it from ours.
+        // burn's initializers draw from its own generator, one for the whole process: seed it
+        // from ours and hold it until both networks are drawn, so that learners built at the
+        // same time on other threads (`lp3 repro --jobs`) cannot take draws from the middle
+        // of this one's sequence (measured: they did; tests/toy_training.rs).
+        static BACKEND_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let backend_rng = BACKEND_RNG
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
         device.seed(rng.random());
         let k = spec.objectives.len();
         let constrained = problem.constrained();
@@ -315,6 +322,7 @@ impl Learner {
         // Modules start without gradient tracking in burn 0.22: `train()` turns it on.
         let policy = PolicyNet::new(spec.obs_dim + p, &cfg.policy_hidden, a, cfg.init_scale, &device).train();
         let critic = CriticNet::new(spec.obs_dim + a + p, &cfg.critic_hidden, k, cfg.atoms, &device).train();
+        drop(backend_rng);
         let kt = if cfg.algo == Algorithm::Ls { 1 } else { k };
         let j = match &preference {
             PreferenceModule::Distribution(_) => cfg.preference_support.len(),

@@ -157,3 +157,58 @@ fn the_cli_trains_exports_inspects_evaluates_and_refuses_bad_input() {
     assert_ne!(code, 0);
     assert!(err.contains("not a number"), "{err}");
 }
+
+/// Learners built at the same moment on several threads (`lp3 repro --jobs`) get the same
+/// initial weights as one built alone: the backend's generator, seeded from the run's seed, is
+/// not shared between two initializations.
+#[test]
+fn learners_built_concurrently_start_from_their_own_seeds_weights() {
+    use lp3_train::learner::Learner;
+    use lp3_train::problem::Problem;
+    let cfg = TrainConfig::for_task("toy-schaffer", Algorithm::Ls);
+    let spec = lp3_train::env::make("toy-schaffer").unwrap().spec().clone();
+    let problem = Problem::new(&spec, &["r2>=-1".parse().unwrap()], cfg.gamma).unwrap();
+    let build = |seed: u64| {
+        let mut c = cfg.clone();
+        c.seed = seed;
+        let device = lp3_train::run::learner_device("flex");
+        let mut learner = Learner::new(c, spec.clone(), problem.clone(), device);
+        // The weights, through what they compute: the policy's mean action and the critic's Q
+        // of sampled actions (the learner's own generator is seeded alike).
+        let obs = vec![0.25f32; spec.obs_dim];
+        let pref = learner.draw_preference();
+        let mut out = learner.act_mean(&[obs.as_slice()], &[pref]);
+        let t = lp3_train::replay::Transition {
+            obs: obs.clone(),
+            action: vec![0.5; spec.action_dim],
+            rewards: vec![0.0; spec.objectives.len()],
+            discount: 1.0,
+            next_obs: obs,
+        };
+        out.extend(learner.e_step_q(&[&t]));
+        out.iter().map(|x| x.to_bits()).collect::<Vec<u32>>()
+    };
+    let alone: Vec<Vec<u32>> = (0..8).map(build).collect();
+    for _ in 0..5 {
+        let barrier = std::sync::Barrier::new(8);
+        let together: Vec<Vec<u32>> = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..8u64)
+                .map(|seed| {
+                    let barrier = &barrier;
+                    let build = &build;
+                    s.spawn(move || {
+                        barrier.wait();
+                        build(seed)
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        for (seed, (a, t)) in alone.iter().zip(&together).enumerate() {
+            assert!(
+                a == t,
+                "seed {seed}: weights differ when built beside other learners"
+            );
+        }
+    }
+}

@@ -91,6 +91,26 @@ fn resume_and_check(dir: &Path) -> String {
     stderr
 }
 
+/// Sends SIGTERM to a run and returns the learner step it reports stopping at, after checking
+/// that it exits with status 1 and says so.
+fn terminate(child: Child) -> usize {
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("interrupted at learner step"), "{stderr}");
+    stderr
+        .split("interrupted at learner step ")
+        .nth(1)
+        .and_then(|s| s.split(';').next())
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap()
+}
+
 /// The learner step a resume started from.
 fn resumed_at(stderr: &str) -> usize {
     let line = stderr.lines().find(|l| l.contains("resuming")).unwrap();
@@ -117,21 +137,7 @@ fn sigterm_stops_after_writing_a_checkpoint() {
     let root = tmp("term");
     let (mut child, dir) = start(&root);
     wait_for_checkpoint(&dir, 50, &mut child);
-    let status = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let out = child.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("interrupted at learner step"), "{stderr}");
-    let stopped: usize = stderr
-        .split("interrupted at learner step ")
-        .nth(1)
-        .and_then(|s| s.split(';').next())
-        .and_then(|s| s.trim().parse().ok())
-        .unwrap();
+    let stopped = terminate(child);
     let stderr = resume_and_check(&dir);
     // The checkpoint written at the signal is the one resumed from: no work lost.
     assert_eq!(resumed_at(&stderr), stopped + 1);
@@ -173,19 +179,7 @@ fn with_the_replay_in_the_checkpoint_a_resume_restores_it_and_does_not_refill() 
     let dir = root.join("run");
     let mut child = run(&dir);
     wait_for_checkpoint(&dir, 50, &mut child);
-    Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
-    let stopped: usize = stderr
-        .split("interrupted at learner step ")
-        .nth(1)
-        .and_then(|s| s.split(';').next())
-        .and_then(|s| s.trim().parse().ok())
-        .unwrap();
+    let stopped = terminate(child);
     let stderr = resume_and_check(&dir);
     let restored: usize = stderr
         .split("restored ")

@@ -425,7 +425,7 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
         let owned = collector.sample(cfg.batch, &mut sample_rng)?;
         let batch: Vec<&Transition> = owned.iter().collect();
         // Module 2 scores the preference on recent states (`fitness_window`), or on the batch's.
-        let recent = if cfg.fitness_window > 0 && !problem.constrained().is_empty() {
+        let recent = if cfg.fitness_window > 0 && !constrained.is_empty() {
             collector.recent_states(cfg.batch, cfg.fitness_window, &mut sample_rng)
         } else {
             Vec::new()

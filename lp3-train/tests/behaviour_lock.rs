@@ -1,0 +1,133 @@
+//! The trainer's behaviour, locked byte for byte: short `actors = 0` runs of LS, MO-MPO and
+//! MO-MPO-D on both toy tasks with fixed seeds must give the `policy.lp3` bytes and the
+//! non-timing `metrics.csv` columns whose digests are recorded in `behaviour-lock.txt`.
+//!
+//! A refactor leaves every digest unchanged. A change that alters results on purpose records
+//! the new digests (`LP3_BLESS=1 cargo test -p lp3-train --test behaviour_lock`) in a commit of
+//! its own that says what changed and why.
+//!
+//! The digests hold for one floating-point code path: the same build settings and a CPU with the
+//! same vector extensions as the machine that recorded them (x86_64 with AVX2 and FMA).
+
+use lp3_train::config::{Algorithm, TrainConfig};
+use std::path::{Path, PathBuf};
+
+const LOCK_FILE: &str = "tests/behaviour-lock.txt";
+const CRC64: crc::Crc<u64> = crc::Crc::<u64>::new(&crc::CRC_64_ECMA_182);
+
+/// The locked runs: (name, task, algorithm, constraint, seed).
+const RUNS: [(&str, &str, Algorithm, &str, u64); 6] = [
+    ("schaffer-ls", "toy-schaffer", Algorithm::Ls, "r2>=-2", 3),
+    ("schaffer-mo-mpo", "toy-schaffer", Algorithm::MoMpo, "r2>=-2", 3),
+    (
+        "schaffer-mo-mpo-d",
+        "toy-schaffer",
+        Algorithm::MoMpoD,
+        "r2>=-2",
+        3,
+    ),
+    (
+        "fonseca-fleming-ls",
+        "toy-fonseca-fleming",
+        Algorithm::Ls,
+        "r2>=-0.7",
+        5,
+    ),
+    (
+        "fonseca-fleming-mo-mpo",
+        "toy-fonseca-fleming",
+        Algorithm::MoMpo,
+        "r2>=-0.7",
+        5,
+    ),
+    (
+        "fonseca-fleming-mo-mpo-d",
+        "toy-fonseca-fleming",
+        Algorithm::MoMpoD,
+        "r2>=-0.7",
+        5,
+    ),
+];
+
+/// `metrics.csv` without the columns that measure time (`charts/SPS`, `time/*`).
+fn non_timing_columns(csv: &str) -> String {
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let keep: Vec<bool> = header
+        .iter()
+        .map(|h| *h != "charts/SPS" && !h.starts_with("time/"))
+        .collect();
+    let select = |line: &str| {
+        line.split(',')
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(f, _)| f)
+            .collect::<Vec<_>>()
+            .join(",")
+    };
+    let mut out = select(&header.join(","));
+    for line in lines {
+        out.push('\n');
+        out.push_str(&select(line));
+    }
+    out
+}
+
+fn run_and_digest(name: &str, task: &str, algo: Algorithm, constraint: &str, seed: u64) -> String {
+    let mut cfg = TrainConfig::for_task(task, algo);
+    cfg.constraints = vec![constraint.to_owned()];
+    cfg.steps = 120;
+    cfg.log_every = 20;
+    cfg.eval_episodes = 2;
+    cfg.seed = seed;
+    assert_eq!(
+        cfg.actors, 0,
+        "the toy tasks act inline, the only bit-reproducible mode"
+    );
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("lock-{name}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    lp3_train::run::train(&cfg, &dir, true).unwrap();
+    let policy = std::fs::read(dir.join("policy.lp3")).unwrap();
+    let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let metrics = non_timing_columns(&metrics);
+    format!(
+        "{name} policy={:016x} metrics={:016x}",
+        CRC64.checksum(&policy),
+        CRC64.checksum(metrics.as_bytes())
+    )
+}
+
+#[test]
+fn timing_columns_are_the_only_ones_dropped() {
+    let csv = "steps,env_steps,losses/critic,charts/SPS,time/actor_ms\n20,40,0.5,99.0,1.2\n";
+    assert_eq!(
+        non_timing_columns(csv),
+        "steps,env_steps,losses/critic\n20,40,0.5"
+    );
+}
+
+#[test]
+fn toy_runs_give_the_recorded_bytes() {
+    let lines: Vec<String> = RUNS
+        .iter()
+        .map(|(name, task, algo, constraint, seed)| run_and_digest(name, task, *algo, constraint, *seed))
+        .collect();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(LOCK_FILE);
+    let actual = lines.join("\n") + "\n";
+    if std::env::var_os("LP3_BLESS").is_some() {
+        std::fs::write(&path, &actual).unwrap();
+        return;
+    }
+    let expected = std::fs::read_to_string(&path).unwrap();
+    let changed: Vec<&str> = lines
+        .iter()
+        .filter(|l| !expected.lines().any(|e| e == l.as_str()))
+        .map(|l| l.as_str())
+        .collect();
+    assert!(
+        changed.is_empty(),
+        "behaviour changed; these runs now give other bytes than {LOCK_FILE} records:\n{}\n\
+         (a deliberate change records them with LP3_BLESS=1, in a commit that says why)",
+        changed.join("\n")
+    );
+}

@@ -57,7 +57,7 @@ fn main() {
         let e_step = start.elapsed().as_secs_f64() / reps as f64;
         // FLOPs of the critic forward over N·B rows (2 per multiply-accumulate).
         let rows = (cfg.batch * cfg.action_samples) as f64;
-        let input = spec.obs_dim + spec.action_dim + learner.encoding.objectives.len();
+        let input = spec.obs_dim + spec.action_dim + learner.features.objectives.len();
         let mut widths = vec![input];
         widths.extend(&cfg.critic_hidden);
         widths.push(spec.objectives.len() * cfg.atoms);

@@ -2,7 +2,8 @@
 //! drawn from p(ε), and feeds n-step transitions into the replay buffer.
 
 use crate::env::{Env, EnvError, Step, TaskSpec};
-use crate::learner::{DrawnPreference, Learner};
+use crate::learner::Learner;
+use crate::preference::DrawnPreference;
 use crate::replay::{NStep, Replay, Transition};
 
 /// One environment's episode in progress: its latest observation, the pending n-step window

@@ -14,7 +14,10 @@
 //! the restored policy before learning again. Episodes in progress are never saved: the actors
 //! start fresh episodes from the saved seed counter.
 
-use crate::learner::{Learner, StateError};
+use crate::learner::{adam, Learner};
+use crate::preference::PreferenceModule;
+use burn::module::Module;
+use burn::optim::ModuleOptimizer;
 use rand_chacha::ChaCha12Rng;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -67,6 +70,33 @@ pub enum CheckpointError {
     Json(#[from] serde_json::Error),
 }
 
+/// Why the learner's state could not be turned into checkpoint parts or read back from them.
+#[derive(Debug, thiserror::Error)]
+pub enum StateError {
+    /// burn refused a record.
+    #[error("{part}: {reason}")]
+    Record {
+        /// Which part.
+        part: &'static str,
+        /// burn's message.
+        reason: String,
+    },
+    /// A part is missing from the checkpoint.
+    #[error("checkpoint has no part {0:?}")]
+    Missing(&'static str),
+    /// The host-side state does not parse.
+    #[error("learner state: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+/// The host-side part of the learner's state.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct HostState {
+    preference: PreferenceModule,
+    rng: ChaCha12Rng,
+    steps: usize,
+}
+
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
     move |source| CheckpointError::Io {
         path: path.to_owned(),
@@ -91,7 +121,7 @@ pub fn write(
     run: &RunState,
     replay: Option<Vec<u8>>,
 ) -> Result<PathBuf, CheckpointError> {
-    let mut parts = learner.save_state()?;
+    let mut parts = learner_parts(learner)?;
     parts.push(("run", serde_json::to_vec(run)?));
     if let Some(replay) = replay {
         parts.push(("replay", replay));
@@ -160,7 +190,98 @@ pub fn read(dir: &Path, learner: &mut Learner) -> Result<Option<Restored>, Check
         .find(|(n, _)| n == "run")
         .ok_or_else(|| corrupt("no run state"))?;
     let run: RunState = serde_json::from_slice(&run.1)?;
-    learner.load_state(&parts)?;
+    restore_learner(learner, &parts)?;
     let replay = parts.into_iter().find(|(n, _)| n == "replay").map(|(_, b)| b);
     Ok(Some(Restored { run, replay }))
+}
+
+/// Everything the learner needs to continue exactly where it is, as named byte parts:
+/// online and target networks, duals, the three Adam states, Module 2, the RNG, the step.
+fn learner_parts(learner: &Learner) -> Result<Vec<(&'static str, Vec<u8>)>, StateError> {
+    fn module<M: Module>(part: &'static str, m: &M) -> Result<(&'static str, Vec<u8>), StateError> {
+        let bytes = m
+            .clone()
+            .into_record()
+            .into_bytes()
+            .map_err(|e| StateError::Record {
+                part,
+                reason: e.to_string(),
+            })?;
+        Ok((part, bytes.to_vec()))
+    }
+    fn optimizer(part: &'static str, o: &ModuleOptimizer) -> Result<(&'static str, Vec<u8>), StateError> {
+        let bytes = o.into_bytes().map_err(|e| StateError::Record {
+            part,
+            reason: e.to_string(),
+        })?;
+        Ok((part, bytes.to_vec()))
+    }
+    let host = HostState {
+        preference: learner.preference.clone(),
+        rng: learner.rng.clone(),
+        steps: learner.steps,
+    };
+    Ok(vec![
+        module("policy", &learner.policy)?,
+        module("target_policy", &learner.target_policy)?,
+        module("critic", &learner.critic)?,
+        module("target_critic", &learner.target_critic)?,
+        module("duals", &learner.improvement.duals)?,
+        optimizer("opt_policy", &learner.opt_policy)?,
+        optimizer("opt_critic", &learner.opt_critic)?,
+        optimizer("opt_duals", &learner.opt_duals)?,
+        ("host", serde_json::to_vec(&host)?),
+    ])
+}
+
+/// Restores what [`learner_parts`] wrote into a learner built with the same config.
+fn restore_learner(learner: &mut Learner, parts: &[(String, Vec<u8>)]) -> Result<(), StateError> {
+    let get = |part: &'static str| {
+        parts
+            .iter()
+            .find(|(n, _)| n == part)
+            .map(|(_, b)| burn::tensor::Bytes::from_bytes_vec(b.clone()))
+            .ok_or(StateError::Missing(part))
+    };
+    fn module<M: Module>(part: &'static str, m: M, bytes: burn::tensor::Bytes) -> Result<M, StateError> {
+        let record = burn::store::ModuleRecord::from_bytes(bytes).map_err(|e| StateError::Record {
+            part,
+            reason: e.to_string(),
+        })?;
+        m.try_load_record(record).map_err(|e| StateError::Record {
+            part,
+            reason: e.to_string(),
+        })
+    }
+    fn optimizer(
+        part: &'static str,
+        o: ModuleOptimizer,
+        bytes: burn::tensor::Bytes,
+    ) -> Result<ModuleOptimizer, StateError> {
+        o.from_bytes(bytes).map_err(|e| StateError::Record {
+            part,
+            reason: e.to_string(),
+        })
+    }
+    learner.policy = module("policy", learner.policy.clone(), get("policy")?)?;
+    learner.target_policy = module(
+        "target_policy",
+        learner.target_policy.clone(),
+        get("target_policy")?,
+    )?;
+    learner.critic = module("critic", learner.critic.clone(), get("critic")?)?;
+    learner.target_critic = module(
+        "target_critic",
+        learner.target_critic.clone(),
+        get("target_critic")?,
+    )?;
+    learner.improvement.duals = module("duals", learner.improvement.duals.clone(), get("duals")?)?;
+    learner.opt_policy = optimizer("opt_policy", adam(&learner.cfg), get("opt_policy")?)?;
+    learner.opt_critic = optimizer("opt_critic", adam(&learner.cfg), get("opt_critic")?)?;
+    learner.opt_duals = optimizer("opt_duals", adam(&learner.cfg), get("opt_duals")?)?;
+    let host: HostState = serde_json::from_slice(&get("host")?)?;
+    learner.preference = host.preference;
+    learner.rng = host.rng;
+    learner.steps = host.steps;
+    Ok(())
 }

@@ -3,9 +3,10 @@
 //! workstation bit for bit.
 
 use crate::config::Algorithm;
-use crate::learner::{host, Learner, PreferenceModule};
+use crate::learner::{host, Learner};
 use crate::networks::MIN_SCALE;
 use crate::objective::ConstraintKind;
+use crate::preference::PreferenceModule;
 use lp3_model_format as fmt;
 use lp3_model_format::{f32_bytes, F32s};
 use rand::rngs::StdRng;
@@ -148,10 +149,10 @@ pub fn export(
         golden_count: 0,
     };
     let inputs: Vec<fmt::PreferenceInput> = learner
-        .encoding
+        .features
         .objectives
         .iter()
-        .zip(learner.encoding.centre.iter().zip(&learner.encoding.half_range))
+        .zip(learner.features.centre.iter().zip(&learner.features.half_range))
         .map(|(o, (c, h))| fmt::PreferenceInput {
             objective: *o as u8,
             encoding: fmt::PreferenceEncoding::Log,

@@ -7,6 +7,8 @@
 //!   on every support point with fitness (8)/(9): every satisfying point scores 0, so the mass
 //!   settles on the whole satisfying set, and follows it as the policy changes.
 
+use crate::config::{Algorithm, TrainConfig};
+use crate::problem::Problem;
 use rand::Rng;
 
 /// Adam for a handful of host-side parameters.
@@ -242,6 +244,216 @@ impl LearnedPreference {
     }
 }
 
+/// One preference drawn for a transition or an episode: ε per objective and the support index of
+/// each distribution (none for single preferences).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DrawnPreference {
+    /// ε (KL bounds, or LS weights) per objective.
+    pub eps: Vec<f32>,
+    /// Support index per distribution.
+    pub index: Vec<usize>,
+}
+
+/// How a preference enters the networks: `(ln ε − centre) / half_range` for each distribution's
+/// objective (`docs/algorithms.md` §5); no features for single preferences.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PreferenceFeatures {
+    /// Objective of each feature.
+    pub objectives: Vec<usize>,
+    /// Centre of ln ε per feature.
+    pub centre: Vec<f32>,
+    /// Half range of ln ε per feature.
+    pub half_range: Vec<f32>,
+}
+
+impl PreferenceFeatures {
+    /// The network features of a full ε vector.
+    pub fn encode(&self, eps: &[f32]) -> Vec<f32> {
+        self.objectives
+            .iter()
+            .zip(self.centre.iter().zip(&self.half_range))
+            .map(|(k, (c, h))| (eps[*k].ln() - c) * (1.0 / h))
+            .collect()
+    }
+
+    /// The temperature column of objective `objective` for `pref` (`docs/algorithms.md` §3.1):
+    /// the support index of its distribution, 0 when its ε is fixed.
+    pub fn temperature_column(&self, pref: &DrawnPreference, objective: usize) -> usize {
+        self.objectives
+            .iter()
+            .position(|o| *o == objective)
+            .map(|d| pref.index[d])
+            .unwrap_or(0)
+    }
+}
+
+/// Module 2's state.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum PreferenceModule {
+    /// One learned preference (LP3[LS], LP3[MO-MPO]).
+    Single(LearnedPreference),
+    /// Learned distributions p(ε_k) (LP3[MO-MPO-D]).
+    Distribution(Vec<LearnedDistribution>),
+}
+
+impl PreferenceModule {
+    /// Module 2 for `cfg.algo` on `problem`'s constrained objectives, and the network features
+    /// it needs.
+    pub fn for_problem(cfg: &TrainConfig, problem: &Problem) -> (Self, PreferenceFeatures) {
+        let constrained = problem.constrained();
+        if cfg.algo != Algorithm::MoMpoD {
+            let single = LearnedPreference::new(
+                constrained,
+                cfg.preference_init,
+                cfg.algo == Algorithm::Ls,
+                cfg.preference_range,
+                cfg.lr_preference,
+            );
+            let features = PreferenceFeatures {
+                objectives: vec![],
+                centre: vec![],
+                half_range: vec![],
+            };
+            return (PreferenceModule::Single(single), features);
+        }
+        let dists = constrained
+            .iter()
+            .map(|&o| {
+                let scale = problem.objectives[o]
+                    .constraint_q
+                    .as_ref()
+                    .map_or(1.0, |c| c.scale());
+                LearnedDistribution::uniform(
+                    o,
+                    cfg.preference_support.clone(),
+                    cfg.lr_preference,
+                    cfg.preference_temperature,
+                    scale,
+                    cfg.preference_explore,
+                )
+            })
+            .collect();
+        let support = &cfg.preference_support;
+        let (lo, hi) = (support[0].ln(), support[support.len() - 1].ln());
+        let features = PreferenceFeatures {
+            objectives: constrained.clone(),
+            centre: vec![0.5 * (lo + hi); constrained.len()],
+            half_range: vec![(0.5 * (hi - lo)).max(0.5); constrained.len()],
+        };
+        (PreferenceModule::Distribution(dists), features)
+    }
+
+    /// Points in each distribution's support (1 for a single preference): the temperature
+    /// table's width.
+    pub fn support_len(&self) -> usize {
+        match self {
+            PreferenceModule::Single(_) => 1,
+            PreferenceModule::Distribution(ds) => ds.first().map_or(1, |d| d.support.len()),
+        }
+    }
+
+    /// ε of every objective before the distributions are applied: the single learned values,
+    /// and for the rest `epsilon_task` (MO-MPO) or weight 1 (LS).
+    fn base(&self, cfg: &TrainConfig, objectives: usize) -> Vec<f32> {
+        let fixed = if cfg.algo == Algorithm::Ls {
+            1.0
+        } else {
+            cfg.epsilon_task
+        };
+        let mut eps = vec![fixed; objectives];
+        if let PreferenceModule::Single(p) = self {
+            for (k, v) in p.objectives.iter().zip(p.values()) {
+                eps[*k] = v;
+            }
+        }
+        eps
+    }
+
+    /// The preference in force: the single learned one, or every distribution at its median.
+    pub fn current(&self, cfg: &TrainConfig, objectives: usize) -> DrawnPreference {
+        self.with_indices(cfg, objectives, |d| d.median_index())
+    }
+
+    /// A preference drawn from p_old(ε) (hindsight relabelling, acting).
+    pub fn draw(&self, cfg: &TrainConfig, objectives: usize, rng: &mut impl Rng) -> DrawnPreference {
+        self.with_indices(cfg, objectives, |d| d.sample(rng))
+    }
+
+    fn with_indices(
+        &self,
+        cfg: &TrainConfig,
+        objectives: usize,
+        mut pick: impl FnMut(&LearnedDistribution) -> usize,
+    ) -> DrawnPreference {
+        let mut eps = self.base(cfg, objectives);
+        let mut index = Vec::new();
+        if let PreferenceModule::Distribution(ds) = self {
+            for d in ds {
+                let j = pick(d);
+                eps[d.objective] = d.support[j];
+                index.push(j);
+            }
+        }
+        DrawnPreference { eps, index }
+    }
+
+    /// One step of Module 2 (`docs/algorithms.md` §4): scores preferences with `q_bar` (Q̄ per
+    /// objective, one row per preference asked for) against `problem`'s constraints in Q units
+    /// and moves the preference. Returns Q̄ at `current`, the preference in force before the step.
+    pub fn step(
+        &mut self,
+        problem: &Problem,
+        current: &DrawnPreference,
+        mut q_bar: impl FnMut(&[DrawnPreference]) -> Vec<Vec<f32>>,
+    ) -> Vec<f32> {
+        let constraint = |o: usize| {
+            problem.objectives[o]
+                .constraint_q
+                .as_ref()
+                .expect("Module 2 covers constrained objectives only")
+        };
+        match self {
+            PreferenceModule::Single(p) => {
+                let q = q_bar(std::slice::from_ref(current)).remove(0);
+                let gaps: Vec<f32> = p
+                    .objectives
+                    .iter()
+                    .map(|o| constraint(*o).signed_gap(q[*o]))
+                    .collect();
+                p.update(&gaps);
+                q
+            }
+            PreferenceModule::Distribution(ds) => {
+                // Every support point of each distribution scored exactly, the others at their
+                // medians; all scored before any distribution moves.
+                let fitness: Vec<Vec<f32>> = ds
+                    .iter()
+                    .enumerate()
+                    .map(|(d_index, d)| {
+                        let prefs: Vec<DrawnPreference> = (0..d.support.len())
+                            .map(|j| {
+                                let mut p = current.clone();
+                                p.eps[d.objective] = d.support[j];
+                                p.index[d_index] = j;
+                                p
+                            })
+                            .collect();
+                        let c = constraint(d.objective);
+                        q_bar(&prefs)
+                            .iter()
+                            .map(|row| c.fitness(row[d.objective]))
+                            .collect()
+                    })
+                    .collect();
+                for (d, f) in ds.iter_mut().zip(&fitness) {
+                    d.update(f);
+                }
+                q_bar(std::slice::from_ref(current)).remove(0)
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -333,5 +545,83 @@ mod tests {
         assert!(draws.iter().filter(|i| **i == 3).count() > 95);
     }
 
+    use crate::objective::ConstraintKind;
     use rand::SeedableRng;
+
+    fn problem(constraint_q: ConstraintKind) -> Problem {
+        let objective = |name: &str, c: Option<ConstraintKind>| crate::problem::ObjectiveDef {
+            name: name.to_owned(),
+            constraint: c.clone(),
+            constraint_q: c,
+        };
+        Problem {
+            objectives: vec![objective("task", None), objective("cost", Some(constraint_q))],
+        }
+    }
+
+    #[test]
+    fn module_2_scores_every_support_point_and_moves_p_toward_the_satisfying_ones() {
+        let mut cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpoD);
+        cfg.preference_support = vec![0.01, 0.1, 1.0];
+        cfg.lr_preference = 0.1;
+        let problem = problem(ConstraintKind::AtLeast(-0.5));
+        let (mut module, features) = PreferenceModule::for_problem(&cfg, &problem);
+        assert_eq!(features.objectives, vec![1]);
+        let current = module.current(&cfg, 2);
+        assert_eq!(
+            current.index,
+            vec![1],
+            "uniform over three points: the median is the middle"
+        );
+        // Q̄_cost = −1 + ε: only ε = 1 meets J ≥ −0.5; ε = 0.01 misses by 0.49, ε = 0.1 by 0.4.
+        let mut asked = Vec::new();
+        let q_bar = module.step(&problem, &current, |prefs| {
+            asked.push(prefs.iter().map(|p| p.eps[1]).collect::<Vec<_>>());
+            prefs.iter().map(|p| vec![0.0, -1.0 + p.eps[1]]).collect()
+        });
+        assert_eq!(asked, vec![vec![0.01, 0.1, 1.0], vec![0.1]]);
+        assert_eq!(
+            q_bar,
+            vec![0.0, -0.9],
+            "Q̄ at the preference in force before the step"
+        );
+        let PreferenceModule::Distribution(ds) = &module else {
+            panic!("MO-MPO-D learns distributions")
+        };
+        // logit += lr (f / s − τ · 0) with s = 0.5 (the threshold's magnitude).
+        let expected = [0.1 * (-0.49 / 0.5), 0.1 * (-0.4 / 0.5), 0.0];
+        for (got, want) in ds[0].logits.iter().zip(expected) {
+            assert!((got - want).abs() < 1e-6, "{:?}", ds[0].logits);
+        }
+    }
+
+    #[test]
+    fn module_2_raises_a_single_preference_while_its_constraint_is_violated() {
+        let cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpo);
+        let problem = problem(ConstraintKind::AtLeast(-0.5));
+        let (mut module, features) = PreferenceModule::for_problem(&cfg, &problem);
+        assert!(
+            features.objectives.is_empty(),
+            "a single preference is not a network input"
+        );
+        let before = module.current(&cfg, 2);
+        assert_eq!(before.eps[0], cfg.epsilon_task);
+        assert!(
+            (before.eps[1] - cfg.preference_init).abs() < 1e-6,
+            "{:?}",
+            before.eps
+        );
+        let q = module.step(&problem, &before, |prefs| {
+            prefs.iter().map(|_| vec![0.0, -0.8]).collect()
+        });
+        assert_eq!(q, vec![0.0, -0.8]);
+        let after = module.current(&cfg, 2);
+        assert!(
+            after.eps[1] > before.eps[1],
+            "{:?} -> {:?}",
+            before.eps,
+            after.eps
+        );
+        assert_eq!(after.eps[0], cfg.epsilon_task, "the task's ε stays fixed");
+    }
 }

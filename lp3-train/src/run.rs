@@ -8,8 +8,9 @@ use crate::config::TrainConfig;
 use crate::env::{EnvError, TaskSpec};
 use crate::eval::{evaluate, EvalError, EvalReport};
 use crate::export::{export, ExportError};
-use crate::learner::{Learner, PreferenceModule};
+use crate::learner::Learner;
 use crate::objective::{Constraint, ConstraintParseError};
+use crate::preference::PreferenceModule;
 use crate::problem::{Problem, ProblemError};
 use crate::replay::{Replay, Transition};
 use burn::tensor::Device;
@@ -447,14 +448,15 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             phase[i] += d.as_secs_f64();
             phase_total[i] += d.as_secs_f64();
         }
-        for (i, d) in stats.phase_seconds.iter().enumerate() {
+        let t = &stats.times;
+        for (i, d) in [t.critic, t.e_step, t.m_step, t.preference].iter().enumerate() {
             phase[3 + i] += d;
             phase_total[3 + i] += d;
         }
         if let Some(bar) = &bar {
             bar.set_position(step as u64);
         }
-        if !(stats.critic_loss.is_finite() && stats.policy_loss.is_finite()) {
+        if !(stats.critic_loss.is_finite() && stats.improvement.policy_loss.is_finite()) {
             let quantity = if stats.critic_loss.is_finite() {
                 "policy loss"
             } else {
@@ -500,12 +502,13 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             last_steps = step;
             row.extend([
                 format!("{:.5}", stats.critic_loss),
-                format!("{:.5}", stats.policy_loss),
-                format!("{:.5}", stats.temperature_loss),
-                format!("{:.6}", stats.kl_mean),
+                format!("{:.5}", stats.improvement.policy_loss),
+                format!("{:.5}", stats.improvement.temperature_loss),
+                format!("{:.6}", stats.improvement.kl_mean),
                 format!(
                     "{:.5}",
-                    stats.temperatures.iter().sum::<f32>() / stats.temperatures.len() as f32
+                    stats.improvement.temperatures.iter().sum::<f32>()
+                        / stats.improvement.temperatures.len() as f32
                 ),
                 format!("{sps:.1}"),
             ]);

@@ -228,34 +228,94 @@ fn a_damaged_checkpoint_is_refused_by_name() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
+/// A checkpoint's named parts (layout in `lp3-train/src/checkpoint.rs`).
+fn checkpoint_parts(bytes: &[u8]) -> Vec<(String, Vec<u8>)> {
+    let mut at = 12;
+    let count = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
+    (0..count)
+        .map(|_| {
+            let n = u16::from_le_bytes(bytes[at..at + 2].try_into().unwrap()) as usize;
+            let name = String::from_utf8(bytes[at + 2..at + 2 + n].to_vec()).unwrap();
+            at += 2 + n;
+            let len = u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap()) as usize;
+            let data = bytes[at + 8..at + 8 + len].to_vec();
+            at += 8 + len;
+            (name, data)
+        })
+        .collect()
+}
+
 #[test]
-fn a_learner_state_round_trips_exactly() {
+fn a_learner_state_round_trips_exactly_after_learning() {
+    use lp3_train::checkpoint::{self, RunState};
     use lp3_train::config::{Algorithm, TrainConfig};
     use lp3_train::learner::Learner;
     use lp3_train::problem::Problem;
+    use lp3_train::replay::Transition;
+    use rand::SeedableRng;
     let cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpoD);
     let spec = lp3_train::env::make("toy-schaffer").unwrap().spec().clone();
-    let constraint = "r2>=-1".parse().unwrap();
-    let problem = Problem::new(&spec, &[constraint], cfg.gamma).unwrap();
+    let problem = Problem::new(&spec, &["r2>=-1".parse().unwrap()], cfg.gamma).unwrap();
     let device = lp3_train::run::learner_device("flex");
+    let batch: Vec<Transition> = (0..32)
+        .map(|i| {
+            let a = -4.0 + 0.25 * i as f32;
+            Transition {
+                obs: vec![0.0; spec.obs_dim],
+                action: vec![a],
+                rewards: vec![-a * a, -(a - 2.0) * (a - 2.0)],
+                discount: 0.0,
+                next_obs: vec![0.0; spec.obs_dim],
+            }
+        })
+        .collect();
+    let batch: Vec<&Transition> = batch.iter().collect();
     let mut a = Learner::new(cfg.clone(), spec.clone(), problem.clone(), device.clone());
+    // Learning steps first: Adam moments, duals, p(ε), the RNG and the step counter all move.
     for _ in 0..5 {
-        a.draw_preference();
+        a.step(&batch);
     }
-    let saved = a.save_state().unwrap();
+    let run = RunState {
+        learner_steps: 5,
+        env_steps: 160,
+        actor_seed: 11,
+        sample_rng: rand_chacha::ChaCha12Rng::seed_from_u64(3),
+        wall_seconds: 1.5,
+    };
+    let root = tmp("round-trip");
+    let (dir_a, dir_b) = (root.join("a"), root.join("b"));
+    std::fs::create_dir_all(&dir_a).unwrap();
+    std::fs::create_dir_all(&dir_b).unwrap();
+    checkpoint::write(&dir_a, &a, &run, None).unwrap();
     let mut cfg_b = cfg.clone();
     cfg_b.seed = 99; // different initial weights and RNG: everything must come from the file
     let mut b = Learner::new(cfg_b, spec, problem, device);
-    let parts: Vec<(String, Vec<u8>)> = saved.iter().map(|(n, d)| (n.to_string(), d.clone())).collect();
-    b.load_state(&parts).unwrap();
-    let again = b.save_state().unwrap();
-    for ((na, da), (nb, db)) in saved.iter().zip(&again) {
-        assert_eq!(na, nb);
-        assert!(da == db, "part {na} differs after a round trip");
+    let restored = checkpoint::read(&dir_a, &mut b).unwrap().expect("a checkpoint");
+    assert_eq!(restored.run.learner_steps, 5);
+    checkpoint::write(&dir_b, &b, &restored.run, None).unwrap();
+    let file = |d: &Path| checkpoint_parts(&std::fs::read(d.join(checkpoint::FILE)).unwrap());
+    // burn writes an optimizer's per-parameter states in hash-map order, so those parts are
+    // compared by their effect below; every other part byte for byte.
+    let same_parts = |what: &str| {
+        let (pa, pb) = (file(&dir_a), file(&dir_b));
+        assert_eq!(pa.len(), pb.len());
+        for ((name, x), (_, y)) in pa.iter().zip(&pb) {
+            if !name.starts_with("opt_") {
+                assert!(*x == *y, "part {name} differs {what}");
+            }
+        }
+    };
+    same_parts("after a round trip");
+    // The restored learner continues exactly: a fresh Adam state, lost duals or a reset RNG
+    // would make these steps and the weights they leave differ.
+    for _ in 0..3 {
+        let (sa, sb) = (a.step(&batch), b.step(&batch));
+        assert_eq!(sa.critic_loss, sb.critic_loss);
+        assert_eq!(sa.improvement, sb.improvement);
+        assert_eq!(sa.q_bar, sb.q_bar);
     }
-    assert_eq!(
-        a.draw_preference(),
-        b.draw_preference(),
-        "the RNG continues where it stopped"
-    );
+    checkpoint::write(&dir_a, &a, &run, None).unwrap();
+    checkpoint::write(&dir_b, &b, &run, None).unwrap();
+    same_parts("after three more steps");
+    let _ = std::fs::remove_dir_all(&root);
 }

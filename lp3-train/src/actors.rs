@@ -119,6 +119,31 @@ struct Shared {
     error: Mutex<Option<String>>,
 }
 
+/// How many actors run, what they feed and how fast the learner may sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoolSettings {
+    /// Threads.
+    pub actors: usize,
+    /// Environments each thread steps together.
+    pub envs_per_actor: usize,
+    /// Steps per transition (n-step returns).
+    pub n_step: usize,
+    /// Discount of the n-step returns.
+    pub gamma: f32,
+    /// Transitions in the replay before the learner may sample.
+    pub replay_min: usize,
+    /// Replay capacity.
+    pub replay_max: usize,
+    /// Sampled transitions per inserted one, kept by the rate limiter.
+    pub samples_per_insert: f64,
+    /// How many samples either side may run ahead of that ratio.
+    pub tolerance: f64,
+    /// Seed of the threads' episode seeds.
+    pub seed: u64,
+    /// Probability that an episode's ε is drawn uniformly over the support instead of from p(ε).
+    pub explore: f32,
+}
+
 /// K actor threads and the replay they fill.
 pub struct ActorPool {
     shared: Arc<Shared>,
@@ -140,24 +165,21 @@ pub enum PoolError {
 }
 
 impl ActorPool {
-    /// Starts `actors` threads with `envs_per_actor` environments each, acting with the model
-    /// `snapshot`, into a replay of `replay_max` whose limiter opens sampling at `replay_min`;
-    /// each episode's ε is drawn from the snapshot's p(ε), uniformly with probability `explore`.
-    #[allow(clippy::too_many_arguments)]
-    pub fn start(
-        task: &TaskSpec,
-        actors: usize,
-        envs_per_actor: usize,
-        n_step: usize,
-        gamma: f32,
-        replay_min: usize,
-        replay_max: usize,
-        samples_per_insert: f64,
-        tolerance: f64,
-        seed: u64,
-        explore: f32,
-        snapshot: Vec<u8>,
-    ) -> Result<Self, PoolError> {
+    /// Starts the threads of `settings`, acting with the model `snapshot` (an exported `.lp3`
+    /// file) until the first [`ActorPool::publish`].
+    pub fn start(task: &TaskSpec, settings: &PoolSettings, snapshot: Vec<u8>) -> Result<Self, PoolError> {
+        let PoolSettings {
+            actors,
+            envs_per_actor,
+            n_step,
+            gamma,
+            replay_min,
+            replay_max,
+            samples_per_insert,
+            tolerance,
+            seed,
+            explore,
+        } = *settings;
         Policy::from_bytes(&snapshot).map_err(|e| PoolError::Snapshot(e.to_string()))?;
         let shared = Arc::new(Shared {
             replay: Mutex::new(Replay::new(replay_max)),

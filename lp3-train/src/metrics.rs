@@ -1,0 +1,268 @@
+//! `metrics.csv`: one row every `log_every` learner steps. [`MetricsRow::cells`] defines the
+//! columns, names and values together, so the header cannot drift from the rows.
+
+use crate::learner::{StepStats, UpdateTimes};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Seconds spent in each part of the training loop.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PhaseTimes {
+    /// Acting: environment steps and policy inference (inline actor only).
+    pub actor: f64,
+    /// Sampling the replay (with threads, waiting for the rate limiter too).
+    pub replay: f64,
+    /// The learner update, and publishing policy snapshots to the actor threads.
+    pub learner: f64,
+    /// Inside the update: what [`UpdateTimes`] records.
+    pub update: UpdateTimes,
+}
+
+impl PhaseTimes {
+    /// Adds one loop iteration's times.
+    pub fn add(&mut self, actor: f64, replay: f64, learner: f64, update: &UpdateTimes) {
+        self.actor += actor;
+        self.replay += replay;
+        self.learner += learner;
+        self.update.critic += update.critic;
+        self.update.e_step += update.e_step;
+        self.update.m_step += update.m_step;
+        self.update.preference += update.preference;
+    }
+
+    /// Every phase in column order: actor, replay, learner, critic, E-step, M-step, preference.
+    pub fn all(&self) -> [f64; 7] {
+        let u = &self.update;
+        [
+            self.actor,
+            self.replay,
+            self.learner,
+            u.critic,
+            u.e_step,
+            u.m_step,
+            u.preference,
+        ]
+    }
+}
+
+/// A constrained objective's part of a row.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ConstraintMetrics {
+    /// The objective's name.
+    pub name: String,
+    /// Q̄ at the preference in force (Q units).
+    pub q_bar: f32,
+    /// The fitness of that Q̄.
+    pub fitness: f32,
+    /// ε in force.
+    pub preference: f32,
+}
+
+/// What one row of `metrics.csv` records.
+#[derive(Debug, Clone, Default)]
+pub struct MetricsRow {
+    /// Learner steps done.
+    pub step: usize,
+    /// Environment steps done.
+    pub env_steps: u64,
+    /// Mean undiscounted return per objective of the episodes finished since the last row;
+    /// `None` (empty cells) when none finished.
+    pub returns: Option<Vec<f32>>,
+    /// One entry per constrained objective.
+    pub constraints: Vec<ConstraintMetrics>,
+    /// The latest learner step's statistics.
+    pub stats: StepStats,
+    /// Learner steps per second since the last row.
+    pub steps_per_second: f64,
+    /// Time per phase since the last row, summed.
+    pub times: PhaseTimes,
+    /// Learner steps since the last row (to turn `times` into per-step milliseconds).
+    pub steps_in_row: usize,
+}
+
+impl MetricsRow {
+    /// The row's cells as (column, value), for objectives named `objectives`.
+    pub fn cells(&self, objectives: &[String]) -> Vec<(String, String)> {
+        let mut cells = vec![
+            ("steps".to_owned(), self.step.to_string()),
+            ("env_steps".to_owned(), self.env_steps.to_string()),
+        ];
+        for (k, name) in objectives.iter().enumerate() {
+            let value = self.returns.as_ref().and_then(|r| r.get(k));
+            cells.push((
+                format!("return/{name}"),
+                value.map_or(String::new(), |v| format!("{v:.5}")),
+            ));
+        }
+        let parts: [(&str, fn(&ConstraintMetrics) -> f32); 3] = [
+            ("q_bar", |c| c.q_bar),
+            ("fitness", |c| c.fitness),
+            ("preference", |c| c.preference),
+        ];
+        for (column, value) in parts {
+            for c in &self.constraints {
+                cells.push((format!("{column}/{}", c.name), format!("{:.5}", value(c))));
+            }
+        }
+        let s = &self.stats;
+        let temperature =
+            s.improvement.temperatures.iter().sum::<f32>() / s.improvement.temperatures.len() as f32;
+        cells.extend([
+            ("losses/critic".to_owned(), format!("{:.5}", s.critic_loss)),
+            (
+                "losses/policy".to_owned(),
+                format!("{:.5}", s.improvement.policy_loss),
+            ),
+            (
+                "losses/temperature".to_owned(),
+                format!("{:.5}", s.improvement.temperature_loss),
+            ),
+            ("kl_mean".to_owned(), format!("{:.6}", s.improvement.kl_mean)),
+            ("temperature".to_owned(), format!("{temperature:.5}")),
+            ("charts/SPS".to_owned(), format!("{:.1}", self.steps_per_second)),
+        ]);
+        let per_step = (self.steps_in_row as f64).max(1.0);
+        let phases = [
+            "actor",
+            "replay",
+            "learner",
+            "critic",
+            "e_step",
+            "m_step",
+            "preference",
+        ];
+        for (name, t) in phases.iter().zip(self.times.all()) {
+            cells.push((format!("time/{name}_ms"), format!("{:.3}", 1e3 * t / per_step)));
+        }
+        cells
+    }
+}
+
+/// The open `metrics.csv` of a run.
+pub struct MetricsLog {
+    path: PathBuf,
+    file: std::fs::File,
+    objectives: Vec<String>,
+}
+
+impl MetricsLog {
+    /// Opens `path` for appending. A fresh file gets the header for `objectives` and the
+    /// constrained objectives `constrained`; a resumed one (`resume_at`: the checkpoint's learner
+    /// step) keeps its rows up to that step.
+    pub fn open(
+        path: &Path,
+        objectives: Vec<String>,
+        constrained: &[usize],
+        resume_at: Option<usize>,
+    ) -> std::io::Result<Self> {
+        let fresh = resume_at.is_none() || !path.exists();
+        if let (false, Some(kept)) = (fresh, resume_at) {
+            truncate(path, kept)?;
+        }
+        let file = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
+        let mut log = MetricsLog {
+            path: path.to_owned(),
+            file,
+            objectives,
+        };
+        if fresh {
+            let blank = MetricsRow {
+                constraints: constrained
+                    .iter()
+                    .map(|k| ConstraintMetrics {
+                        name: log.objectives[*k].clone(),
+                        ..ConstraintMetrics::default()
+                    })
+                    .collect(),
+                ..MetricsRow::default()
+            };
+            let header: Vec<String> = blank.cells(&log.objectives).into_iter().map(|c| c.0).collect();
+            writeln!(log.file, "{}", header.join(","))?;
+        }
+        Ok(log)
+    }
+
+    /// Appends one row.
+    pub fn write(&mut self, row: &MetricsRow) -> std::io::Result<()> {
+        let values: Vec<String> = row.cells(&self.objectives).into_iter().map(|c| c.1).collect();
+        writeln!(self.file, "{}", values.join(","))
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+/// Keeps the header and the rows up to learner step `steps`.
+fn truncate(path: &Path, steps: usize) -> std::io::Result<()> {
+    let text = std::fs::read_to_string(path)?;
+    let mut kept = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let step = line.split(',').next().and_then(|f| f.parse::<usize>().ok());
+        if i == 0 || step.is_some_and(|s| s <= steps) {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    std::fs::write(path, kept)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_header_and_a_row_have_the_same_columns() {
+        let objectives = vec!["task".to_owned(), "cost".to_owned()];
+        let row = MetricsRow {
+            step: 20,
+            env_steps: 320,
+            returns: Some(vec![1.5, -2.0]),
+            constraints: vec![ConstraintMetrics {
+                name: "cost".to_owned(),
+                q_bar: -1.0,
+                fitness: -0.25,
+                preference: 0.1,
+            }],
+            steps_in_row: 20,
+            ..MetricsRow::default()
+        };
+        let cells = row.cells(&objectives);
+        let names: Vec<&str> = cells.iter().map(|c| c.0.as_str()).collect();
+        assert_eq!(
+            names[..8],
+            [
+                "steps",
+                "env_steps",
+                "return/task",
+                "return/cost",
+                "q_bar/cost",
+                "fitness/cost",
+                "preference/cost",
+                "losses/critic"
+            ]
+        );
+        assert_eq!(cells[4].1, "-1.00000");
+        assert_eq!(cells[5].1, "-0.25000");
+        assert_eq!(cells[6].1, "0.10000");
+        assert_eq!(names.last(), Some(&"time/preference_ms"));
+        let blank = MetricsRow { returns: None, ..row };
+        assert_eq!(
+            blank.cells(&objectives)[2].1,
+            "",
+            "no episode ended: an empty cell"
+        );
+    }
+
+    #[test]
+    fn a_resumed_log_keeps_the_rows_up_to_its_checkpoint() {
+        let dir = std::env::temp_dir().join(format!("lp3-metrics-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("metrics.csv");
+        std::fs::write(&path, "steps,x\n10,a\n20,b\n30,c\n").unwrap();
+        MetricsLog::open(&path, vec!["task".into()], &[], Some(20)).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "steps,x\n10,a\n20,b\n");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

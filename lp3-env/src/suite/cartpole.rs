@@ -12,6 +12,7 @@ use super::physics::Physics;
 use super::randomize::randn;
 use super::rewards::{gaussian_around_zero, small_control};
 use super::{cost, energy, Domain, Loaded, SuiteError};
+use super::{Objective, RewardRange};
 use mujoco_rs::wrappers::mj_model::MjtObjBase as MjtObj;
 use rand::rngs::StdRng;
 use rand::Rng;
@@ -28,7 +29,13 @@ pub struct Cartpole {
     slider_dof: usize,
 }
 
-const OBJECTIVES: [&str; 5] = ["task", "slider_pos", "balance_velocity", "slider_accel", "energy"];
+const OBJECTIVES: [Objective; 5] = [
+    ("task", RewardRange::Unit),
+    ("slider_pos", RewardRange::Cost),
+    ("balance_velocity", RewardRange::Cost),
+    ("slider_accel", RewardRange::Cost),
+    ("energy", RewardRange::Energy),
+];
 
 impl Cartpole {
     pub(crate) fn load(swing_up: bool, c: f64) -> Result<Loaded, SuiteError> {
@@ -58,7 +65,7 @@ impl Cartpole {
 }
 
 impl Domain for Cartpole {
-    fn objectives(&self) -> &'static [&'static str] {
+    fn objectives(&self) -> &'static [Objective] {
         &OBJECTIVES
     }
 

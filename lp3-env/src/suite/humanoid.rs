@@ -21,6 +21,7 @@ use super::physics::Physics;
 use super::randomize::limited_and_rotational_joints;
 use super::rewards::{gaussian_around_zero, small_control, tolerance, Sigmoid, DEFAULT_VALUE_AT_MARGIN};
 use super::{cost, energy, max_abs, Domain, Loaded, SuiteError};
+use super::{Objective, RewardRange};
 use mujoco_rs::wrappers::mj_model::MjtObjBase as MjtObj;
 use rand::rngs::StdRng;
 
@@ -90,10 +91,21 @@ fn in_frame(d: [f64; 3], m: &[f64; 9]) -> [f64; 3] {
 }
 
 impl Domain for Humanoid {
-    fn objectives(&self) -> &'static [&'static str] {
+    fn objectives(&self) -> &'static [Objective] {
         match self.variant {
-            Variant::WalkMultiObjective => &["task", "forward", "left", "energy"],
-            _ => &["task", "joint_angle", "joint_velocity", "upright", "energy"],
+            Variant::WalkMultiObjective => &[
+                ("task", RewardRange::Unit),
+                ("forward", RewardRange::Unit),
+                ("left", RewardRange::Unit),
+                ("energy", RewardRange::Energy),
+            ],
+            _ => &[
+                ("task", RewardRange::Unit),
+                ("joint_angle", RewardRange::Cost),
+                ("joint_velocity", RewardRange::Cost),
+                ("upright", RewardRange::Cost),
+                ("energy", RewardRange::Energy),
+            ],
         }
     }
 

@@ -108,9 +108,24 @@ impl TaskOptions {
 }
 
 /// What a domain ports from dm_control: episode start, observation, objectives.
+/// The per-step range of an objective's reward, declared by the domain beside the objective's
+/// name: the critic's atoms span it, so a new objective cannot start with a guessed range.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum RewardRange {
+    /// A dm_control tolerance-shaped reward in [0, 1].
+    Unit,
+    /// A Real-World-RL cost: −1 on a step that violates the constraint, 0 otherwise.
+    Cost,
+    /// −‖a‖₂ of the applied control: from −(the largest norm in the action box) to 0.
+    Energy,
+}
+
+/// An objective: its name and its reward's per-step range.
+pub(crate) type Objective = (&'static str, RewardRange);
+
 pub(crate) trait Domain: Send {
-    /// Objective names, in order; the first is the task reward (or the first MO term).
-    fn objectives(&self) -> &'static [&'static str];
+    /// The objectives, in order; the first is the task reward (or the first MO term).
+    fn objectives(&self) -> &'static [Objective];
     /// dm_control's time limit of the task, in seconds (`_DEFAULT_TIME_LIMIT`).
     fn time_limit(&self) -> f64;
     /// Sets the episode's initial state (dm_control's `initialize_episode`), ending with
@@ -233,10 +248,10 @@ impl ControlEnv {
             .sqrt()) as f32;
         let reward_bounds = objectives
             .iter()
-            .map(|o| match *o {
-                "energy" => (energy_floor, 0.0),
-                "task" | "height" | "forward" | "left" => (0.0, 1.0),
-                _ => (-1.0, 0.0),
+            .map(|(_, range)| match range {
+                RewardRange::Energy => (energy_floor, 0.0),
+                RewardRange::Unit => (0.0, 1.0),
+                RewardRange::Cost => (-1.0, 0.0),
             })
             .collect();
         let control_timestep = physics.control_timestep();
@@ -247,7 +262,7 @@ impl ControlEnv {
             action_dim,
             action_low: low.iter().map(|v| *v as f32).collect(),
             action_high: high.iter().map(|v| *v as f32).collect(),
-            objectives: objectives.to_vec(),
+            objectives: objectives.iter().map(|(name, _)| *name).collect(),
             reward_bounds,
             episode_len,
             control_timestep: control_timestep as f32,

@@ -7,6 +7,7 @@ use super::physics::Physics;
 use super::randomize::limited_and_rotational_joints;
 use super::rewards::{small_control, tolerance, Sigmoid, DEFAULT_VALUE_AT_MARGIN};
 use super::{energy, Domain, Loaded, SuiteError};
+use super::{Objective, RewardRange};
 use mujoco_rs::wrappers::mj_model::MjtObjBase as MjtObj;
 use rand::rngs::StdRng;
 
@@ -29,8 +30,8 @@ impl PointMass {
 }
 
 impl Domain for PointMass {
-    fn objectives(&self) -> &'static [&'static str] {
-        &["task", "energy"]
+    fn objectives(&self) -> &'static [Objective] {
+        &[("task", RewardRange::Unit), ("energy", RewardRange::Energy)]
     }
 
     fn time_limit(&self) -> f64 {

@@ -17,6 +17,7 @@ use super::physics::Physics;
 use super::randomize::unit;
 use super::rewards::{tolerance, Sigmoid};
 use super::{cost, energy, max_abs, xml, Domain, Loaded, SuiteError};
+use super::{Objective, RewardRange};
 use mujoco_rs::prelude::MjtSensor;
 use mujoco_rs::wrappers::mj_model::MjtObjBase as MjtObj;
 use rand::rngs::StdRng;
@@ -84,8 +85,14 @@ impl Quadruped {
 }
 
 impl Domain for Quadruped {
-    fn objectives(&self) -> &'static [&'static str] {
-        &["task", "joint_angle", "joint_velocity", "upright", "energy"]
+    fn objectives(&self) -> &'static [Objective] {
+        &[
+            ("task", RewardRange::Unit),
+            ("joint_angle", RewardRange::Cost),
+            ("joint_velocity", RewardRange::Cost),
+            ("upright", RewardRange::Cost),
+            ("energy", RewardRange::Energy),
+        ]
     }
 
     fn time_limit(&self) -> f64 {

@@ -23,6 +23,7 @@ use super::physics::Physics;
 use super::randomize::limited_and_rotational_joints;
 use super::rewards::{tolerance, Sigmoid, DEFAULT_VALUE_AT_MARGIN};
 use super::{cost, energy, max_abs, Domain, Loaded, SuiteError};
+use super::{Objective, RewardRange};
 use mujoco_rs::wrappers::mj_model::MjtObjBase as MjtObj;
 use rand::rngs::StdRng;
 
@@ -90,10 +91,19 @@ impl Walker {
 }
 
 impl Domain for Walker {
-    fn objectives(&self) -> &'static [&'static str] {
+    fn objectives(&self) -> &'static [Objective] {
         match self.variant {
-            Variant::RunMultiObjective => &["height", "forward", "energy"],
-            _ => &["task", "joint_velocity", "joint_angle", "energy"],
+            Variant::RunMultiObjective => &[
+                ("height", RewardRange::Unit),
+                ("forward", RewardRange::Unit),
+                ("energy", RewardRange::Energy),
+            ],
+            _ => &[
+                ("task", RewardRange::Unit),
+                ("joint_velocity", RewardRange::Cost),
+                ("joint_angle", RewardRange::Cost),
+                ("energy", RewardRange::Energy),
+            ],
         }
     }
 

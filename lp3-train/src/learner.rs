@@ -439,7 +439,41 @@ impl Learner {
         softmax(logits, 2).mul(atoms).sum_dim(2).reshape([b, k])
     }
 
+    /// Clamps actions `[…, A]` into the task's per-dimension bounds.
     fn clip_actions<const D: usize>(&self, a: Tensor<D>) -> Tensor<D> {
-        a.clamp(self.spec.action_low[0], self.spec.action_high[0])
+        let (low, high) = (&self.spec.action_low, &self.spec.action_high);
+        if low.iter().all(|l| *l == low[0]) && high.iter().all(|h| *h == high[0]) {
+            return a.clamp(low[0], high[0]);
+        }
+        let dims = a.dims();
+        let mut shape = [1; D];
+        shape[D - 1] = low.len();
+        let bound =
+            |v: &[f32]| Tensor::<D>::from_data(TensorData::new(v.to_vec(), shape), &self.device).expand(dims);
+        a.max_pair(bound(low)).min_pair(bound(high))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_action_dimension_is_clipped_to_its_own_bounds() {
+        let cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpo);
+        let mut spec = crate::env::make("toy-schaffer").unwrap().spec().clone();
+        spec.action_dim = 2;
+        spec.action_low = vec![-4.0, -0.5];
+        spec.action_high = vec![4.0, 0.25];
+        let problem = Problem::new(&spec, &[], cfg.gamma).unwrap();
+        let device = Device::flex().autodiff();
+        let learner = Learner::new(cfg, spec, problem, device.clone());
+        let a = tensor2(vec![-5.0, -5.0, 1.0, 1.0, 3.0, 0.1], [3, 2], &device);
+        assert_eq!(
+            host(learner.clip_actions(a)),
+            vec![-4.0, -0.5, 1.0, 0.25, 3.0, 0.1]
+        );
+        let samples = tensor3(vec![9.0, 9.0, -9.0, -9.0], [2, 1, 2], &device);
+        assert_eq!(host(learner.clip_actions(samples)), vec![4.0, 0.25, -4.0, -0.5]);
     }
 }

@@ -1,13 +1,17 @@
 //! The file frame: header, postcard body, aligned data section, CRC-32 trailer.
 
 use crate::error::FormatError;
-use crate::schema::Model;
+use crate::schema::{Model, Role};
 use crate::validate::validate;
+use crate::ConstraintKind;
 
 /// The first four bytes of every model file.
 pub const MAGIC: [u8; 4] = *b"LP3M";
-/// The format version this crate reads and writes.
-pub const FORMAT_VERSION: u16 = 1;
+/// The format version this crate writes (and the newest it reads). Version 2 added
+/// union-of-intervals constraints ([`crate::ConstraintKind::AnyOf`]).
+pub const FORMAT_VERSION: u16 = 2;
+/// The oldest format version this crate reads.
+pub const OLDEST_VERSION: u16 = 1;
 /// Bytes of the fixed header: magic (4), version (2), flags (2), body length (4).
 pub const HEADER_LEN: usize = 12;
 /// Bytes of the CRC trailer.
@@ -25,7 +29,12 @@ pub const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 /// [`validate`]. Nothing is allocated and no weight is copied. When `bytes` starts on a 4-byte
 /// boundary, every array is 4-byte aligned in memory too (see [`crate::F32s::as_aligned`]).
 pub fn decode(bytes: &[u8]) -> Result<Model<'_>, FormatError> {
-    let Regions { body, padding, data } = unframe(bytes)?;
+    let Regions {
+        version,
+        body,
+        padding,
+        data,
+    } = unframe(bytes)?;
     let (mut model, rest) = postcard::take_from_bytes::<Model<'_>>(body).map_err(|_| FormatError::BadBody)?;
     if !rest.is_empty() {
         return Err(FormatError::TrailingBytes { count: rest.len() });
@@ -43,12 +52,21 @@ pub fn decode(bytes: &[u8]) -> Result<Model<'_>, FormatError> {
         }
         Ok(())
     })?;
+    if version < 2 {
+        let union = model.objectives.iter().position(
+            |o| matches!(&o.role, Role::Constrained(c) if matches!(c.kind, ConstraintKind::AnyOf(_))),
+        );
+        if let Some(i) = union {
+            return Err(FormatError::BadConstraint { objective: i as u8 });
+        }
+    }
     validate(&model)?;
     Ok(model)
 }
 
 /// The three regions inside a checked frame.
 struct Regions<'a> {
+    version: u16,
     body: &'a [u8],
     padding: &'a [u8],
     data: &'a [u8],
@@ -67,7 +85,7 @@ fn unframe(bytes: &[u8]) -> Result<Regions<'_>, FormatError> {
         return Err(FormatError::BadMagic { found: magic });
     }
     let version = u16::from_le_bytes([v0, v1]);
-    if version != FORMAT_VERSION {
+    if !(OLDEST_VERSION..=FORMAT_VERSION).contains(&version) {
         return Err(FormatError::UnsupportedVersion {
             found: version,
             supported: FORMAT_VERSION,
@@ -91,7 +109,12 @@ fn unframe(bytes: &[u8]) -> Result<Regions<'_>, FormatError> {
     let (padding, data) = after
         .split_at_checked(data_start.saturating_sub(body_len))
         .ok_or(bad_len)?;
-    Ok(Regions { body, padding, data })
+    Ok(Regions {
+        version,
+        body,
+        padding,
+        data,
+    })
 }
 
 /// Rounds up to a multiple of [`DATA_ALIGN`] (saturating).

@@ -79,7 +79,8 @@ pub enum FormatError {
     UnsupportedVersion {
         /// Version in the file.
         found: u16,
-        /// Version this reader supports.
+        /// The newest version this reader supports (it reads every version from
+        /// [`crate::OLDEST_VERSION`] to this one).
         supported: u16,
     },
     /// Header flags must be zero in this version.
@@ -234,7 +235,8 @@ impl fmt::Display for FormatError {
             BadMagic { found } => write!(f, "bad magic {found:02x?}: not an lp3 model file"),
             UnsupportedVersion { found, supported } => write!(
                 f,
-                "unsupported format version {found} (this reader supports version {supported})"
+                "unsupported format version {found} (this reader supports versions {} to {supported})",
+                crate::OLDEST_VERSION
             ),
             UnknownFlags { found } => write!(f, "unknown header flags {found:#06x}"),
             BadCrc { stored, computed } => write!(

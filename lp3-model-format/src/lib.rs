@@ -7,6 +7,7 @@
 extern crate alloc;
 
 pub mod array;
+pub mod constraint;
 pub mod container;
 pub mod error;
 pub mod schema;
@@ -15,15 +16,18 @@ pub mod validate;
 #[cfg(feature = "alloc")]
 pub use array::f32_bytes;
 pub use array::F32s;
+pub use constraint::{Bounds, Constraint, ConstraintKind, ReturnUnit};
 #[cfg(feature = "alloc")]
 pub use container::encode;
-pub use container::{decode, CRC, CRC_LEN, DATA_ALIGN, FORMAT_VERSION, HEADER_LEN, MAGIC};
+pub use container::{decode, CRC, CRC_LEN, DATA_ALIGN, FORMAT_VERSION, HEADER_LEN, MAGIC, OLDEST_VERSION};
 pub use error::{Field, FormatError};
 pub use schema::*;
 pub use validate::validate;
 
 /// Most objectives a model can have (task and constrained together).
 pub const MAX_OBJECTIVES: usize = 8;
+/// Most intervals a union-of-intervals constraint can have.
+pub const MAX_INTERVALS: usize = 4;
 /// Most layers a network can have (linear, norm and activation layers each count).
 pub const MAX_LAYERS: usize = 16;
 /// Largest width of any vector: observation, action, or a layer's output.

@@ -1,6 +1,7 @@
 //! The model's fields, in file order. See the crate documentation for the specification.
 
 use crate::array::F32s;
+use crate::constraint::Constraint;
 use crate::error::Field;
 use crate::{MAX_LAYERS, MAX_OBJECTIVES};
 use heapless::Vec;
@@ -37,7 +38,7 @@ pub struct Model<'a> {
 }
 
 /// One named objective.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Objective<'a> {
     /// Name, as the task declares it (e.g. `task`, `balance_velocity`, `r2`).
     pub name: &'a str,
@@ -46,63 +47,12 @@ pub struct Objective<'a> {
 }
 
 /// The role of an objective in the constrained multi-objective problem.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Role {
     /// Maximized.
     Task,
     /// Carries a constraint on its expected return.
     Constrained(Constraint),
-}
-
-/// A constraint on an objective's expected return `J`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Constraint {
-    /// The relation `J` must satisfy.
-    pub kind: ConstraintKind,
-    /// The unit the thresholds are expressed in.
-    pub unit: ReturnUnit,
-}
-
-/// The relation a constrained objective's return must satisfy.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub enum ConstraintKind {
-    /// `J ≥ threshold`.
-    AtLeast(f32),
-    /// `J ≤ threshold`.
-    AtMost(f32),
-    /// `J = threshold`.
-    Equal(f32),
-    /// `lo ≤ J ≤ hi`.
-    Interval {
-        /// Lower bound.
-        lo: f32,
-        /// Upper bound.
-        hi: f32,
-    },
-}
-
-impl ConstraintKind {
-    /// Whether a return value satisfies the constraint (`Equal` within `tolerance`).
-    pub fn is_satisfied(&self, value: f32, tolerance: f32) -> bool {
-        match *self {
-            ConstraintKind::AtLeast(b) => value >= b - tolerance,
-            ConstraintKind::AtMost(b) => value <= b + tolerance,
-            ConstraintKind::Equal(b) => (value - b).abs() <= tolerance,
-            ConstraintKind::Interval { lo, hi } => value >= lo - tolerance && value <= hi + tolerance,
-        }
-    }
-}
-
-/// The unit of a return or threshold.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub enum ReturnUnit {
-    /// Undiscounted sum of rewards over one episode.
-    EpisodeReturn,
-    /// Discounted sum of rewards with the given discount factor.
-    DiscountedReturn {
-        /// Discount factor γ.
-        gamma: f32,
-    },
 }
 
 /// The observation vector.

@@ -3,7 +3,7 @@
 use crate::array::F32s;
 use crate::error::{Field, FormatError};
 use crate::schema::*;
-use crate::{MAX_WIDTH, PROBABILITY_TOLERANCE};
+use crate::{ReturnUnit, MAX_WIDTH, PROBABILITY_TOLERANCE};
 
 /// Checks every rule of the specification; the first broken rule is returned.
 pub fn validate(model: &Model<'_>) -> Result<(), FormatError> {
@@ -67,15 +67,10 @@ fn validate_objectives(model: &Model<'_>) -> Result<(), FormatError> {
     }
     let mut has_task = false;
     for (i, objective) in model.objectives.iter().enumerate() {
-        match objective.role {
+        match &objective.role {
             Role::Task => has_task = true,
             Role::Constrained(c) => {
-                let ok = match c.kind {
-                    ConstraintKind::AtLeast(b) | ConstraintKind::AtMost(b) | ConstraintKind::Equal(b) => {
-                        b.is_finite()
-                    }
-                    ConstraintKind::Interval { lo, hi } => lo.is_finite() && hi.is_finite() && lo <= hi,
-                };
+                let ok = c.kind.is_well_formed();
                 let unit_ok = match c.unit {
                     ReturnUnit::EpisodeReturn => true,
                     ReturnUnit::DiscountedReturn { gamma } => gamma > 0.0 && gamma <= 1.0,

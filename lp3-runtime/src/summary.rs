@@ -3,7 +3,7 @@
 use crate::policy::Policy;
 use crate::preference::percentile_point;
 use core::fmt;
-use lp3_model_format::{ConstraintKind, GaussianHead, Layer, ReturnUnit, Role, FORMAT_VERSION};
+use lp3_model_format::{GaussianHead, Layer, ReturnUnit, Role, FORMAT_VERSION};
 
 /// Displays a policy's header, objectives, dimensions, network and learned preferences.
 /// Made by [`Policy::summary`].
@@ -22,15 +22,10 @@ impl fmt::Display for Summary<'_, '_> {
         writeln!(f, "objectives")?;
         for (i, o) in m.objectives.iter().enumerate() {
             write!(f, "  [{i}] {:<20} ", o.name)?;
-            match o.role {
+            match &o.role {
                 Role::Task => writeln!(f, "task")?,
                 Role::Constrained(c) => {
-                    match c.kind {
-                        ConstraintKind::AtLeast(b) => write!(f, "constrained: J >= {b}")?,
-                        ConstraintKind::AtMost(b) => write!(f, "constrained: J <= {b}")?,
-                        ConstraintKind::Equal(b) => write!(f, "constrained: J == {b}")?,
-                        ConstraintKind::Interval { lo, hi } => write!(f, "constrained: J in [{lo}, {hi}]")?,
-                    }
+                    write!(f, "constrained: J{}", c.kind)?;
                     match c.unit {
                         ReturnUnit::EpisodeReturn => writeln!(f, " (per-episode return)")?,
                         ReturnUnit::DiscountedReturn { gamma } => {

@@ -131,29 +131,14 @@ pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<Ev
             .objectives
             .iter()
             .enumerate()
-            .filter_map(|(k, o)| match o.role {
+            .filter_map(|(k, o)| match &o.role {
                 Role::Task => None,
-                Role::Constrained(c) => {
-                    let value = returns[k];
-                    let threshold = match c.kind {
-                        lp3_model_format::ConstraintKind::AtLeast(b)
-                        | lp3_model_format::ConstraintKind::AtMost(b)
-                        | lp3_model_format::ConstraintKind::Equal(b) => b,
-                        lp3_model_format::ConstraintKind::Interval { lo, .. } => lo,
-                    };
-                    let tolerance = (0.02 * threshold.abs()).max(0.02);
-                    let tolerance = if matches!(c.kind, lp3_model_format::ConstraintKind::Equal(_)) {
-                        tolerance
-                    } else {
-                        0.0
-                    };
-                    Some(ConstraintResult {
-                        objective: o.name.to_owned(),
-                        satisfied: c.kind.is_satisfied(value, tolerance),
-                        value,
-                        threshold,
-                    })
-                }
+                Role::Constrained(c) => Some(ConstraintResult {
+                    objective: o.name.to_owned(),
+                    satisfied: c.kind.is_satisfied(returns[k], c.kind.equality_tolerance()),
+                    value: returns[k],
+                    threshold: c.kind.threshold(),
+                }),
             })
             .collect();
         policies.push(PolicyResult {

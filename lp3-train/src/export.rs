@@ -5,7 +5,6 @@
 use crate::config::Algorithm;
 use crate::learner::{host, Learner};
 use crate::networks::MIN_SCALE;
-use crate::objective::ConstraintKind;
 use crate::preference::PreferenceModule;
 use lp3_model_format as fmt;
 use lp3_model_format::{f32_bytes, F32s};
@@ -15,9 +14,6 @@ use rand::{Rng, SeedableRng};
 /// Why a policy could not be exported.
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
-    /// The format has no encoding for a union of intervals yet.
-    #[error("objective {0:?}: a union-of-intervals constraint cannot be stored in format version 1")]
-    UnionConstraint(String),
     /// The model failed validation (a bug, or non-finite weights after divergence).
     #[error("the exported model is invalid: {0}")]
     Invalid(#[from] fmt::FormatError),
@@ -79,19 +75,10 @@ pub fn export(
     for o in &learner.problem.objectives {
         let role = match &o.constraint {
             None => fmt::Role::Task,
-            Some(c) => {
-                let kind = match c {
-                    ConstraintKind::AtLeast(b) => fmt::ConstraintKind::AtLeast(*b),
-                    ConstraintKind::AtMost(b) => fmt::ConstraintKind::AtMost(*b),
-                    ConstraintKind::Equal(b) => fmt::ConstraintKind::Equal(*b),
-                    ConstraintKind::Interval(lo, hi) => fmt::ConstraintKind::Interval { lo: *lo, hi: *hi },
-                    ConstraintKind::AnyOf(_) => return Err(ExportError::UnionConstraint(o.name.clone())),
-                };
-                fmt::Role::Constrained(fmt::Constraint {
-                    kind,
-                    unit: fmt::ReturnUnit::EpisodeReturn,
-                })
-            }
+            Some(kind) => fmt::Role::Constrained(fmt::Constraint {
+                kind: kind.clone(),
+                unit: fmt::ReturnUnit::EpisodeReturn,
+            }),
         };
         names.push(o.name.clone());
         roles.push(role);
@@ -171,7 +158,10 @@ pub fn export(
             objectives: names
                 .iter()
                 .zip(&roles)
-                .map(|(n, r)| fmt::Objective { name: n, role: *r })
+                .map(|(n, r)| fmt::Objective {
+                    name: n,
+                    role: r.clone(),
+                })
                 .collect(),
             observation: fmt::ObservationSpec {
                 dim: spec.obs_dim as u16,

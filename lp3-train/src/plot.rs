@@ -372,7 +372,7 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
                     .kind
                     .satisfying_ranges()
                     .into_iter()
-                    .map(|(lo, hi)| (f64::from(lo).max(x0), f64::from(hi).min(x1)))
+                    .map(|b| (f64::from(b.lo).max(x0), f64::from(b.hi).min(x1)))
                     .filter(|(lo, hi)| lo < hi)
                     .collect();
                 chart

@@ -128,7 +128,10 @@ impl OwnedModel {
             objectives: self
                 .objectives
                 .iter()
-                .map(|(name, role)| Objective { name, role: *role })
+                .map(|(name, role)| Objective {
+                    name,
+                    role: role.clone(),
+                })
                 .collect(),
             observation: ObservationSpec {
                 dim: self.obs_dim as u16,

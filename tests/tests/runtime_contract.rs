@@ -2,7 +2,8 @@
 //! and the format's validation rules and byte layout.
 
 use lp3_model_format::{
-    decode, encode, ClipRule, FormatError, Layer, PreferenceDistribution, Role, DATA_ALIGN, MAGIC,
+    decode, encode, ClipRule, FormatError, Layer, PreferenceDistribution, Role, DATA_ALIGN, FORMAT_VERSION,
+    MAGIC,
 };
 use lp3_runtime::{percentile_point, ActError, Policy, PreferenceError};
 use lp3_tests::golden::reference_file;
@@ -22,7 +23,7 @@ fn encoding_is_deterministic_and_round_trips() {
 fn header_and_data_section_layout() {
     let file = reference_file(Shape::Tiny, 1, 2);
     assert_eq!(file[0..4], MAGIC);
-    assert_eq!(u16::from_le_bytes([file[4], file[5]]), 1);
+    assert_eq!(u16::from_le_bytes([file[4], file[5]]), FORMAT_VERSION);
     assert_eq!(u16::from_le_bytes([file[6], file[7]]), 0);
     let body_len = u32::from_le_bytes(file[8..12].try_into().unwrap()) as usize;
     assert!(12 + body_len < file.len());
@@ -261,7 +262,7 @@ fn validation_names_what_is_wrong() {
         },
     );
     check(
-        &|m| m.objectives[0].role = m.objectives[1].role,
+        &|m| m.objectives[0].role = m.objectives[1].role.clone(),
         FormatError::NoTaskObjective,
     );
     check(

@@ -157,14 +157,10 @@ pub fn checked_clip(spec: &EnvSpec, action: &[f32]) -> Result<Vec<f32>, EnvError
 
 /// Every task's spec, in listing order (Control Suite tasks need `cargo xtask setup`).
 pub fn all_specs() -> Result<Vec<EnvSpec>, EnvError> {
-    let mut specs = vec![
-        toy::Toy::schaffer().spec().clone(),
-        toy::Toy::fonseca_fleming().spec().clone(),
-    ];
-    for name in suite::TASKS {
-        specs.push(make(name)?.spec().clone());
-    }
-    Ok(specs)
+    task_names()
+        .into_iter()
+        .map(|name| Ok(make(name)?.spec().clone()))
+        .collect()
 }
 
 /// Every task name, in listing order.

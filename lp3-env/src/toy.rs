@@ -1,5 +1,5 @@
 //! The paper's toy domains (§5.1): one state, one action `a ∈ [−4, 4]`, two objectives, one-step
-//! episodes (ALGORITHMS.md §5).
+//! episodes.
 
 use super::{checked_clip, Env, EnvError, EnvSpec, Step};
 
@@ -26,7 +26,8 @@ impl Function {
         let a = match self {
             // r2 ≥ β ⇔ |a − 2| ≤ sqrt(−β); r1 is best at a = 0, so a = max(0, 2 − sqrt(−β)).
             Function::Schaffer => (2.0 - (-beta).max(0.0).sqrt()).max(0.0),
-            // ALGORITHMS.md §5: a* = −1 + sqrt(−ln(1 + β)), capped at r1's optimum a = 1.
+            // r2 ≥ β ⇔ a ≥ −1 + sqrt(−ln(1 + β)); r1 is best at a = 1, so the smallest such a,
+            // capped at 1.
             Function::FonsecaFleming => (-1.0 + (-(1.0 + beta).ln()).max(0.0).sqrt()).min(1.0),
         };
         (a, self.rewards(a))

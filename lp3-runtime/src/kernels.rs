@@ -9,9 +9,8 @@ use lp3_model_format::F32s;
 
 /// `out_j = b_j + Σ_i x_i W[i][j]`, with the sum taken for `i` ascending, starting from the bias.
 ///
-/// `weights` is input-major (`W[i][j]` at `i * out.len() + j`). Four inputs are folded per
-/// Several inputs are folded per pass over `out` to cut the loads and stores of the
-/// accumulators; each output still sees `((acc + x0 w0) + x1 w1) + …`, the same sequence as one
+/// `weights` is input-major (`W[i][j]` at `i * out.len() + j`). Several inputs are folded per
+/// pass over `out` to cut the loads and stores of the accumulators; each output still sees `((acc + x0 w0) + x1 w1) + …`, the same sequence as one
 /// input per pass.
 /// Weights 4-byte aligned in memory are read as `f32` (one load each on every target);
 /// others byte-wise. Both paths give the same bits.

@@ -42,4 +42,4 @@ pub mod summary;
 pub use error::{ActError, PreferenceError, SelfTestError};
 pub use lp3_model_format as format;
 pub use policy::Policy;
-pub use preference::{percentile_point, Preference, PreferenceSelector};
+pub use preference::{percentile_index, percentile_point, Preference, PreferenceSelector};

@@ -90,14 +90,22 @@ fn support_range(d: &PreferenceDistribution<'_>) -> (f32, f32) {
 /// probability is taken. So `q = 0` gives the smallest point the distribution can produce,
 /// `q = 1` the largest, and `q = 0.5` the median.
 pub fn percentile_point(d: &PreferenceDistribution<'_>, q: f32) -> f32 {
+    d.support
+        .get(percentile_index(d.probabilities.iter(), q))
+        .unwrap_or(0.0)
+}
+
+/// The index [`percentile_point`]'s rule picks among `probabilities`, in support order (0 when
+/// none is positive). The trainer takes its median preference by this same function.
+pub fn percentile_index(probabilities: impl IntoIterator<Item = f32>, q: f32) -> usize {
     let mut cdf = 0.0f32;
-    let mut last_positive = d.support.get(0).unwrap_or(0.0);
-    for (s, p) in d.support.iter().zip(d.probabilities.iter()) {
+    let mut last_positive = 0;
+    for (i, p) in probabilities.into_iter().enumerate() {
         if p > 0.0 {
             cdf += p;
-            last_positive = s;
+            last_positive = i;
             if cdf >= q {
-                return s;
+                return i;
             }
         }
     }

@@ -52,12 +52,6 @@ impl RateLimiter {
         inserts.saturating_sub(self.min_size) as f64 * self.samples_per_insert - samples as f64
     }
 
-    /// True when an actor may insert `n` more transitions now.
-    pub fn can_insert(&self, n: u64) -> bool {
-        let (i, s) = *self.counts.lock().expect("limiter lock");
-        i < self.min_size || self.credit(i + n, s) <= self.tolerance
-    }
-
     /// Waits (up to `timeout`) until an actor may insert `n` transitions.
     pub fn await_insert(&self, n: u64, timeout: Duration) -> bool {
         let guard = self.counts.lock().expect("limiter lock");
@@ -393,8 +387,14 @@ mod tests {
         let t = Duration::from_millis(1);
         assert!(!l.await_sample(4, t), "nothing to sample before min_size");
         l.inserted(10);
-        assert!(l.can_insert(2), "within the slack: 2 inserts earn 8 samples");
-        assert!(!l.can_insert(3), "3 inserts ahead would be 12 samples of credit");
+        assert!(
+            l.await_insert(2, Duration::ZERO),
+            "within the slack: 2 inserts earn 8 samples"
+        );
+        assert!(
+            !l.await_insert(3, Duration::ZERO),
+            "3 inserts ahead would be 12 samples of credit"
+        );
         l.inserted(2);
         assert!(l.await_sample(8, t));
         assert!(l.await_sample(8, t), "8 samples of debt are within the slack");

@@ -23,7 +23,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 const MAGIC: &[u8; 8] = b"LP3CKPT1";
-const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+/// The model format's CRC-32/ISO-HDLC, reused for checkpoints.
+use lp3_model_format::CRC;
 
 /// The file name inside a run directory.
 pub const FILE: &str = "checkpoint.bin";

@@ -1,6 +1,7 @@
 //! Every hyperparameter of a run, in one documented struct (CleanRL's `Args`, Acme's config).
 //!
-//! Defaults follow Acme's MO-MPO/DMPO (ALGORITHMS.md §4) where they apply to every task;
+//! Defaults follow Acme's MO-MPO/DMPO where they apply to every task (`docs/algorithms.md`
+//! states what each one means);
 //! network sizes, learning rates and budgets are per task, since two cores cannot run Acme's
 //! distributed sizes: [`TrainConfig::for_task`] picks them and says why.
 
@@ -115,7 +116,7 @@ pub struct TrainConfig {
     /// E-step KL bound of the task objective (MO-MPO), and of the scalarized Q (LS).
     pub epsilon_task: f32,
     /// M-step KL bound on the mean, summed over action dimensions: each dimension's own bound
-    /// is `epsilon_mean / action_dim` (ALGORITHMS.md §4, per-dimension constraining).
+    /// is `epsilon_mean / action_dim` (`docs/algorithms.md` §3.2).
     pub epsilon_mean: f32,
     /// M-step KL bound on the standard deviation, per action dimension.
     pub epsilon_stddev: f32,
@@ -133,11 +134,14 @@ pub struct TrainConfig {
     pub lr_dual: f64,
     /// Adam epsilon (burn's default is 1e-5; Acme/optax use 1e-8).
     pub adam_epsilon: f32,
-    /// Global gradient-norm clip.
+    /// Gradient-norm clip, applied to each parameter tensor's gradient separately (burn's
+    /// per-parameter norm clipping; Acme clips the global norm).
     pub grad_clip: f32,
 
     // --- preference learning (Module 2) ---
-    /// Adam learning rate of the preference (slow: paper §6).
+    /// Step size of Module 2 (slow: paper §6): Adam's learning rate for a single learned
+    /// preference, the natural-gradient step of p(ε)'s logits for MO-MPO-D
+    /// (`docs/algorithms.md` §4).
     pub lr_preference: f64,
     /// Initial learned preference: λ (LS) or ε (MO-MPO) of each constrained objective.
     pub preference_init: f32,

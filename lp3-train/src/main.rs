@@ -8,7 +8,7 @@
 //! lp3 export RUN_DIR -o FILE.lp3
 //! lp3 inspect FILE.lp3 [--json]
 //! lp3 plot RUN_DIR
-//! lp3 rollout --task T --seed S --steps N [--actions zero|random|FILE] --json
+//! lp3 rollout --task T --seed S --steps N [--actions zero|random|FILE]   (JSON lines)
 //! ```
 //! A bad or corrupted file gets a one-line error and exit status 2.
 
@@ -29,44 +29,48 @@ struct Cli {
     command: Command,
 }
 
+/// `lp3 train`'s flags.
+#[derive(clap::Args)]
+struct TrainArgs {
+    /// Task name (see `lp3 tasks`).
+    #[arg(long)]
+    task: Option<String>,
+    /// ls | mo-mpo | mo-mpo-d.
+    #[arg(long)]
+    algo: Option<String>,
+    /// A constraint, e.g. "r2>=-0.5", "r2<=x", "r2==x", "r2 in [lo,hi]" (repeatable).
+    #[arg(long = "constraint")]
+    constraints: Vec<String>,
+    /// Learner steps.
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Actor threads (0: the learner thread steps the environments, bit-reproducible;
+    /// default for Control Suite tasks: cores − 1, at least 1).
+    #[arg(long)]
+    actors: Option<usize>,
+    /// A TOML file with any `TrainConfig` field; flags override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Run directory (default runs/{task}__{algo}__{seed}__{time}).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Only errors on stderr.
+    #[arg(long)]
+    quiet: bool,
+    /// Continue the run in this directory from its last checkpoint (other flags ignored).
+    #[arg(long, conflicts_with_all = ["task", "algo", "config", "out"])]
+    resume: Option<PathBuf>,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// List the tasks and their objectives.
     Tasks,
     /// Train a policy and write a run directory.
-    Train {
-        /// Task name (see `lp3 tasks`).
-        #[arg(long)]
-        task: Option<String>,
-        /// ls | mo-mpo | mo-mpo-d.
-        #[arg(long)]
-        algo: Option<String>,
-        /// A constraint, e.g. "r2>=-0.5", "r2<=x", "r2==x", "r2 in [lo,hi]" (repeatable).
-        #[arg(long = "constraint")]
-        constraints: Vec<String>,
-        /// Learner steps.
-        #[arg(long)]
-        steps: Option<usize>,
-        /// Seed.
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Actor threads (0: the learner thread steps the environments, bit-reproducible;
-        /// default for Control Suite tasks: cores − 1, at least 1).
-        #[arg(long)]
-        actors: Option<usize>,
-        /// A TOML file with any `TrainConfig` field; flags override it.
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Run directory (default runs/{task}__{algo}__{seed}__{time}).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Only errors on stderr.
-        #[arg(long)]
-        quiet: bool,
-        /// Continue the run in this directory from its last checkpoint (other flags ignored).
-        #[arg(long, conflicts_with_all = ["task", "algo", "config", "out"])]
-        resume: Option<PathBuf>,
-    },
+    Train(TrainArgs),
     /// Evaluate an exported policy through lp3-runtime.
     Eval {
         /// A run directory or a .lp3 file.
@@ -120,9 +124,6 @@ enum Command {
         /// zero | random | a file with one action per line.
         #[arg(long, default_value = "zero")]
         actions: String,
-        /// Print JSON lines (the only format).
-        #[arg(long)]
-        json: bool,
     },
     /// Draw a run's learning curves, preference and (p(ε) runs) Pareto front into RUN_DIR/plots.
     Plot {
@@ -142,7 +143,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     // The learner runs single-threaded by default: results then do not depend on the machine.
-    let _ = rayon_single_thread();
+    rayon_single_thread();
     match run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
         Err((code, message)) => {
@@ -152,12 +153,12 @@ fn main() -> ExitCode {
     }
 }
 
-fn rayon_single_thread() -> Result<(), String> {
+/// Sets `RAYON_NUM_THREADS=1` unless the user set it: called first thing in `main`, before any
+/// thread exists.
+fn rayon_single_thread() {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        // SAFETY of intent: set before any thread starts; single-threaded at this point.
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }
-    Ok(())
 }
 
 type Failure = (u8, String);
@@ -175,240 +176,260 @@ fn read_policy(path: &Path) -> Result<Vec<u8>, Failure> {
 
 fn run(command: Command) -> Result<(), Failure> {
     match command {
-        Command::Tasks => {
-            println!(
-                "{:<22} {:>4} {:>4} {:>6} {:>8}  objectives",
-                "task", "obs", "act", "steps", "dt"
-            );
-            for s in all_specs().map_err(|e| (1, e.to_string()))? {
-                println!(
-                    "{:<22} {:>4} {:>4} {:>6} {:>8}  {}",
-                    s.name,
-                    s.obs_dim,
-                    s.action_dim,
-                    s.episode_len,
-                    s.control_timestep,
-                    s.objectives.join(", ")
-                );
-            }
-            Ok(())
-        }
+        Command::Tasks => cmd_tasks(),
         Command::Rollout {
             task,
             seed,
             steps,
             actions,
-            json: _,
-        } => {
-            let task: lp3_train::env::TaskSpec = task
-                .parse()
-                .map_err(|e: lp3_train::env::EnvError| (2, e.to_string()))?;
-            let actions =
-                lp3_train::env::rollout::Actions::parse(&actions).map_err(|e| (2, e.to_string()))?;
-            let stdout = std::io::stdout();
-            let mut out = std::io::BufWriter::new(stdout.lock());
-            lp3_train::env::rollout::rollout(&task, seed, steps, &actions, &mut out)
-                .map_err(|e| (1, e.to_string()))?;
-            use std::io::Write as _;
-            out.flush().map_err(|e| (1, e.to_string()))?;
-            Ok(())
-        }
-        Command::Train {
-            task,
-            algo,
-            constraints,
-            steps,
-            seed,
-            actors,
-            config,
-            out,
-            quiet,
-            resume,
-        } => {
-            if let Some(dir) = resume {
-                let summary = lp3_train::run::resume(&dir, quiet).map_err(|e| (1, e.to_string()))?;
-                println!("run directory: {}", dir.display());
-                println!(
-                    "trained {} learner steps ({} env steps) in {:.1} s",
-                    summary.learner_steps, summary.env_steps, summary.wall_seconds
-                );
-                print_report(&summary.evaluation);
-                return Ok(());
-            }
-            let algo = match &algo {
-                Some(a) => Some(
-                    Algorithm::from_name(a)
-                        .ok_or_else(|| (2, format!("unknown algorithm {a:?}: use ls, mo-mpo or mo-mpo-d")))?,
-                ),
-                None => None,
-            };
-            let mut cfg = match &config {
-                Some(path) => {
-                    let text =
-                        std::fs::read_to_string(path).map_err(|e| (2, format!("{}: {e}", path.display())))?;
-                    TrainConfig::from_toml_over_task_defaults(&text, task.as_deref(), algo)
-                        .map_err(|e| (2, format!("{}: {e}", path.display())))?
-                }
-                None => {
-                    let task = task
-                        .clone()
-                        .ok_or((2, "--task is required (or a --config naming one)".to_string()))?;
-                    TrainConfig::for_task(&task, algo.unwrap_or(Algorithm::MoMpo))
-                }
-            };
-            if let Some(t) = task {
-                cfg.task = t;
-            }
-            if let Some(a) = algo {
-                cfg.algo = a;
-            }
-            if !constraints.is_empty() {
-                cfg.constraints = constraints;
-            }
-            if let Some(s) = steps {
-                cfg.steps = s;
-            }
-            if let Some(s) = seed {
-                cfg.seed = s;
-            }
-            if let Some(k) = actors {
-                cfg.actors = k;
-            }
-            let dir = out.unwrap_or_else(|| {
-                let time = std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map(|d| d.as_secs())
-                    .unwrap_or(0);
-                PathBuf::from(format!(
-                    "runs/{}__{}__{}__{}",
-                    cfg.task,
-                    cfg.algo.name(),
-                    cfg.seed,
-                    time
-                ))
-            });
-            let summary = lp3_train::run::train(&cfg, &dir, quiet).map_err(|e| (1, e.to_string()))?;
-            println!("run directory: {}", dir.display());
-            println!(
-                "trained {} learner steps ({} env steps) in {:.1} s",
-                summary.learner_steps, summary.env_steps, summary.wall_seconds
-            );
-            print_report(&summary.evaluation);
-            Ok(())
-        }
+        } => cmd_rollout(&task, seed, steps, &actions),
+        Command::Train(args) => cmd_train(args),
         Command::Eval {
             path,
             episodes,
             percentiles,
             json,
-        } => {
-            let bytes = read_policy(&path)?;
-            if let Some(q) = percentiles.iter().find(|q| !(0.0..=1.0).contains(*q)) {
-                return Err((2, format!("percentile {q} is outside [0, 1]")));
-            }
-            let report =
-                lp3_train::eval::evaluate(&bytes, episodes, &percentiles).map_err(|e| (2, e.to_string()))?;
-            if json {
-                println!("{}", serde_json::to_string(&report).expect("reports serialize"));
-            } else {
-                print_report(&report);
-            }
-            Ok(())
-        }
+        } => cmd_eval(&path, episodes, &percentiles, json),
         Command::Repro {
             what,
             steps,
             seeds,
             jobs,
             out,
-        } => {
-            let start = std::time::Instant::now();
-            let report = if what == "toy" {
-                lp3_train::repro::toy(&out, steps, seeds, jobs).map_err(|e| (1, e.to_string()))?
-            } else if let Some(exp) = lp3_train::repro::control_experiment(&what) {
-                lp3_train::repro::control(&exp, &out, steps, seeds).map_err(|e| (1, e.to_string()))?
-            } else {
-                return Err((2, format!("unknown experiment {what:?}: toy, cartpole or walker")));
-            };
-            let path = out.join("report.md");
-            std::fs::write(&path, &report).map_err(|e| (1, format!("{}: {e}", path.display())))?;
-            println!("{report}");
-            println!(
-                "wall time {:.0} s; report written to {}",
-                start.elapsed().as_secs_f64(),
-                path.display()
-            );
-            Ok(())
+        } => cmd_repro(&what, steps, seeds, jobs, &out),
+        Command::Plot { run } => cmd_plot(&run),
+        Command::Export { run, output } => cmd_export(&run, &output),
+        Command::Inspect { file, json } => cmd_inspect(&file, json),
+    }
+}
+
+/// Lists the tasks with their dimensions and objectives.
+fn cmd_tasks() -> Result<(), Failure> {
+    println!(
+        "{:<22} {:>4} {:>4} {:>6} {:>8}  objectives",
+        "task", "obs", "act", "steps", "dt"
+    );
+    for s in all_specs().map_err(|e| (1, e.to_string()))? {
+        println!(
+            "{:<22} {:>4} {:>4} {:>6} {:>8}  {}",
+            s.name,
+            s.obs_dim,
+            s.action_dim,
+            s.episode_len,
+            s.control_timestep,
+            s.objectives.join(", ")
+        );
+    }
+    Ok(())
+}
+
+/// Prints one episode of a task as JSON lines.
+fn cmd_rollout(task: &str, seed: u64, steps: usize, actions: &str) -> Result<(), Failure> {
+    let task: lp3_train::env::TaskSpec = task
+        .parse()
+        .map_err(|e: lp3_train::env::EnvError| (2, e.to_string()))?;
+    let actions = lp3_train::env::rollout::Actions::parse(actions).map_err(|e| (2, e.to_string()))?;
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    lp3_train::env::rollout::rollout(&task, seed, steps, &actions, &mut out)
+        .map_err(|e| (1, e.to_string()))?;
+    use std::io::Write as _;
+    out.flush().map_err(|e| (1, e.to_string()))?;
+    Ok(())
+}
+
+/// Trains (or resumes) a run and prints its evaluation.
+fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
+    let TrainArgs {
+        task,
+        algo,
+        constraints,
+        steps,
+        seed,
+        actors,
+        config,
+        out,
+        quiet,
+        resume,
+    } = args;
+    if let Some(dir) = resume {
+        let summary = lp3_train::run::resume(&dir, quiet).map_err(|e| (e.exit_code(), e.to_string()))?;
+        println!("run directory: {}", dir.display());
+        println!(
+            "trained {} learner steps ({} env steps) in {:.1} s",
+            summary.learner_steps, summary.env_steps, summary.wall_seconds
+        );
+        print_report(&summary.evaluation);
+        return Ok(());
+    }
+    let algo = match &algo {
+        Some(a) => Some(
+            Algorithm::from_name(a)
+                .ok_or_else(|| (2, format!("unknown algorithm {a:?}: use ls, mo-mpo or mo-mpo-d")))?,
+        ),
+        None => None,
+    };
+    let mut cfg = match &config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|e| (2, format!("{}: {e}", path.display())))?;
+            TrainConfig::from_toml_over_task_defaults(&text, task.as_deref(), algo)
+                .map_err(|e| (2, format!("{}: {e}", path.display())))?
         }
-        Command::Plot { run } => {
-            for f in lp3_train::plot::plot(&run).map_err(|e| (2, e.to_string()))? {
-                println!("wrote {}", f.display());
-            }
-            Ok(())
+        None => {
+            let task = task
+                .clone()
+                .ok_or((2, "--task is required (or a --config naming one)".to_string()))?;
+            TrainConfig::for_task(&task, algo.unwrap_or(Algorithm::MoMpo))
         }
-        Command::Export { run, output } => {
-            let bytes = read_policy(&run)?;
-            std::fs::write(&output, &bytes).map_err(|e| (1, format!("{}: {e}", output.display())))?;
-            println!("wrote {} ({} bytes)", output.display(), bytes.len());
-            Ok(())
-        }
-        Command::Inspect { file, json } => {
-            let bytes =
-                std::fs::read(&file).map_err(|e| (2, format!("cannot read {}: {e}", file.display())))?;
-            let policy = lp3_runtime::Policy::from_bytes(&bytes)
-                .map_err(|e| (2, format!("{}: {e}", file.display())))?;
-            let mut scratch = vec![0.0; policy.scratch_len()];
-            let mut out = vec![0.0; policy.action_dim()];
-            let self_test = policy.self_test(&mut scratch, &mut out);
-            if json {
-                let m = policy.model();
-                let dists: Vec<_> = m
-                    .preference
-                    .distributions
-                    .iter()
-                    .map(|d| {
-                        serde_json::json!({
-                            "objective": m.objectives[d.objective as usize].name,
-                            "support": d.support.iter().collect::<Vec<_>>(),
-                            "probabilities": d.probabilities.iter().collect::<Vec<_>>(),
-                            "percentiles": {
-                                "0.1": lp3_runtime::percentile_point(d, 0.1),
-                                "0.5": lp3_runtime::percentile_point(d, 0.5),
-                                "0.9": lp3_runtime::percentile_point(d, 0.9),
-                            }
-                        })
-                    })
-                    .collect();
-                let j = serde_json::json!({
-                    "format_version": lp3_model_format::FORMAT_VERSION,
-                    "bytes": bytes.len(),
-                    "task": m.provenance.task,
-                    "algorithm": m.provenance.algorithm,
-                    "seed": m.provenance.seed,
-                    "training_steps": m.provenance.training_steps,
-                    "trainer_version": m.provenance.trainer_version,
-                    "objectives": m.objectives.iter().map(|o| o.name).collect::<Vec<_>>(),
-                    "observation_dim": policy.observation_dim(),
-                    "action_dim": policy.action_dim(),
-                    "preference_base": m.preference.base.iter().collect::<Vec<_>>(),
-                    "distributions": dists,
-                    "golden_cases": m.golden.count,
-                    "self_test": match &self_test { Ok(n) => format!("{n} golden cases bit-exact"), Err(e) => format!("FAILED: {e}") },
-                });
-                println!("{j}");
-            } else {
-                println!("file          {} ({} bytes)", file.display(), bytes.len());
-                println!("{}", policy.summary());
-                match &self_test {
-                    Ok(n) => println!("self-test     {n} golden cases bit-exact"),
-                    Err(e) => println!("self-test     FAILED: {e}"),
-                }
-            }
-            self_test
-                .map(|_| ())
-                .map_err(|e| (1, format!("self-test failed: {e}")))
+    };
+    if let Some(t) = task {
+        cfg.task = t;
+    }
+    if let Some(a) = algo {
+        cfg.algo = a;
+    }
+    if !constraints.is_empty() {
+        cfg.constraints = constraints;
+    }
+    if let Some(s) = steps {
+        cfg.steps = s;
+    }
+    if let Some(s) = seed {
+        cfg.seed = s;
+    }
+    if let Some(k) = actors {
+        cfg.actors = k;
+    }
+    let dir = out.unwrap_or_else(|| {
+        let time = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0);
+        PathBuf::from(format!(
+            "runs/{}__{}__{}__{}",
+            cfg.task,
+            cfg.algo.name(),
+            cfg.seed,
+            time
+        ))
+    });
+    let summary = lp3_train::run::train(&cfg, &dir, quiet).map_err(|e| (e.exit_code(), e.to_string()))?;
+    println!("run directory: {}", dir.display());
+    println!(
+        "trained {} learner steps ({} env steps) in {:.1} s",
+        summary.learner_steps, summary.env_steps, summary.wall_seconds
+    );
+    print_report(&summary.evaluation);
+    Ok(())
+}
+
+/// Evaluates a policy at percentiles of its p(ε).
+fn cmd_eval(path: &Path, episodes: usize, percentiles: &[f32], json: bool) -> Result<(), Failure> {
+    let bytes = read_policy(path)?;
+    if let Some(q) = percentiles.iter().find(|q| !(0.0..=1.0).contains(*q)) {
+        return Err((2, format!("percentile {q} is outside [0, 1]")));
+    }
+    let report = lp3_train::eval::evaluate(&bytes, episodes, percentiles).map_err(|e| (2, e.to_string()))?;
+    if json {
+        println!("{}", serde_json::to_string(&report).expect("reports serialize"));
+    } else {
+        print_report(&report);
+    }
+    Ok(())
+}
+
+/// Runs one of the paper's experiments and writes its report.
+fn cmd_repro(what: &str, steps: usize, seeds: u64, jobs: usize, out: &Path) -> Result<(), Failure> {
+    let start = std::time::Instant::now();
+    let report = if what == "toy" {
+        lp3_train::repro::toy(out, steps, seeds, jobs).map_err(|e| (1, e.to_string()))?
+    } else if let Some(exp) = lp3_train::repro::control_experiment(what) {
+        lp3_train::repro::control(&exp, out, steps, seeds).map_err(|e| (1, e.to_string()))?
+    } else {
+        return Err((2, format!("unknown experiment {what:?}: toy, cartpole or walker")));
+    };
+    let path = out.join("report.md");
+    std::fs::write(&path, &report).map_err(|e| (1, format!("{}: {e}", path.display())))?;
+    println!("{report}");
+    println!(
+        "wall time {:.0} s; report written to {}",
+        start.elapsed().as_secs_f64(),
+        path.display()
+    );
+    Ok(())
+}
+
+/// Draws a run's figures.
+fn cmd_plot(run: &Path) -> Result<(), Failure> {
+    for f in lp3_train::plot::plot(run).map_err(|e| (2, e.to_string()))? {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
+}
+
+/// Copies a run's validated policy file.
+fn cmd_export(run: &Path, output: &Path) -> Result<(), Failure> {
+    let bytes = read_policy(run)?;
+    std::fs::write(output, &bytes).map_err(|e| (1, format!("{}: {e}", output.display())))?;
+    println!("wrote {} ({} bytes)", output.display(), bytes.len());
+    Ok(())
+}
+
+/// Describes a model file and runs its golden self-test.
+fn cmd_inspect(file: &Path, json: bool) -> Result<(), Failure> {
+    let bytes = std::fs::read(file).map_err(|e| (2, format!("cannot read {}: {e}", file.display())))?;
+    let policy =
+        lp3_runtime::Policy::from_bytes(&bytes).map_err(|e| (2, format!("{}: {e}", file.display())))?;
+    let mut scratch = vec![0.0; policy.scratch_len()];
+    let mut out = vec![0.0; policy.action_dim()];
+    let self_test = policy.self_test(&mut scratch, &mut out);
+    if json {
+        let m = policy.model();
+        let dists: Vec<_> = m
+            .preference
+            .distributions
+            .iter()
+            .map(|d| {
+                serde_json::json!({
+                    "objective": m.objectives[d.objective as usize].name,
+                    "support": d.support.iter().collect::<Vec<_>>(),
+                    "probabilities": d.probabilities.iter().collect::<Vec<_>>(),
+                    "percentiles": {
+                        "0.1": lp3_runtime::percentile_point(d, 0.1),
+                        "0.5": lp3_runtime::percentile_point(d, 0.5),
+                        "0.9": lp3_runtime::percentile_point(d, 0.9),
+                    }
+                })
+            })
+            .collect();
+        let j = serde_json::json!({
+            "format_version": lp3_model_format::FORMAT_VERSION,
+            "bytes": bytes.len(),
+            "task": m.provenance.task,
+            "algorithm": m.provenance.algorithm,
+            "seed": m.provenance.seed,
+            "training_steps": m.provenance.training_steps,
+            "trainer_version": m.provenance.trainer_version,
+            "objectives": m.objectives.iter().map(|o| o.name).collect::<Vec<_>>(),
+            "observation_dim": policy.observation_dim(),
+            "action_dim": policy.action_dim(),
+            "preference_base": m.preference.base.iter().collect::<Vec<_>>(),
+            "distributions": dists,
+            "golden_cases": m.golden.count,
+            "self_test": match &self_test { Ok(n) => format!("{n} golden cases bit-exact"), Err(e) => format!("FAILED: {e}") },
+        });
+        println!("{j}");
+    } else {
+        println!("file          {} ({} bytes)", file.display(), bytes.len());
+        println!("{}", policy.summary());
+        match &self_test {
+            Ok(n) => println!("self-test     {n} golden cases bit-exact"),
+            Err(e) => println!("self-test     FAILED: {e}"),
         }
     }
+    self_test
+        .map(|_| ())
+        .map_err(|e| (1, format!("self-test failed: {e}")))
 }
 
 fn print_report(report: &lp3_train::eval::EvalReport) {

@@ -94,15 +94,14 @@ impl MetricsRow {
                 value.map_or(String::new(), |v| format!("{v:.5}")),
             ));
         }
-        let parts: [(&str, fn(&ConstraintMetrics) -> f32); 3] = [
-            ("q_bar", |c| c.q_bar),
-            ("fitness", |c| c.fitness),
-            ("preference", |c| c.preference),
-        ];
-        for (column, value) in parts {
-            for c in &self.constraints {
-                cells.push((format!("{column}/{}", c.name), format!("{:.5}", value(c))));
-            }
+        for c in &self.constraints {
+            cells.push((format!("q_bar/{}", c.name), format!("{:.5}", c.q_bar)));
+        }
+        for c in &self.constraints {
+            cells.push((format!("fitness/{}", c.name), format!("{:.5}", c.fitness)));
+        }
+        for c in &self.constraints {
+            cells.push((format!("preference/{}", c.name), format!("{:.5}", c.preference)));
         }
         let s = &self.stats;
         let temperature =

@@ -1,4 +1,4 @@
-//! Module 2: learning the preference (ALGORITHMS.md §3), as small host-side state.
+//! Module 2: learning the preference (`docs/algorithms.md` §4), as small host-side state.
 //!
 //! * A single learned preference: λ_k = softplus(θ_k) (LS) or ε_k = exp(θ_k) clipped to a range
 //!   (MO-MPO), moved by Adam on `L(ε) = Σ ε_k f_k` with the signed gap `f_k = Q̄_k − β_k`.
@@ -126,18 +126,9 @@ impl LearnedDistribution {
         draw_index(&self.probabilities(), self.explore, rng)
     }
 
-    /// The index of the median (first point where the CDF reaches 0.5, as lp3-runtime's rule).
+    /// The index of the median, by lp3-runtime's percentile rule (`docs/algorithms.md` §6).
     pub fn median_index(&self) -> usize {
-        let mut cdf = 0.0;
-        for (i, p) in self.probabilities().iter().enumerate() {
-            if *p > 0.0 {
-                cdf += p;
-                if cdf >= 0.5 {
-                    return i;
-                }
-            }
-        }
-        self.support.len() - 1
+        lp3_runtime::percentile_index(self.probabilities(), 0.5)
     }
 
     /// One natural-gradient ascent step on `J` given the fitness of every support point:

@@ -37,7 +37,10 @@ pub enum RunError {
     /// Constraint does not fit the task.
     #[error("{0}")]
     Problem(#[from] ProblemError),
-    /// Environment error.
+    /// The task cannot be made as configured (unknown name, bad options or objectives).
+    #[error("{0}")]
+    Task(EnvError),
+    /// An environment failed during the run.
     #[error("{0}")]
     Env(#[from] EnvError),
     /// Export failed.
@@ -84,6 +87,22 @@ pub enum RunError {
         /// What.
         quantity: &'static str,
     },
+}
+
+impl RunError {
+    /// `lp3`'s exit status for this error: 2 for input refused before any work starts (the
+    /// configuration, a constraint, the task, a run to resume without a checkpoint), 1 for a
+    /// failure during the run.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            RunError::Config(_)
+            | RunError::Constraint(_)
+            | RunError::Problem(_)
+            | RunError::Task(_)
+            | RunError::NothingToResume(_) => 2,
+            _ => 1,
+        }
+    }
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
@@ -184,8 +203,8 @@ impl Setup {
             .iter()
             .map(|c| c.parse())
             .collect::<Result<_, _>>()?;
-        let task = task_spec(cfg, &constraints)?;
-        let spec = task.make()?.spec().clone();
+        let task = task_spec(cfg, &constraints).map_err(RunError::Task)?;
+        let spec = task.make().map_err(RunError::Task)?.spec().clone();
         let problem = Problem::new(&spec, &constraints, cfg.gamma)?;
         Ok(Setup { task, problem, spec })
     }

@@ -132,7 +132,7 @@ fn the_cli_trains_exports_inspects_evaluates_and_refuses_bad_input() {
         assert!(!err.contains("panicked"));
     }
     let (code, _, err) = lp3(&["train", "--task", "no-such-task", "--steps", "1", "--out", d]);
-    assert_ne!(code, 0);
+    assert_eq!(code, 2, "{err}");
     assert!(err.contains("unknown task"), "{err}");
     let (code, _, err) = lp3(&[
         "train",
@@ -143,7 +143,7 @@ fn the_cli_trains_exports_inspects_evaluates_and_refuses_bad_input() {
         "--out",
         d,
     ]);
-    assert_ne!(code, 0);
+    assert_eq!(code, 2, "{err}");
     assert!(err.contains("r3") && err.contains("r1"), "{err}");
     let (code, _, err) = lp3(&[
         "train",
@@ -154,7 +154,7 @@ fn the_cli_trains_exports_inspects_evaluates_and_refuses_bad_input() {
         "--out",
         d,
     ]);
-    assert_ne!(code, 0);
+    assert_eq!(code, 2, "{err}");
     assert!(err.contains("not a number"), "{err}");
 }
 

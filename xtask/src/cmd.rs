@@ -90,6 +90,21 @@ pub fn output(c: &mut Command) -> Result<String> {
     }
 }
 
+/// Runs `c` and returns its exit status (`None` when a signal ended it) and stdout, whatever
+/// the status; an error only when it cannot start.
+pub fn output_with_status(c: &mut Command) -> Result<(Option<i32>, String)> {
+    let what = describe(c);
+    eprintln!("$ {what}");
+    let out: Output = c
+        .stderr(Stdio::inherit())
+        .output()
+        .map_err(|e| Error::Command(format!("cannot start `{what}`: {e}")))?;
+    Ok((
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+    ))
+}
+
 /// True when `program` is on PATH.
 pub fn have(program: &str) -> bool {
     Command::new("sh")

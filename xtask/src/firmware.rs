@@ -59,18 +59,26 @@ pub fn run_model(model: &Path) -> Result<Report> {
     for l in &conformance {
         println!("mcu conformance | {l}");
     }
-    let plant_shaped = cmd::output(
+    // The host replay exits 3 for a model without the plant's shape (2 observations, 2
+    // actions); any other failure stops the task rather than skipping the comparison.
+    let trace = cmd::output_with_status(
         cmd::cargo()
             .args(["run", "-q", "-p", "lp3-tests", "--bin", "lp3-controller-trace"])
             .arg(model),
-    );
-    let controller_summary = match plant_shaped {
-        Ok(host_trace) => Some(run_controller(model, &host_trace)?),
-        Err(_) => {
+    )?;
+    let controller_summary = match trace {
+        (Some(0), host_trace) => Some(run_controller(model, &host_trace)?),
+        (Some(3), _) => {
             println!(
                 "controller skipped: the model does not have the plant's shape (2 observations, 2 actions)"
             );
             None
+        }
+        (status, out) => {
+            return Err(cmd::Error::Command(format!(
+                "the host replay of the control loop failed (exit status {status:?}), so host and MCU \
+                 cannot be compared; its output:\n{out}"
+            )))
         }
     };
     size_report()?;

@@ -61,7 +61,7 @@ fn linear_arrays(l: &burn::nn::Linear) -> (Vec<u8>, Vec<u8>, u16, u16) {
 
 /// Builds the model file for the learner's current policy. `task` is the task spec the policy
 /// was trained on (`lp3 eval` rebuilds the environment from it); `provenance_steps` is the
-/// number of environment steps trained.
+/// number of environment steps trained; `golden_cases` how many self-test cases to record.
 pub fn export(
     learner: &Learner,
     task: &str,
@@ -69,20 +69,54 @@ pub fn export(
     golden_cases: usize,
 ) -> Result<Vec<u8>, ExportError> {
     let spec = &learner.spec;
-    let cfg = &learner.cfg;
-    let mut names = Vec::new();
-    let mut roles = Vec::new();
-    for o in &learner.problem.objectives {
-        let role = match &o.constraint {
-            None => fmt::Role::Task,
-            Some(kind) => fmt::Role::Constrained(fmt::Constraint {
-                kind: kind.clone(),
-                unit: fmt::ReturnUnit::EpisodeReturn,
-            }),
-        };
-        names.push(o.name.clone());
-        roles.push(role);
-    }
+    let current = learner.current_preference();
+    let parts = Parts {
+        learner,
+        task,
+        provenance_steps,
+        objectives: objectives(learner),
+        inputs: preference_inputs(learner),
+    };
+    let mut arrays = Arrays {
+        obs_offset: f32_bytes(&vec![0.0; spec.obs_dim]),
+        obs_scale: f32_bytes(&vec![1.0; spec.obs_dim]),
+        base: f32_bytes(&current.eps),
+        dists: distributions(learner),
+        layers: policy_layers(learner),
+        low: f32_bytes(&spec.action_low),
+        high: f32_bytes(&spec.action_high),
+        golden: Vec::new(),
+        golden_count: 0,
+    };
+    // The golden cases are evaluated by lp3-runtime on the file without them, then recorded.
+    let plain = parts.encode(&arrays)?;
+    arrays.golden = golden_records(learner, &plain, &current.eps, golden_cases)?;
+    arrays.golden_count = golden_cases as u32;
+    parts.encode(&arrays)
+}
+
+/// Each objective's name and role (task, or constrained with its per-episode relation).
+fn objectives(learner: &Learner) -> Vec<(String, fmt::Role)> {
+    learner
+        .problem
+        .objectives
+        .iter()
+        .map(|o| {
+            let role = match &o.constraint {
+                None => fmt::Role::Task,
+                Some(kind) => fmt::Role::Constrained(fmt::Constraint {
+                    kind: kind.clone(),
+                    unit: fmt::ReturnUnit::EpisodeReturn,
+                }),
+            };
+            (o.name.clone(), role)
+        })
+        .collect()
+}
+
+/// The policy network as the format's layers: Linear, LayerNorm, tanh, then Linear + ELU per
+/// further hidden layer, then the head.
+fn policy_layers(learner: &Learner) -> Vec<OwnedLayer> {
     let policy = &learner.policy;
     let mut layers = Vec::new();
     let (w, b, i, o) = linear_arrays(&policy.torso.first);
@@ -110,8 +144,12 @@ pub fn export(
     }
     let (w, b, i, o) = linear_arrays(&policy.head);
     layers.push((Kind::Linear, w, b, i, o));
-    let current = learner.current_preference();
-    let dists = match &learner.preference {
+    layers
+}
+
+/// Each learned p(ε): objective, support, probabilities (normalized to sum to 1 in f32).
+fn distributions(learner: &Learner) -> Vec<(u8, Vec<u8>, Vec<u8>)> {
+    match &learner.preference {
         PreferenceModule::Distribution(ds) => ds
             .iter()
             .map(|d| {
@@ -123,41 +161,90 @@ pub fn export(
             })
             .collect(),
         PreferenceModule::Single(_) => Vec::new(),
-    };
-    let mut arrays = Arrays {
-        obs_offset: f32_bytes(&vec![0.0; spec.obs_dim]),
-        obs_scale: f32_bytes(&vec![1.0; spec.obs_dim]),
-        base: f32_bytes(&current.eps),
-        dists,
-        layers,
-        low: f32_bytes(&spec.action_low),
-        high: f32_bytes(&spec.action_high),
-        golden: Vec::new(),
-        golden_count: 0,
-    };
-    let inputs: Vec<fmt::PreferenceInput> = learner
-        .features
-        .objectives
+    }
+}
+
+/// How each ε feature enters the network (`docs/algorithms.md` §5).
+fn preference_inputs(learner: &Learner) -> Vec<fmt::PreferenceInput> {
+    let f = &learner.features;
+    f.objectives
         .iter()
-        .zip(learner.features.centre.iter().zip(&learner.features.half_range))
+        .zip(f.centre.iter().zip(&f.half_range))
         .map(|(o, (c, h))| fmt::PreferenceInput {
             objective: *o as u8,
             encoding: fmt::PreferenceEncoding::Log,
             offset: *c,
             scale: 1.0 / h,
         })
-        .collect();
-    let kind = if cfg.algo == Algorithm::Ls {
-        fmt::PreferenceKind::ScalarizationWeights
-    } else {
-        fmt::PreferenceKind::KlBounds
-    };
-    let version = env!("CARGO_PKG_VERSION");
-    let build = |arrays: &Arrays| -> Result<Vec<u8>, ExportError> {
+        .collect()
+}
+
+/// Golden cases: observations drawn from a seeded generator (the toy tasks' one state among
+/// them) and preferences at support points, evaluated by lp3-runtime on `plain` (the file
+/// without cases); the records as the format lays them out.
+fn golden_records(
+    learner: &Learner,
+    plain: &[u8],
+    base: &[f32],
+    cases: usize,
+) -> Result<Vec<u8>, ExportError> {
+    let spec = &learner.spec;
+    let policy = lp3_runtime::Policy::from_bytes(plain)?;
+    let mut rng = StdRng::seed_from_u64(learner.cfg.seed ^ 0x601d);
+    let mut scratch = vec![0.0; policy.scratch_len()];
+    let mut out = vec![0.0; spec.action_dim];
+    let mut records = Vec::new();
+    for case in 0..cases {
+        let obs: Vec<f32> = (0..spec.obs_dim)
+            .map(|_| {
+                if case == 0 {
+                    1.0
+                } else {
+                    rng.random_range(-2.0..2.0)
+                }
+            })
+            .collect();
+        let mut eps = base.to_vec();
+        if let PreferenceModule::Distribution(ds) = &learner.preference {
+            for d in ds {
+                eps[d.objective] = d.support[rng.random_range(0..d.support.len())];
+            }
+        }
+        let pref = policy
+            .preference(&eps)
+            .map_err(|e| ExportError::Golden(e.to_string()))?;
+        policy
+            .act(&obs, &pref, &mut scratch, &mut out)
+            .map_err(|e| ExportError::Golden(e.to_string()))?;
+        for v in obs.iter().chain(&eps).chain(&out) {
+            records.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    Ok(records)
+}
+
+/// What the file says besides its arrays.
+struct Parts<'l> {
+    learner: &'l Learner,
+    task: &'l str,
+    provenance_steps: u64,
+    objectives: Vec<(String, fmt::Role)>,
+    inputs: Vec<fmt::PreferenceInput>,
+}
+
+impl Parts<'_> {
+    /// The encoded file for these parts and `arrays`.
+    fn encode(&self, arrays: &Arrays) -> Result<Vec<u8>, ExportError> {
+        let (spec, cfg) = (&self.learner.spec, &self.learner.cfg);
+        let kind = if cfg.algo == Algorithm::Ls {
+            fmt::PreferenceKind::ScalarizationWeights
+        } else {
+            fmt::PreferenceKind::KlBounds
+        };
         let model = fmt::Model {
-            objectives: names
+            objectives: self
+                .objectives
                 .iter()
-                .zip(&roles)
                 .map(|(n, r)| fmt::Objective {
                     name: n,
                     role: r.clone(),
@@ -181,29 +268,10 @@ pub fn export(
                         probabilities: F32s::from_le_bytes(p),
                     })
                     .collect(),
-                inputs: inputs.iter().copied().collect(),
+                inputs: self.inputs.iter().copied().collect(),
             },
             network: fmt::Network {
-                layers: arrays
-                    .layers
-                    .iter()
-                    .map(|(kind, w, b, i, o)| match kind {
-                        Kind::Linear => fmt::Layer::Linear {
-                            input: *i,
-                            output: *o,
-                            weights: F32s::from_le_bytes(w),
-                            bias: F32s::from_le_bytes(b),
-                        },
-                        Kind::Norm => fmt::Layer::LayerNorm {
-                            dim: *i,
-                            epsilon: 1e-5,
-                            scale: F32s::from_le_bytes(w),
-                            offset: F32s::from_le_bytes(b),
-                        },
-                        Kind::Tanh => fmt::Layer::Tanh,
-                        Kind::Elu => fmt::Layer::Elu,
-                    })
-                    .collect(),
+                layers: arrays.layers.iter().map(format_layer).collect(),
             },
             head: fmt::GaussianHead::StateDependentScale {
                 init_scale: cfg.init_scale,
@@ -220,52 +288,35 @@ pub fn export(
                 cases: F32s::from_le_bytes(&arrays.golden),
             },
             provenance: fmt::Provenance {
-                task,
+                task: self.task,
                 algorithm: cfg.algo.name(),
                 seed: cfg.seed,
-                training_steps: provenance_steps,
-                trainer_version: version,
+                training_steps: self.provenance_steps,
+                trainer_version: env!("CARGO_PKG_VERSION"),
             },
         };
         Ok(fmt::encode(&model)?)
-    };
-    // Golden cases: observations drawn from a seeded generator (the toy tasks' one state among
-    // them) and preferences at support points, evaluated by lp3-runtime.
-    let plain = build(&arrays)?;
-    let policy = lp3_runtime::Policy::from_bytes(&plain)?;
-    let mut rng = StdRng::seed_from_u64(cfg.seed ^ 0x601d);
-    let mut scratch = vec![0.0; policy.scratch_len()];
-    let mut out = vec![0.0; spec.action_dim];
-    let mut records = Vec::new();
-    for case in 0..golden_cases {
-        let obs: Vec<f32> = (0..spec.obs_dim)
-            .map(|_| {
-                if case == 0 {
-                    1.0
-                } else {
-                    rng.random_range(-2.0..2.0)
-                }
-            })
-            .collect();
-        let mut eps = current.eps.clone();
-        if let PreferenceModule::Distribution(ds) = &learner.preference {
-            for d in ds {
-                eps[d.objective] = d.support[rng.random_range(0..d.support.len())];
-            }
-        }
-        let pref = policy
-            .preference(&eps)
-            .map_err(|e| ExportError::Golden(e.to_string()))?;
-        policy
-            .act(&obs, &pref, &mut scratch, &mut out)
-            .map_err(|e| ExportError::Golden(e.to_string()))?;
-        for v in obs.iter().chain(&eps).chain(&out) {
-            records.extend_from_slice(&v.to_le_bytes());
-        }
     }
-    arrays.golden = records;
-    arrays.golden_count = golden_cases as u32;
-    build(&arrays)
+}
+
+/// A built layer as the format's layer, borrowing its arrays.
+fn format_layer((kind, w, b, i, o): &OwnedLayer) -> fmt::Layer<'_> {
+    match kind {
+        Kind::Linear => fmt::Layer::Linear {
+            input: *i,
+            output: *o,
+            weights: F32s::from_le_bytes(w),
+            bias: F32s::from_le_bytes(b),
+        },
+        Kind::Norm => fmt::Layer::LayerNorm {
+            dim: *i,
+            epsilon: 1e-5,
+            scale: F32s::from_le_bytes(w),
+            offset: F32s::from_le_bytes(b),
+        },
+        Kind::Tanh => fmt::Layer::Tanh,
+        Kind::Elu => fmt::Layer::Elu,
+    }
 }
 
 /// Probabilities re-normalized in f32 so the file's sum is as close to 1 as f32 allows.

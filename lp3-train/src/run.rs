@@ -240,49 +240,77 @@ fn restore(dir: &Path, cfg: &TrainConfig, learner: &mut Learner, quiet: bool) ->
     })
 }
 
-fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -> Result<Summary, RunError> {
-    let Setup { task, problem, spec } = Setup::new(cfg)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, stop.clone()).map_err(io(dir))?;
-    }
+/// The state a run's loop starts from: the learner (fresh or restored), the replay sampler's
+/// generator, the collector, the first learner step and the wall time of earlier sessions.
+struct Start {
+    learner: Learner,
+    sample_rng: ChaCha12Rng,
+    collector: Collector,
+    first_step: usize,
+    wall_before: f64,
+}
+
+/// Writes `config.toml` (fresh runs), builds the learner, restores the checkpoint (resumed runs)
+/// and starts collecting.
+fn start(
+    cfg: &TrainConfig,
+    dir: &Path,
+    setup: &Setup,
+    quiet: bool,
+    resuming: bool,
+) -> Result<Start, RunError> {
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     if !resuming {
         let config_path = dir.join("config.toml");
         let text = toml::to_string(cfg).expect("configs serialize");
         std::fs::write(&config_path, text).map_err(io(&config_path))?;
     }
-
-    let start = Instant::now();
-    let mut learner = Learner::new(
-        cfg.clone(),
-        spec.clone(),
-        problem.clone(),
-        learner_device(&cfg.device),
-    );
+    let device = learner_device(&cfg.device);
+    let mut learner = Learner::new(cfg.clone(), setup.spec.clone(), setup.problem.clone(), device);
     let mut sample_rng = ChaCha12Rng::seed_from_u64(cfg.seed.wrapping_add(17));
-    let resumed = if resuming {
-        Some(restore(dir, cfg, &mut learner, quiet)?)
-    } else {
-        None
-    };
-    let (first_step, wall_before) = resumed
-        .as_ref()
-        .map_or((1, 0.0), |r| (r.run.learner_steps + 1, r.run.wall_seconds));
-    let (resume_point, replay) = match resumed {
-        Some(Resumed { run, replay }) => {
-            sample_rng = run.sample_rng;
-            let at = ResumePoint {
-                actor_seed: run.actor_seed,
-                env_steps: run.env_steps,
-            };
-            (Some(at), replay)
-        }
-        None => (None, None),
-    };
-    let mut collector = Collector::start(cfg, &task, &mut learner, resume_point, replay)?;
-    let names: Vec<String> = spec.objectives.iter().map(|s| s.to_string()).collect();
-    let constrained = problem.constrained();
+    let (mut first_step, mut wall_before, mut resume_point, mut replay) = (1, 0.0, None, None);
+    if resuming {
+        let Resumed { run, replay: saved } = restore(dir, cfg, &mut learner, quiet)?;
+        (first_step, wall_before) = (run.learner_steps + 1, run.wall_seconds);
+        resume_point = Some(ResumePoint {
+            actor_seed: run.actor_seed,
+            env_steps: run.env_steps,
+        });
+        sample_rng = run.sample_rng;
+        replay = saved;
+    }
+    let collector = Collector::start(cfg, &setup.task, &mut learner, resume_point, replay)?;
+    Ok(Start {
+        learner,
+        sample_rng,
+        collector,
+        first_step,
+        wall_before,
+    })
+}
+
+/// A flag that SIGINT and SIGTERM raise: the loop checkpoints and stops at the next step.
+fn stop_flag(dir: &Path) -> Result<Arc<AtomicBool>, RunError> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, stop.clone()).map_err(io(dir))?;
+    }
+    Ok(stop)
+}
+
+fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -> Result<Summary, RunError> {
+    let setup = Setup::new(cfg)?;
+    let stop = stop_flag(dir)?;
+    let clock = Instant::now();
+    let Start {
+        mut learner,
+        mut sample_rng,
+        mut collector,
+        first_step,
+        wall_before,
+    } = start(cfg, dir, &setup, quiet, resuming)?;
+    let names: Vec<String> = setup.spec.objectives.iter().map(|s| s.to_string()).collect();
+    let constrained = setup.problem.constrained();
     let metrics_path = dir.join("metrics.csv");
     let resume_at = resuming.then_some(first_step - 1);
     let mut metrics =
@@ -293,7 +321,7 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             env_steps: collector.env_steps(),
             actor_seed: collector.seed_counter(),
             sample_rng: rng.clone(),
-            wall_seconds: wall_before + start.elapsed().as_secs_f64(),
+            wall_seconds: wall_before + clock.elapsed().as_secs_f64(),
         };
         checkpoint::write(
             dir,
@@ -302,12 +330,10 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             cfg.checkpoint_replay.then(|| collector.encode_replay()),
         )
     };
-
     let mut progress = Progress::new(quiet, cfg.steps, first_step - 1);
     let loop_env_steps_start = collector.env_steps();
-    let (mut row_times, mut run_times) = (PhaseTimes::default(), PhaseTimes::default());
+    let mut times = LoopTimes::new(first_step - 1);
     let mut episodes: Vec<Vec<f32>> = Vec::new();
-    let (mut last_log, mut last_log_step) = (Instant::now(), first_step - 1);
     for step in first_step..=cfg.steps {
         // ---- collect: one step of every environment inline; threads act on their own ----
         let t0 = Instant::now();
@@ -330,66 +356,121 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             let states: Vec<&[f32]> = recent.iter().map(|s| s.as_slice()).collect();
             learner.step_with_fitness_states(&batch, &states)
         };
-        collector.refresh(&learner, &task, step, cfg.actor_refresh)?;
-        let t3 = Instant::now();
-        let secs = |a: Instant, b: Instant| (b - a).as_secs_f64();
-        for times in [&mut row_times, &mut run_times] {
-            times.add(secs(t0, t1), secs(t1, t2), secs(t2, t3), &stats.times);
-        }
+        collector.refresh(&learner, &setup.task, step, cfg.actor_refresh)?;
+        times.add([t0, t1, t2, Instant::now()], &stats);
         progress.step(step);
 
         // ---- plumbing: divergence, signals, checkpoints, the metrics row ----
         check_finite(&stats, step)?;
         if stop.load(Ordering::Relaxed) {
             save(&learner, &collector, &sample_rng, step)?;
-            return Err(RunError::Interrupted {
-                step,
-                dir: dir.display().to_string(),
-            });
+            let dir = dir.display().to_string();
+            return Err(RunError::Interrupted { step, dir });
         }
         if (cfg.checkpoint_every > 0 && step % cfg.checkpoint_every == 0) || step == cfg.steps {
             save(&learner, &collector, &sample_rng, step)?;
         }
         if step % cfg.log_every == 0 || step == cfg.steps {
-            let steps_per_second = (step - last_log_step) as f64 / last_log.elapsed().as_secs_f64();
-            let row = MetricsRow {
-                step,
-                env_steps: collector.env_steps(),
-                returns: mean_returns(&std::mem::take(&mut episodes), names.len()),
-                constraints: constraint_metrics(&learner, &stats),
-                stats,
-                steps_per_second,
-                times: std::mem::take(&mut row_times),
-                steps_in_row: step - last_log_step,
-            };
-            (last_log, last_log_step) = (Instant::now(), step);
+            let returns = mean_returns(&std::mem::take(&mut episodes), names.len());
+            let row = times.row(step, collector.env_steps(), returns, &learner, stats);
             metrics.write(&row).map_err(io(metrics.path()))?;
             let eps = learner.current_preference().eps;
-            progress.report(step, steps_per_second, row.returns.as_deref(), &problem, &eps);
+            progress.report(
+                step,
+                row.steps_per_second,
+                row.returns.as_deref(),
+                &setup.problem,
+                &eps,
+            );
         }
     }
-    progress.finish(&run_times);
+    progress.finish(&times.run);
     let env_steps = collector.env_steps();
     let limiter = collector.stop();
-    let t = run_times.all();
-    let timing = serde_json::json!({
-        "actor_seconds": t[0],
-        "replay_seconds": t[1],
-        "learner_seconds": t[2],
-        "learner_critic_seconds": t[3],
-        "learner_e_step_seconds": t[4],
-        "learner_m_step_seconds": t[5],
-        "learner_preference_seconds": t[6],
-        "loop_env_steps": env_steps - loop_env_steps_start,
-        "loop_learner_steps": (cfg.steps + 1).saturating_sub(first_step),
-        "limiter_inserts_samples": limiter,
-    });
     let finished = Finished {
         env_steps,
-        wall_seconds: wall_before + start.elapsed().as_secs_f64(),
-        timing,
+        wall_seconds: wall_before + clock.elapsed().as_secs_f64(),
+        timing: times.summary(
+            env_steps - loop_env_steps_start,
+            (cfg.steps + 1).saturating_sub(first_step),
+            limiter,
+        ),
     };
-    finish(cfg, dir, &task, &learner, finished)
+    finish(cfg, dir, &setup.task, &learner, finished)
+}
+
+/// Where the loop's time goes: since the last metrics row and over this session of the run.
+struct LoopTimes {
+    row: PhaseTimes,
+    run: PhaseTimes,
+    last_row: Instant,
+    last_row_step: usize,
+}
+
+impl LoopTimes {
+    /// Times for a loop whose previous sessions did `done` learner steps.
+    fn new(done: usize) -> Self {
+        LoopTimes {
+            row: PhaseTimes::default(),
+            run: PhaseTimes::default(),
+            last_row: Instant::now(),
+            last_row_step: done,
+        }
+    }
+
+    /// Adds one iteration: `t` = [start, after collecting, after sampling, after learning].
+    fn add(&mut self, t: [Instant; 4], stats: &StepStats) {
+        let secs = |a: Instant, b: Instant| (b - a).as_secs_f64();
+        for times in [&mut self.row, &mut self.run] {
+            times.add(secs(t[0], t[1]), secs(t[1], t[2]), secs(t[2], t[3]), &stats.times);
+        }
+    }
+
+    /// The metrics row at `step`, closing the row's time window.
+    fn row(
+        &mut self,
+        step: usize,
+        env_steps: u64,
+        returns: Option<Vec<f32>>,
+        learner: &Learner,
+        stats: StepStats,
+    ) -> MetricsRow {
+        let steps_in_row = step - self.last_row_step;
+        let row = MetricsRow {
+            step,
+            env_steps,
+            returns,
+            constraints: constraint_metrics(learner, &stats),
+            stats,
+            steps_per_second: steps_in_row as f64 / self.last_row.elapsed().as_secs_f64(),
+            times: std::mem::take(&mut self.row),
+            steps_in_row,
+        };
+        (self.last_row, self.last_row_step) = (Instant::now(), step);
+        row
+    }
+
+    /// `summary.json`'s `timing`.
+    fn summary(
+        &self,
+        loop_env_steps: u64,
+        loop_learner_steps: usize,
+        limiter: Option<(u64, u64)>,
+    ) -> serde_json::Value {
+        let t = self.run.all();
+        serde_json::json!({
+            "actor_seconds": t[0],
+            "replay_seconds": t[1],
+            "learner_seconds": t[2],
+            "learner_critic_seconds": t[3],
+            "learner_e_step_seconds": t[4],
+            "learner_m_step_seconds": t[5],
+            "learner_preference_seconds": t[6],
+            "loop_env_steps": loop_env_steps,
+            "loop_learner_steps": loop_learner_steps,
+            "limiter_inserts_samples": limiter,
+        })
+    }
 }
 
 /// Refuses a step whose losses are not finite (the last good checkpoint stays on disk).

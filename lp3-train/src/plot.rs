@@ -38,6 +38,14 @@ struct Metrics {
 }
 
 impl Metrics {
+    /// The objectives, from the `return/…` columns.
+    fn objectives(&self) -> Vec<String> {
+        self.header
+            .iter()
+            .filter_map(|h| h.strip_prefix("return/").map(str::to_owned))
+            .collect()
+    }
+
     fn column(&self, name: &str) -> Option<usize> {
         self.header.iter().position(|h| h == name)
     }
@@ -186,6 +194,48 @@ macro_rules! both_backends {
 /// Draws the run's figures; returns the files written.
 pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
     register_font();
+    let metrics = read_metrics(run)?;
+    let config: crate::config::TrainConfig =
+        toml::from_str(&read(&run.join("config.toml"))?).map_err(|e| PlotError::Read {
+            path: run.join("config.toml"),
+            reason: e.to_string(),
+        })?;
+    let constraints: Vec<Constraint> = config.constraints.iter().filter_map(|c| c.parse().ok()).collect();
+    let out = run.join("plots");
+    std::fs::create_dir_all(&out).map_err(|e| PlotError::Read {
+        path: out.clone(),
+        reason: e.to_string(),
+    })?;
+    let mut written = curves(&out, &metrics, &config, &constraints)?;
+    written.extend(preference(&out, &metrics, &config)?);
+    let summary = match read(&run.join("summary.json")) {
+        Ok(text) => Some(
+            serde_json::from_str::<serde_json::Value>(&text).map_err(|e| PlotError::Read {
+                path: run.join("summary.json"),
+                reason: e.to_string(),
+            })?,
+        ),
+        Err(_) => None,
+    };
+    if let (crate::config::Algorithm::MoMpoD, Some(summary)) = (config.algo, &summary) {
+        // One figure per constraint (`pareto` for the first, `pareto-{objective}` for the
+        // others), each with every evaluated policy.
+        let task = metrics.objectives().first().cloned().unwrap_or_default();
+        for (ci, c) in constraints.iter().enumerate() {
+            let points = pareto_points(summary, c, &task, constraints.len());
+            let name = if ci == 0 {
+                "pareto".to_owned()
+            } else {
+                format!("pareto-{}", c.objective)
+            };
+            written.extend(pareto(&out.join(name), &config.task, &task, c, &points)?);
+        }
+    }
+    Ok(written)
+}
+
+/// `metrics.csv` as numbers (empty cells as NaN).
+fn read_metrics(run: &Path) -> Result<Metrics, PlotError> {
     let text = read(&run.join("metrics.csv"))?;
     let mut lines = text.lines();
     let header: Vec<String> = lines
@@ -200,36 +250,26 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
     let rows: Vec<Vec<f64>> = lines
         .map(|l| l.split(',').map(|c| c.parse().unwrap_or(f64::NAN)).collect())
         .collect();
-    let metrics = Metrics { header, rows };
-    let config: crate::config::TrainConfig =
-        toml::from_str(&read(&run.join("config.toml"))?).map_err(|e| PlotError::Read {
-            path: run.join("config.toml"),
-            reason: e.to_string(),
-        })?;
-    let constraints: Vec<Constraint> = config.constraints.iter().filter_map(|c| c.parse().ok()).collect();
-    let objectives: Vec<String> = metrics
-        .header
-        .iter()
-        .filter_map(|h| h.strip_prefix("return/").map(str::to_owned))
-        .collect();
-    let out = run.join("plots");
-    std::fs::create_dir_all(&out).map_err(|e| PlotError::Read {
-        path: out.clone(),
-        reason: e.to_string(),
-    })?;
-    let mut written = Vec::new();
+    Ok(Metrics { header, rows })
+}
+
+/// Each objective's episode return against environment steps, its threshold dashed.
+fn curves(
+    out: &Path,
+    metrics: &Metrics,
+    config: &crate::config::TrainConfig,
+    constraints: &[Constraint],
+) -> Result<Vec<PathBuf>, PlotError> {
+    let objectives = metrics.objectives();
     let env_steps = metrics.column("env_steps").unwrap_or(0);
-    let steps = metrics.column("steps").unwrap_or(0);
     let threshold = |name: &str| {
         constraints
             .iter()
             .find(|c| c.objective == name)
             .map(|c| threshold_of(&c.kind))
     };
-
-    // Learning curves.
     let height = 260 * objectives.len().max(1) as u32;
-    written.extend(both_backends!(out.join("curves"), (900, height), |root| {
+    Ok(both_backends!(out.join("curves"), (900, height), |root| {
         let areas = root.split_evenly((objectives.len().max(1), 1));
         let mut r = Ok(());
         for (name, area) in objectives.iter().zip(&areas) {
@@ -244,17 +284,27 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
             ));
         }
         r
-    }));
+    }))
+}
 
-    // Preference over time.
+/// The learned preference of each constrained objective against learner steps.
+fn preference(
+    out: &Path,
+    metrics: &Metrics,
+    config: &crate::config::TrainConfig,
+) -> Result<Vec<PathBuf>, PlotError> {
+    let steps = metrics.column("steps").unwrap_or(0);
     let prefs: Vec<String> = metrics
         .header
         .iter()
         .filter_map(|h| h.strip_prefix("preference/").map(str::to_owned))
         .collect();
-    if !prefs.is_empty() {
+    if prefs.is_empty() {
+        return Ok(Vec::new());
+    }
+    {
         let height = 260 * prefs.len() as u32;
-        written.extend(both_backends!(out.join("preference"), (900, height), |root| {
+        Ok(both_backends!(out.join("preference"), (900, height), |root| {
             let areas = root.split_evenly((prefs.len(), 1));
             let mut r = Ok(());
             for (name, area) in prefs.iter().zip(&areas) {
@@ -271,143 +321,135 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
                 ));
             }
             r
-        }));
+        }))
     }
+}
 
-    // Pareto front of the evaluated percentile policies.
-    if config.algo == crate::config::Algorithm::MoMpoD {
-        let summary = match read(&run.join("summary.json")) {
-            Ok(text) => {
-                Some(
-                    serde_json::from_str::<serde_json::Value>(&text).map_err(|e| PlotError::Read {
-                        path: run.join("summary.json"),
-                        reason: e.to_string(),
-                    })?,
-                )
-            }
-            Err(_) => None,
-        };
-        // One figure per constraint (`pareto` for the first, `pareto-{objective}` for the
-        // others), each with every evaluated policy.
-        for (ci, c) in constraints.iter().enumerate().filter(|_| summary.is_some()) {
-            let summary = summary.as_ref().expect("filtered");
-            let task = objectives.first().cloned().unwrap_or_default();
-            let points: Vec<(f64, f64, String)> = summary["evaluation"]["policies"]
-                .as_array()
-                .map(|ps| {
-                    ps.iter()
-                        .filter_map(|p| {
-                            let x = p["returns"][&c.objective].as_f64()?;
-                            let y = p["returns"][&task].as_f64()?;
-                            Some((x, y, percentile_label(&p["percentiles"], constraints.len())))
-                        })
-                        .collect()
+/// The evaluated percentile policies as (constrained return, task return, label); percentiles
+/// that select the same support point give the same policy: one point, their labels joined.
+fn pareto_points(
+    summary: &serde_json::Value,
+    c: &Constraint,
+    task: &str,
+    constraints: usize,
+) -> Vec<(f64, f64, String)> {
+    let points: Vec<(f64, f64, String)> = summary["evaluation"]["policies"]
+        .as_array()
+        .map(|ps| {
+            ps.iter()
+                .filter_map(|p| {
+                    let x = p["returns"][&c.objective].as_f64()?;
+                    let y = p["returns"][&task].as_f64()?;
+                    Some((x, y, percentile_label(&p["percentiles"], constraints)))
                 })
-                .unwrap_or_default();
-            // Percentiles that select the same support point give the same policy: one marker,
-            // their labels joined.
-            let mut merged: Vec<(f64, f64, String)> = Vec::new();
-            for (x, y, label) in points {
-                match merged.iter_mut().find(|(mx, my, _)| *mx == x && *my == y) {
-                    Some(m) if m.2.split(", ").any(|l| l == label) => {}
-                    Some(m) => m.2 = format!("{}, {label}", m.2),
-                    None => merged.push((x, y, label)),
-                }
-            }
-            let points = merged;
-            let t = threshold_of(&c.kind);
-            let name = if ci == 0 {
-                "pareto".to_owned()
-            } else {
-                format!("pareto-{}", c.objective)
-            };
-            written.extend(both_backends!(out.join(&name), (800, 600), |root| {
-                let (x0, x1) = extent(points.iter().map(|p| p.0).chain([t]));
-                // Room on the right for the labels.
-                let x1 = x1 + 0.3 * (x1 - x0);
-                let (y0, y1) = extent(points.iter().map(|p| p.1));
-                // The legend goes in the corner with the fewest markers near it.
-                let near = |fx: f64, fy: f64| {
-                    points
-                        .iter()
-                        .filter(|(x, y, _)| {
-                            ((x - x0) / (x1 - x0) - fx).abs() < 0.35
-                                && ((y - y0) / (y1 - y0) - fy).abs() < 0.25
-                        })
-                        .count()
-                };
-                let legend_at = [
-                    (SeriesLabelPosition::LowerLeft, near(0.0, 0.0)),
-                    (SeriesLabelPosition::LowerRight, near(1.0, 0.0)),
-                    (SeriesLabelPosition::UpperLeft, near(0.0, 1.0)),
-                    (SeriesLabelPosition::UpperRight, near(1.0, 1.0)),
-                ]
-                .into_iter()
-                .min_by_key(|(_, n)| *n)
-                .map(|(p, _)| p)
-                .unwrap_or(SeriesLabelPosition::LowerLeft);
-                let mut chart = ChartBuilder::on(&root)
-                    .caption(
-                        format!(
-                            "{}: percentile policies of p(ε), {} vs {}",
-                            config.task, task, c.objective
-                        ),
-                        ("sans-serif", 20),
-                    )
-                    .margin(10)
-                    .x_label_area_size(40)
-                    .y_label_area_size(60)
-                    .build_cartesian_2d(x0..x1, y0..y1)
-                    .map_err(|e| e.to_string())?;
-                chart
-                    .configure_mesh()
-                    .x_desc(format!("{} return", c.objective))
-                    .y_desc(format!("{task} return"))
-                    .label_style(("sans-serif", 14))
-                    .draw()
-                    .map_err(|e| e.to_string())?;
-                // The values that meet the constraint, shaded (one side of a bound, a band for
-                // an equality or an interval), clipped to the chart.
-                let shaded: Vec<(f64, f64)> = c
-                    .kind
-                    .satisfying_ranges()
-                    .into_iter()
-                    .map(|b| (f64::from(b.lo).max(x0), f64::from(b.hi).min(x1)))
-                    .filter(|(lo, hi)| lo < hi)
-                    .collect();
-                chart
-                    .draw_series(
-                        shaded
-                            .iter()
-                            .map(|(a, b)| Rectangle::new([(*a, y0), (*b, y1)], GREEN.mix(0.15).filled())),
-                    )
-                    .map_err(|e| e.to_string())?
-                    .label("meets the constraint")
-                    .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], GREEN.mix(0.3).filled()));
-                chart
-                    .draw_series(std::iter::once(PathElement::new(
-                        vec![(t, y0), (t, y1)],
-                        RED.stroke_width(2),
-                    )))
-                    .map_err(|e| e.to_string())?;
-                chart
-                    .draw_series(points.iter().map(|(x, y, label)| {
-                        EmptyElement::at((*x, *y))
-                            + Circle::new((0, 0), 6, BLUE.filled())
-                            + Text::new(label.clone(), (8, -8), ("sans-serif", 14))
-                    }))
-                    .map_err(|e| e.to_string())?;
-                chart
-                    .configure_series_labels()
-                    .position(legend_at)
-                    .label_font(("sans-serif", 14))
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .draw()
-                    .map_err(|e| e.to_string())?;
-                Ok(())
-            }));
+                .collect()
+        })
+        .unwrap_or_default();
+    // Percentiles that select the same support point give the same policy: one marker,
+    // their labels joined.
+    let mut merged: Vec<(f64, f64, String)> = Vec::new();
+    for (x, y, label) in points {
+        match merged.iter_mut().find(|(mx, my, _)| *mx == x && *my == y) {
+            Some(m) if m.2.split(", ").any(|l| l == label) => {}
+            Some(m) => m.2 = format!("{}, {label}", m.2),
+            None => merged.push((x, y, label)),
         }
     }
-    Ok(written)
+    merged
+}
+
+/// Task return against `c`'s return for each point, the satisfying region shaded.
+fn pareto(
+    base: &Path,
+    run_task: &str,
+    task: &str,
+    c: &Constraint,
+    points: &[(f64, f64, String)],
+) -> Result<Vec<PathBuf>, PlotError> {
+    let t = threshold_of(&c.kind);
+    Ok(both_backends!(base, (800, 600), |root| {
+        let (x0, x1) = extent(points.iter().map(|p| p.0).chain([t]));
+        // Room on the right for the labels.
+        let x1 = x1 + 0.3 * (x1 - x0);
+        let (y0, y1) = extent(points.iter().map(|p| p.1));
+        // The legend goes in the corner with the fewest markers near it.
+        let near = |fx: f64, fy: f64| {
+            points
+                .iter()
+                .filter(|(x, y, _)| {
+                    ((x - x0) / (x1 - x0) - fx).abs() < 0.35 && ((y - y0) / (y1 - y0) - fy).abs() < 0.25
+                })
+                .count()
+        };
+        let legend_at = [
+            (SeriesLabelPosition::LowerLeft, near(0.0, 0.0)),
+            (SeriesLabelPosition::LowerRight, near(1.0, 0.0)),
+            (SeriesLabelPosition::UpperLeft, near(0.0, 1.0)),
+            (SeriesLabelPosition::UpperRight, near(1.0, 1.0)),
+        ]
+        .into_iter()
+        .min_by_key(|(_, n)| *n)
+        .map(|(p, _)| p)
+        .unwrap_or(SeriesLabelPosition::LowerLeft);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!(
+                    "{}: percentile policies of p(ε), {} vs {}",
+                    run_task, task, c.objective
+                ),
+                ("sans-serif", 20),
+            )
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc(format!("{} return", c.objective))
+            .y_desc(format!("{task} return"))
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        // The values that meet the constraint, shaded (one side of a bound, a band for
+        // an equality or an interval), clipped to the chart.
+        let shaded: Vec<(f64, f64)> = c
+            .kind
+            .satisfying_ranges()
+            .into_iter()
+            .map(|b| (f64::from(b.lo).max(x0), f64::from(b.hi).min(x1)))
+            .filter(|(lo, hi)| lo < hi)
+            .collect();
+        chart
+            .draw_series(
+                shaded
+                    .iter()
+                    .map(|(a, b)| Rectangle::new([(*a, y0), (*b, y1)], GREEN.mix(0.15).filled())),
+            )
+            .map_err(|e| e.to_string())?
+            .label("meets the constraint")
+            .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], GREEN.mix(0.3).filled()));
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(t, y0), (t, y1)],
+                RED.stroke_width(2),
+            )))
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(points.iter().map(|(x, y, label)| {
+                EmptyElement::at((*x, *y))
+                    + Circle::new((0, 0), 6, BLUE.filled())
+                    + Text::new(label.clone(), (8, -8), ("sans-serif", 14))
+            }))
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_series_labels()
+            .position(legend_at)
+            .label_font(("sans-serif", 14))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| e.to_string())?;
+        Ok(())
+    }))
 }

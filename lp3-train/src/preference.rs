@@ -162,14 +162,6 @@ pub struct LearnedPreference {
     adam: HostAdam,
 }
 
-fn softplus(x: f32) -> f32 {
-    if x > 20.0 {
-        x
-    } else {
-        x.exp().ln_1p()
-    }
-}
-
 fn inverse_softplus(y: f32) -> f32 {
     if y > 20.0 {
         y
@@ -202,7 +194,7 @@ impl LearnedPreference {
             .iter()
             .map(|t| {
                 if self.scalarization {
-                    softplus(*t)
+                    lp3_runtime::kernels::softplus(*t)
                 } else {
                     t.exp().clamp(self.range.0, self.range.1)
                 }

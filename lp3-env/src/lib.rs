@@ -81,13 +81,13 @@ pub enum EnvError {
     ActionLength {
         /// Task's action dimension.
         expected: usize,
-        /// Given.
+        /// Values in the action given.
         found: usize,
     },
     /// An action value is NaN or infinite.
     #[error("action[{index}] is not finite")]
     NonFiniteAction {
-        /// Index.
+        /// Position of the first non-finite value.
         index: usize,
     },
     /// `step` before `reset`, or after the episode ended.
@@ -101,13 +101,13 @@ pub enum EnvError {
     StateLength {
         /// The model's lengths.
         expected: (usize, usize, usize),
-        /// Given.
+        /// The lengths of the state given.
         found: (usize, usize, usize),
     },
     /// An objective name the task lacks.
     #[error("task {task} has no objective {objective:?}; it has {available:?}")]
     UnknownObjective {
-        /// Task.
+        /// The task's name.
         task: String,
         /// The name asked for.
         objective: String,

@@ -57,6 +57,14 @@ impl EpisodeState {
     }
 }
 
+/// The counter an actor's episode seeds follow (each reset takes the next value): actor 0 is
+/// the inline actor or the first thread; thread `a` starts a billion seeds further, so no two
+/// actors of a run share an episode seed.
+pub fn episode_seed_base(seed: u64, actor: usize) -> u64 {
+    seed.wrapping_mul(1_000_003)
+        .wrapping_add(1_000_000_000 * actor as u64)
+}
+
 /// Environments stepped together (one batched policy forward per step).
 pub struct Actor {
     envs: Vec<Box<dyn Env>>,
@@ -80,7 +88,7 @@ impl Actor {
         let mut actor = Actor {
             episodes: Vec::with_capacity(count),
             prefs: Vec::new(),
-            next_seed: seed.wrapping_mul(1_000_003),
+            next_seed: episode_seed_base(seed, 0),
             finished: Vec::new(),
             env_steps: 0,
             envs,

@@ -191,9 +191,7 @@ impl ActorPool {
                 envs.push(task.make()?);
             }
             let shared = shared.clone();
-            let seed = seed
-                .wrapping_mul(1_000_003)
-                .wrapping_add(1_000_000_000 * (a as u64 + 1));
+            let seed = crate::actor::episode_seed_base(seed, a + 1);
             threads.push(std::thread::spawn(move || {
                 if let Err(e) = run_actor(&shared, envs, n_step, gamma, seed, explore) {
                     *shared.error.lock().expect("error lock") = Some(e);

@@ -44,7 +44,7 @@ pub struct TrainConfig {
     // --- run ---
     /// Task name.
     pub task: String,
-    /// Algorithm.
+    /// LP3 variant: `ls`, `mo-mpo` or `mo-mpo-d`.
     pub algo: Algorithm,
     /// Constraints, as on the CLI (`"r2>=-0.5"`).
     pub constraints: Vec<String>,

@@ -53,7 +53,7 @@ pub struct StepStats {
 
 /// Networks, targets, optimizers and both modules' state.
 pub struct Learner {
-    /// Configuration.
+    /// The run's configuration.
     pub cfg: TrainConfig,
     /// Task spec.
     pub spec: EnvSpec,

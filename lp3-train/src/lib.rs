@@ -5,7 +5,15 @@
 //! learns the preference (one ε, or a distribution p(ε)) that meets the constraints. The result
 //! is exported to an `lp3-model-format` file that `lp3-runtime` evaluates bit-exactly.
 //!
-//! Data flows one way: [`env`] → [`actor`] → [`replay`] → [`learner`] → [`export`] → model file.
+//! Data flows one way: [`env`] → [`actor`] (or [`actors`], threads) → [`replay`] → [`learner`]
+//! → [`export`] → model file.
+//!
+//! The mathematics is in modules testable on fixed inputs: [`mompo`] (Module 1's policy
+//! improvement and its duals), [`preference`] (Module 2), [`distributional`] (the categorical
+//! critic's projection), [`objective`] (constraints; their fitness is
+//! `lp3_model_format::ConstraintKind`'s). [`learner`] wires networks and targets to them;
+//! [`run`] is the training loop, with [`collector`], [`metrics`], [`progress`] and
+//! [`checkpoint`] as its plumbing. `docs/algorithms.md` states every equation.
 
 pub mod actor;
 pub mod actors;

@@ -64,7 +64,7 @@ impl Duals {
 /// A diagonal Gaussian's parameters, each `[B, A]`.
 #[derive(Debug, Clone)]
 pub struct Gaussian {
-    /// Means.
+    /// Means `[B, A]`.
     pub mean: Tensor<2>,
     /// Standard deviations.
     pub stddev: Tensor<2>,

@@ -42,7 +42,7 @@ impl Torso {
 /// `std = softplus(s) · init_scale / softplus(0) + 1e-6`).
 #[derive(Module, Debug)]
 pub struct PolicyNet {
-    /// Torso.
+    /// Hidden layers.
     pub torso: Torso,
     /// Head: `2 × action_dim` outputs, means then raw scales.
     pub head: Linear,
@@ -83,11 +83,11 @@ impl PolicyNet {
 /// Q_k(s,a,ε) for every objective k: one categorical distribution over atoms each.
 #[derive(Module, Debug)]
 pub struct CriticNet {
-    /// Torso.
+    /// Hidden layers.
     pub torso: Torso,
     /// Head: `objectives × atoms` logits.
     pub head: Linear,
-    /// Objectives.
+    /// Number of objectives (critic heads).
     pub objectives: usize,
     /// Atoms per objective.
     pub atoms: usize,

@@ -27,13 +27,13 @@ pub enum ProblemError {
     /// Unknown objective.
     #[error("constraint {constraint:?} names objective {objective:?}; task {task} has {available:?}")]
     UnknownObjective {
-        /// The constraint.
+        /// The constraint, as written.
         constraint: String,
-        /// The name.
+        /// The objective name it gives.
         objective: String,
-        /// Task.
+        /// The task's name.
         task: String,
-        /// Its objectives.
+        /// The task's objectives.
         available: Vec<String>,
     },
     /// The same objective is constrained twice.

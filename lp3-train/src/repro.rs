@@ -50,6 +50,19 @@ pub fn toy(dir: &Path, steps: usize, seeds: u64, jobs: usize) -> Result<String, 
             }
         }
     }
+    let results = train_all(dir, work, steps, jobs)?;
+    let mut out = toy_table(&results, steps, seeds);
+    out.push_str(&toy_distribution(dir, steps)?);
+    Ok(out)
+}
+
+/// Trains every (function, threshold, algorithm, seed) of `work`, `jobs` at a time.
+fn train_all(
+    dir: &Path,
+    work: Vec<(Function, f32, Algorithm, u64)>,
+    steps: usize,
+    jobs: usize,
+) -> Result<Vec<(Setting, Summary)>, RunError> {
     let results: Mutex<Vec<(Setting, Summary)>> = Mutex::new(Vec::new());
     let queue = Mutex::new(work.into_iter());
     let failure: Mutex<Option<RunError>> = Mutex::new(None);
@@ -90,7 +103,11 @@ pub fn toy(dir: &Path, steps: usize, seeds: u64, jobs: usize) -> Result<String, 
     if let Some(e) = failure.into_inner().unwrap() {
         return Err(e);
     }
-    let results = results.into_inner().unwrap();
+    Ok(results.into_inner().unwrap())
+}
+
+/// The Fig. 2 table: achieved (r1, r2) against the constrained optimum per threshold.
+fn toy_table(results: &[(Setting, Summary)], steps: usize, seeds: u64) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
@@ -133,7 +150,12 @@ pub fn toy(dir: &Path, steps: usize, seeds: u64, jobs: usize) -> Result<String, 
         }
         let _ = writeln!(out);
     }
-    // LP3[MO-MPO-D]: one run, a set of policies from the percentiles of p(ε).
+    out
+}
+
+/// LP3[MO-MPO-D] on Fonseca-Fleming: one run, a set of policies from the percentiles of p(ε).
+fn toy_distribution(dir: &Path, steps: usize) -> Result<String, RunError> {
+    let mut out = String::new();
     let beta = -0.7;
     let mut cfg = TrainConfig::for_task("toy-fonseca-fleming", Algorithm::MoMpoD);
     cfg.constraints = vec![format!("r2>={beta}")];

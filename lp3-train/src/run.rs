@@ -52,9 +52,9 @@ pub enum RunError {
     /// File system.
     #[error("{path}: {source}")]
     Io {
-        /// Path.
+        /// The file or directory.
         path: PathBuf,
-        /// Cause.
+        /// What the operating system said.
         source: std::io::Error,
     },
     /// Collecting transitions failed (an environment, the actor threads).
@@ -74,7 +74,7 @@ pub enum RunError {
         "interrupted at learner step {step}; checkpoint written; continue with `lp3 train --resume {dir}`"
     )]
     Interrupted {
-        /// Step.
+        /// The learner step whose checkpoint was written.
         step: usize,
         /// Run directory.
         dir: String,
@@ -82,9 +82,9 @@ pub enum RunError {
     /// Training diverged.
     #[error("training diverged at learner step {step}: {quantity} is not finite (the last good checkpoint is kept)")]
     Diverged {
-        /// Step.
+        /// The learner step whose losses were not finite.
         step: usize,
-        /// What.
+        /// Which loss.
         quantity: &'static str,
     },
 }
@@ -115,11 +115,11 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
 /// What `summary.json` holds.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
-    /// Task.
+    /// Task, as configured (with its options).
     pub task: String,
-    /// Algorithm.
+    /// Algorithm name (`ls`, `mo-mpo`, `mo-mpo-d`).
     pub algo: String,
-    /// Seed.
+    /// Training seed.
     pub seed: u64,
     /// Learner steps.
     pub learner_steps: usize,

@@ -193,7 +193,7 @@ fn domain(name: &str, options: &TaskOptions) -> Result<Option<Loaded>, SuiteErro
 
 /// One step with everything the rollout contract prints, in f64 as MuJoCo computes it.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Transition {
+pub struct StepF64 {
     /// Observation after the step.
     pub obs: Vec<f64>,
     /// Every objective's reward.
@@ -331,9 +331,9 @@ impl ControlEnv {
     }
 
     /// One control step with an f64 action (checked and clipped like [`Env::step`]).
-    pub fn step_f64(&mut self, action: &[f64]) -> Result<Transition, EnvError> {
+    pub fn step_f64(&mut self, action: &[f64]) -> Result<StepF64, EnvError> {
         let truncated = self.advance(action.len(), |i| action[i])?;
-        Ok(Transition {
+        Ok(StepF64 {
             obs: self.obs.clone(),
             rewards: self.rewards.clone(),
             terminated: false,

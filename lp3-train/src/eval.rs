@@ -2,7 +2,7 @@
 //! single-preference policy its ε; for p(ε), one policy per requested percentile of each
 //! constrained objective, the others at their medians (paper Fig. 5).
 
-use crate::env::{EnvError, TaskSpec};
+use crate::env::{Env, EnvError, TaskSpec};
 use lp3_model_format::Role;
 use lp3_runtime::{Policy, PreferenceError};
 use serde::Serialize;
@@ -61,7 +61,8 @@ pub enum EvalError {
     Shape(usize, usize, String, usize, usize),
 }
 
-/// Evaluates `bytes` on its task for `episodes` episodes per policy.
+/// Evaluates `bytes` on its task for `episodes` episodes per policy: the file's preference, or
+/// for each learned p(ε) the given percentiles (the other distributions at their medians).
 pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<EvalReport, EvalError> {
     let policy = Policy::from_bytes(bytes)?;
     let model = policy.model();
@@ -78,55 +79,9 @@ pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<Ev
         ));
     }
     let names: Vec<String> = model.objectives.iter().map(|o| o.name.to_owned()).collect();
-    // The preferences to evaluate.
-    let mut settings: Vec<(Vec<f32>, BTreeMap<String, f32>)> = Vec::new();
-    let dists: Vec<usize> = model
-        .preference
-        .distributions
-        .iter()
-        .map(|d| d.objective as usize)
-        .collect();
-    if dists.is_empty() {
-        settings.push((policy.selector().preference().values().to_vec(), BTreeMap::new()));
-    } else {
-        for &k in &dists {
-            for &q in percentiles {
-                let mut selector = policy.selector();
-                selector.set_percentile(k, q)?;
-                let mut p = BTreeMap::new();
-                for &other in &dists {
-                    p.insert(names[other].clone(), if other == k { q } else { 0.5 });
-                }
-                settings.push((selector.preference().values().to_vec(), p));
-            }
-        }
-    }
-    let mut scratch = vec![0.0; policy.scratch_len()];
-    let mut action = vec![0.0; policy.action_dim()];
     let mut policies = Vec::new();
-    for (eps, pct) in settings {
-        let pref = policy.preference(&eps)?;
-        let mut totals = vec![0.0f64; names.len()];
-        for e in 0..episodes {
-            let mut obs = env.reset(e as u64 + 1)?;
-            loop {
-                policy
-                    .act(&obs, &pref, &mut scratch, &mut action)
-                    .map_err(EvalError::Act)?;
-                let step = env.step(&action)?;
-                for (t, r) in totals.iter_mut().zip(&step.rewards) {
-                    *t += *r as f64;
-                }
-                obs = step.obs;
-                if step.terminated || step.truncated {
-                    break;
-                }
-            }
-        }
-        let returns: Vec<f32> = totals
-            .iter()
-            .map(|t| (*t / episodes.max(1) as f64) as f32)
-            .collect();
+    for (eps, pct) in preferences(&policy, &names, percentiles)? {
+        let returns = mean_returns(&policy, env.as_mut(), &eps, episodes)?;
         let constraints = model
             .objectives
             .iter()
@@ -149,4 +104,75 @@ pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<Ev
         });
     }
     Ok(EvalReport { policies })
+}
+
+/// A preference to evaluate (ε per objective) and the percentile chosen per distribution.
+type Setting = (Vec<f32>, BTreeMap<String, f32>);
+
+/// The preferences to evaluate, each with the percentile chosen per distribution.
+fn preferences(
+    policy: &Policy<'_>,
+    names: &[String],
+    percentiles: &[f32],
+) -> Result<Vec<Setting>, EvalError> {
+    let dists: Vec<usize> = policy
+        .model()
+        .preference
+        .distributions
+        .iter()
+        .map(|d| d.objective as usize)
+        .collect();
+    if dists.is_empty() {
+        return Ok(vec![(
+            policy.selector().preference().values().to_vec(),
+            BTreeMap::new(),
+        )]);
+    }
+    let mut settings = Vec::new();
+    for &k in &dists {
+        for &q in percentiles {
+            let mut selector = policy.selector();
+            selector.set_percentile(k, q)?;
+            let chosen = dists
+                .iter()
+                .map(|&other| (names[other].clone(), if other == k { q } else { 0.5 }))
+                .collect();
+            settings.push((selector.preference().values().to_vec(), chosen));
+        }
+    }
+    Ok(settings)
+}
+
+/// The undiscounted return per objective, averaged over `episodes` episodes (seeds 1, 2, …)
+/// of `policy`'s deterministic action at preference `eps`.
+fn mean_returns(
+    policy: &Policy<'_>,
+    env: &mut dyn Env,
+    eps: &[f32],
+    episodes: usize,
+) -> Result<Vec<f32>, EvalError> {
+    let pref = policy.preference(eps)?;
+    let mut scratch = vec![0.0; policy.scratch_len()];
+    let mut action = vec![0.0; policy.action_dim()];
+    let mut totals = vec![0.0f64; policy.objective_count()];
+    for e in 0..episodes {
+        let mut obs = env.reset(e as u64 + 1)?;
+        loop {
+            policy
+                .act(&obs, &pref, &mut scratch, &mut action)
+                .map_err(EvalError::Act)?;
+            let step = env.step(&action)?;
+            for (t, r) in totals.iter_mut().zip(&step.rewards) {
+                *t += *r as f64;
+            }
+            obs = step.obs;
+            if step.terminated || step.truncated {
+                break;
+            }
+        }
+    }
+    Ok(totals
+        .iter()
+        .map(|t| (*t / episodes.max(1) as f64) as f32)
+        .collect())
 }

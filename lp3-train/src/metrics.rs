@@ -30,8 +30,9 @@ impl PhaseTimes {
         self.update.preference += update.preference;
     }
 
-    /// Every phase in column order: actor, replay, learner, critic, E-step, M-step, preference.
-    pub fn all(&self) -> [f64; 7] {
+    /// Every phase in `metrics.csv`'s column order: actor, replay, learner, critic, E-step,
+    /// M-step, preference.
+    fn all(&self) -> [f64; 7] {
         let u = &self.update;
         [
             self.actor,

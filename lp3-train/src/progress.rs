@@ -77,22 +77,22 @@ impl Progress {
         if self.quiet {
             return;
         }
-        let t = total.all();
-        let all: f64 = t[..3].iter().sum::<f64>().max(1e-9);
-        let pct = |i: usize| 100.0 * t[i] / all;
+        let (t, u) = (total, &total.update);
+        let all = (t.actor + t.replay + t.learner).max(1e-9);
+        let pct = |seconds: f64| 100.0 * seconds / all;
         eprintln!(
             "time: actor {:.1} s ({:.0}%), replay {:.1} s ({:.0}%), learner {:.1} s ({:.0}%): critic {:.0}%, \
              E-step {:.0}%, M-step {:.0}%, preference {:.0}%",
-            t[0],
-            pct(0),
-            t[1],
-            pct(1),
-            t[2],
-            pct(2),
-            pct(3),
-            pct(4),
-            pct(5),
-            pct(6)
+            t.actor,
+            pct(t.actor),
+            t.replay,
+            pct(t.replay),
+            t.learner,
+            pct(t.learner),
+            pct(u.critic),
+            pct(u.e_step),
+            pct(u.m_step),
+            pct(u.preference)
         );
     }
 }

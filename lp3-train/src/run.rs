@@ -457,15 +457,15 @@ impl LoopTimes {
         loop_learner_steps: usize,
         limiter: Option<(u64, u64)>,
     ) -> serde_json::Value {
-        let t = self.run.all();
+        let (t, u) = (&self.run, &self.run.update);
         serde_json::json!({
-            "actor_seconds": t[0],
-            "replay_seconds": t[1],
-            "learner_seconds": t[2],
-            "learner_critic_seconds": t[3],
-            "learner_e_step_seconds": t[4],
-            "learner_m_step_seconds": t[5],
-            "learner_preference_seconds": t[6],
+            "actor_seconds": t.actor,
+            "replay_seconds": t.replay,
+            "learner_seconds": t.learner,
+            "learner_critic_seconds": u.critic,
+            "learner_e_step_seconds": u.e_step,
+            "learner_m_step_seconds": u.m_step,
+            "learner_preference_seconds": u.preference,
             "loop_env_steps": loop_env_steps,
             "loop_learner_steps": loop_learner_steps,
             "limiter_inserts_samples": limiter,

@@ -6,6 +6,12 @@
 //! Then the E-step with and without `e_step_shared_state` (the state part of the critic's first
 //! layer computed once per state rather than once per sampled action), on the toy shape and on
 //! humanoid-walk's (67 observations, 21 actions), side by side.
+//!
+//! Last, the forward-only passes (target networks, acting, Module 2) on the autodiff device
+//! (`plain_forward = false`, the learner before it) and on the plain backend (`plain_forward =
+//! true`), side by side: ms per update at the control defaults (cartpole-swingup's shapes) and
+//! at Acme's sizes, and after 1,000 inline-actor steps between two updates (what
+//! `env_steps_per_update = 1` does).
 
 use burn::tensor::{Device, Tensor, TensorData};
 use lp3_train::config::{Algorithm, TrainConfig};
@@ -80,6 +86,7 @@ fn main() {
             );
         }
     }
+    plain_forward_table();
     println!("(the lines above repeat the states N times in the E-step; below, both ways)");
     println!(
         "{:<22} {:>16} {:>16} {:>9} {:>15} {:>15} {:>9}",
@@ -143,6 +150,94 @@ fn e_step_and_update_ms(task: &str, shared: bool) -> (f64, f64) {
     }
     let u = start.elapsed().as_secs_f64() / reps as f64;
     (e * 1e3, u * 1e3)
+}
+
+/// A MO-MPO-D learner on `task` (its first cost constrained) with `sizes` = (policy, critic,
+/// batch) or the task's defaults, and a batch of made-up transitions of its shape.
+fn learner_and_batch(
+    task: &str,
+    sizes: Option<(Vec<usize>, Vec<usize>, usize)>,
+    plain: bool,
+) -> (Learner, Vec<Transition>) {
+    let mut cfg = TrainConfig::for_task(task, Algorithm::MoMpoD);
+    if let Some((policy, critic, batch)) = sizes {
+        cfg.policy_hidden = policy;
+        cfg.critic_hidden = critic;
+        cfg.batch = batch;
+    }
+    cfg.plain_forward = plain;
+    let spec = make(task).unwrap().spec().clone();
+    cfg.constraints = vec![format!("{}>=-0.5", spec.objectives[1])];
+    let constraints: Vec<Constraint> = cfg.constraints.iter().map(|c| c.parse().unwrap()).collect();
+    let problem = Problem::new(&spec, &constraints, cfg.gamma).unwrap();
+    let batch = (0..cfg.batch)
+        .map(|i| Transition {
+            obs: (0..spec.obs_dim)
+                .map(|j| ((i * 7 + j) % 13) as f32 / 13.0 - 0.5)
+                .collect(),
+            action: (0..spec.action_dim)
+                .map(|j| ((i + j) % 5) as f32 / 5.0 - 0.4)
+                .collect(),
+            rewards: vec![-0.5; spec.objectives.len()],
+            discount: 0.9,
+            next_obs: vec![0.1; spec.obs_dim],
+        })
+        .collect();
+    (Learner::new(cfg, spec, problem, Device::flex().autodiff()), batch)
+}
+
+/// (ms per update, ms per update right after `acting` inline-actor steps of 16 states).
+fn update_ms(
+    task: &str,
+    sizes: Option<(Vec<usize>, Vec<usize>, usize)>,
+    plain: bool,
+    acting: usize,
+) -> (f64, f64) {
+    let (mut learner, batch) = learner_and_batch(task, sizes, plain);
+    let refs: Vec<&Transition> = batch.iter().collect();
+    learner.step(&refs);
+    let reps = 5;
+    let start = Instant::now();
+    for _ in 0..reps {
+        learner.step(&refs);
+    }
+    let plain_update = start.elapsed().as_secs_f64() / reps as f64;
+    let obs: Vec<&[f32]> = refs.iter().take(16).map(|t| t.obs.as_slice()).collect();
+    let mut after = 0.0;
+    for _ in 0..reps {
+        let prefs: Vec<_> = (0..obs.len()).map(|_| learner.draw_preference()).collect();
+        for _ in 0..acting {
+            std::hint::black_box(learner.act_sample(&obs, &prefs));
+        }
+        let start = Instant::now();
+        learner.step(&refs);
+        after += start.elapsed().as_secs_f64();
+    }
+    (plain_update * 1e3, after / reps as f64 * 1e3)
+}
+
+fn plain_forward_table() {
+    println!("forward-only passes on the autodiff device (before) and on the plain backend (plain_forward), MO-MPO-D:");
+    println!(
+        "{:<34} {:>12} {:>12} {:>8} {:>16} {:>16} {:>8}",
+        "shape", "autodiff", "plain", "ratio", "autodiff +1000", "plain +1000", "ratio"
+    );
+    let acme = Some((vec![256, 256, 256], vec![512, 512, 256], 256));
+    for (name, task, sizes) in [
+        ("cartpole-swingup, control defaults", "cartpole-swingup", None),
+        ("cartpole-swingup, Acme sizes", "cartpole-swingup", acme),
+    ] {
+        let (a, a_acting) = update_ms(task, sizes.clone(), false, 1000);
+        let (p, p_acting) = update_ms(task, sizes, true, 1000);
+        println!(
+            "{name:<34} {a:>9.1} ms {p:>9.1} ms {:>7.2}x {a_acting:>13.1} ms {p_acting:>13.1} ms {:>7.2}x",
+            a / p,
+            a_acting / p_acting
+        );
+    }
+    println!(
+        "(+1000: the update right after 1,000 act_sample calls on 16 states, as the inline actor makes them)"
+    );
 }
 
 fn matmul_peak() -> f64 {

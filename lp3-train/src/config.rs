@@ -113,6 +113,11 @@ pub struct TrainConfig {
     /// E-step: compute the state part of the critic's first layer once per state instead of
     /// once per sampled action (`cargo xtask bench learner` measures both).
     pub e_step_shared_state: bool,
+    /// Run the forward-only passes (target networks in the TD target and the E-step, acting,
+    /// Module 2's Q̄) on the backend without autodiff, so they record no graph that every
+    /// backward then has to clean up. Same values either way; `false` keeps them on the autodiff
+    /// device (`cargo xtask bench learner` measures both).
+    pub plain_forward: bool,
     /// E-step KL bound of the task objective (MO-MPO), and of the scalarized Q (LS).
     pub epsilon_task: f32,
     /// M-step KL bound on the mean, summed over action dimensions: each dimension's own bound
@@ -192,6 +197,7 @@ impl Default for TrainConfig {
             target_update_period: 100,
             action_samples: 20,
             e_step_shared_state: true,
+            plain_forward: true,
             epsilon_task: 0.1,
             epsilon_mean: 1e-3,
             epsilon_stddev: 1e-5,

@@ -59,8 +59,11 @@ pub struct Learner {
     pub spec: EnvSpec,
     /// Objectives and constraints.
     pub problem: Problem,
-    /// Device of every tensor.
+    /// The autodiff device the online networks train on.
     pub device: Device,
+    /// The device of the forward-only passes: `device` without autodiff (`plain_forward`), or
+    /// `device` itself.
+    forward_device: Device,
     /// Online policy π(a|s,ε).
     pub policy: PolicyNet,
     pub(crate) target_policy: PolicyNet,
@@ -139,9 +142,14 @@ impl Learner {
             .iter()
             .map(|(lo, hi)| Support::for_rewards(*lo, *hi, spec.episode_len, cfg.gamma, cfg.atoms))
             .collect();
-        Learner {
-            target_policy: policy.clone().no_grad(),
-            target_critic: critic.clone().no_grad(),
+        let forward_device = if cfg.plain_forward {
+            device.clone().inner()
+        } else {
+            device.clone()
+        };
+        let mut learner = Learner {
+            target_policy: policy.clone(),
+            target_critic: critic.clone(),
             opt_policy: adam(&cfg),
             opt_critic: adam(&cfg),
             opt_duals: adam(&cfg),
@@ -157,6 +165,34 @@ impl Learner {
             spec,
             problem,
             device,
+            forward_device,
+        };
+        learner.update_targets();
+        learner
+    }
+
+    /// Copies the online networks into the target networks (forward-only).
+    fn update_targets(&mut self) {
+        self.target_policy = self.forward_only(&self.policy);
+        self.target_critic = self.forward_only(&self.critic);
+    }
+
+    /// `module` for forward passes that no gradient flows through: on the plain backend with
+    /// `plain_forward`, untracked on the autodiff device otherwise.
+    fn forward_only<M: Module>(&self, module: &M) -> M {
+        if self.cfg.plain_forward {
+            module.valid()
+        } else {
+            module.clone().no_grad()
+        }
+    }
+
+    /// A forward-only result as a constant on the autodiff device.
+    fn to_autodiff<const D: usize>(&self, t: Tensor<D>) -> Tensor<D> {
+        if self.cfg.plain_forward {
+            t.autodiff()
+        } else {
+            t
         }
     }
 
@@ -192,7 +228,7 @@ impl Learner {
         let s_in = self.policy_input(&obs, &prefs);
         let critic_loss = self.evaluate_policy(batch, &prefs, s_in.clone());
         let t_critic = Instant::now();
-        let (e_step, samples, target) = self.e_step(&prefs, s_in.clone());
+        let (e_step, samples, target) = self.e_step(&prefs, &obs);
         let t_e_step = Instant::now();
         let improvement = self.m_step(e_step, samples, target, s_in);
         let t_m_step = Instant::now();
@@ -200,8 +236,7 @@ impl Learner {
         let t_preference = Instant::now();
         self.steps += 1;
         if self.steps % self.cfg.target_update_period == 0 {
-            self.target_policy = self.policy.clone().no_grad();
-            self.target_critic = self.critic.clone().no_grad();
+            self.update_targets();
         }
         StepStats {
             critic_loss,
@@ -226,12 +261,15 @@ impl Learner {
             [b, a],
             &self.device,
         );
-        let (mu_n, sd_n) = self.target_policy.forward(self.policy_input(&next, prefs));
-        let noise = tensor2(self.normal(b * a), [b, a], &self.device);
+        let fwd = self.forward_device.clone();
+        let (mu_n, sd_n) = self
+            .target_policy
+            .forward(self.policy_input_on(&next, prefs, &fwd));
+        let noise = tensor2(self.normal(b * a), [b, a], &fwd);
         let next_a = self.clip_actions(mu_n + sd_n * noise);
         let target_logits = self
             .target_critic
-            .forward(self.critic_input(self.policy_input(&next, prefs), next_a));
+            .forward(self.critic_input(self.policy_input_on(&next, prefs, &fwd), next_a));
         let projected = self.projected_targets(batch, &host(softmax(target_logits, 2)));
         let log_probs = log_softmax(self.critic.forward(self.critic_input(s_in, actions)), 2);
         let loss = (projected * log_probs).sum_dim(2).mean().neg();
@@ -266,16 +304,18 @@ impl Learner {
     /// The E-step's inputs from the target networks: N actions per state from the target policy
     /// (returned unclipped, with the target policy's parameters, for the M-step's likelihood),
     /// scored by the target critic at their clipped values.
-    fn e_step(&mut self, prefs: &[DrawnPreference], s_in: Tensor<2>) -> (EStep, Tensor<3>, Gaussian) {
+    fn e_step(&mut self, prefs: &[DrawnPreference], obs: &[&[f32]]) -> (EStep, Tensor<3>, Gaussian) {
         let (b, a, n) = (prefs.len(), self.spec.action_dim, self.cfg.action_samples);
         let k = self.spec.objectives.len();
+        let s_in = self.policy_input_on(obs, prefs, &self.forward_device.clone());
         let (mean, stddev) = self.target_policy.forward(s_in.clone());
-        let xi = tensor3(self.normal(n * b * a), [n, b, a], &self.device);
+        let xi = tensor3(self.normal(n * b * a), [n, b, a], &self.forward_device.clone());
         let repeat = |t: Tensor<2>| t.unsqueeze_dim::<3>(0).repeat_dim(0, n);
         let samples = repeat(mean.clone()) + repeat(stddev.clone()) * xi; // [N, B, A]
         let q = self
             .expected_q(self.e_step_logits(s_in, self.clip_actions(samples.clone())))
             .reshape([n, b, k]);
+        let q = self.to_autodiff(q);
         let kt = self.improvement.duals.temperature.dims()[0];
         let e_step = self.improvement.e_step(EStepInput {
             q,
@@ -285,7 +325,11 @@ impl Learner {
                 .flat_map(|p| (0..kt).map(|obj| self.features.temperature_column(p, obj)))
                 .collect(),
         });
-        (e_step, samples, Gaussian { mean, stddev })
+        let target = Gaussian {
+            mean: self.to_autodiff(mean),
+            stddev: self.to_autodiff(stddev),
+        };
+        (e_step, self.to_autodiff(samples), target)
     }
 
     /// The M-step: the online policy's loss against the E-step's weights, one backward through
@@ -332,12 +376,10 @@ impl Learner {
             .iter()
             .flat_map(|p| std::iter::repeat_n(p.clone(), b))
             .collect();
-        let input = self.policy_input(&rows, &row_prefs);
-        let (mean, _) = self.policy.forward(input.clone());
-        let q = self.expected_q(
-            self.critic
-                .forward(self.critic_input(input, self.clip_actions(mean))),
-        );
+        let input = self.policy_input_on(&rows, &row_prefs, &self.forward_device);
+        let (policy, critic) = (self.forward_only(&self.policy), self.forward_only(&self.critic));
+        let (mean, _) = policy.forward(input.clone());
+        let q = self.expected_q(critic.forward(self.critic_input(input, self.clip_actions(mean))));
         let k = self.spec.objectives.len();
         let q = host(q.detach());
         (0..prefs.len())
@@ -351,16 +393,18 @@ impl Learner {
 
     /// Mean actions of the online policy for `B` states, on the host.
     pub fn act_mean(&self, obs: &[&[f32]], prefs: &[DrawnPreference]) -> Vec<f32> {
-        let (mean, _) = self.policy.forward(self.policy_input(obs, prefs));
-        host(self.clip_actions(mean.detach()))
+        let input = self.policy_input_on(obs, prefs, &self.forward_device);
+        let (mean, _) = self.forward_only(&self.policy).forward(input);
+        host(self.clip_actions(mean))
     }
 
     /// Actions sampled from the online policy (clipped to the bounds), on the host.
     pub fn act_sample(&mut self, obs: &[&[f32]], prefs: &[DrawnPreference]) -> Vec<f32> {
-        let (mean, std) = self.policy.forward(self.policy_input(obs, prefs));
+        let input = self.policy_input_on(obs, prefs, &self.forward_device);
+        let (mean, std) = self.forward_only(&self.policy).forward(input);
         let [b, a] = mean.dims();
-        let noise = tensor2(self.normal(b * a), [b, a], &self.device);
-        host(self.clip_actions(mean.detach() + std.detach() * noise))
+        let noise = tensor2(self.normal(b * a), [b, a], &self.forward_device);
+        host(self.clip_actions(mean + std * noise))
     }
 
     /// The E-step's critic forward alone: Q of `action_samples` actions per state of `batch`,
@@ -370,9 +414,10 @@ impl Learner {
         let (a, n) = (self.spec.action_dim, self.cfg.action_samples);
         let prefs: Vec<DrawnPreference> = (0..b).map(|_| self.draw_preference()).collect();
         let obs: Vec<&[f32]> = batch.iter().map(|t| t.obs.as_slice()).collect();
-        let s_in = self.policy_input(&obs, &prefs);
+        let fwd = self.forward_device.clone();
+        let s_in = self.policy_input_on(&obs, &prefs, &fwd);
         let (mu, sd) = self.target_policy.forward(s_in.clone());
-        let xi = tensor3(self.normal(n * b * a), [n, b, a], &self.device);
+        let xi = tensor3(self.normal(n * b * a), [n, b, a], &fwd);
         let sampled =
             mu.unsqueeze_dim::<3>(0).repeat_dim(0, n) + sd.unsqueeze_dim::<3>(0).repeat_dim(0, n) * xi;
         host(
@@ -387,15 +432,20 @@ impl Learner {
             .collect()
     }
 
-    /// Policy input rows `[obs, features(ε)]` for `B` states.
+    /// Policy input rows `[obs, features(ε)]` for `B` states, on the autodiff device.
     fn policy_input(&self, obs: &[&[f32]], prefs: &[DrawnPreference]) -> Tensor<2> {
+        self.policy_input_on(obs, prefs, &self.device)
+    }
+
+    /// Policy input rows `[obs, features(ε)]` for `B` states, on `device`.
+    fn policy_input_on(&self, obs: &[&[f32]], prefs: &[DrawnPreference], device: &Device) -> Tensor<2> {
         let d = self.spec.obs_dim + self.features.objectives.len();
         let mut v = Vec::with_capacity(obs.len() * d);
         for (o, p) in obs.iter().zip(prefs) {
             v.extend_from_slice(o);
             v.extend(self.features.encode(&p.eps));
         }
-        tensor2(v, [obs.len(), d], &self.device)
+        tensor2(v, [obs.len(), d], device)
     }
 
     /// The target critic's logits `[N·B, K, Z]` for `N` actions `[N, B, A]` per state of the
@@ -435,7 +485,7 @@ impl Learner {
     fn expected_q(&self, logits: Tensor<3>) -> Tensor<2> {
         let [b, k, z] = logits.dims();
         let atoms: Vec<f32> = self.supports.iter().flat_map(|s| s.atoms.clone()).collect();
-        let atoms = tensor3(atoms, [1, k, z], &self.device);
+        let atoms = tensor3(atoms, [1, k, z], &logits.device());
         softmax(logits, 2).mul(atoms).sum_dim(2).reshape([b, k])
     }
 
@@ -448,8 +498,9 @@ impl Learner {
         let dims = a.dims();
         let mut shape = [1; D];
         shape[D - 1] = low.len();
+        let device = a.device();
         let bound =
-            |v: &[f32]| Tensor::<D>::from_data(TensorData::new(v.to_vec(), shape), &self.device).expand(dims);
+            |v: &[f32]| Tensor::<D>::from_data(TensorData::new(v.to_vec(), shape), &device).expand(dims);
         a.max_pair(bound(low)).min_pair(bound(high))
     }
 }

@@ -187,3 +187,46 @@ mod tests {
         assert!(worst < 1e-5, "largest difference {worst}");
     }
 }
+
+#[cfg(test)]
+mod forward_only_tests {
+    use super::*;
+    use burn::tensor::TensorData;
+
+    fn values(len: usize, seed: f32) -> Vec<f32> {
+        (0..len).map(|i| (i as f32 * seed).sin() * 1.5).collect()
+    }
+
+    fn worst<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
+        let (a, b) = (a.into_data(), b.into_data());
+        let (a, b) = (a.as_slice::<f32>().unwrap(), b.as_slice::<f32>().unwrap());
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs() / y.abs().max(1.0))
+            .fold(0.0, f32::max)
+    }
+
+    /// The forward-only passes (`plain_forward`) run the same networks on the backend without
+    /// autodiff. burn's autodiff wrapper computes layer norm and softmax from primitive ops,
+    /// the plain backend with its own kernels, so the values agree to rounding, not to the bit.
+    #[test]
+    fn the_plain_forward_agrees_with_the_autodiff_forward() {
+        let device = Device::flex().autodiff();
+        let plain = device.clone().inner();
+        let policy = PolicyNet::new(3, &[32, 32], 2, 0.7, &device).train();
+        let critic = CriticNet::new(5, &[32, 32], 2, 11, &device).train();
+        let x = |d: &Device, n: usize, w: usize, seed: f32| {
+            Tensor::<2>::from_data(TensorData::new(values(n * w, seed), [n, w]), d)
+        };
+        let (ma, sa) = policy.forward(x(&device, 64, 3, 0.37));
+        let (mp, sp) = policy.valid().forward(x(&plain, 64, 3, 0.37));
+        assert!(mp.device() == plain, "the valid module runs on the plain device");
+        let logits_a = critic.forward(x(&device, 64, 5, 0.29));
+        let logits_p = critic.valid().forward(x(&plain, 64, 5, 0.29));
+        let errors = [worst(ma, mp), worst(sa, sp), worst(logits_a, logits_p)];
+        assert!(
+            errors.iter().all(|e| *e < 1e-5),
+            "relative differences {errors:?}"
+        );
+    }
+}

@@ -87,7 +87,7 @@ fn main() {
         }
     }
     plain_forward_table();
-    println!("(the lines above repeat the states N times in the E-step; below, both ways)");
+    println!("(the E-step lines above: target networks on the host, the state part of the critic's first layer shared; below, burn's target forward with and without sharing)");
     println!(
         "{:<22} {:>16} {:>16} {:>9} {:>15} {:>15} {:>9}",
         "shape (MO-MPO-D)",
@@ -117,6 +117,7 @@ fn e_step_and_update_ms(task: &str, shared: bool) -> (f64, f64) {
     cfg.batch = 256;
     cfg.action_samples = 20;
     cfg.e_step_shared_state = shared;
+    cfg.host_target_forward = false;
     let spec = make(task).unwrap().spec().clone();
     cfg.constraints = vec![format!("{}>=-0.5", spec.objectives[1])];
     let constraints: Vec<Constraint> = cfg.constraints.iter().map(|c| c.parse().unwrap()).collect();
@@ -157,7 +158,7 @@ fn e_step_and_update_ms(task: &str, shared: bool) -> (f64, f64) {
 fn learner_and_batch(
     task: &str,
     sizes: Option<(Vec<usize>, Vec<usize>, usize)>,
-    plain: bool,
+    forward: Forward,
 ) -> (Learner, Vec<Transition>) {
     let mut cfg = TrainConfig::for_task(task, Algorithm::MoMpoD);
     if let Some((policy, critic, batch)) = sizes {
@@ -165,7 +166,11 @@ fn learner_and_batch(
         cfg.critic_hidden = critic;
         cfg.batch = batch;
     }
-    cfg.plain_forward = plain;
+    (cfg.plain_forward, cfg.host_target_forward) = match forward {
+        Forward::Autodiff => (false, false),
+        Forward::Plain => (true, false),
+        Forward::Host => (true, true),
+    };
     let spec = make(task).unwrap().spec().clone();
     cfg.constraints = vec![format!("{}>=-0.5", spec.objectives[1])];
     let constraints: Vec<Constraint> = cfg.constraints.iter().map(|c| c.parse().unwrap()).collect();
@@ -187,13 +192,24 @@ fn learner_and_batch(
 }
 
 /// (ms per update, ms per update right after `acting` inline-actor steps of 16 states).
+/// Where the forward-only passes run.
+#[derive(Clone, Copy)]
+enum Forward {
+    /// On the autodiff device (the learner before `plain_forward`).
+    Autodiff,
+    /// On burn's plain backend (`plain_forward`).
+    Plain,
+    /// Target networks on the host (`host_target_forward`, the default), the rest plain.
+    Host,
+}
+
 fn update_ms(
     task: &str,
     sizes: Option<(Vec<usize>, Vec<usize>, usize)>,
-    plain: bool,
+    forward: Forward,
     acting: usize,
 ) -> (f64, f64) {
-    let (mut learner, batch) = learner_and_batch(task, sizes, plain);
+    let (mut learner, batch) = learner_and_batch(task, sizes, forward);
     let refs: Vec<&Transition> = batch.iter().collect();
     learner.step(&refs);
     let reps = 5;
@@ -217,27 +233,26 @@ fn update_ms(
 }
 
 fn plain_forward_table() {
-    println!("forward-only passes on the autodiff device (before) and on the plain backend (plain_forward), MO-MPO-D:");
+    println!("forward-only passes: on the autodiff device (before), on burn's plain backend (plain_forward), target networks on the host (host_target_forward); MO-MPO-D, ms per update:");
     println!(
-        "{:<34} {:>12} {:>12} {:>8} {:>16} {:>16} {:>8}",
-        "shape", "autodiff", "plain", "ratio", "autodiff +1000", "plain +1000", "ratio"
+        "{:<34} {:>10} {:>10} {:>10} {:>8} {:>15} {:>12} {:>8}",
+        "shape", "autodiff", "plain", "host", "ratio", "autodiff +1000", "host +1000", "ratio"
     );
     let acme = Some((vec![256, 256, 256], vec![512, 512, 256], 256));
     for (name, task, sizes) in [
         ("cartpole-swingup, control defaults", "cartpole-swingup", None),
         ("cartpole-swingup, Acme sizes", "cartpole-swingup", acme),
     ] {
-        let (a, a_acting) = update_ms(task, sizes.clone(), false, 1000);
-        let (p, p_acting) = update_ms(task, sizes, true, 1000);
+        let (a, a_acting) = update_ms(task, sizes.clone(), Forward::Autodiff, 1000);
+        let (p, _) = update_ms(task, sizes.clone(), Forward::Plain, 0);
+        let (h, h_acting) = update_ms(task, sizes, Forward::Host, 1000);
         println!(
-            "{name:<34} {a:>9.1} ms {p:>9.1} ms {:>7.2}x {a_acting:>13.1} ms {p_acting:>13.1} ms {:>7.2}x",
-            a / p,
-            a_acting / p_acting
+            "{name:<34} {a:>7.1} ms {p:>7.1} ms {h:>7.1} ms {:>7.2}x {a_acting:>12.1} ms {h_acting:>9.1} ms {:>7.2}x",
+            a / h,
+            a_acting / h_acting
         );
     }
-    println!(
-        "(+1000: the update right after 1,000 act_sample calls on 16 states, as the inline actor makes them)"
-    );
+    println!("(ratio: autodiff over host; +1000: the update right after 1,000 act_sample calls on 16 states, as the inline actor makes them)");
 }
 
 fn matmul_peak() -> f64 {

@@ -276,6 +276,7 @@ fn restore_learner(learner: &mut Learner, parts: &[(String, Vec<u8>)]) -> Result
         learner.target_critic.clone(),
         get("target_critic")?,
     )?;
+    learner.copy_targets_to_host();
     learner.improvement.duals = module("duals", learner.improvement.duals.clone(), get("duals")?)?;
     learner.opt_policy = optimizer("opt_policy", adam(&learner.cfg), get("opt_policy")?)?;
     learner.opt_critic = optimizer("opt_critic", adam(&learner.cfg), get("opt_critic")?)?;

@@ -118,6 +118,10 @@ pub struct TrainConfig {
     /// backward then has to clean up. Same values either way; `false` keeps them on the autodiff
     /// device (`cargo xtask bench learner` measures both).
     pub plain_forward: bool,
+    /// Evaluate the target networks (TD target, E-step) on the host with sgemm and vectorized
+    /// polynomial activations ([`crate::host_forward`]) instead of burn; the E-step then always
+    /// shares the state part of the critic's first layer. Values agree to about 1e-6.
+    pub host_target_forward: bool,
     /// E-step KL bound of the task objective (MO-MPO), and of the scalarized Q (LS).
     pub epsilon_task: f32,
     /// M-step KL bound on the mean, summed over action dimensions: each dimension's own bound
@@ -198,6 +202,7 @@ impl Default for TrainConfig {
             action_samples: 20,
             e_step_shared_state: true,
             plain_forward: true,
+            host_target_forward: true,
             epsilon_task: 0.1,
             epsilon_mean: 1e-3,
             epsilon_stddev: 1e-5,

@@ -10,6 +10,7 @@
 use crate::config::{Algorithm, TrainConfig};
 use crate::distributional::{project, Support};
 use crate::env::EnvSpec;
+use crate::host_forward::{HostCritic, HostPolicy};
 use crate::mompo::{DualInit, Duals, EStep, EStepInput, Gaussian, ImprovementStats, PolicyImprovement};
 use crate::networks::{CriticNet, PolicyNet};
 use crate::preference::{DrawnPreference, PreferenceFeatures, PreferenceModule};
@@ -64,6 +65,8 @@ pub struct Learner {
     /// The device of the forward-only passes: `device` without autodiff (`plain_forward`), or
     /// `device` itself.
     forward_device: Device,
+    /// Host copies of the target networks (`host_target_forward`).
+    host_targets: Option<(HostPolicy, HostCritic)>,
     /// Online policy π(a|s,ε).
     pub policy: PolicyNet,
     pub(crate) target_policy: PolicyNet,
@@ -166,6 +169,7 @@ impl Learner {
             problem,
             device,
             forward_device,
+            host_targets: None,
         };
         learner.update_targets();
         learner
@@ -175,6 +179,20 @@ impl Learner {
     fn update_targets(&mut self) {
         self.target_policy = self.forward_only(&self.policy);
         self.target_critic = self.forward_only(&self.critic);
+        self.copy_targets_to_host();
+    }
+
+    /// Rebuilds the host copies of the target networks from them (`host_target_forward`); after
+    /// every change of the targets, a checkpoint's restore included.
+    pub(crate) fn copy_targets_to_host(&mut self) {
+        self.host_targets = self.cfg.host_target_forward.then(|| {
+            let atoms = self.supports.iter().map(|s| s.atoms.clone()).collect();
+            let (o, a) = (self.spec.obs_dim, self.spec.action_dim);
+            (
+                HostPolicy::from_burn(&self.target_policy),
+                HostCritic::from_burn(&self.target_critic, o, a, atoms),
+            )
+        });
     }
 
     /// `module` for forward passes that no gradient flows through: on the plain backend with
@@ -261,16 +279,8 @@ impl Learner {
             [b, a],
             &self.device,
         );
-        let fwd = self.forward_device.clone();
-        let (mu_n, sd_n) = self
-            .target_policy
-            .forward(self.policy_input_on(&next, prefs, &fwd));
-        let noise = tensor2(self.normal(b * a), [b, a], &fwd);
-        let next_a = self.clip_actions(mu_n + sd_n * noise);
-        let target_logits = self
-            .target_critic
-            .forward(self.critic_input(self.policy_input_on(&next, prefs, &fwd), next_a));
-        let projected = self.projected_targets(batch, &host(softmax(target_logits, 2)));
+        let target_probs = self.target_distributions(&next, prefs);
+        let projected = self.projected_targets(batch, &target_probs);
         let log_probs = log_softmax(self.critic.forward(self.critic_input(s_in, actions)), 2);
         let loss = (projected * log_probs).sum_dim(2).mean().neg();
         let value = host(loss.clone())[0];
@@ -279,6 +289,37 @@ impl Learner {
             .opt_critic
             .step(self.cfg.lr_critic, self.critic.clone(), grads);
         value
+    }
+
+    /// The target critic's distributions `[B, K, Z]` at next actions drawn from the target
+    /// policy at `next`.
+    fn target_distributions(&mut self, next: &[&[f32]], prefs: &[DrawnPreference]) -> Vec<f32> {
+        let (b, a) = (next.len(), self.spec.action_dim);
+        if let Some((policy, critic)) = self.host_targets.take() {
+            let rows = self.input_rows(next, prefs);
+            let (mean, std) = policy.forward(&rows, b);
+            let noise = self.normal(b * a);
+            let actions: Vec<f32> = mean
+                .iter()
+                .zip(&std)
+                .zip(&noise)
+                .map(|((m, s), e)| m + s * e)
+                .collect();
+            let actions = self.clip_host(actions);
+            let probs = critic.probabilities(&self.critic_rows(&rows, &actions, b), b);
+            self.host_targets = Some((policy, critic));
+            return probs;
+        }
+        let fwd = self.forward_device.clone();
+        let (mu_n, sd_n) = self
+            .target_policy
+            .forward(self.policy_input_on(next, prefs, &fwd));
+        let noise = tensor2(self.normal(b * a), [b, a], &fwd);
+        let next_a = self.clip_actions(mu_n + sd_n * noise);
+        let target_logits = self
+            .target_critic
+            .forward(self.critic_input(self.policy_input_on(next, prefs, &fwd), next_a));
+        host(softmax(target_logits, 2))
     }
 
     /// The TD targets `[B, K, Z]`: each target distribution shifted by the transition's rewards
@@ -307,6 +348,9 @@ impl Learner {
     fn e_step(&mut self, prefs: &[DrawnPreference], obs: &[&[f32]]) -> (EStep, Tensor<3>, Gaussian) {
         let (b, a, n) = (prefs.len(), self.spec.action_dim, self.cfg.action_samples);
         let k = self.spec.objectives.len();
+        if self.host_targets.is_some() {
+            return self.e_step_on_host(prefs, obs);
+        }
         let s_in = self.policy_input_on(obs, prefs, &self.forward_device.clone());
         let (mean, stddev) = self.target_policy.forward(s_in.clone());
         let xi = tensor3(self.normal(n * b * a), [n, b, a], &self.forward_device.clone());
@@ -316,20 +360,52 @@ impl Learner {
             .expected_q(self.e_step_logits(s_in, self.clip_actions(samples.clone())))
             .reshape([n, b, k]);
         let q = self.to_autodiff(q);
-        let kt = self.improvement.duals.temperature.dims()[0];
         let e_step = self.improvement.e_step(EStepInput {
             q,
             preference: prefs.iter().flat_map(|p| p.eps.clone()).collect(),
-            temperature_column: prefs
-                .iter()
-                .flat_map(|p| (0..kt).map(|obj| self.features.temperature_column(p, obj)))
-                .collect(),
+            temperature_column: self.temperature_columns(prefs),
         });
         let target = Gaussian {
             mean: self.to_autodiff(mean),
             stddev: self.to_autodiff(stddev),
         };
         (e_step, self.to_autodiff(samples), target)
+    }
+
+    /// [`Learner::e_step`] with the host copies of the target networks.
+    fn e_step_on_host(&mut self, prefs: &[DrawnPreference], obs: &[&[f32]]) -> (EStep, Tensor<3>, Gaussian) {
+        let (b, a, n) = (prefs.len(), self.spec.action_dim, self.cfg.action_samples);
+        let k = self.spec.objectives.len();
+        let (policy, critic) = self.host_targets.take().expect("host targets");
+        let rows = self.input_rows(obs, prefs);
+        let (mean, std) = policy.forward(&rows, b);
+        let xi = self.normal(n * b * a);
+        let samples: Vec<f32> = xi
+            .iter()
+            .enumerate()
+            .map(|(i, e)| mean[i % (b * a)] + std[i % (b * a)] * e)
+            .collect();
+        let q = critic.expected_q_samples(&rows, &self.clip_host(samples.clone()), n, b);
+        self.host_targets = Some((policy, critic));
+        let e_step = self.improvement.e_step(EStepInput {
+            q: tensor3(q, [n, b, k], &self.device),
+            preference: prefs.iter().flat_map(|p| p.eps.clone()).collect(),
+            temperature_column: self.temperature_columns(prefs),
+        });
+        let target = Gaussian {
+            mean: tensor2(mean, [b, a], &self.device),
+            stddev: tensor2(std, [b, a], &self.device),
+        };
+        (e_step, tensor3(samples, [n, b, a], &self.device), target)
+    }
+
+    /// The temperature column of every state and E-step objective (`B × Kt`).
+    fn temperature_columns(&self, prefs: &[DrawnPreference]) -> Vec<usize> {
+        let kt = self.improvement.duals.temperature.dims()[0];
+        prefs
+            .iter()
+            .flat_map(|p| (0..kt).map(|obj| self.features.temperature_column(p, obj)))
+            .collect()
     }
 
     /// The M-step: the online policy's loss against the E-step's weights, one backward through
@@ -414,6 +490,19 @@ impl Learner {
         let (a, n) = (self.spec.action_dim, self.cfg.action_samples);
         let prefs: Vec<DrawnPreference> = (0..b).map(|_| self.draw_preference()).collect();
         let obs: Vec<&[f32]> = batch.iter().map(|t| t.obs.as_slice()).collect();
+        if let Some((policy, critic)) = self.host_targets.take() {
+            let rows = self.input_rows(&obs, &prefs);
+            let (mean, std) = policy.forward(&rows, b);
+            let xi = self.normal(n * b * a);
+            let samples: Vec<f32> = xi
+                .iter()
+                .enumerate()
+                .map(|(i, e)| mean[i % (b * a)] + std[i % (b * a)] * e)
+                .collect();
+            let q = critic.expected_q_samples(&rows, &self.clip_host(samples), n, b);
+            self.host_targets = Some((policy, critic));
+            return q;
+        }
         let fwd = self.forward_device.clone();
         let s_in = self.policy_input_on(&obs, &prefs, &fwd);
         let (mu, sd) = self.target_policy.forward(s_in.clone());
@@ -440,12 +529,44 @@ impl Learner {
     /// Policy input rows `[obs, features(ε)]` for `B` states, on `device`.
     fn policy_input_on(&self, obs: &[&[f32]], prefs: &[DrawnPreference], device: &Device) -> Tensor<2> {
         let d = self.spec.obs_dim + self.features.objectives.len();
+        tensor2(self.input_rows(obs, prefs), [obs.len(), d], device)
+    }
+
+    /// Policy input rows `[obs, features(ε)]` for `B` states, row-major on the host.
+    fn input_rows(&self, obs: &[&[f32]], prefs: &[DrawnPreference]) -> Vec<f32> {
+        let d = self.spec.obs_dim + self.features.objectives.len();
         let mut v = Vec::with_capacity(obs.len() * d);
         for (o, p) in obs.iter().zip(prefs) {
             v.extend_from_slice(o);
             v.extend(self.features.encode(&p.eps));
         }
-        tensor2(v, [obs.len(), d], device)
+        v
+    }
+
+    /// Critic input rows `[obs, action, features(ε)]` from policy input rows and actions
+    /// `[B, A]`, on the host.
+    fn critic_rows(&self, policy_rows: &[f32], actions: &[f32], b: usize) -> Vec<f32> {
+        let (o, a) = (self.spec.obs_dim, self.spec.action_dim);
+        let d = policy_rows.len() / b.max(1);
+        let mut v = Vec::with_capacity(b * (d + a));
+        for i in 0..b {
+            let row = &policy_rows[i * d..(i + 1) * d];
+            v.extend_from_slice(&row[..o]);
+            v.extend_from_slice(&actions[i * a..(i + 1) * a]);
+            v.extend_from_slice(&row[o..]);
+        }
+        v
+    }
+
+    /// Actions (any number of rows of `A` values) clamped to the task's per-dimension bounds.
+    fn clip_host(&self, mut actions: Vec<f32>) -> Vec<f32> {
+        let (low, high) = (&self.spec.action_low, &self.spec.action_high);
+        for row in actions.chunks_exact_mut(self.spec.action_dim) {
+            for ((v, lo), hi) in row.iter_mut().zip(low).zip(high) {
+                *v = v.clamp(*lo, *hi);
+            }
+        }
+        actions
     }
 
     /// The target critic's logits `[N·B, K, Z]` for `N` actions `[N, B, A]` per state of the

@@ -24,6 +24,7 @@ pub mod distributional;
 pub use lp3_env as env;
 pub mod eval;
 pub mod export;
+pub mod host_forward;
 pub mod learner;
 pub mod metrics;
 pub mod mompo;

@@ -7,7 +7,8 @@
 //! its own that says what changed and why.
 //!
 //! The digests hold for one floating-point code path: the same build settings and a CPU with the
-//! same vector extensions as the machine that recorded them (x86_64 with AVX2 and FMA).
+//! same vector extensions as the machine that recorded them (x86_64 with AVX-512: burn's and
+//! matrixmultiply's kernels are chosen at run time by the CPU's features).
 
 use lp3_train::config::{Algorithm, TrainConfig};
 use std::path::{Path, PathBuf};

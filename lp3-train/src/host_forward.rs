@@ -1,0 +1,430 @@
+//! Forward-only passes of the target networks on the host: matrix products on `matrixmultiply`'s
+//! sgemm and the activations (tanh, ELU, the atoms' softmax) on branch-free polynomial
+//! approximations that the compiler vectorizes. burn evaluates these element by element through
+//! libm (`expm1f`, `tanhf`, `expf`), which cost more than the matrix products themselves in the
+//! E-step; no gradient flows through target networks, so they need no autodiff either.
+//!
+//! The approximations are for training only: an exported policy is evaluated by lp3-runtime
+//! with libm's exact semantics. Their accuracy is checked below (exp within 3 ulp; tanh and ELU
+//! within 3e-7 absolute).
+
+use crate::networks::{CriticNet, PolicyNet, Torso, MIN_SCALE};
+use burn::nn::Linear;
+
+fn host<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
+    t.into_data().as_slice::<f32>().expect("f32 tensors").to_vec()
+}
+
+/// `y = x W + b` for row-major `x` `[R, input]`, `W` `[input, output]`.
+#[derive(Debug, Clone)]
+struct HostLinear {
+    input: usize,
+    output: usize,
+    weights: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+impl HostLinear {
+    fn from_burn(l: &Linear) -> Self {
+        let w = l.weight.val();
+        let [input, output] = w.dims();
+        let bias = l
+            .bias
+            .as_ref()
+            .map_or_else(|| vec![0.0; output], |b| host(b.val()));
+        HostLinear {
+            input,
+            output,
+            weights: host(w),
+            bias,
+        }
+    }
+
+    /// The rows `rows` of the weights (in that order) as a layer of their own, without bias.
+    fn select_rows(&self, rows: impl Iterator<Item = usize>) -> HostLinear {
+        let mut weights = Vec::new();
+        let mut input = 0;
+        for r in rows {
+            weights.extend_from_slice(&self.weights[r * self.output..(r + 1) * self.output]);
+            input += 1;
+        }
+        HostLinear {
+            input,
+            output: self.output,
+            weights,
+            bias: vec![0.0; self.output],
+        }
+    }
+
+    /// `x W + b` for `rows` rows of `x`.
+    fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {
+        let mut out = Vec::with_capacity(rows * self.output);
+        for _ in 0..rows {
+            out.extend_from_slice(&self.bias);
+        }
+        sgemm_accumulate(x, &self.weights, &mut out, rows, self.input, self.output);
+        out
+    }
+}
+
+/// `c += a b` for row-major `a` `[m, k]`, `b` `[k, n]`, `c` `[m, n]`.
+fn sgemm_accumulate(a: &[f32], b: &[f32], c: &mut [f32], m: usize, k: usize, n: usize) {
+    assert!(
+        a.len() >= m * k && b.len() >= k * n && c.len() >= m * n,
+        "sgemm shapes"
+    );
+    if m == 0 || n == 0 || k == 0 {
+        return;
+    }
+    // SAFETY: the three slices hold at least m·k, k·n and m·n values (checked above), laid out
+    // row-major with the strides given, and `c` does not alias `a` or `b` (it is borrowed
+    // mutably while they are borrowed shared).
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            1.0,
+            a.as_ptr(),
+            k as isize,
+            1,
+            b.as_ptr(),
+            n as isize,
+            1,
+            1.0,
+            c.as_mut_ptr(),
+            n as isize,
+            1,
+        );
+    }
+}
+
+/// `e^x`, branch-free (vectorizable): `x = n ln 2 + r`, `e^r` by a degree-6 polynomial on
+/// |r| ≤ ln 2 / 2, `2^n` through the exponent bits. Inputs are clamped to [−87.3, 88.3].
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    // Rounding to nearest by the 1.5·2^23 trick (no `round` call, so SSE2 vectorizes it).
+    const SHIFT: f32 = 12_582_912.0;
+    let x = x.clamp(-87.3, 88.3);
+    let n = (x * LOG2E + SHIFT) - SHIFT;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let p = 1.0 / 720.0;
+    let p = p * r + 1.0 / 120.0;
+    let p = p * r + 1.0 / 24.0;
+    let p = p * r + 1.0 / 6.0;
+    let p = p * r + 0.5;
+    let p = p * r + 1.0;
+    let p = p * r + 1.0;
+    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    p * scale
+}
+
+/// `tanh x = 1 − 2 / (e^{2x} + 1)`, with [`exp`].
+#[inline(always)]
+pub fn tanh(x: f32) -> f32 {
+    1.0 - 2.0 / (exp(2.0 * x) + 1.0)
+}
+
+/// `x > 0 ? x : e^x − 1`, with [`exp`].
+#[inline(always)]
+pub fn elu(x: f32) -> f32 {
+    let negative = exp(x.min(0.0)) - 1.0;
+    if x > 0.0 {
+        x
+    } else {
+        negative
+    }
+}
+
+/// Layer norm over each row of `x` (`width` values; biased variance, `eps` 1e-5 as burn's),
+/// the affine map, then tanh.
+fn layer_norm_tanh(x: &mut [f32], width: usize, gamma: &[f32], beta: &[f32]) {
+    for row in x.chunks_exact_mut(width) {
+        let mean = row.iter().sum::<f32>() / width as f32;
+        let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / width as f32;
+        let inv = 1.0 / (var + 1e-5).sqrt();
+        for ((v, g), b) in row.iter_mut().zip(gamma).zip(beta) {
+            *v = tanh((*v - mean) * inv * g + b);
+        }
+    }
+}
+
+/// [`Torso`] on the host.
+#[derive(Debug, Clone)]
+struct HostTorso {
+    first: HostLinear,
+    gamma: Vec<f32>,
+    beta: Vec<f32>,
+    rest: Vec<HostLinear>,
+}
+
+impl HostTorso {
+    fn from_burn(t: &Torso) -> Self {
+        let gamma = host(t.norm.gamma.val());
+        let beta = t
+            .norm
+            .beta
+            .as_ref()
+            .map_or_else(|| vec![0.0; gamma.len()], |b| host(b.val()));
+        HostTorso {
+            first: HostLinear::from_burn(&t.first),
+            gamma,
+            beta,
+            rest: t.rest.iter().map(HostLinear::from_burn).collect(),
+        }
+    }
+
+    /// The layers after the first linear one, on its output `h` `[rows, width]`.
+    fn after_first(&self, mut h: Vec<f32>, rows: usize) -> Vec<f32> {
+        layer_norm_tanh(&mut h, self.first.output, &self.gamma, &self.beta);
+        for l in &self.rest {
+            h = l.forward(&h, rows);
+            h.iter_mut().for_each(|v| *v = elu(*v));
+        }
+        h
+    }
+}
+
+/// The target policy on the host.
+#[derive(Debug, Clone)]
+pub struct HostPolicy {
+    torso: HostTorso,
+    head: HostLinear,
+    action_dim: usize,
+    unit: f32,
+}
+
+impl HostPolicy {
+    /// A host copy of `p`'s weights.
+    pub fn from_burn(p: &PolicyNet) -> Self {
+        HostPolicy {
+            torso: HostTorso::from_burn(&p.torso),
+            head: HostLinear::from_burn(&p.head),
+            action_dim: p.action_dim,
+            unit: p.init_scale / std::f32::consts::LN_2,
+        }
+    }
+
+    /// (means, standard deviations), each `[rows, A]`, for input rows `x` `[rows, O + P]`.
+    pub fn forward(&self, x: &[f32], rows: usize) -> (Vec<f32>, Vec<f32>) {
+        let h = self.torso.after_first(self.torso.first.forward(x, rows), rows);
+        let out = self.head.forward(&h, rows);
+        let a = self.action_dim;
+        let mut mean = Vec::with_capacity(rows * a);
+        let mut std = Vec::with_capacity(rows * a);
+        for row in out.chunks_exact(2 * a) {
+            mean.extend_from_slice(&row[..a]);
+            std.extend(row[a..].iter().map(|s| softplus(*s) * self.unit + MIN_SCALE));
+        }
+        (mean, std)
+    }
+}
+
+fn softplus(x: f32) -> f32 {
+    if x > 20.0 {
+        x
+    } else {
+        x.exp().ln_1p()
+    }
+}
+
+/// The target critic on the host, returning expected Q per objective.
+#[derive(Debug, Clone)]
+pub struct HostCritic {
+    torso: HostTorso,
+    head: HostLinear,
+    /// The first layer's rows for the state part (`[obs, features]`) and the action part.
+    state_part: HostLinear,
+    action_part: HostLinear,
+    objectives: usize,
+    atoms: Vec<Vec<f32>>,
+}
+
+impl HostCritic {
+    /// A host copy of `c`'s weights, for inputs `[obs (obs_dim), action (action_dim),
+    /// features]` and each objective's `atoms`.
+    pub fn from_burn(c: &CriticNet, obs_dim: usize, action_dim: usize, atoms: Vec<Vec<f32>>) -> Self {
+        let torso = HostTorso::from_burn(&c.torso);
+        let input = torso.first.input;
+        let state_rows = (0..obs_dim).chain(obs_dim + action_dim..input);
+        let state_part = torso.first.select_rows(state_rows);
+        let action_part = torso.first.select_rows(obs_dim..obs_dim + action_dim);
+        HostCritic {
+            head: HostLinear::from_burn(&c.head),
+            state_part,
+            action_part,
+            objectives: c.objectives,
+            atoms,
+            torso,
+        }
+    }
+
+    /// Softmax probabilities `[rows, K, Z]` for critic input rows `x` `[rows, O + A + P]`.
+    pub fn probabilities(&self, x: &[f32], rows: usize) -> Vec<f32> {
+        let h = self.torso.after_first(self.torso.first.forward(x, rows), rows);
+        let mut logits = self.head.forward(&h, rows);
+        let z = self.atoms[0].len();
+        logits.chunks_exact_mut(z).for_each(softmax_in_place);
+        logits
+    }
+
+    /// Expected Q `[N·B, K]` of `n` actions per state: `state` `[B, O + P]` (the policy input),
+    /// `actions` `[N, B, A]`. The state part of the first layer is computed once per state.
+    pub fn expected_q_samples(&self, state: &[f32], actions: &[f32], n: usize, b: usize) -> Vec<f32> {
+        let per_state = self.state_part.forward(state, b);
+        let mut first = self.action_part.forward(actions, n * b);
+        let width = self.torso.first.output;
+        for (i, row) in first.chunks_exact_mut(width).enumerate() {
+            let s = &per_state[(i % b) * width..(i % b + 1) * width];
+            for ((v, s), bias) in row.iter_mut().zip(s).zip(&self.torso.first.bias) {
+                *v += s + bias;
+            }
+        }
+        let h = self.torso.after_first(first, n * b);
+        let mut logits = self.head.forward(&h, n * b);
+        let z = self.atoms[0].len();
+        let mut q = Vec::with_capacity(n * b * self.objectives);
+        for (i, head) in logits.chunks_exact_mut(z).enumerate() {
+            softmax_in_place(head);
+            let atoms = &self.atoms[i % self.objectives];
+            q.push(head.iter().zip(atoms).map(|(p, a)| p * a).sum());
+        }
+        q
+    }
+}
+
+fn softmax_in_place(v: &mut [f32]) {
+    let max = v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    v.iter_mut().for_each(|x| *x = exp(*x - max));
+    let total: f32 = v.iter().sum();
+    let inv = 1.0 / total;
+    v.iter_mut().for_each(|x| *x *= inv);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ulps(a: f32, b: f32) -> u32 {
+        (a.to_bits() as i32 - b.to_bits() as i32).unsigned_abs()
+    }
+
+    #[test]
+    fn exp_is_within_three_ulp_of_libm() {
+        let mut worst = 0;
+        for i in 0..200_000 {
+            let x = -80.0 + 160.0 * i as f32 / 200_000.0;
+            worst = worst.max(ulps(exp(x), x.exp()));
+        }
+        assert!(worst <= 3, "{worst} ulp");
+        assert_eq!(exp(0.0), 1.0);
+        assert!(exp(-200.0) >= 0.0 && exp(-200.0) < 1e-37 && exp(200.0).is_finite());
+    }
+
+    #[test]
+    fn tanh_and_elu_are_within_3e_7_of_libm() {
+        let (mut t, mut e) = (0.0f32, 0.0f32);
+        for i in 0..200_000 {
+            let x = -20.0 + 40.0 * i as f32 / 200_000.0;
+            t = t.max((tanh(x) - x.tanh()).abs());
+            let exact = if x > 0.0 { x } else { x.exp_m1() };
+            e = e.max((elu(x) - exact).abs());
+        }
+        assert!(t < 3e-7 && e < 3e-7, "tanh {t}, elu {e}");
+        assert_eq!(elu(2.5), 2.5);
+    }
+
+    #[test]
+    fn sgemm_accumulates_the_product() {
+        // [[1, 2], [3, 4]] × [[1, 0, 2], [0, 1, 3]] + 1 = [[2, 3, 9], [4, 5, 19]].
+        let mut c = vec![1.0; 6];
+        sgemm_accumulate(
+            &[1.0, 2.0, 3.0, 4.0],
+            &[1.0, 0.0, 2.0, 0.0, 1.0, 3.0],
+            &mut c,
+            2,
+            2,
+            3,
+        );
+        assert_eq!(c, vec![2.0, 3.0, 9.0, 4.0, 5.0, 19.0]);
+    }
+}
+
+#[cfg(test)]
+mod agreement_tests {
+    use super::*;
+    use burn::tensor::{Device, Tensor, TensorData};
+
+    fn values(len: usize, seed: f32) -> Vec<f32> {
+        (0..len).map(|i| (i as f32 * seed).sin() * 1.5).collect()
+    }
+
+    fn worst(a: &[f32], b: &[f32]) -> f32 {
+        assert_eq!(a.len(), b.len());
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs() / y.abs().max(1.0))
+            .fold(0.0, f32::max)
+    }
+
+    /// The host forward computes what burn computes, within 1e-5 relative.
+    #[test]
+    fn the_host_target_networks_agree_with_burn() {
+        let device = Device::flex();
+        let (o, a, p, n, b, k, z) = (5, 2, 1, 4, 16, 2, 11);
+        let policy = PolicyNet::new(o + p, &[32, 24], a, 0.7, &device);
+        let critic = CriticNet::new(o + a + p, &[32, 24], k, z, &device);
+        let state = values(b * (o + p), 0.37);
+        let actions = values(n * b * a, 0.23);
+        let t2 = |v: &[f32], s: [usize; 2]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), s), &device);
+        let (mean, std) = policy.forward(t2(&state, [b, o + p]));
+        let (hm, hs) = HostPolicy::from_burn(&policy).forward(&state, b);
+        let atoms: Vec<Vec<f32>> = (0..k)
+            .map(|j| (0..z).map(|i| i as f32 - 5.0 * j as f32).collect())
+            .collect();
+        let host_critic = HostCritic::from_burn(&critic, o, a, atoms.clone());
+        let logits = critic.forward_samples(
+            t2(&state, [b, o + p]),
+            Tensor::<3>::from_data(TensorData::new(actions.clone(), [n, b, a]), &device),
+            o,
+        );
+        let probs = host(burn::tensor::activation::softmax(logits, 2));
+        let burn_q: Vec<f32> = probs
+            .chunks_exact(z)
+            .enumerate()
+            .map(|(i, p)| p.iter().zip(&atoms[i % k]).map(|(p, a)| p * a).sum())
+            .collect();
+        let host_q = host_critic.expected_q_samples(&state, &actions, n, b);
+        // The TD target's distributions on full critic input rows.
+        let rows: Vec<f32> = (0..b)
+            .flat_map(|i| {
+                let s = &state[i * (o + p)..(i + 1) * (o + p)];
+                let act = &actions[i * a..(i + 1) * a];
+                s[..o]
+                    .iter()
+                    .chain(act)
+                    .chain(&s[o..])
+                    .copied()
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let burn_probs = host(burn::tensor::activation::softmax(
+            critic.forward(t2(&rows, [b, o + a + p])),
+            2,
+        ));
+        let host_probs = host_critic.probabilities(&rows, b);
+        let errors = [
+            worst(&hm, &host(mean)),
+            worst(&hs, &host(std)),
+            worst(&host_q, &burn_q),
+            worst(&host_probs, &burn_probs),
+        ];
+        assert!(
+            errors.iter().all(|e| *e < 1e-5),
+            "relative differences {errors:?}"
+        );
+    }
+}

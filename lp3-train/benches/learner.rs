@@ -25,8 +25,15 @@ use std::time::Instant;
 fn main() {
     std::env::set_var("RAYON_NUM_THREADS", "1");
     let task = "toy-fonseca-fleming";
-    for algo in [Algorithm::MoMpo, Algorithm::MoMpoD] {
+    let mut lines = Vec::new();
+    for (algo, threads) in [
+        (Algorithm::MoMpo, 1),
+        (Algorithm::MoMpoD, 1),
+        (Algorithm::MoMpo, 2),
+        (Algorithm::MoMpoD, 2),
+    ] {
         let mut cfg = TrainConfig::for_task(task, algo);
+        cfg.learner_threads = threads;
         cfg.policy_hidden = vec![256, 256, 256];
         cfg.critic_hidden = vec![512, 512, 256];
         cfg.batch = 256;
@@ -69,23 +76,25 @@ fn main() {
         widths.push(spec.objectives.len() * cfg.atoms);
         let macs: f64 = widths.windows(2).map(|w| (w[0] * w[1]) as f64).sum();
         let flops = 2.0 * rows * macs;
+        lines.push((algo, threads, per_update, e_step, flops));
+    }
+    // Measured after the updates above, on a warm core (a cold first measurement read low).
+    let peak = matmul_peak();
+    for (algo, threads, per_update, e_step, flops) in lines {
         println!(
-            "{:<9} learner: {:>6.2} updates/s ({:>7.1} ms/update); E-step critic forward {:>6.1} ms = {:>6.2} GFLOP/s",
+            "{:<9} {threads} thread(s): {:>6.2} updates/s ({:>7.1} ms/update); E-step critic forward {:>6.1} ms = {:>6.2} GFLOP/s, {:.0}% of the one-thread peak",
             algo.name(),
             1.0 / per_update,
             per_update * 1e3,
             e_step * 1e3,
-            flops / e_step / 1e9
+            flops / e_step / 1e9,
+            100.0 * flops / e_step / peak
         );
-        if algo == Algorithm::MoMpoD {
-            let peak = matmul_peak();
-            println!(
-                "peak: {:.2} GFLOP/s (1024x1024x1024 f32 matmul, same backend, one thread); E-step at {:.0}% of it",
-                peak / 1e9,
-                100.0 * flops / e_step / peak
-            );
-        }
     }
+    println!(
+        "peak: {:.2} GFLOP/s (1024x1024x1024 f32 matmul, burn's backend, one thread, best of 3)",
+        peak / 1e9
+    );
     plain_forward_table();
     println!("(the E-step lines above: target networks on the host, the state part of the critic's first layer shared; below, burn's target forward with and without sharing)");
     println!(
@@ -166,10 +175,11 @@ fn learner_and_batch(
         cfg.critic_hidden = critic;
         cfg.batch = batch;
     }
-    (cfg.plain_forward, cfg.host_target_forward) = match forward {
-        Forward::Autodiff => (false, false),
-        Forward::Plain => (true, false),
-        Forward::Host => (true, true),
+    (cfg.plain_forward, cfg.host_target_forward, cfg.learner_threads) = match forward {
+        Forward::Autodiff => (false, false, 1),
+        Forward::Plain => (true, false, 1),
+        Forward::Host => (true, true, 1),
+        Forward::HostThreads(n) => (true, true, n),
     };
     let spec = make(task).unwrap().spec().clone();
     cfg.constraints = vec![format!("{}>=-0.5", spec.objectives[1])];
@@ -201,6 +211,8 @@ enum Forward {
     Plain,
     /// Target networks on the host (`host_target_forward`, the default), the rest plain.
     Host,
+    /// As `Host`, with this many learner threads.
+    HostThreads(usize),
 }
 
 fn update_ms(
@@ -253,6 +265,20 @@ fn plain_forward_table() {
         );
     }
     println!("(ratio: autodiff over host; +1000: the update right after 1,000 act_sample calls on 16 states, as the inline actor makes them)");
+    println!("learner threads (the host E-step's critic split across threads; same bits), MO-MPO-D, ms per update:");
+    println!(
+        "{:<34} {:>10} {:>10} {:>8}",
+        "shape", "1 thread", "2 threads", "ratio"
+    );
+    let acme = Some((vec![256, 256, 256], vec![512, 512, 256], 256));
+    for (name, sizes) in [
+        ("cartpole-swingup, control defaults", None),
+        ("cartpole-swingup, Acme sizes", acme),
+    ] {
+        let (one, _) = update_ms("cartpole-swingup", sizes.clone(), Forward::HostThreads(1), 0);
+        let (two, _) = update_ms("cartpole-swingup", sizes, Forward::HostThreads(2), 0);
+        println!("{name:<34} {one:>7.1} ms {two:>7.1} ms {:>7.2}x", one / two);
+    }
 }
 
 fn matmul_peak() -> f64 {

@@ -122,6 +122,9 @@ pub struct TrainConfig {
     /// polynomial activations ([`crate::host_forward`]) instead of burn; the E-step then always
     /// shares the state part of the critic's first layer. Values agree to about 1e-6.
     pub host_target_forward: bool,
+    /// Threads of the host target forward (the E-step's critic). 0: every core the actor
+    /// threads leave (all of them with `actors = 0`). The thread count does not change results.
+    pub learner_threads: usize,
     /// E-step KL bound of the task objective (MO-MPO), and of the scalarized Q (LS).
     pub epsilon_task: f32,
     /// M-step KL bound on the mean, summed over action dimensions: each dimension's own bound
@@ -203,6 +206,7 @@ impl Default for TrainConfig {
             e_step_shared_state: true,
             plain_forward: true,
             host_target_forward: true,
+            learner_threads: 0,
             epsilon_task: 0.1,
             epsilon_mean: 1e-3,
             epsilon_stddev: 1e-5,
@@ -238,6 +242,16 @@ pub struct ConfigError {
 }
 
 impl TrainConfig {
+    /// The learner's threads: `learner_threads`, or with 0 the cores left beside the actor
+    /// threads (at least 1).
+    pub fn learner_thread_count(&self) -> usize {
+        if self.learner_threads > 0 {
+            return self.learner_threads;
+        }
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        cores.saturating_sub(self.actors).max(1)
+    }
+
     /// The defaults for `task` and `algo`. Toy tasks are one-step: n-step returns are
     /// irrelevant (n = 1) and the Q range is the reward range.
     pub fn for_task(task: &str, algo: Algorithm) -> Self {

@@ -272,27 +272,58 @@ impl HostCritic {
     }
 
     /// Expected Q `[N·B, K]` of `n` actions per state: `state` `[B, O + P]` (the policy input),
-    /// `actions` `[N, B, A]`. The state part of the first layer is computed once per state.
-    pub fn expected_q_samples(&self, state: &[f32], actions: &[f32], n: usize, b: usize) -> Vec<f32> {
+    /// `actions` `[N, B, A]`. The state part of the first layer is computed once per state; the
+    /// rows are split into `threads` contiguous blocks evaluated in parallel. Each row's value
+    /// does not depend on the split (unit-tested), so the thread count does not change results.
+    pub fn expected_q_samples(
+        &self,
+        state: &[f32],
+        actions: &[f32],
+        n: usize,
+        b: usize,
+        threads: usize,
+    ) -> Vec<f32> {
         let per_state = self.state_part.forward(state, b);
-        let mut first = self.action_part.forward(actions, n * b);
+        let (rows, k, a) = (n * b, self.objectives, self.action_part.input);
+        let mut q = vec![0.0; rows * k];
+        let block = rows.div_ceil(threads.max(1)).max(1);
+        std::thread::scope(|scope| {
+            for (t, out) in q.chunks_mut(block * k).enumerate() {
+                let start = t * block;
+                let len = out.len() / k;
+                let actions = &actions[start * a..(start + len) * a];
+                let per_state = &per_state;
+                let mut work = move || self.q_rows(per_state, actions, start, b, out);
+                if t + 1 == rows.div_ceil(block) {
+                    work(); // the last block on the calling thread
+                } else {
+                    scope.spawn(work);
+                }
+            }
+        });
+        q
+    }
+
+    /// Expected Q of the sample rows `start..start + actions.len() / A` into `out` `[rows, K]`.
+    fn q_rows(&self, per_state: &[f32], actions: &[f32], start: usize, b: usize, out: &mut [f32]) {
+        let rows = out.len() / self.objectives;
+        let mut first = self.action_part.forward(actions, rows);
         let width = self.torso.first.output;
         for (i, row) in first.chunks_exact_mut(width).enumerate() {
-            let s = &per_state[(i % b) * width..(i % b + 1) * width];
+            let j = (start + i) % b;
+            let s = &per_state[j * width..(j + 1) * width];
             for ((v, s), bias) in row.iter_mut().zip(s).zip(&self.torso.first.bias) {
                 *v += s + bias;
             }
         }
-        let h = self.torso.after_first(first, n * b);
-        let mut logits = self.head.forward(&h, n * b);
+        let h = self.torso.after_first(first, rows);
+        let mut logits = self.head.forward(&h, rows);
         let z = self.atoms[0].len();
-        let mut q = Vec::with_capacity(n * b * self.objectives);
-        for (i, head) in logits.chunks_exact_mut(z).enumerate() {
+        for ((i, head), q) in logits.chunks_exact_mut(z).enumerate().zip(out.iter_mut()) {
             softmax_in_place(head);
             let atoms = &self.atoms[i % self.objectives];
-            q.push(head.iter().zip(atoms).map(|(p, a)| p * a).sum());
+            *q = head.iter().zip(atoms).map(|(p, a)| p * a).sum();
         }
-        q
     }
 }
 
@@ -397,7 +428,11 @@ mod agreement_tests {
             .enumerate()
             .map(|(i, p)| p.iter().zip(&atoms[i % k]).map(|(p, a)| p * a).sum())
             .collect();
-        let host_q = host_critic.expected_q_samples(&state, &actions, n, b);
+        let host_q = host_critic.expected_q_samples(&state, &actions, n, b, 1);
+        for threads in [2, 3, 64] {
+            let split = host_critic.expected_q_samples(&state, &actions, n, b, threads);
+            assert!(split == host_q, "{threads} threads gave other bits than one");
+        }
         // The TD target's distributions on full critic input rows.
         let rows: Vec<f32> = (0..b)
             .flat_map(|i| {

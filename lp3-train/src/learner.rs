@@ -46,7 +46,8 @@ pub struct StepStats {
     pub critic_loss: f32,
     /// The policy-improvement loss's statistics.
     pub improvement: ImprovementStats,
-    /// Q̄_k at the policy mean, per objective (Q units), at the current preference.
+    /// Q̄_k at the policy mean, per objective (Q units), at the current preference; empty when
+    /// no objective is constrained (Module 2 then has nothing to learn).
     pub q_bar: Vec<f32>,
     /// Where the step's time went.
     pub times: UpdateTimes,
@@ -67,6 +68,8 @@ pub struct Learner {
     forward_device: Device,
     /// Host copies of the target networks (`host_target_forward`).
     host_targets: Option<(HostPolicy, HostCritic)>,
+    /// Threads of the host target forward.
+    threads: usize,
     /// Online policy π(a|s,ε).
     pub policy: PolicyNet,
     pub(crate) target_policy: PolicyNet,
@@ -150,6 +153,7 @@ impl Learner {
         } else {
             device.clone()
         };
+        let threads = cfg.learner_thread_count();
         let mut learner = Learner {
             target_policy: policy.clone(),
             target_critic: critic.clone(),
@@ -170,6 +174,7 @@ impl Learner {
             device,
             forward_device,
             host_targets: None,
+            threads,
         };
         learner.update_targets();
         learner
@@ -385,7 +390,7 @@ impl Learner {
             .enumerate()
             .map(|(i, e)| mean[i % (b * a)] + std[i % (b * a)] * e)
             .collect();
-        let q = critic.expected_q_samples(&rows, &self.clip_host(samples.clone()), n, b);
+        let q = critic.expected_q_samples(&rows, &self.clip_host(samples.clone()), n, b, self.threads);
         self.host_targets = Some((policy, critic));
         let e_step = self.improvement.e_step(EStepInput {
             q: tensor3(q, [n, b, k], &self.device),
@@ -436,6 +441,9 @@ impl Learner {
     /// Module 2's step (`docs/algorithms.md` §4) on `states`; returns Q̄ at the current
     /// preference.
     fn update_preference(&mut self, states: &[&[f32]]) -> Vec<f32> {
+        if self.features.objectives.is_empty() && self.problem.constrained().is_empty() {
+            return Vec::new(); // no constraint: nothing to learn, and no Q̄ to report
+        }
         let current = self.current_preference();
         let mut module = self.preference.clone();
         let q_bar = module.step(&self.problem, &current, |prefs| self.q_bar(states, prefs));
@@ -499,7 +507,7 @@ impl Learner {
                 .enumerate()
                 .map(|(i, e)| mean[i % (b * a)] + std[i % (b * a)] * e)
                 .collect();
-            let q = critic.expected_q_samples(&rows, &self.clip_host(samples), n, b);
+            let q = critic.expected_q_samples(&rows, &self.clip_host(samples), n, b, self.threads);
             self.host_targets = Some((policy, critic));
             return q;
         }

@@ -118,33 +118,17 @@ fn main() {
     }
 }
 
-/// ms per E-step critic forward and per update, for `task`'s shape with Acme-sized networks.
+/// ms per E-step critic forward and per update, for `task`'s shape with Acme-sized networks
+/// and burn's target forward.
 fn e_step_and_update_ms(task: &str, shared: bool) -> (f64, f64) {
-    let mut cfg = TrainConfig::for_task(task, Algorithm::MoMpoD);
-    cfg.policy_hidden = vec![256, 256, 256];
-    cfg.critic_hidden = vec![512, 512, 256];
-    cfg.batch = 256;
-    cfg.action_samples = 20;
-    cfg.e_step_shared_state = shared;
-    cfg.host_target_forward = false;
-    let spec = make(task).unwrap().spec().clone();
-    cfg.constraints = vec![format!("{}>=-0.5", spec.objectives[1])];
-    let constraints: Vec<Constraint> = cfg.constraints.iter().map(|c| c.parse().unwrap()).collect();
-    let problem = Problem::new(&spec, &constraints, cfg.gamma).unwrap();
-    let mut learner = Learner::new(cfg.clone(), spec.clone(), problem, Device::flex().autodiff());
-    let batch: Vec<Transition> = (0..cfg.batch)
-        .map(|i| Transition {
-            obs: (0..spec.obs_dim)
-                .map(|j| ((i * 7 + j) % 13) as f32 / 13.0 - 0.5)
-                .collect(),
-            action: (0..spec.action_dim)
-                .map(|j| ((i + j) % 5) as f32 / 5.0 - 0.4)
-                .collect(),
-            rewards: vec![-0.5; spec.objectives.len()],
-            discount: 0.0,
-            next_obs: vec![0.1; spec.obs_dim],
-        })
-        .collect();
+    let (mut learner, batch) = learner_and_batch(task, 0.0, |cfg| {
+        cfg.policy_hidden = vec![256, 256, 256];
+        cfg.critic_hidden = vec![512, 512, 256];
+        cfg.batch = 256;
+        cfg.action_samples = 20;
+        cfg.e_step_shared_state = shared;
+        cfg.host_target_forward = false;
+    });
     let refs: Vec<&Transition> = batch.iter().collect();
     learner.step(&refs);
     learner.e_step_q(&refs);
@@ -162,25 +146,15 @@ fn e_step_and_update_ms(task: &str, shared: bool) -> (f64, f64) {
     (e * 1e3, u * 1e3)
 }
 
-/// A MO-MPO-D learner on `task` (its first cost constrained) with `sizes` = (policy, critic,
-/// batch) or the task's defaults, and a batch of made-up transitions of its shape.
+/// A MO-MPO-D learner on `task` (its first cost constrained), its config changed by
+/// `configure`, and a batch of made-up transitions of its shape with `discount`.
 fn learner_and_batch(
     task: &str,
-    sizes: Option<(Vec<usize>, Vec<usize>, usize)>,
-    forward: Forward,
+    discount: f32,
+    configure: impl FnOnce(&mut TrainConfig),
 ) -> (Learner, Vec<Transition>) {
     let mut cfg = TrainConfig::for_task(task, Algorithm::MoMpoD);
-    if let Some((policy, critic, batch)) = sizes {
-        cfg.policy_hidden = policy;
-        cfg.critic_hidden = critic;
-        cfg.batch = batch;
-    }
-    (cfg.plain_forward, cfg.host_target_forward, cfg.learner_threads) = match forward {
-        Forward::Autodiff => (false, false, 1),
-        Forward::Plain => (true, false, 1),
-        Forward::Host => (true, true, 1),
-        Forward::HostThreads(n) => (true, true, n),
-    };
+    configure(&mut cfg);
     let spec = make(task).unwrap().spec().clone();
     cfg.constraints = vec![format!("{}>=-0.5", spec.objectives[1])];
     let constraints: Vec<Constraint> = cfg.constraints.iter().map(|c| c.parse().unwrap()).collect();
@@ -194,7 +168,7 @@ fn learner_and_batch(
                 .map(|j| ((i + j) % 5) as f32 / 5.0 - 0.4)
                 .collect(),
             rewards: vec![-0.5; spec.objectives.len()],
-            discount: 0.9,
+            discount,
             next_obs: vec![0.1; spec.obs_dim],
         })
         .collect();
@@ -221,7 +195,19 @@ fn update_ms(
     forward: Forward,
     acting: usize,
 ) -> (f64, f64) {
-    let (mut learner, batch) = learner_and_batch(task, sizes, forward);
+    let (mut learner, batch) = learner_and_batch(task, 0.9, |cfg| {
+        if let Some((policy, critic, batch)) = sizes {
+            cfg.policy_hidden = policy;
+            cfg.critic_hidden = critic;
+            cfg.batch = batch;
+        }
+        (cfg.plain_forward, cfg.host_target_forward, cfg.learner_threads) = match forward {
+            Forward::Autodiff => (false, false, 1),
+            Forward::Plain => (true, false, 1),
+            Forward::Host => (true, true, 1),
+            Forward::HostThreads(n) => (true, true, n),
+        };
+    });
     let refs: Vec<&Transition> = batch.iter().collect();
     learner.step(&refs);
     let reps = 5;

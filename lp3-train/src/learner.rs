@@ -39,6 +39,15 @@ pub struct UpdateTimes {
     pub preference: f64,
 }
 
+impl std::ops::AddAssign for UpdateTimes {
+    fn add_assign(&mut self, other: UpdateTimes) {
+        self.critic += other.critic;
+        self.e_step += other.e_step;
+        self.m_step += other.m_step;
+        self.preference += other.preference;
+    }
+}
+
 /// The learner's record of one step, for `metrics.csv`.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct StepStats {
@@ -51,6 +60,16 @@ pub struct StepStats {
     pub q_bar: Vec<f32>,
     /// Where the step's time went.
     pub times: UpdateTimes,
+}
+
+/// What the host E-step draws and scores: the target policy's means and standard deviations
+/// `[B, A]`, the unclipped samples `[N, B, A]` and the expected Q of their clipped values
+/// `[N·B, K]`.
+struct HostSamples {
+    mean: Vec<f32>,
+    std: Vec<f32>,
+    samples: Vec<f32>,
+    q: Vec<f32>,
 }
 
 /// Networks, targets, optimizers and both modules' state.
@@ -248,10 +267,11 @@ impl Learner {
         // Hindsight relabelling: every transition gets a preference from p_old(ε).
         let prefs: Vec<DrawnPreference> = (0..batch.len()).map(|_| self.draw_preference()).collect();
         let obs: Vec<&[f32]> = batch.iter().map(|t| t.obs.as_slice()).collect();
-        let s_in = self.policy_input(&obs, &prefs);
+        let rows = self.input_rows(&obs, &prefs);
+        let s_in = self.rows_tensor(rows.clone(), &self.device);
         let critic_loss = self.evaluate_policy(batch, &prefs, s_in.clone());
         let t_critic = Instant::now();
-        let (e_step, samples, target) = self.e_step(&prefs, &obs);
+        let (e_step, samples, target) = self.e_step(&prefs, &rows);
         let t_e_step = Instant::now();
         let improvement = self.m_step(e_step, samples, target, s_in);
         let t_m_step = Instant::now();
@@ -350,13 +370,13 @@ impl Learner {
     /// The E-step's inputs from the target networks: N actions per state from the target policy
     /// (returned unclipped, with the target policy's parameters, for the M-step's likelihood),
     /// scored by the target critic at their clipped values.
-    fn e_step(&mut self, prefs: &[DrawnPreference], obs: &[&[f32]]) -> (EStep, Tensor<3>, Gaussian) {
+    fn e_step(&mut self, prefs: &[DrawnPreference], rows: &[f32]) -> (EStep, Tensor<3>, Gaussian) {
         let (b, a, n) = (prefs.len(), self.spec.action_dim, self.cfg.action_samples);
         let k = self.spec.objectives.len();
         if self.host_targets.is_some() {
-            return self.e_step_on_host(prefs, obs);
+            return self.e_step_on_host(prefs, rows);
         }
-        let s_in = self.policy_input_on(obs, prefs, &self.forward_device.clone());
+        let s_in = self.rows_tensor(rows.to_vec(), &self.forward_device);
         let (mean, stddev) = self.target_policy.forward(s_in.clone());
         let xi = tensor3(self.normal(n * b * a), [n, b, a], &self.forward_device.clone());
         let repeat = |t: Tensor<2>| t.unsqueeze_dim::<3>(0).repeat_dim(0, n);
@@ -378,20 +398,15 @@ impl Learner {
     }
 
     /// [`Learner::e_step`] with the host copies of the target networks.
-    fn e_step_on_host(&mut self, prefs: &[DrawnPreference], obs: &[&[f32]]) -> (EStep, Tensor<3>, Gaussian) {
+    fn e_step_on_host(&mut self, prefs: &[DrawnPreference], rows: &[f32]) -> (EStep, Tensor<3>, Gaussian) {
         let (b, a, n) = (prefs.len(), self.spec.action_dim, self.cfg.action_samples);
         let k = self.spec.objectives.len();
-        let (policy, critic) = self.host_targets.take().expect("host targets");
-        let rows = self.input_rows(obs, prefs);
-        let (mean, std) = policy.forward(&rows, b);
-        let xi = self.normal(n * b * a);
-        let samples: Vec<f32> = xi
-            .iter()
-            .enumerate()
-            .map(|(i, e)| mean[i % (b * a)] + std[i % (b * a)] * e)
-            .collect();
-        let q = critic.expected_q_samples(&rows, &self.clip_host(samples.clone()), n, b, self.threads);
-        self.host_targets = Some((policy, critic));
+        let HostSamples {
+            mean,
+            std,
+            samples,
+            q,
+        } = self.host_samples(rows, b);
         let e_step = self.improvement.e_step(EStepInput {
             q: tensor3(q, [n, b, k], &self.device),
             preference: prefs.iter().flat_map(|p| p.eps.clone()).collect(),
@@ -402,6 +417,28 @@ impl Learner {
             stddev: tensor2(std, [b, a], &self.device),
         };
         (e_step, tensor3(samples, [n, b, a], &self.device), target)
+    }
+
+    /// N actions per state of the policy input `rows` (`b` states) drawn from the host target
+    /// policy, and the host target critic's expected Q of their clipped values.
+    fn host_samples(&mut self, rows: &[f32], b: usize) -> HostSamples {
+        let (a, n) = (self.spec.action_dim, self.cfg.action_samples);
+        let (policy, critic) = self.host_targets.take().expect("host targets");
+        let (mean, std) = policy.forward(rows, b);
+        let xi = self.normal(n * b * a);
+        let samples: Vec<f32> = xi
+            .iter()
+            .enumerate()
+            .map(|(i, e)| mean[i % (b * a)] + std[i % (b * a)] * e)
+            .collect();
+        let q = critic.expected_q_samples(rows, &self.clip_host(samples.clone()), n, b, self.threads);
+        self.host_targets = Some((policy, critic));
+        HostSamples {
+            mean,
+            std,
+            samples,
+            q,
+        }
     }
 
     /// The temperature column of every state and E-step objective (`B × Kt`).
@@ -441,7 +478,7 @@ impl Learner {
     /// Module 2's step (`docs/algorithms.md` §4) on `states`; returns Q̄ at the current
     /// preference.
     fn update_preference(&mut self, states: &[&[f32]]) -> Vec<f32> {
-        if self.features.objectives.is_empty() && self.problem.constrained().is_empty() {
+        if self.problem.constrained().is_empty() {
             return Vec::new(); // no constraint: nothing to learn, and no Q̄ to report
         }
         let current = self.current_preference();
@@ -498,18 +535,9 @@ impl Learner {
         let (a, n) = (self.spec.action_dim, self.cfg.action_samples);
         let prefs: Vec<DrawnPreference> = (0..b).map(|_| self.draw_preference()).collect();
         let obs: Vec<&[f32]> = batch.iter().map(|t| t.obs.as_slice()).collect();
-        if let Some((policy, critic)) = self.host_targets.take() {
+        if self.host_targets.is_some() {
             let rows = self.input_rows(&obs, &prefs);
-            let (mean, std) = policy.forward(&rows, b);
-            let xi = self.normal(n * b * a);
-            let samples: Vec<f32> = xi
-                .iter()
-                .enumerate()
-                .map(|(i, e)| mean[i % (b * a)] + std[i % (b * a)] * e)
-                .collect();
-            let q = critic.expected_q_samples(&rows, &self.clip_host(samples), n, b, self.threads);
-            self.host_targets = Some((policy, critic));
-            return q;
+            return self.host_samples(&rows, b).q;
         }
         let fwd = self.forward_device.clone();
         let s_in = self.policy_input_on(&obs, &prefs, &fwd);
@@ -529,15 +557,16 @@ impl Learner {
             .collect()
     }
 
-    /// Policy input rows `[obs, features(ε)]` for `B` states, on the autodiff device.
-    fn policy_input(&self, obs: &[&[f32]], prefs: &[DrawnPreference]) -> Tensor<2> {
-        self.policy_input_on(obs, prefs, &self.device)
-    }
-
     /// Policy input rows `[obs, features(ε)]` for `B` states, on `device`.
     fn policy_input_on(&self, obs: &[&[f32]], prefs: &[DrawnPreference], device: &Device) -> Tensor<2> {
+        self.rows_tensor(self.input_rows(obs, prefs), device)
+    }
+
+    /// Policy input rows from [`Learner::input_rows`] as a tensor `[B, O + P]` on `device`.
+    fn rows_tensor(&self, rows: Vec<f32>, device: &Device) -> Tensor<2> {
         let d = self.spec.obs_dim + self.features.objectives.len();
-        tensor2(self.input_rows(obs, prefs), [obs.len(), d], device)
+        let b = rows.len() / d;
+        tensor2(rows, [b, d], device)
     }
 
     /// Policy input rows `[obs, features(ε)]` for `B` states, row-major on the host.

@@ -24,10 +24,7 @@ impl PhaseTimes {
         self.actor += actor;
         self.replay += replay;
         self.learner += learner;
-        self.update.critic += update.critic;
-        self.update.e_step += update.e_step;
-        self.update.m_step += update.m_step;
-        self.update.preference += update.preference;
+        self.update += *update;
     }
 
     /// Every phase in `metrics.csv`'s column order: actor, replay, learner, critic, E-step,

@@ -74,19 +74,12 @@ pub fn run(c: &mut Command) -> Result {
 /// Runs `c` capturing stdout (stderr inherited); fails if it exits non-zero, showing stdout.
 pub fn output(c: &mut Command) -> Result<String> {
     let what = describe(c);
-    eprintln!("$ {what}");
-    let out: Output = c
-        .stderr(Stdio::inherit())
-        .output()
-        .map_err(|e| Error::Command(format!("cannot start `{what}`: {e}")))?;
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    if out.status.success() {
-        Ok(stdout)
-    } else {
-        Err(Error::Command(format!(
+    match output_with_status(c)? {
+        (Some(0), stdout) => Ok(stdout),
+        (status, stdout) => Err(Error::Command(format!(
             "`{what}` failed with {}; its output:\n{stdout}",
-            out.status
-        )))
+            status.map_or("a signal".to_owned(), |code| format!("exit status {code}"))
+        ))),
     }
 }
 

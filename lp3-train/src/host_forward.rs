@@ -17,15 +17,32 @@ fn host<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
 
 /// `y = x W + b` for row-major `x` `[R, input]`, `W` `[input, output]`.
 #[derive(Debug, Clone)]
-struct HostLinear {
-    input: usize,
-    output: usize,
-    weights: Vec<f32>,
-    bias: Vec<f32>,
+pub(crate) struct HostLinear {
+    pub input: usize,
+    pub output: usize,
+    pub weights: Vec<f32>,
+    pub bias: Vec<f32>,
+}
+
+/// `values` as a parameter of shape `shape` on `device`.
+fn param<const D: usize>(
+    values: &[f32],
+    shape: [usize; D],
+    device: &burn::tensor::Device,
+) -> burn::module::Param<burn::tensor::Tensor<D>> {
+    let data = burn::tensor::TensorData::new(values.to_vec(), shape);
+    burn::module::Param::from_tensor(burn::tensor::Tensor::from_data(data, device))
 }
 
 impl HostLinear {
-    fn from_burn(l: &Linear) -> Self {
+    /// These weights and biases in the burn layer `l` (its shapes unchanged).
+    pub(crate) fn write_to(&self, l: &mut Linear) {
+        let device = l.weight.val().device();
+        l.weight = param(&self.weights, [self.input, self.output], &device);
+        l.bias = Some(param(&self.bias, [self.output], &device));
+    }
+
+    pub(crate) fn from_burn(l: &Linear) -> Self {
         let w = l.weight.val();
         let [input, output] = w.dims();
         let bias = l
@@ -57,7 +74,7 @@ impl HostLinear {
     }
 
     /// `x W + b` for `rows` rows of `x`.
-    fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {
+    pub(crate) fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {
         let mut out = Vec::with_capacity(rows * self.output);
         for _ in 0..rows {
             out.extend_from_slice(&self.bias);
@@ -67,30 +84,70 @@ impl HostLinear {
     }
 }
 
+/// A matrix operand of [`gemm`]: its values and the strides of its rows and columns (a
+/// transposed view is the same values with the strides swapped).
+#[derive(Clone, Copy)]
+pub(crate) struct View<'a> {
+    pub values: &'a [f32],
+    pub row_stride: usize,
+    pub col_stride: usize,
+}
+
+impl<'a> View<'a> {
+    /// A row-major `[rows, cols]` matrix.
+    pub fn rows(values: &'a [f32], cols: usize) -> Self {
+        View {
+            values,
+            row_stride: cols,
+            col_stride: 1,
+        }
+    }
+
+    /// The transpose of a row-major matrix with `cols` columns.
+    pub fn transposed(values: &'a [f32], cols: usize) -> Self {
+        View {
+            values,
+            row_stride: 1,
+            col_stride: cols,
+        }
+    }
+
+    /// Whether element `(rows − 1, cols − 1)` lies inside the values.
+    fn holds(&self, rows: usize, cols: usize) -> bool {
+        rows == 0
+            || cols == 0
+            || (rows - 1) * self.row_stride + (cols - 1) * self.col_stride < self.values.len()
+    }
+}
+
 /// `c += a b` for row-major `a` `[m, k]`, `b` `[k, n]`, `c` `[m, n]`.
 fn sgemm_accumulate(a: &[f32], b: &[f32], c: &mut [f32], m: usize, k: usize, n: usize) {
-    assert!(
-        a.len() >= m * k && b.len() >= k * n && c.len() >= m * n,
-        "sgemm shapes"
-    );
+    gemm(View::rows(a, k), View::rows(b, n), c, [m, k, n]);
+}
+
+/// `c += a b` for `a` `[m, k]`, `b` `[k, n]` (any strides) and row-major `c` `[m, n]`, on
+/// `matrixmultiply`'s sgemm. Each element of `c` is computed the same way whichever rows or
+/// columns of it a call covers, so splitting a product into blocks does not change its bits.
+pub(crate) fn gemm(a: View, b: View, c: &mut [f32], [m, k, n]: [usize; 3]) {
+    assert!(a.holds(m, k) && b.holds(k, n) && c.len() >= m * n, "sgemm shapes");
     if m == 0 || n == 0 || k == 0 {
         return;
     }
-    // SAFETY: the three slices hold at least m·k, k·n and m·n values (checked above), laid out
-    // row-major with the strides given, and `c` does not alias `a` or `b` (it is borrowed
-    // mutably while they are borrowed shared).
+    // SAFETY: every element the strides address lies inside its slice (checked above: the last
+    // element of each operand is in bounds and strides are non-negative), and `c` does not
+    // alias `a` or `b` (it is borrowed mutably while they are borrowed shared).
     unsafe {
         matrixmultiply::sgemm(
             m,
             k,
             n,
             1.0,
-            a.as_ptr(),
-            k as isize,
-            1,
-            b.as_ptr(),
-            n as isize,
-            1,
+            a.values.as_ptr(),
+            a.row_stride as isize,
+            a.col_stride as isize,
+            b.values.as_ptr(),
+            b.row_stride as isize,
+            b.col_stride as isize,
             1.0,
             c.as_mut_ptr(),
             n as isize,
@@ -154,15 +211,26 @@ fn layer_norm_tanh(x: &mut [f32], width: usize, gamma: &[f32], beta: &[f32]) {
 
 /// [`Torso`] on the host.
 #[derive(Debug, Clone)]
-struct HostTorso {
-    first: HostLinear,
-    gamma: Vec<f32>,
-    beta: Vec<f32>,
-    rest: Vec<HostLinear>,
+pub(crate) struct HostTorso {
+    pub first: HostLinear,
+    pub gamma: Vec<f32>,
+    pub beta: Vec<f32>,
+    pub rest: Vec<HostLinear>,
 }
 
 impl HostTorso {
-    fn from_burn(t: &Torso) -> Self {
+    /// These parameters in the burn torso `t`.
+    pub(crate) fn write_to(&self, t: &mut Torso) {
+        self.first.write_to(&mut t.first);
+        let device = t.norm.gamma.val().device();
+        t.norm.gamma = param(&self.gamma, [self.gamma.len()], &device);
+        t.norm.beta = Some(param(&self.beta, [self.beta.len()], &device));
+        for (h, l) in self.rest.iter().zip(&mut t.rest) {
+            h.write_to(l);
+        }
+    }
+
+    pub(crate) fn from_burn(t: &Torso) -> Self {
         let gamma = host(t.norm.gamma.val());
         let beta = t
             .norm
@@ -191,10 +259,11 @@ impl HostTorso {
 /// The target policy on the host.
 #[derive(Debug, Clone)]
 pub struct HostPolicy {
-    torso: HostTorso,
-    head: HostLinear,
-    action_dim: usize,
-    unit: f32,
+    pub(crate) torso: HostTorso,
+    pub(crate) head: HostLinear,
+    pub(crate) action_dim: usize,
+    /// `init_scale / softplus(0)`: the standard deviation's scale.
+    pub(crate) unit: f32,
 }
 
 impl HostPolicy {
@@ -206,6 +275,12 @@ impl HostPolicy {
             action_dim: p.action_dim,
             unit: p.init_scale / std::f32::consts::LN_2,
         }
+    }
+
+    /// These weights in the burn policy `p` (same shapes).
+    pub fn write_to(&self, p: &mut PolicyNet) {
+        self.torso.write_to(&mut p.torso);
+        self.head.write_to(&mut p.head);
     }
 
     /// (means, standard deviations), each `[rows, A]`, for input rows `x` `[rows, O + P]`.
@@ -223,7 +298,7 @@ impl HostPolicy {
     }
 }
 
-fn softplus(x: f32) -> f32 {
+pub(crate) fn softplus(x: f32) -> f32 {
     if x > 20.0 {
         x
     } else {
@@ -234,13 +309,14 @@ fn softplus(x: f32) -> f32 {
 /// The target critic on the host, returning expected Q per objective.
 #[derive(Debug, Clone)]
 pub struct HostCritic {
-    torso: HostTorso,
-    head: HostLinear,
+    pub(crate) torso: HostTorso,
+    pub(crate) head: HostLinear,
     /// The first layer's rows for the state part (`[obs, features]`) and the action part.
     state_part: HostLinear,
     action_part: HostLinear,
-    objectives: usize,
-    atoms: Vec<Vec<f32>>,
+    pub(crate) objectives: usize,
+    pub(crate) atoms: Vec<Vec<f32>>,
+    obs_dim: usize,
 }
 
 impl HostCritic {
@@ -248,18 +324,51 @@ impl HostCritic {
     /// features]` and each objective's `atoms`.
     pub fn from_burn(c: &CriticNet, obs_dim: usize, action_dim: usize, atoms: Vec<Vec<f32>>) -> Self {
         let torso = HostTorso::from_burn(&c.torso);
+        let head = HostLinear::from_burn(&c.head);
+        HostCritic::new(torso, head, [obs_dim, action_dim], c.objectives, atoms)
+    }
+
+    /// A critic of `torso` and `head` for inputs `[obs (obs_dim), action (action_dim),
+    /// features]`, with `objectives` heads of `atoms` each.
+    pub(crate) fn new(
+        torso: HostTorso,
+        head: HostLinear,
+        [obs_dim, action_dim]: [usize; 2],
+        objectives: usize,
+        atoms: Vec<Vec<f32>>,
+    ) -> Self {
         let input = torso.first.input;
         let state_rows = (0..obs_dim).chain(obs_dim + action_dim..input);
         let state_part = torso.first.select_rows(state_rows);
         let action_part = torso.first.select_rows(obs_dim..obs_dim + action_dim);
         HostCritic {
-            head: HostLinear::from_burn(&c.head),
+            head,
             state_part,
             action_part,
-            objectives: c.objectives,
+            objectives,
             atoms,
             torso,
+            obs_dim,
         }
+    }
+
+    /// A copy whose split first layer (the E-step's state and action parts) is rebuilt from
+    /// the current weights: the copy a target network takes of the online one.
+    pub(crate) fn snapshot(&self) -> Self {
+        let action_dim = self.action_part.input;
+        HostCritic::new(
+            self.torso.clone(),
+            self.head.clone(),
+            [self.obs_dim, action_dim],
+            self.objectives,
+            self.atoms.clone(),
+        )
+    }
+
+    /// These weights in the burn critic `c` (same shapes).
+    pub fn write_to(&self, c: &mut CriticNet) {
+        self.torso.write_to(&mut c.torso);
+        self.head.write_to(&mut c.head);
     }
 
     /// Softmax probabilities `[rows, K, Z]` for critic input rows `x` `[rows, O + A + P]`.
@@ -327,7 +436,7 @@ impl HostCritic {
     }
 }
 
-fn softmax_in_place(v: &mut [f32]) {
+pub(crate) fn softmax_in_place(v: &mut [f32]) {
     let max = v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     v.iter_mut().for_each(|x| *x = exp(*x - max));
     let total: f32 = v.iter().sum();

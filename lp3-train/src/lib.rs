@@ -17,6 +17,7 @@
 
 pub mod actor;
 pub mod actors;
+pub mod adam;
 pub mod checkpoint;
 pub mod collector;
 pub mod config;
@@ -24,10 +25,12 @@ pub mod distributional;
 pub use lp3_env as env;
 pub mod eval;
 pub mod export;
+pub mod host_backward;
 pub mod host_forward;
 pub mod learner;
 pub mod metrics;
 pub mod mompo;
+pub mod mompo_host;
 pub mod networks;
 pub mod objective;
 pub mod plot;

@@ -1,0 +1,373 @@
+//! Gradients of the host networks ([`crate::host_forward`]): a forward pass that keeps what
+//! the backward pass needs (a tape), and the backward pass itself, layer by layer, on the same
+//! sgemm and vectorized activations. The online networks train on it (`host_learner`), so no
+//! autodiff graph is built per update. Checked against burn's autodiff in the tests below.
+//!
+//! Parameters are listed in one fixed order, [`parameters`](HostPolicy::parameters): the
+//! first linear layer's weights and biases, the layer norm's γ and β, each further layer's
+//! weights and biases, then the head's. Gradients come back in the same order.
+
+use crate::host_forward::{elu, gemm, tanh, HostCritic, HostLinear, HostPolicy, HostTorso, View};
+use crate::networks::MIN_SCALE;
+
+/// Gradients in the order of the network's parameter list.
+pub type Grads = Vec<Vec<f32>>;
+
+/// What a torso's forward pass keeps: its input, the normalized first layer and each row's
+/// inverse standard deviation, and every activation output (tanh, then each ELU).
+#[derive(Debug)]
+pub struct TorsoTape {
+    rows: usize,
+    input: Vec<f32>,
+    normed: Vec<f32>,
+    inv: Vec<f32>,
+    outputs: Vec<Vec<f32>>,
+}
+
+impl TorsoTape {
+    /// The torso's output `[rows, width]`.
+    pub fn output(&self) -> &[f32] {
+        self.outputs.last().expect("a torso has a layer")
+    }
+}
+
+impl HostLinear {
+    fn parameters(&mut self) -> [&mut [f32]; 2] {
+        [&mut self.weights, &mut self.bias]
+    }
+
+    fn sizes(&self) -> [usize; 2] {
+        [self.weights.len(), self.bias.len()]
+    }
+
+    /// Adds `xᵀ dz` and the column sums of `dz` to `dw` and `db`; returns `dz Wᵀ` if asked.
+    fn backward(
+        &self,
+        x: &[f32],
+        dz: &[f32],
+        rows: usize,
+        dw: &mut [f32],
+        db: &mut [f32],
+        dx: bool,
+    ) -> Option<Vec<f32>> {
+        let (i, o) = (self.input, self.output);
+        gemm(View::transposed(x, i), View::rows(dz, o), dw, [i, rows, o]);
+        for row in dz.chunks_exact(o) {
+            db.iter_mut().zip(row).for_each(|(b, g)| *b += g);
+        }
+        dx.then(|| {
+            let mut out = vec![0.0; rows * i];
+            gemm(
+                View::rows(dz, o),
+                View::transposed(&self.weights, o),
+                &mut out,
+                [rows, o, i],
+            );
+            out
+        })
+    }
+}
+
+impl HostTorso {
+    fn parameters(&mut self) -> Vec<&mut [f32]> {
+        let [w, b] = self.first.parameters();
+        let mut list: Vec<&mut [f32]> = vec![w, b, &mut self.gamma, &mut self.beta];
+        for l in &mut self.rest {
+            list.extend(l.parameters());
+        }
+        list
+    }
+
+    fn sizes(&self) -> Vec<usize> {
+        let mut list = self.first.sizes().to_vec();
+        list.extend([self.gamma.len(), self.beta.len()]);
+        for l in &self.rest {
+            list.extend(l.sizes());
+        }
+        list
+    }
+
+    /// The forward pass on `x` `[rows, input]`, keeping its tape.
+    fn forward_taped(&self, x: &[f32], rows: usize) -> TorsoTape {
+        let width = self.first.output;
+        let z = self.first.forward(x, rows);
+        let mut normed = Vec::with_capacity(z.len());
+        let mut inv = Vec::with_capacity(rows);
+        let mut h = Vec::with_capacity(z.len());
+        for row in z.chunks_exact(width) {
+            let mean = row.iter().sum::<f32>() / width as f32;
+            let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / width as f32;
+            let r = 1.0 / (var + 1e-5).sqrt();
+            inv.push(r);
+            for ((v, g), b) in row.iter().zip(&self.gamma).zip(&self.beta) {
+                let n = (v - mean) * r;
+                normed.push(n);
+                h.push(tanh(n * g + b));
+            }
+        }
+        let mut outputs = vec![h];
+        for l in &self.rest {
+            let mut y = l.forward(outputs.last().expect("one output per layer"), rows);
+            y.iter_mut().for_each(|v| *v = elu(*v));
+            outputs.push(y);
+        }
+        TorsoTape {
+            rows,
+            input: x.to_vec(),
+            normed,
+            inv,
+            outputs,
+        }
+    }
+
+    /// The gradients of the torso's parameters for the output gradient `dh` `[rows, width]`,
+    /// written into `grads` (the torso's part of the parameter list, in its order).
+    fn backward(&self, tape: &TorsoTape, mut dh: Vec<f32>, grads: &mut [Vec<f32>]) {
+        let rows = tape.rows;
+        for (i, l) in self.rest.iter().enumerate().rev() {
+            // ELU's derivative from its output: 1 above zero, e^z = y + 1 below.
+            let y = &tape.outputs[i + 1];
+            dh.iter_mut()
+                .zip(y)
+                .for_each(|(d, y)| *d *= if *y > 0.0 { 1.0 } else { y + 1.0 });
+            let (dw, db) = pair(&mut grads[4 + 2 * i..6 + 2 * i]);
+            dh = l
+                .backward(&tape.outputs[i], &dh, rows, dw, db, true)
+                .expect("asked for dx");
+        }
+        let width = self.first.output;
+        let h0 = &tape.outputs[0];
+        // tanh, then the affine map: du = dh (1 − h²); dγ = Σ du·n, dβ = Σ du, dn = du γ.
+        let mut dn = vec![0.0; dh.len()];
+        {
+            let (dgamma, dbeta) = pair(&mut grads[2..4]);
+            for ((du_row, n_row), (h_row, dn_row)) in dh
+                .chunks_exact_mut(width)
+                .zip(tape.normed.chunks_exact(width))
+                .zip(h0.chunks_exact(width).zip(dn.chunks_exact_mut(width)))
+            {
+                for c in 0..width {
+                    let du = du_row[c] * (1.0 - h_row[c] * h_row[c]);
+                    du_row[c] = du;
+                    dgamma[c] += du * n_row[c];
+                    dbeta[c] += du;
+                    dn_row[c] = du * self.gamma[c];
+                }
+            }
+        }
+        // Layer norm: dz = inv · (dn − mean(dn) − n · mean(dn · n)) per row.
+        for ((dn_row, n_row), r) in dn
+            .chunks_exact_mut(width)
+            .zip(tape.normed.chunks_exact(width))
+            .zip(&tape.inv)
+        {
+            let mean_dn = dn_row.iter().sum::<f32>() / width as f32;
+            let mean_dnn = dn_row.iter().zip(n_row).map(|(d, n)| d * n).sum::<f32>() / width as f32;
+            for (d, n) in dn_row.iter_mut().zip(n_row) {
+                *d = r * (*d - mean_dn - n * mean_dnn);
+            }
+        }
+        let (dw, db) = pair(&mut grads[0..2]);
+        self.first.backward(&tape.input, &dn, rows, dw, db, false);
+    }
+}
+
+/// The two gradients of a linear layer from a slice of two.
+fn pair(grads: &mut [Vec<f32>]) -> (&mut [f32], &mut [f32]) {
+    let (w, b) = grads.split_at_mut(1);
+    (&mut w[0], &mut b[0])
+}
+
+/// Zeroed gradients of the given sizes.
+fn zeros(sizes: &[usize]) -> Grads {
+    sizes.iter().map(|n| vec![0.0; *n]).collect()
+}
+
+/// What the policy's forward pass keeps: the torso's tape and the head's raw scales.
+#[derive(Debug)]
+pub struct PolicyTape {
+    torso: TorsoTape,
+    raw_scale: Vec<f32>,
+}
+
+impl HostPolicy {
+    /// The parameters, in the documented order.
+    pub fn parameters(&mut self) -> Vec<&mut [f32]> {
+        let mut list = self.torso.parameters();
+        list.extend(self.head.parameters());
+        list
+    }
+
+    /// The length of each parameter, in the same order.
+    pub fn sizes(&self) -> Vec<usize> {
+        let mut list = self.torso.sizes();
+        list.extend(self.head.sizes());
+        list
+    }
+
+    /// (means, standard deviations) `[rows, A]` as [`HostPolicy::forward`], with the tape.
+    pub fn forward_taped(&self, x: &[f32], rows: usize) -> (Vec<f32>, Vec<f32>, PolicyTape) {
+        let torso = self.torso.forward_taped(x, rows);
+        let out = self.head.forward(torso.output(), rows);
+        let a = self.action_dim;
+        let (mut mean, mut std, mut raw_scale) = (Vec::new(), Vec::new(), Vec::new());
+        for row in out.chunks_exact(2 * a) {
+            mean.extend_from_slice(&row[..a]);
+            raw_scale.extend_from_slice(&row[a..]);
+            std.extend(
+                row[a..]
+                    .iter()
+                    .map(|s| crate::host_forward::softplus(*s) * self.unit + MIN_SCALE),
+            );
+        }
+        (mean, std, PolicyTape { torso, raw_scale })
+    }
+
+    /// The parameters' gradients for the gradients of the means and standard deviations.
+    pub fn backward(&self, tape: &PolicyTape, d_mean: &[f32], d_std: &[f32]) -> Grads {
+        let (rows, a) = (tape.torso.rows, self.action_dim);
+        let mut d_out = Vec::with_capacity(rows * 2 * a);
+        for r in 0..rows {
+            let span = r * a..(r + 1) * a;
+            d_out.extend_from_slice(&d_mean[span.clone()]);
+            // d softplus(s) / ds = sigmoid(s).
+            d_out.extend(
+                d_std[span.clone()]
+                    .iter()
+                    .zip(&tape.raw_scale[span])
+                    .map(|(d, s)| d * self.unit / (1.0 + (-s).exp())),
+            );
+        }
+        let mut grads = zeros(&self.sizes());
+        let n = grads.len();
+        let (torso_grads, head_grads) = grads.split_at_mut(n - 2);
+        let (dw, db) = pair(head_grads);
+        let dh = self
+            .head
+            .backward(tape.torso.output(), &d_out, rows, dw, db, true)
+            .expect("asked for dx");
+        self.torso.backward(&tape.torso, dh, torso_grads);
+        grads
+    }
+}
+
+impl HostCritic {
+    /// The parameters, in the documented order.
+    pub fn parameters(&mut self) -> Vec<&mut [f32]> {
+        let mut list = self.torso.parameters();
+        list.extend(self.head.parameters());
+        list
+    }
+
+    /// The length of each parameter, in the same order.
+    pub fn sizes(&self) -> Vec<usize> {
+        let mut list = self.torso.sizes();
+        list.extend(self.head.sizes());
+        list
+    }
+
+    /// Logits `[rows, K·Z]` for critic input rows `x` `[rows, O + A + P]`, with the tape.
+    pub fn logits_taped(&self, x: &[f32], rows: usize) -> (Vec<f32>, TorsoTape) {
+        let torso = self.torso.forward_taped(x, rows);
+        (self.head.forward(torso.output(), rows), torso)
+    }
+
+    /// The parameters' gradients for the logits' gradient `d_logits` `[rows, K·Z]`.
+    pub fn backward(&self, tape: &TorsoTape, d_logits: &[f32]) -> Grads {
+        let mut grads = zeros(&self.sizes());
+        let n = grads.len();
+        let (torso_grads, head_grads) = grads.split_at_mut(n - 2);
+        let (dw, db) = pair(head_grads);
+        let dh = self
+            .head
+            .backward(tape.output(), d_logits, tape.rows, dw, db, true)
+            .expect("asked for dx");
+        self.torso.backward(tape, dh, torso_grads);
+        grads
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::networks::{CriticNet, PolicyNet};
+    use burn::module::{Module, ModuleVisitor, Param};
+    use burn::tensor::{Device, Tensor, TensorData};
+
+    fn values(len: usize, seed: f32) -> Vec<f32> {
+        (0..len).map(|i| (i as f32 * seed).sin() * 1.5).collect()
+    }
+
+    fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data().as_slice::<f32>().unwrap().to_vec()
+    }
+
+    /// Every parameter's gradient of a module, in the module's visiting order.
+    struct Collect<'a> {
+        grads: &'a burn::tensor::Gradients,
+        out: Vec<Vec<f32>>,
+    }
+
+    impl ModuleVisitor for Collect<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            let g = param.val().grad(self.grads).expect("a gradient");
+            self.out.push(host(g));
+        }
+    }
+
+    fn burn_grads<M: Module>(m: &M, grads: &burn::tensor::Gradients) -> Vec<Vec<f32>> {
+        let mut c = Collect {
+            grads,
+            out: Vec::new(),
+        };
+        m.visit(&mut c);
+        c.out
+    }
+
+    fn assert_close(host: &[Vec<f32>], burn: &[Vec<f32>]) {
+        assert_eq!(host.len(), burn.len(), "parameter count");
+        for (i, (h, b)) in host.iter().zip(burn).enumerate() {
+            assert_eq!(h.len(), b.len(), "parameter {i}'s size");
+            let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-3);
+            let worst = h.iter().zip(b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+            assert!(
+                worst / scale < 1e-4,
+                "parameter {i}: {worst} off, largest {scale}"
+            );
+        }
+    }
+
+    /// The host gradients of a weighted sum of the policy's outputs equal burn's.
+    #[test]
+    fn the_policy_gradients_agree_with_burn() {
+        let device = Device::flex().autodiff();
+        let (d, a, b) = (6, 2, 32);
+        let policy = PolicyNet::new(d, &[24, 16, 8], a, 0.7, &device).train();
+        let x = values(b * d, 0.37);
+        let (wm, ws) = (values(b * a, 0.11), values(b * a, 0.53));
+        let t = |v: &[f32], s: [usize; 2]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), s), &device);
+        let (mean, std) = policy.forward(t(&x, [b, d]));
+        let loss = (mean * t(&wm, [b, a])).sum() + (std * t(&ws, [b, a])).sum();
+        let expected = burn_grads(&policy, &loss.backward());
+        let hp = HostPolicy::from_burn(&policy);
+        let (_, _, tape) = hp.forward_taped(&x, b);
+        assert_close(&hp.backward(&tape, &wm, &ws), &expected);
+    }
+
+    /// The host gradients of a weighted sum of the critic's logits equal burn's.
+    #[test]
+    fn the_critic_gradients_agree_with_burn() {
+        let device = Device::flex().autodiff();
+        let (d, k, z, b) = (7, 2, 11, 48);
+        let critic = CriticNet::new(d, &[32, 16], k, z, &device).train();
+        let x = values(b * d, 0.29);
+        let w = values(b * k * z, 0.07);
+        let input = Tensor::<2>::from_data(TensorData::new(x.clone(), [b, d]), &device);
+        let weight = Tensor::<3>::from_data(TensorData::new(w.clone(), [b, k, z]), &device);
+        let loss = (critic.forward(input) * weight).sum();
+        let expected = burn_grads(&critic, &loss.backward());
+        let hc = HostCritic::from_burn(&critic, 4, 2, vec![vec![0.0; z]; k]);
+        let (_, tape) = hc.logits_taped(&x, b);
+        assert_close(&hc.backward(&tape, &w), &expected);
+    }
+}

@@ -1,22 +1,19 @@
-//! `cargo xtask bench learner`: learner updates per second with Acme-sized networks (policy
-//! 256-256-256, critic 512-512-256, batch 256, 20 action samples, 51 atoms), the E-step
-//! critic forward's achieved FLOP rate, and its ratio to the peak this machine reaches with the
-//! same backend on a large square matmul (measured by this program). One thread.
-//!
-//! Then the E-step with and without `e_step_shared_state` (the state part of the critic's first
-//! layer computed once per state rather than once per sampled action), on the toy shape and on
-//! humanoid-walk's (67 observations, 21 actions), side by side.
-//!
-//! Last, the forward-only passes (target networks, acting, Module 2) on the autodiff device
-//! (`plain_forward = false`, the learner before it) and on the plain backend (`plain_forward =
-//! true`), side by side: ms per update at the control defaults (cartpole-swingup's shapes) and
-//! at Acme's sizes, and after 1,000 inline-actor steps between two updates (what
-//! `env_steps_per_update = 1` does).
+//! `cargo xtask bench learner`, in one run:
+//! 1. learner updates per second with Acme-sized networks (policy 256-256-256, critic
+//!    512-512-256, batch 256, 20 action samples, 51 atoms) for the learner before the speed
+//!    work (everything through burn's autodiff) and the host learner (the default) on one and
+//!    two threads, with the E-step critic forward's FLOP rate against the peak this machine
+//!    reaches with burn on a large square matmul (measured by this program, one thread);
+//! 2. ms per update of each learner version side by side on cartpole-swingup's shapes, at the
+//!    control defaults and at Acme's sizes, with the host learner's phases, and the update
+//!    right after 1,000 inline-actor steps (what `env_steps_per_update = 1` does);
+//! 3. the E-step with and without `e_step_shared_state` in burn's target forward, on the toy
+//!    shape and on humanoid-walk's (67 observations, 21 actions).
 
 use burn::tensor::{Device, Tensor, TensorData};
 use lp3_train::config::{Algorithm, TrainConfig};
 use lp3_train::env::make;
-use lp3_train::learner::{host, Learner};
+use lp3_train::learner::{host, Learner, UpdateTimes};
 use lp3_train::objective::Constraint;
 use lp3_train::problem::Problem;
 use lp3_train::replay::Transition;
@@ -26,14 +23,16 @@ fn main() {
     std::env::set_var("RAYON_NUM_THREADS", "1");
     let task = "toy-fonseca-fleming";
     let mut lines = Vec::new();
-    for (algo, threads) in [
-        (Algorithm::MoMpo, 1),
-        (Algorithm::MoMpoD, 1),
-        (Algorithm::MoMpo, 2),
-        (Algorithm::MoMpoD, 2),
+    for (algo, version) in [
+        (Algorithm::MoMpo, Version::Autodiff),
+        (Algorithm::MoMpoD, Version::Autodiff),
+        (Algorithm::MoMpo, Version::HostLearner(1)),
+        (Algorithm::MoMpoD, Version::HostLearner(1)),
+        (Algorithm::MoMpo, Version::HostLearner(2)),
+        (Algorithm::MoMpoD, Version::HostLearner(2)),
     ] {
         let mut cfg = TrainConfig::for_task(task, algo);
-        cfg.learner_threads = threads;
+        version.configure(&mut cfg);
         cfg.policy_hidden = vec![256, 256, 256];
         cfg.critic_hidden = vec![512, 512, 256];
         cfg.batch = 256;
@@ -76,13 +75,25 @@ fn main() {
         widths.push(spec.objectives.len() * cfg.atoms);
         let macs: f64 = widths.windows(2).map(|w| (w[0] * w[1]) as f64).sum();
         let flops = 2.0 * rows * macs;
-        lines.push((algo, threads, per_update, e_step, flops));
+        lines.push((algo, version, per_update, e_step, flops));
     }
     // Measured after the updates above, on a warm core (a cold first measurement read low).
     let peak = matmul_peak();
-    for (algo, threads, per_update, e_step, flops) in lines {
+    let mut before = std::collections::HashMap::new();
+    for (algo, version, per_update, e_step, flops) in lines {
+        let (name, vs) = match version {
+            Version::HostLearner(n) => (
+                format!("host learner, {n} thr"),
+                before.get(algo.name()).map(|b: &f64| b / per_update),
+            ),
+            _ => {
+                before.insert(algo.name(), per_update);
+                ("autodiff, 1 thr".to_string(), None)
+            }
+        };
+        let ratio = vs.map_or(String::new(), |r| format!(" ({r:.2}x autodiff)"));
         println!(
-            "{:<9} {threads} thread(s): {:>6.2} updates/s ({:>7.1} ms/update); E-step critic forward {:>6.1} ms = {:>6.2} GFLOP/s, {:.0}% of the one-thread peak",
+            "{:<9} {name:<20} {:>6.2} updates/s{ratio:<17} ({:>7.1} ms/update); E-step critic forward {:>6.1} ms = {:>6.2} GFLOP/s, {:.0}% of the one-thread peak",
             algo.name(),
             1.0 / per_update,
             per_update * 1e3,
@@ -95,7 +106,7 @@ fn main() {
         "peak: {:.2} GFLOP/s (1024x1024x1024 f32 matmul, burn's backend, one thread, best of 3)",
         peak / 1e9
     );
-    plain_forward_table();
+    versions_table();
     println!("(the E-step lines above: target networks on the host, the state part of the critic's first layer shared; below, burn's target forward with and without sharing)");
     println!(
         "{:<22} {:>16} {:>16} {:>9} {:>15} {:>15} {:>9}",
@@ -175,50 +186,76 @@ fn learner_and_batch(
     (Learner::new(cfg, spec, problem, Device::flex().autodiff()), batch)
 }
 
-/// (ms per update, ms per update right after `acting` inline-actor steps of 16 states).
-/// Where the forward-only passes run.
+/// Which learner, and where its forward-only passes run.
 #[derive(Clone, Copy)]
-enum Forward {
-    /// On the autodiff device (the learner before `plain_forward`).
+enum Version {
+    /// Everything through burn's autodiff device (the learner before this changes).
     Autodiff,
-    /// On burn's plain backend (`plain_forward`).
+    /// Forward-only passes on burn's plain backend (`plain_forward`), the rest as `Autodiff`.
     Plain,
-    /// Target networks on the host (`host_target_forward`, the default), the rest plain.
-    Host,
-    /// As `Host`, with this many learner threads.
-    HostThreads(usize),
+    /// Target networks on the host (`host_target_forward`), online networks in burn.
+    HostTargets(usize),
+    /// Everything on the host (`host_learner`, the default), with this many threads.
+    HostLearner(usize),
+}
+
+impl Version {
+    fn configure(self, cfg: &mut TrainConfig) {
+        (
+            cfg.plain_forward,
+            cfg.host_target_forward,
+            cfg.host_learner,
+            cfg.learner_threads,
+        ) = match self {
+            Version::Autodiff => (false, false, false, 1),
+            Version::Plain => (true, false, false, 1),
+            Version::HostTargets(n) => (true, true, false, n),
+            Version::HostLearner(n) => (true, true, true, n),
+        };
+    }
+}
+
+/// Mean phase times of `reps` updates (ms), their sum, and the ms of the update right after
+/// `acting` inline-actor steps of 16 states.
+struct Measured {
+    update: f64,
+    phases: UpdateTimes,
+    after_acting: f64,
 }
 
 fn update_ms(
     task: &str,
     sizes: Option<(Vec<usize>, Vec<usize>, usize)>,
-    forward: Forward,
+    version: Version,
     acting: usize,
-) -> (f64, f64) {
+) -> Measured {
     let (mut learner, batch) = learner_and_batch(task, 0.9, |cfg| {
         if let Some((policy, critic, batch)) = sizes {
             cfg.policy_hidden = policy;
             cfg.critic_hidden = critic;
             cfg.batch = batch;
         }
-        (cfg.plain_forward, cfg.host_target_forward, cfg.learner_threads) = match forward {
-            Forward::Autodiff => (false, false, 1),
-            Forward::Plain => (true, false, 1),
-            Forward::Host => (true, true, 1),
-            Forward::HostThreads(n) => (true, true, n),
-        };
+        version.configure(cfg);
     });
     let refs: Vec<&Transition> = batch.iter().collect();
     learner.step(&refs);
     let reps = 5;
+    let mut phases = UpdateTimes::default();
     let start = Instant::now();
     for _ in 0..reps {
-        learner.step(&refs);
+        phases += learner.step(&refs).times;
     }
-    let plain_update = start.elapsed().as_secs_f64() / reps as f64;
+    let update = start.elapsed().as_secs_f64() / reps as f64 * 1e3;
+    let scale = 1e3 / reps as f64;
+    let phases = UpdateTimes {
+        critic: phases.critic * scale,
+        e_step: phases.e_step * scale,
+        m_step: phases.m_step * scale,
+        preference: phases.preference * scale,
+    };
     let obs: Vec<&[f32]> = refs.iter().take(16).map(|t| t.obs.as_slice()).collect();
     let mut after = 0.0;
-    for _ in 0..reps {
+    for _ in 0..if acting > 0 { reps } else { 0 } {
         let prefs: Vec<_> = (0..obs.len()).map(|_| learner.draw_preference()).collect();
         for _ in 0..acting {
             std::hint::black_box(learner.act_sample(&obs, &prefs));
@@ -227,44 +264,76 @@ fn update_ms(
         learner.step(&refs);
         after += start.elapsed().as_secs_f64();
     }
-    (plain_update * 1e3, after / reps as f64 * 1e3)
+    Measured {
+        update,
+        phases,
+        after_acting: after / reps as f64 * 1e3,
+    }
 }
 
-fn plain_forward_table() {
-    println!("forward-only passes: on the autodiff device (before), on burn's plain backend (plain_forward), target networks on the host (host_target_forward); MO-MPO-D, ms per update:");
+fn versions_table() {
     println!(
-        "{:<34} {:>10} {:>10} {:>10} {:>8} {:>15} {:>12} {:>8}",
-        "shape", "autodiff", "plain", "host", "ratio", "autodiff +1000", "host +1000", "ratio"
+        "learner versions, MO-MPO-D on cartpole-swingup's shapes (one constraint), ms per update, this run:"
+    );
+    println!("  autodiff: every pass through burn's autodiff (the learner before the speed work)");
+    println!("  plain: acting and Module 2 on burn's plain backend; host targets: target networks on the host, online networks in burn");
+    println!("  host learner: online networks, gradients and Adam on the host too (the default); N thr: learner threads");
+    println!(
+        "{:<34} {:>9} {:>9} {:>13} {:>15} {:>15} {:>9} {:>9}",
+        "shape",
+        "autodiff",
+        "plain",
+        "host targets",
+        "host learner 1",
+        "host learner 2",
+        "ratio 1",
+        "ratio 2"
     );
     let acme = Some((vec![256, 256, 256], vec![512, 512, 256], 256));
-    for (name, task, sizes) in [
-        ("cartpole-swingup, control defaults", "cartpole-swingup", None),
-        ("cartpole-swingup, Acme sizes", "cartpole-swingup", acme),
-    ] {
-        let (a, a_acting) = update_ms(task, sizes.clone(), Forward::Autodiff, 1000);
-        let (p, _) = update_ms(task, sizes.clone(), Forward::Plain, 0);
-        let (h, h_acting) = update_ms(task, sizes, Forward::Host, 1000);
-        println!(
-            "{name:<34} {a:>7.1} ms {p:>7.1} ms {h:>7.1} ms {:>7.2}x {a_acting:>12.1} ms {h_acting:>9.1} ms {:>7.2}x",
-            a / h,
-            a_acting / h_acting
-        );
-    }
-    println!("(ratio: autodiff over host; +1000: the update right after 1,000 act_sample calls on 16 states, as the inline actor makes them)");
-    println!("learner threads (the host E-step's critic split across threads; same bits), MO-MPO-D, ms per update:");
-    println!(
-        "{:<34} {:>10} {:>10} {:>8}",
-        "shape", "1 thread", "2 threads", "ratio"
-    );
-    let acme = Some((vec![256, 256, 256], vec![512, 512, 256], 256));
-    for (name, sizes) in [
+    let shapes = [
         ("cartpole-swingup, control defaults", None),
         ("cartpole-swingup, Acme sizes", acme),
-    ] {
-        let (one, _) = update_ms("cartpole-swingup", sizes.clone(), Forward::HostThreads(1), 0);
-        let (two, _) = update_ms("cartpole-swingup", sizes, Forward::HostThreads(2), 0);
-        println!("{name:<34} {one:>7.1} ms {two:>7.1} ms {:>7.2}x", one / two);
+    ];
+    let mut phase_lines = Vec::new();
+    for (name, sizes) in shapes.clone() {
+        let task = "cartpole-swingup";
+        let a = update_ms(task, sizes.clone(), Version::Autodiff, 0).update;
+        let p = update_ms(task, sizes.clone(), Version::Plain, 0).update;
+        let t = update_ms(task, sizes.clone(), Version::HostTargets(1), 0).update;
+        let one = update_ms(task, sizes.clone(), Version::HostLearner(1), 0);
+        let two = update_ms(task, sizes, Version::HostLearner(2), 0);
+        println!(
+            "{name:<34} {a:>6.1} ms {p:>6.1} ms {t:>10.1} ms {:>12.1} ms {:>12.1} ms {:>8.2}x {:>8.2}x",
+            one.update,
+            two.update,
+            a / one.update,
+            a / two.update
+        );
+        phase_lines.push((name, one.phases, two.phases));
     }
+    println!("(ratio N: autodiff over host learner with N threads)");
+    println!("host learner phases, ms per update (1 thread / 2 threads):");
+    println!(
+        "{:<34} {:>15} {:>15} {:>15} {:>15}",
+        "shape", "critic", "E-step", "M-step", "Module 2"
+    );
+    for (name, one, two) in phase_lines {
+        let cell = |a: f64, b: f64| format!("{a:>6.2} / {b:>5.2}");
+        println!(
+            "{name:<34} {:>15} {:>15} {:>15} {:>15}",
+            cell(one.critic, two.critic),
+            cell(one.e_step, two.e_step),
+            cell(one.m_step, two.m_step),
+            cell(one.preference, two.preference)
+        );
+    }
+    println!("acting between updates (the update right after 1,000 act_sample calls on 16 states, as the inline actor makes them), control defaults:");
+    let a = update_ms("cartpole-swingup", None, Version::Autodiff, 1000);
+    let h = update_ms("cartpole-swingup", None, Version::HostLearner(1), 1000);
+    println!(
+        "  autodiff {:.1} ms -> {:.1} ms after acting; host learner {:.1} ms -> {:.1} ms",
+        a.update, a.after_acting, h.update, h.after_acting
+    );
 }
 
 fn matmul_peak() -> f64 {

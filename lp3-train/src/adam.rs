@@ -39,11 +39,12 @@ impl Adam {
 
     /// One step of size `lr` on `params` with `grads` (same order and sizes; the gradients are
     /// clipped in place).
-    pub fn step(&mut self, lr: f32, params: Vec<&mut [f32]>, grads: &mut [Vec<f32>]) {
+    pub fn step(&mut self, lr: f64, params: Vec<&mut [f32]>, grads: &mut [Vec<f32>]) {
         assert!(
             params.len() == grads.len() && params.len() == self.first.len(),
             "one gradient and one moment per parameter"
         );
+        let lr = lr as f32;
         self.time += 1;
         let t = self.time as i32;
         let bias2 = (1.0 - BETA_2.powi(t)).sqrt();

@@ -14,6 +14,8 @@
 //! the restored policy before learning again. Episodes in progress are never saved: the actors
 //! start fresh episodes from the saved seed counter.
 
+use crate::host_forward::{HostCritic, HostPolicy};
+use crate::host_learner::HostLearner;
 use crate::learner::{adam, Learner};
 use crate::preference::PreferenceModule;
 use burn::module::Module;
@@ -88,7 +90,17 @@ pub enum StateError {
     /// The host-side state does not parse.
     #[error("learner state: {0}")]
     Json(#[from] serde_json::Error),
+    /// The host learner's networks do not decode.
+    #[error("host learner state: {0}")]
+    Networks(#[from] postcard::Error),
+    /// The host learner's networks have other sizes than the run's configuration.
+    #[error("host learner state: the checkpoint's network or dual sizes differ from the configuration's")]
+    Sizes,
 }
+
+/// The host learner's part of a checkpoint: online networks, duals and Adam states, and the
+/// target networks.
+type HostNetworks = (HostLearner, (HostPolicy, HostCritic));
 
 /// The host-side part of the learner's state.
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -222,6 +234,13 @@ fn learner_parts(learner: &Learner) -> Result<Vec<(&'static str, Vec<u8>)>, Stat
         rng: learner.rng.clone(),
         steps: learner.steps,
     };
+    if let (Some(h), Some(targets)) = (&learner.host_learner, &learner.host_targets) {
+        let networks = postcard::to_allocvec(&(h, targets))?;
+        return Ok(vec![
+            ("host_networks", networks),
+            ("host", serde_json::to_vec(&host)?),
+        ]);
+    }
     Ok(vec![
         module("policy", &learner.policy)?,
         module("target_policy", &learner.target_policy)?,
@@ -264,6 +283,15 @@ fn restore_learner(learner: &mut Learner, parts: &[(String, Vec<u8>)]) -> Result
             reason: e.to_string(),
         })
     }
+    if let Some(current) = &learner.host_learner {
+        let (h, targets): HostNetworks = postcard::from_bytes(&get("host_networks")?)?;
+        if !current.fits(&h) {
+            return Err(StateError::Sizes);
+        }
+        learner.host_learner = Some(h);
+        learner.host_targets = Some(targets);
+        return restore_host_state(learner, &get("host")?);
+    }
     learner.policy = module("policy", learner.policy.clone(), get("policy")?)?;
     learner.target_policy = module(
         "target_policy",
@@ -281,7 +309,12 @@ fn restore_learner(learner: &mut Learner, parts: &[(String, Vec<u8>)]) -> Result
     learner.opt_policy = optimizer("opt_policy", adam(&learner.cfg), get("opt_policy")?)?;
     learner.opt_critic = optimizer("opt_critic", adam(&learner.cfg), get("opt_critic")?)?;
     learner.opt_duals = optimizer("opt_duals", adam(&learner.cfg), get("opt_duals")?)?;
-    let host: HostState = serde_json::from_slice(&get("host")?)?;
+    restore_host_state(learner, &get("host")?)
+}
+
+/// Module 2, the RNG and the step count from the `host` part.
+fn restore_host_state(learner: &mut Learner, bytes: &[u8]) -> Result<(), StateError> {
+    let host: HostState = serde_json::from_slice(bytes)?;
     learner.preference = host.preference;
     learner.rng = host.rng;
     learner.steps = host.steps;

@@ -122,8 +122,13 @@ pub struct TrainConfig {
     /// polynomial activations ([`crate::host_forward`]) instead of burn; the E-step then always
     /// shares the state part of the critic's first layer. Values agree to about 1e-6.
     pub host_target_forward: bool,
-    /// Threads of the host target forward (the E-step's critic). 0: every core the actor
-    /// threads leave (all of them with `actors = 0`). The thread count does not change results.
+    /// Train the online networks on the host ([`crate::host_learner`]: hand-written gradients
+    /// on sgemm, checked against burn's autodiff in unit tests) instead of with burn's autodiff
+    /// and optimizer. Implies `host_target_forward`. `false` keeps the burn learner
+    /// (`cargo xtask bench learner` measures both).
+    pub host_learner: bool,
+    /// Threads of the host learner's batched forwards (the E-step's critic, Module 2's Q̄).
+    /// 0: every core ([`TrainConfig::learner_thread_count`]). The count does not change results.
     pub learner_threads: usize,
     /// E-step KL bound of the task objective (MO-MPO), and of the scalarized Q (LS).
     pub epsilon_task: f32,
@@ -206,6 +211,7 @@ impl Default for TrainConfig {
             e_step_shared_state: true,
             plain_forward: true,
             host_target_forward: true,
+            host_learner: true,
             learner_threads: 0,
             epsilon_task: 0.1,
             epsilon_mean: 1e-3,
@@ -242,14 +248,16 @@ pub struct ConfigError {
 }
 
 impl TrainConfig {
-    /// The learner's threads: `learner_threads`, or with 0 the cores left beside the actor
-    /// threads (at least 1).
+    /// The learner's threads: `learner_threads`, or with 0 every core. The actor threads wait
+    /// on the samples-per-insert limiter whenever the learner is behind, so they take little
+    /// of a core at high replay ratios (measured at one update per environment step on
+    /// cartpole-swingup with one actor thread: 98.9 s with two learner threads, 149.5 s with
+    /// the one core the actor left).
     pub fn learner_thread_count(&self) -> usize {
         if self.learner_threads > 0 {
             return self.learner_threads;
         }
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        cores.saturating_sub(self.actors).max(1)
+        std::thread::available_parallelism().map_or(1, |n| n.get())
     }
 
     /// The defaults for `task` and `algo`. Toy tasks are one-step: n-step returns are

@@ -57,6 +57,25 @@ pub fn project(support: &Support, probs: &[f32], reward: f32, discount: f32, out
     }
 }
 
+/// The critic's loss, `−mean over distributions of Σ_z target_z · log softmax(logits)_z`, and
+/// its gradient in the logits, `(softmax · Σ_z target_z − target) / distributions`. `logits`
+/// and `targets` hold `len / atoms` distributions of `atoms` values each.
+pub fn cross_entropy(logits: &[f32], targets: &[f32], atoms: usize) -> (f32, Vec<f32>) {
+    let count = (logits.len() / atoms) as f32;
+    let mut grad = Vec::with_capacity(logits.len());
+    let mut loss = 0.0f32;
+    for (l, t) in logits.chunks_exact(atoms).zip(targets.chunks_exact(atoms)) {
+        let peak = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let exps: Vec<f32> = l.iter().map(|v| crate::host_forward::exp(v - peak)).collect();
+        let total: f32 = exps.iter().sum();
+        let lse = total.ln() + peak;
+        let mass: f32 = t.iter().sum();
+        loss -= l.iter().zip(t).map(|(l, t)| t * (l - lse)).sum::<f32>();
+        grad.extend(exps.iter().zip(t).map(|(e, t)| (e / total * mass - t) / count));
+    }
+    (loss / count, grad)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -84,5 +103,47 @@ mod tests {
         // Far outside: all mass on the end atom.
         project(&s, &probs, 100.0, 0.0, &mut m);
         assert_eq!(m[50], 1.0);
+    }
+}
+
+#[cfg(test)]
+mod cross_entropy_tests {
+    use super::*;
+    use burn::tensor::activation::log_softmax;
+    use burn::tensor::{Device, Tensor, TensorData};
+
+    /// Loss and gradient equal burn's `−mean Σ target · log_softmax(logits)` under autodiff.
+    #[test]
+    fn the_cross_entropy_and_its_gradient_agree_with_burn() {
+        let device = Device::flex().autodiff();
+        let (rows, z) = (6, 11);
+        let logits: Vec<f32> = (0..rows * z).map(|i| (i as f32 * 0.37).sin() * 4.0).collect();
+        let mut targets: Vec<f32> = (0..rows * z).map(|i| (i as f32 * 0.91).cos().abs()).collect();
+        for row in targets.chunks_exact_mut(z) {
+            let total: f32 = row.iter().sum();
+            row.iter_mut().for_each(|v| *v /= total);
+        }
+        let l = Tensor::<2>::from_data(TensorData::new(logits.clone(), [rows, z]), &device).require_grad();
+        let t = Tensor::<2>::from_data(TensorData::new(targets.clone(), [rows, z]), &device);
+        let loss = (t * log_softmax(l.clone(), 1)).sum_dim(1).mean().neg();
+        let expected_loss = loss.clone().into_data().as_slice::<f32>().unwrap()[0];
+        let grads = loss.backward();
+        let expected = l
+            .grad(&grads)
+            .unwrap()
+            .into_data()
+            .as_slice::<f32>()
+            .unwrap()
+            .to_vec();
+        let (value, grad) = cross_entropy(&logits, &targets, z);
+        assert!(
+            (value - expected_loss).abs() < 1e-5,
+            "{value} against {expected_loss}"
+        );
+        let worst = grad
+            .iter()
+            .zip(&expected)
+            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(worst < 1e-6, "gradient off by {worst}");
     }
 }

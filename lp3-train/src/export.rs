@@ -117,7 +117,7 @@ fn objectives(learner: &Learner) -> Vec<(String, fmt::Role)> {
 /// The policy network as the format's layers: Linear, LayerNorm, tanh, then Linear + ELU per
 /// further hidden layer, then the head.
 fn policy_layers(learner: &Learner) -> Vec<OwnedLayer> {
-    let policy = &learner.policy;
+    let policy = &learner.policy_net();
     let mut layers = Vec::new();
     let (w, b, i, o) = linear_arrays(&policy.torso.first);
     layers.push((Kind::Linear, w, b, i, o));

@@ -7,7 +7,9 @@
 //! first linear layer's weights and biases, the layer norm's γ and β, each further layer's
 //! weights and biases, then the head's. Gradients come back in the same order.
 
-use crate::host_forward::{elu, gemm, tanh, HostCritic, HostLinear, HostPolicy, HostTorso, View};
+use crate::host_forward::{
+    dot, elu, gemm, lane_sum, sum, tanh, HostCritic, HostLinear, HostPolicy, HostTorso, View,
+};
 use crate::networks::MIN_SCALE;
 
 /// Gradients in the order of the network's parameter list.
@@ -95,8 +97,8 @@ impl HostTorso {
         let mut inv = Vec::with_capacity(rows);
         let mut h = Vec::with_capacity(z.len());
         for row in z.chunks_exact(width) {
-            let mean = row.iter().sum::<f32>() / width as f32;
-            let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / width as f32;
+            let mean = sum(row) / width as f32;
+            let var = lane_sum(width, |i| (row[i] - mean) * (row[i] - mean)) / width as f32;
             let r = 1.0 / (var + 1e-5).sqrt();
             inv.push(r);
             for ((v, g), b) in row.iter().zip(&self.gamma).zip(&self.beta) {
@@ -161,8 +163,8 @@ impl HostTorso {
             .zip(tape.normed.chunks_exact(width))
             .zip(&tape.inv)
         {
-            let mean_dn = dn_row.iter().sum::<f32>() / width as f32;
-            let mean_dnn = dn_row.iter().zip(n_row).map(|(d, n)| d * n).sum::<f32>() / width as f32;
+            let mean_dn = sum(dn_row) / width as f32;
+            let mean_dnn = dot(dn_row, n_row) / width as f32;
             for (d, n) in dn_row.iter_mut().zip(n_row) {
                 *d = r * (*d - mean_dn - n * mean_dnn);
             }

@@ -16,7 +16,7 @@ fn host<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
 }
 
 /// `y = x W + b` for row-major `x` `[R, input]`, `W` `[input, output]`.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub(crate) struct HostLinear {
     pub input: usize,
     pub output: usize,
@@ -156,6 +156,59 @@ pub(crate) fn gemm(a: View, b: View, c: &mut [f32], [m, k, n]: [usize; 3]) {
     }
 }
 
+/// Lanes of the fixed-order reductions below.
+const LANES: usize = 8;
+
+/// `Σ f(i)` for `i < len` in a fixed order that vectorizes: lane `l` adds the terms
+/// `l, l + 8, …` in sequence, then the lanes are added pairwise (0+4, 1+5, …), and the tail
+/// last. A plain left-to-right float sum cannot be vectorized (each addition waits for the one
+/// before); this one is as deterministic, whatever the thread or the run.
+#[inline(always)]
+pub(crate) fn lane_sum(len: usize, f: impl Fn(usize) -> f32) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let body = len - len % LANES;
+    for start in (0..body).step_by(LANES) {
+        for (l, a) in acc.iter_mut().enumerate() {
+            *a += f(start + l);
+        }
+    }
+    let mut width = LANES / 2;
+    while width > 0 {
+        for l in 0..width {
+            acc[l] += acc[l + width];
+        }
+        width /= 2;
+    }
+    (body..len).fold(acc[0], |total, i| total + f(i))
+}
+
+/// `Σ v` in [`lane_sum`]'s order.
+#[inline]
+pub(crate) fn sum(v: &[f32]) -> f32 {
+    lane_sum(v.len(), |i| v[i])
+}
+
+/// `Σ a·b` in [`lane_sum`]'s order.
+#[inline]
+pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let len = a.len().min(b.len());
+    lane_sum(len, |i| a[i] * b[i])
+}
+
+/// The largest value (`-inf` for none), in lanes like [`lane_sum`].
+#[inline]
+pub(crate) fn max(v: &[f32]) -> f32 {
+    let mut acc = [f32::NEG_INFINITY; LANES];
+    let mut chunks = v.chunks_exact(LANES);
+    for c in &mut chunks {
+        for (a, x) in acc.iter_mut().zip(c) {
+            *a = if *x > *a { *x } else { *a };
+        }
+    }
+    let lanes = acc.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    chunks.remainder().iter().copied().fold(lanes, f32::max)
+}
+
 /// `e^x`, branch-free (vectorizable): `x = n ln 2 + r`, `e^r` by a degree-6 polynomial on
 /// |r| ≤ ln 2 / 2, `2^n` through the exponent bits. Inputs are clamped to [−87.3, 88.3].
 #[inline(always)]
@@ -166,7 +219,8 @@ pub fn exp(x: f32) -> f32 {
     // Rounding to nearest by the 1.5·2^23 trick (no `round` call, so SSE2 vectorizes it).
     const SHIFT: f32 = 12_582_912.0;
     let x = x.clamp(-87.3, 88.3);
-    let n = (x * LOG2E + SHIFT) - SHIFT;
+    let shifted = x * LOG2E + SHIFT;
+    let n = shifted - SHIFT;
     let r = (x - n * LN2_HI) - n * LN2_LO;
     let p = 1.0 / 720.0;
     let p = p * r + 1.0 / 120.0;
@@ -175,7 +229,10 @@ pub fn exp(x: f32) -> f32 {
     let p = p * r + 0.5;
     let p = p * r + 1.0;
     let p = p * r + 1.0;
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    // 2^n from the integer n held in the low bits of `shifted` (its exponent is SHIFT's):
+    // integer arithmetic only, as `n as i32` would be a saturating, per-lane conversion.
+    let biased = shifted.to_bits().wrapping_sub(SHIFT.to_bits()).wrapping_add(127);
+    let scale = f32::from_bits(biased << 23);
     p * scale
 }
 
@@ -200,8 +257,8 @@ pub fn elu(x: f32) -> f32 {
 /// the affine map, then tanh.
 fn layer_norm_tanh(x: &mut [f32], width: usize, gamma: &[f32], beta: &[f32]) {
     for row in x.chunks_exact_mut(width) {
-        let mean = row.iter().sum::<f32>() / width as f32;
-        let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / width as f32;
+        let mean = sum(row) / width as f32;
+        let var = lane_sum(width, |i| (row[i] - mean) * (row[i] - mean)) / width as f32;
         let inv = 1.0 / (var + 1e-5).sqrt();
         for ((v, g), b) in row.iter_mut().zip(gamma).zip(beta) {
             *v = tanh((*v - mean) * inv * g + b);
@@ -210,7 +267,7 @@ fn layer_norm_tanh(x: &mut [f32], width: usize, gamma: &[f32], beta: &[f32]) {
 }
 
 /// [`Torso`] on the host.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub(crate) struct HostTorso {
     pub first: HostLinear,
     pub gamma: Vec<f32>,
@@ -256,8 +313,8 @@ impl HostTorso {
     }
 }
 
-/// The target policy on the host.
-#[derive(Debug, Clone)]
+/// The policy on the host.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct HostPolicy {
     pub(crate) torso: HostTorso,
     pub(crate) head: HostLinear,
@@ -306,8 +363,8 @@ pub(crate) fn softplus(x: f32) -> f32 {
     }
 }
 
-/// The target critic on the host, returning expected Q per objective.
-#[derive(Debug, Clone)]
+/// The critic on the host, returning expected Q per objective.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct HostCritic {
     pub(crate) torso: HostTorso,
     pub(crate) head: HostLinear,
@@ -380,6 +437,21 @@ impl HostCritic {
         logits
     }
 
+    /// Expected Q `[rows, K]` for critic input rows `x` `[rows, O + A + P]`, the rows split
+    /// over `threads` as in [`HostCritic::expected_q_samples`] (same bits for any count).
+    pub fn expected_q(&self, x: &[f32], rows: usize, threads: usize) -> Vec<f32> {
+        let (k, z, d) = (self.objectives, self.atoms[0].len(), self.torso.first.input);
+        let mut q = vec![0.0; rows * k];
+        split_rows(&mut q, k, threads, |start, out| {
+            let len = out.len() / k;
+            let probs = self.probabilities(&x[start * d..(start + len) * d], len);
+            for (i, (p, q)) in probs.chunks_exact(z).zip(out.iter_mut()).enumerate() {
+                *q = dot(p, &self.atoms[i % k]);
+            }
+        });
+        q
+    }
+
     /// Expected Q `[N·B, K]` of `n` actions per state: `state` `[B, O + P]` (the policy input),
     /// `actions` `[N, B, A]`. The state part of the first layer is computed once per state; the
     /// rows are split into `threads` contiguous blocks evaluated in parallel. Each row's value
@@ -395,20 +467,10 @@ impl HostCritic {
         let per_state = self.state_part.forward(state, b);
         let (rows, k, a) = (n * b, self.objectives, self.action_part.input);
         let mut q = vec![0.0; rows * k];
-        let block = rows.div_ceil(threads.max(1)).max(1);
-        std::thread::scope(|scope| {
-            for (t, out) in q.chunks_mut(block * k).enumerate() {
-                let start = t * block;
-                let len = out.len() / k;
-                let actions = &actions[start * a..(start + len) * a];
-                let per_state = &per_state;
-                let mut work = move || self.q_rows(per_state, actions, start, b, out);
-                if t + 1 == rows.div_ceil(block) {
-                    work(); // the last block on the calling thread
-                } else {
-                    scope.spawn(work);
-                }
-            }
+        split_rows(&mut q, k, threads, |start, out| {
+            let len = out.len() / k;
+            let actions = &actions[start * a..(start + len) * a];
+            self.q_rows(&per_state, actions, start, b, out);
         });
         q
     }
@@ -431,15 +493,33 @@ impl HostCritic {
         for ((i, head), q) in logits.chunks_exact_mut(z).enumerate().zip(out.iter_mut()) {
             softmax_in_place(head);
             let atoms = &self.atoms[i % self.objectives];
-            *q = head.iter().zip(atoms).map(|(p, a)| p * a).sum();
+            *q = dot(head, atoms);
         }
     }
 }
 
+/// Runs `work(first_row, block)` on `threads` contiguous blocks of the rows of `out` (`width`
+/// values per row) in parallel, the last block on the calling thread.
+fn split_rows(out: &mut [f32], width: usize, threads: usize, work: impl Fn(usize, &mut [f32]) + Sync) {
+    let rows = out.len() / width;
+    let block = rows.div_ceil(threads.max(1)).max(1);
+    let blocks = rows.div_ceil(block);
+    let work = &work;
+    std::thread::scope(|scope| {
+        for (t, chunk) in out.chunks_mut(block * width).enumerate() {
+            if t + 1 == blocks {
+                work(t * block, chunk);
+            } else {
+                scope.spawn(move || work(t * block, chunk));
+            }
+        }
+    });
+}
+
 pub(crate) fn softmax_in_place(v: &mut [f32]) {
-    let max = v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    v.iter_mut().for_each(|x| *x = exp(*x - max));
-    let total: f32 = v.iter().sum();
+    let peak = max(v);
+    v.iter_mut().for_each(|x| *x = exp(*x - peak));
+    let total = sum(v);
     let inv = 1.0 / total;
     v.iter_mut().for_each(|x| *x *= inv);
 }
@@ -475,6 +555,25 @@ mod tests {
         }
         assert!(t < 3e-7 && e < 3e-7, "tanh {t}, elu {e}");
         assert_eq!(elu(2.5), 2.5);
+    }
+
+    #[test]
+    fn the_lane_reductions_are_exact_on_integers_and_match_the_plain_ones() {
+        for len in [0, 1, 7, 8, 9, 23, 64, 100] {
+            let v: Vec<f32> = (0..len).map(|i| ((i * 37) % 11) as f32 - 5.0).collect();
+            let w: Vec<f32> = (0..len).map(|i| ((i * 13) % 7) as f32).collect();
+            assert_eq!(sum(&v), v.iter().sum::<f32>(), "sum of {len}");
+            assert_eq!(
+                dot(&v, &w),
+                v.iter().zip(&w).map(|(a, b)| a * b).sum::<f32>(),
+                "dot of {len}"
+            );
+            assert_eq!(
+                max(&v),
+                v.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+                "max of {len}"
+            );
+        }
     }
 
     #[test]
@@ -560,11 +659,24 @@ mod agreement_tests {
             2,
         ));
         let host_probs = host_critic.probabilities(&rows, b);
+        let row_q = host_critic.expected_q(&rows, b, 1);
+        for threads in [2, 5] {
+            assert!(
+                host_critic.expected_q(&rows, b, threads) == row_q,
+                "{threads} threads"
+            );
+        }
+        let burn_row_q: Vec<f32> = burn_probs
+            .chunks_exact(z)
+            .enumerate()
+            .map(|(i, p)| p.iter().zip(&atoms[i % k]).map(|(p, a)| p * a).sum())
+            .collect();
         let errors = [
             worst(&hm, &host(mean)),
             worst(&hs, &host(std)),
             worst(&host_q, &burn_q),
             worst(&host_probs, &burn_probs),
+            worst(&row_q, &burn_row_q),
         ];
         assert!(
             errors.iter().all(|e| *e < 1e-5),

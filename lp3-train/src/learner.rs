@@ -11,7 +11,9 @@ use crate::config::{Algorithm, TrainConfig};
 use crate::distributional::{project, Support};
 use crate::env::EnvSpec;
 use crate::host_forward::{HostCritic, HostPolicy};
+use crate::host_learner::{HostLearner, ImprovementInput};
 use crate::mompo::{DualInit, Duals, EStep, EStepInput, Gaussian, ImprovementStats, PolicyImprovement};
+use crate::mompo_host::{EStepValues, GaussianValues, TrustRegion};
 use crate::networks::{CriticNet, PolicyNet};
 use crate::preference::{DrawnPreference, PreferenceFeatures, PreferenceModule};
 use crate::problem::Problem;
@@ -72,6 +74,19 @@ struct HostSamples {
     q: Vec<f32>,
 }
 
+/// The E-step's result for the M-step: burn tensors, or the host's samples.
+enum Sampled {
+    Burn(Box<BurnSamples>),
+    Host(HostSamples),
+}
+
+/// The burn learner's E-step result.
+struct BurnSamples {
+    e_step: EStep,
+    samples: Tensor<3>,
+    target: Gaussian,
+}
+
 /// Networks, targets, optimizers and both modules' state.
 pub struct Learner {
     /// The run's configuration.
@@ -86,9 +101,12 @@ pub struct Learner {
     /// `device` itself.
     forward_device: Device,
     /// Host copies of the target networks (`host_target_forward`).
-    host_targets: Option<(HostPolicy, HostCritic)>,
+    pub(crate) host_targets: Option<(HostPolicy, HostCritic)>,
     /// Threads of the host target forward.
     threads: usize,
+    /// The online networks, duals and optimizers on the host (`host_learner`); the burn
+    /// modules below then only give shapes.
+    pub(crate) host_learner: Option<HostLearner>,
     /// Online policy π(a|s,ε).
     pub policy: PolicyNet,
     pub(crate) target_policy: PolicyNet,
@@ -162,7 +180,7 @@ impl Learner {
         let duals = Duals::new(kt, preference.support_len(), a, init, &device);
         let scalarized = (cfg.algo == Algorithm::Ls).then_some(cfg.epsilon_task);
         let improvement = PolicyImprovement::new(duals, scalarized, cfg.epsilon_mean, cfg.epsilon_stddev);
-        let supports = spec
+        let supports: Vec<Support> = spec
             .reward_bounds
             .iter()
             .map(|(lo, hi)| Support::for_rewards(*lo, *hi, spec.episode_len, cfg.gamma, cfg.atoms))
@@ -173,6 +191,11 @@ impl Learner {
             device.clone()
         };
         let threads = cfg.learner_thread_count();
+        let host_learner = cfg.host_learner.then(|| {
+            let atoms = supports.iter().map(|s: &Support| s.atoms.clone()).collect();
+            let host_critic = HostCritic::from_burn(&critic, spec.obs_dim, a, atoms);
+            HostLearner::from_burn(&policy, host_critic, &improvement.duals, &cfg)
+        });
         let mut learner = Learner {
             target_policy: policy.clone(),
             target_critic: critic.clone(),
@@ -194,6 +217,7 @@ impl Learner {
             forward_device,
             host_targets: None,
             threads,
+            host_learner,
         };
         learner.update_targets();
         learner
@@ -201,6 +225,10 @@ impl Learner {
 
     /// Copies the online networks into the target networks (forward-only).
     fn update_targets(&mut self) {
+        if let Some(h) = &self.host_learner {
+            self.host_targets = Some((h.policy.clone(), h.critic.snapshot()));
+            return;
+        }
         self.target_policy = self.forward_only(&self.policy);
         self.target_critic = self.forward_only(&self.critic);
         self.copy_targets_to_host();
@@ -238,6 +266,23 @@ impl Learner {
         }
     }
 
+    /// The online policy as a burn module (export reads it): the module itself, or the host
+    /// learner's weights written into its shapes.
+    pub fn policy_net(&self) -> PolicyNet {
+        match &self.host_learner {
+            Some(h) => h.policy_net(&self.policy),
+            None => self.policy.clone(),
+        }
+    }
+
+    /// The online critic as a burn module, as [`Learner::policy_net`].
+    pub fn critic_net(&self) -> CriticNet {
+        match &self.host_learner {
+            Some(h) => h.critic_net(&self.critic),
+            None => self.critic.clone(),
+        }
+    }
+
     /// The preference in force: the single learned one, or every distribution at its median.
     pub fn current_preference(&self) -> DrawnPreference {
         self.preference.current(&self.cfg, self.spec.objectives.len())
@@ -268,12 +313,11 @@ impl Learner {
         let prefs: Vec<DrawnPreference> = (0..batch.len()).map(|_| self.draw_preference()).collect();
         let obs: Vec<&[f32]> = batch.iter().map(|t| t.obs.as_slice()).collect();
         let rows = self.input_rows(&obs, &prefs);
-        let s_in = self.rows_tensor(rows.clone(), &self.device);
-        let critic_loss = self.evaluate_policy(batch, &prefs, s_in.clone());
+        let critic_loss = self.evaluate_policy(batch, &prefs, &rows);
         let t_critic = Instant::now();
-        let (e_step, samples, target) = self.e_step(&prefs, &rows);
+        let sampled = self.e_step(&prefs, &rows);
         let t_e_step = Instant::now();
-        let improvement = self.m_step(e_step, samples, target, s_in);
+        let improvement = self.m_step(sampled, &prefs, &rows);
         let t_m_step = Instant::now();
         let q_bar = self.update_preference(fitness_states);
         let t_preference = Instant::now();
@@ -295,10 +339,20 @@ impl Learner {
     }
 
     /// Policy evaluation (`docs/algorithms.md` §2): one Adam step of the critic on the
-    /// distributional n-step TD loss through the target networks; returns the loss.
-    fn evaluate_policy(&mut self, batch: &[&Transition], prefs: &[DrawnPreference], s_in: Tensor<2>) -> f32 {
+    /// distributional n-step TD loss through the target networks, for the policy input `rows`
+    /// of the batch's states; returns the loss.
+    fn evaluate_policy(&mut self, batch: &[&Transition], prefs: &[DrawnPreference], rows: &[f32]) -> f32 {
         let (b, a) = (batch.len(), self.spec.action_dim);
         let next: Vec<&[f32]> = batch.iter().map(|t| t.next_obs.as_slice()).collect();
+        if self.host_learner.is_some() {
+            let target_probs = self.target_distributions(&next, prefs);
+            let projected = self.projected_values(batch, &target_probs);
+            let actions: Vec<f32> = batch.iter().flat_map(|t| t.action.iter().copied()).collect();
+            let critic_rows = self.critic_rows(rows, &actions, b);
+            let learner = self.host_learner.as_mut().expect("checked above");
+            return learner.critic_step(&critic_rows, &projected, b, self.cfg.lr_critic);
+        }
+        let s_in = self.rows_tensor(rows.to_vec(), &self.device);
         let actions = tensor2(
             batch.iter().flat_map(|t| t.action.clone()).collect(),
             [b, a],
@@ -351,6 +405,13 @@ impl Learner {
     /// and discount and projected back onto its objective's atoms.
     fn projected_targets(&self, batch: &[&Transition], target_probs: &[f32]) -> Tensor<3> {
         let (k, z) = (self.spec.objectives.len(), self.cfg.atoms);
+        let projected = self.projected_values(batch, target_probs);
+        tensor3(projected, [batch.len(), k, z], &self.device)
+    }
+
+    /// [`Learner::projected_targets`] on the host, `[B, K, Z]` row-major.
+    fn projected_values(&self, batch: &[&Transition], target_probs: &[f32]) -> Vec<f32> {
+        let (k, z) = (self.spec.objectives.len(), self.cfg.atoms);
         let mut projected = vec![0.0f32; batch.len() * k * z];
         for (i, t) in batch.iter().enumerate() {
             for obj in 0..k {
@@ -364,15 +425,18 @@ impl Learner {
                 );
             }
         }
-        tensor3(projected, [batch.len(), k, z], &self.device)
+        projected
     }
 
     /// The E-step's inputs from the target networks: N actions per state from the target policy
     /// (returned unclipped, with the target policy's parameters, for the M-step's likelihood),
     /// scored by the target critic at their clipped values.
-    fn e_step(&mut self, prefs: &[DrawnPreference], rows: &[f32]) -> (EStep, Tensor<3>, Gaussian) {
+    fn e_step(&mut self, prefs: &[DrawnPreference], rows: &[f32]) -> Sampled {
         let (b, a, n) = (prefs.len(), self.spec.action_dim, self.cfg.action_samples);
         let k = self.spec.objectives.len();
+        if self.host_learner.is_some() {
+            return Sampled::Host(self.host_samples(rows, b));
+        }
         if self.host_targets.is_some() {
             return self.e_step_on_host(prefs, rows);
         }
@@ -394,11 +458,15 @@ impl Learner {
             mean: self.to_autodiff(mean),
             stddev: self.to_autodiff(stddev),
         };
-        (e_step, self.to_autodiff(samples), target)
+        Sampled::Burn(Box::new(BurnSamples {
+            e_step,
+            samples: self.to_autodiff(samples),
+            target,
+        }))
     }
 
     /// [`Learner::e_step`] with the host copies of the target networks.
-    fn e_step_on_host(&mut self, prefs: &[DrawnPreference], rows: &[f32]) -> (EStep, Tensor<3>, Gaussian) {
+    fn e_step_on_host(&mut self, prefs: &[DrawnPreference], rows: &[f32]) -> Sampled {
         let (b, a, n) = (prefs.len(), self.spec.action_dim, self.cfg.action_samples);
         let k = self.spec.objectives.len();
         let HostSamples {
@@ -416,7 +484,11 @@ impl Learner {
             mean: tensor2(mean, [b, a], &self.device),
             stddev: tensor2(std, [b, a], &self.device),
         };
-        (e_step, tensor3(samples, [n, b, a], &self.device), target)
+        Sampled::Burn(Box::new(BurnSamples {
+            e_step,
+            samples: tensor3(samples, [n, b, a], &self.device),
+            target,
+        }))
     }
 
     /// N actions per state of the policy input `rows` (`b` states) drawn from the host target
@@ -450,15 +522,14 @@ impl Learner {
             .collect()
     }
 
-    /// The M-step: the online policy's loss against the E-step's weights, one backward through
-    /// the policy and the duals, and their Adam steps.
-    fn m_step(
-        &mut self,
-        e_step: EStep,
-        samples: Tensor<3>,
-        target: Gaussian,
-        s_in: Tensor<2>,
-    ) -> ImprovementStats {
+    /// The M-step: the online policy's loss against the E-step's weights, its gradients in
+    /// the policy and the duals, and their Adam steps; at the policy input `rows`.
+    fn m_step(&mut self, sampled: Sampled, prefs: &[DrawnPreference], rows: &[f32]) -> ImprovementStats {
+        let (e_step, samples, target) = match sampled {
+            Sampled::Host(s) => return self.improve_on_host(s, prefs, rows),
+            Sampled::Burn(burn) => (burn.e_step, burn.samples, burn.target),
+        };
+        let s_in = self.rows_tensor(rows.to_vec(), &self.device);
         let (mean, stddev) = self.policy.forward(s_in);
         let loss = self
             .improvement
@@ -473,6 +544,39 @@ impl Learner {
             self.opt_duals
                 .step(self.cfg.lr_dual, self.improvement.duals.clone(), dual_grads);
         loss.stats
+    }
+
+    /// The E-step's weights and the M-step on the host learner from the host samples.
+    fn improve_on_host(
+        &mut self,
+        s: HostSamples,
+        prefs: &[DrawnPreference],
+        rows: &[f32],
+    ) -> ImprovementStats {
+        let (n, b, k) = (self.cfg.action_samples, prefs.len(), self.spec.objectives.len());
+        let preference: Vec<f32> = prefs.iter().flat_map(|p| p.eps.clone()).collect();
+        let columns = self.temperature_columns(prefs);
+        let input = ImprovementInput {
+            e_step: EStepValues {
+                q: &s.q,
+                preference: &preference,
+                temperature_column: &columns,
+                shape: [n, b, k],
+                scalarized_bound: (self.cfg.algo == Algorithm::Ls).then_some(self.cfg.epsilon_task),
+            },
+            rows,
+            samples: &s.samples,
+            target: GaussianValues {
+                mean: &s.mean,
+                stddev: &s.std,
+            },
+        };
+        let bounds = TrustRegion {
+            epsilon_mean: self.cfg.epsilon_mean,
+            epsilon_stddev: self.cfg.epsilon_stddev,
+        };
+        let learner = self.host_learner.as_mut().expect("host samples come from it");
+        learner.improvement_step(input, bounds, &self.cfg)
     }
 
     /// Module 2's step (`docs/algorithms.md` §4) on `states`; returns Q̄ at the current
@@ -497,12 +601,26 @@ impl Learner {
             .iter()
             .flat_map(|p| std::iter::repeat_n(p.clone(), b))
             .collect();
-        let input = self.policy_input_on(&rows, &row_prefs, &self.forward_device);
-        let (policy, critic) = (self.forward_only(&self.policy), self.forward_only(&self.critic));
-        let (mean, _) = policy.forward(input.clone());
-        let q = self.expected_q(critic.forward(self.critic_input(input, self.clip_actions(mean))));
         let k = self.spec.objectives.len();
-        let q = host(q.detach());
+        let q = match &self.host_learner {
+            Some(h) => {
+                let input = self.input_rows(&rows, &row_prefs);
+                let (mean, _) = h.policy.forward(&input, rows.len());
+                let actions = self.clip_host(mean);
+                h.critic.expected_q(
+                    &self.critic_rows(&input, &actions, rows.len()),
+                    rows.len(),
+                    self.threads,
+                )
+            }
+            None => {
+                let input = self.policy_input_on(&rows, &row_prefs, &self.forward_device);
+                let (policy, critic) = (self.forward_only(&self.policy), self.forward_only(&self.critic));
+                let (mean, _) = policy.forward(input.clone());
+                let q = self.expected_q(critic.forward(self.critic_input(input, self.clip_actions(mean))));
+                host(q.detach())
+            }
+        };
         (0..prefs.len())
             .map(|p| {
                 (0..k)
@@ -514,6 +632,10 @@ impl Learner {
 
     /// Mean actions of the online policy for `B` states, on the host.
     pub fn act_mean(&self, obs: &[&[f32]], prefs: &[DrawnPreference]) -> Vec<f32> {
+        if let Some(h) = &self.host_learner {
+            let (mean, _) = h.policy.forward(&self.input_rows(obs, prefs), obs.len());
+            return self.clip_host(mean);
+        }
         let input = self.policy_input_on(obs, prefs, &self.forward_device);
         let (mean, _) = self.forward_only(&self.policy).forward(input);
         host(self.clip_actions(mean))
@@ -521,6 +643,17 @@ impl Learner {
 
     /// Actions sampled from the online policy (clipped to the bounds), on the host.
     pub fn act_sample(&mut self, obs: &[&[f32]], prefs: &[DrawnPreference]) -> Vec<f32> {
+        if let Some(h) = &self.host_learner {
+            let (mean, std) = h.policy.forward(&self.input_rows(obs, prefs), obs.len());
+            let noise = self.normal(mean.len());
+            let actions = mean
+                .iter()
+                .zip(&std)
+                .zip(&noise)
+                .map(|((m, s), e)| m + s * e)
+                .collect();
+            return self.clip_host(actions);
+        }
         let input = self.policy_input_on(obs, prefs, &self.forward_device);
         let (mean, std) = self.forward_only(&self.policy).forward(input);
         let [b, a] = mean.dims();

@@ -27,6 +27,7 @@ pub mod eval;
 pub mod export;
 pub mod host_backward;
 pub mod host_forward;
+pub mod host_learner;
 pub mod learner;
 pub mod metrics;
 pub mod mompo;

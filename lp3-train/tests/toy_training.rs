@@ -67,6 +67,26 @@ fn the_same_seed_gives_the_same_policy_file() {
     assert_ne!(std::fs::read(c.join("policy.lp3")).unwrap(), fa);
 }
 
+/// The learner's thread count splits work, never a float reduction: one, two and three
+/// threads give the same policy file (MO-MPO-D, so Module 2's Q̄ is split too).
+#[test]
+fn the_learner_thread_count_does_not_change_the_policy_file() {
+    let mut cfg = TrainConfig::for_task("toy-fonseca-fleming", Algorithm::MoMpoD);
+    cfg.constraints = vec!["r2>=-0.5".into()];
+    cfg.steps = 60;
+    cfg.log_every = 30;
+    cfg.seed = 3;
+    let mut files = Vec::new();
+    for threads in [1, 2, 3] {
+        cfg.learner_threads = threads;
+        let dir = tmp(&format!("threads-{threads}"));
+        lp3_train::run::train(&cfg, &dir, true).unwrap();
+        files.push(std::fs::read(dir.join("policy.lp3")).unwrap());
+    }
+    assert!(files[0] == files[1], "2 learner threads gave other bytes than 1");
+    assert!(files[0] == files[2], "3 learner threads gave other bytes than 1");
+}
+
 fn lp3(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_lp3"))
         .args(args)

@@ -21,6 +21,13 @@ use std::time::Instant;
 
 fn main() {
     std::env::set_var("RAYON_NUM_THREADS", "1");
+    // `cargo bench -p lp3-train --bench learner -- loop THREADS`: the host learner at the
+    // control defaults for 20 s, for a profiler (`perf record`) to attach to.
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(at) = args.iter().position(|a| a == "loop") {
+        let threads = args.get(at + 1).and_then(|t| t.parse().ok()).unwrap_or(1);
+        return profile_loop(threads);
+    }
     let task = "toy-fonseca-fleming";
     let mut lines = Vec::new();
     for (algo, version) in [
@@ -229,6 +236,7 @@ fn update_ms(
     version: Version,
     acting: usize,
 ) -> Measured {
+    let small = sizes.is_none();
     let (mut learner, batch) = learner_and_batch(task, 0.9, |cfg| {
         if let Some((policy, critic, batch)) = sizes {
             cfg.policy_hidden = policy;
@@ -239,7 +247,7 @@ fn update_ms(
     });
     let refs: Vec<&Transition> = batch.iter().collect();
     learner.step(&refs);
-    let reps = 5;
+    let reps = if small { 30 } else { 5 };
     let mut phases = UpdateTimes::default();
     let start = Instant::now();
     for _ in 0..reps {
@@ -333,6 +341,29 @@ fn versions_table() {
     println!(
         "  autodiff {:.1} ms -> {:.1} ms after acting; host learner {:.1} ms -> {:.1} ms",
         a.update, a.after_acting, h.update, h.after_acting
+    );
+}
+
+fn profile_loop(threads: usize) {
+    let (mut learner, batch) = learner_and_batch("cartpole-swingup", 0.9, |cfg| {
+        Version::HostLearner(threads).configure(cfg)
+    });
+    let refs: Vec<&Transition> = batch.iter().collect();
+    let start = Instant::now();
+    let mut updates = 0;
+    let mut t = UpdateTimes::default();
+    while start.elapsed().as_secs() < 20 {
+        t += learner.step(&refs).times;
+        updates += 1;
+    }
+    let ms = |s: f64| s * 1e3 / updates as f64;
+    println!(
+        "{:.2} ms per update: critic {:.2}, E-step {:.2}, M-step {:.2}, Module 2 {:.2}",
+        ms(start.elapsed().as_secs_f64()),
+        ms(t.critic),
+        ms(t.e_step),
+        ms(t.m_step),
+        ms(t.preference)
     );
 }
 

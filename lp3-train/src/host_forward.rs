@@ -183,20 +183,20 @@ pub(crate) fn lane_sum(len: usize, f: impl Fn(usize) -> f32) -> f32 {
 }
 
 /// `Σ v` in [`lane_sum`]'s order.
-#[inline]
+#[inline(always)]
 pub(crate) fn sum(v: &[f32]) -> f32 {
     lane_sum(v.len(), |i| v[i])
 }
 
 /// `Σ a·b` in [`lane_sum`]'s order.
-#[inline]
+#[inline(always)]
 pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
     let len = a.len().min(b.len());
     lane_sum(len, |i| a[i] * b[i])
 }
 
 /// The largest value (`-inf` for none), in lanes like [`lane_sum`].
-#[inline]
+#[inline(always)]
 pub(crate) fn max(v: &[f32]) -> f32 {
     let mut acc = [f32::NEG_INFINITY; LANES];
     let mut chunks = v.chunks_exact(LANES);
@@ -255,6 +255,7 @@ pub fn elu(x: f32) -> f32 {
 
 /// Layer norm over each row of `x` (`width` values; biased variance, `eps` 1e-5 as burn's),
 /// the affine map, then tanh.
+#[inline(always)]
 fn layer_norm_tanh(x: &mut [f32], width: usize, gamma: &[f32], beta: &[f32]) {
     for row in x.chunks_exact_mut(width) {
         let mean = sum(row) / width as f32;
@@ -338,6 +339,27 @@ impl HostPolicy {
     pub fn write_to(&self, p: &mut PolicyNet) {
         self.torso.write_to(&mut p.torso);
         self.head.write_to(&mut p.head);
+    }
+
+    /// [`HostPolicy::forward`] with the rows split over `threads` (same bits).
+    pub fn forward_split(&self, x: &[f32], rows: usize, threads: usize) -> (Vec<f32>, Vec<f32>) {
+        let (a, d) = (self.action_dim, self.torso.first.input);
+        let mut both = vec![0.0; rows * 2 * a];
+        split_rows(&mut both, 2 * a, threads, |start, out| {
+            let len = out.len() / (2 * a);
+            let (mean, std) = self.forward(&x[start * d..(start + len) * d], len);
+            for ((row, m), s) in out
+                .chunks_exact_mut(2 * a)
+                .zip(mean.chunks_exact(a))
+                .zip(std.chunks_exact(a))
+            {
+                row[..a].copy_from_slice(m);
+                row[a..].copy_from_slice(s);
+            }
+        });
+        let mean = both.chunks_exact(2 * a).flat_map(|r| r[..a].to_vec()).collect();
+        let std = both.chunks_exact(2 * a).flat_map(|r| r[a..].to_vec()).collect();
+        (mean, std)
     }
 
     /// (means, standard deviations), each `[rows, A]`, for input rows `x` `[rows, O + P]`.
@@ -430,8 +452,7 @@ impl HostCritic {
 
     /// Softmax probabilities `[rows, K, Z]` for critic input rows `x` `[rows, O + A + P]`.
     pub fn probabilities(&self, x: &[f32], rows: usize) -> Vec<f32> {
-        let h = self.torso.after_first(self.torso.first.forward(x, rows), rows);
-        let mut logits = self.head.forward(&h, rows);
+        let mut logits = self.logits(x, rows);
         let z = self.atoms[0].len();
         logits.chunks_exact_mut(z).for_each(softmax_in_place);
         logits
@@ -440,16 +461,31 @@ impl HostCritic {
     /// Expected Q `[rows, K]` for critic input rows `x` `[rows, O + A + P]`, the rows split
     /// over `threads` as in [`HostCritic::expected_q_samples`] (same bits for any count).
     pub fn expected_q(&self, x: &[f32], rows: usize, threads: usize) -> Vec<f32> {
-        let (k, z, d) = (self.objectives, self.atoms[0].len(), self.torso.first.input);
+        let (k, d) = (self.objectives, self.torso.first.input);
         let mut q = vec![0.0; rows * k];
         split_rows(&mut q, k, threads, |start, out| {
             let len = out.len() / k;
-            let probs = self.probabilities(&x[start * d..(start + len) * d], len);
-            for (i, (p, q)) in probs.chunks_exact(z).zip(out.iter_mut()).enumerate() {
-                *q = dot(p, &self.atoms[i % k]);
-            }
+            let mut logits = self.logits(&x[start * d..(start + len) * d], len);
+            self.means(&mut logits, out);
         });
         q
+    }
+
+    /// [`HostCritic::probabilities`] with the rows split over `threads` (same bits).
+    pub fn probabilities_split(&self, x: &[f32], rows: usize, threads: usize) -> Vec<f32> {
+        let (kz, d) = (self.head.output, self.torso.first.input);
+        let mut probs = vec![0.0; rows * kz];
+        split_rows(&mut probs, kz, threads, |start, out| {
+            let len = out.len() / kz;
+            out.copy_from_slice(&self.probabilities(&x[start * d..(start + len) * d], len));
+        });
+        probs
+    }
+
+    /// Logits `[rows, K·Z]` for critic input rows `x`.
+    fn logits(&self, x: &[f32], rows: usize) -> Vec<f32> {
+        let h = self.torso.after_first(self.torso.first.forward(x, rows), rows);
+        self.head.forward(&h, rows)
     }
 
     /// Expected Q `[N·B, K]` of `n` actions per state: `state` `[B, O + P]` (the policy input),
@@ -489,11 +525,14 @@ impl HostCritic {
         }
         let h = self.torso.after_first(first, rows);
         let mut logits = self.head.forward(&h, rows);
+        self.means(&mut logits, out);
+    }
+
+    /// Expected Q of each head of `logits` `[rows, K·Z]` into `out` `[rows, K]`.
+    fn means(&self, logits: &mut [f32], out: &mut [f32]) {
         let z = self.atoms[0].len();
         for ((i, head), q) in logits.chunks_exact_mut(z).enumerate().zip(out.iter_mut()) {
-            softmax_in_place(head);
-            let atoms = &self.atoms[i % self.objectives];
-            *q = dot(head, atoms);
+            *q = softmax_mean(head, &self.atoms[i % self.objectives]);
         }
     }
 }
@@ -516,6 +555,16 @@ fn split_rows(out: &mut [f32], width: usize, threads: usize, work: impl Fn(usize
     });
 }
 
+/// `Σ softmax(logits)_z · atoms_z`, without normalizing each probability: the exponentials
+/// (written over `logits`) dotted with the atoms, over their sum.
+#[inline(always)]
+fn softmax_mean(logits: &mut [f32], atoms: &[f32]) -> f32 {
+    let peak = max(logits);
+    logits.iter_mut().for_each(|x| *x = exp(*x - peak));
+    dot(logits, atoms) / sum(logits)
+}
+
+#[inline(always)]
 pub(crate) fn softmax_in_place(v: &mut [f32]) {
     let peak = max(v);
     v.iter_mut().for_each(|x| *x = exp(*x - peak));
@@ -621,6 +670,11 @@ mod agreement_tests {
         let t2 = |v: &[f32], s: [usize; 2]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), s), &device);
         let (mean, std) = policy.forward(t2(&state, [b, o + p]));
         let (hm, hs) = HostPolicy::from_burn(&policy).forward(&state, b);
+        let split = HostPolicy::from_burn(&policy).forward_split(&state, b, 3);
+        assert!(
+            split == (hm.clone(), hs.clone()),
+            "the policy split over 3 threads"
+        );
         let atoms: Vec<Vec<f32>> = (0..k)
             .map(|j| (0..z).map(|i| i as f32 - 5.0 * j as f32).collect())
             .collect();
@@ -659,6 +713,10 @@ mod agreement_tests {
             2,
         ));
         let host_probs = host_critic.probabilities(&rows, b);
+        assert!(
+            host_critic.probabilities_split(&rows, b, 3) == host_probs,
+            "3 threads"
+        );
         let row_q = host_critic.expected_q(&rows, b, 1);
         for threads in [2, 5] {
             assert!(

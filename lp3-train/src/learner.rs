@@ -385,7 +385,7 @@ impl Learner {
                 .map(|((m, s), e)| m + s * e)
                 .collect();
             let actions = self.clip_host(actions);
-            let probs = critic.probabilities(&self.critic_rows(&rows, &actions, b), b);
+            let probs = critic.probabilities_split(&self.critic_rows(&rows, &actions, b), b, self.threads);
             self.host_targets = Some((policy, critic));
             return probs;
         }
@@ -605,7 +605,7 @@ impl Learner {
         let q = match &self.host_learner {
             Some(h) => {
                 let input = self.input_rows(&rows, &row_prefs);
-                let (mean, _) = h.policy.forward(&input, rows.len());
+                let (mean, _) = h.policy.forward_split(&input, rows.len(), self.threads);
                 let actions = self.clip_host(mean);
                 h.critic.expected_q(
                     &self.critic_rows(&input, &actions, rows.len()),

@@ -114,6 +114,7 @@ fn main() {
         peak / 1e9
     );
     versions_table();
+    rate_limited_runs();
     println!("(the E-step lines above: target networks on the host, the state part of the critic's first layer shared; below, burn's target forward with and without sharing)");
     println!(
         "{:<22} {:>16} {:>16} {:>9} {:>15} {:>15} {:>9}",
@@ -342,6 +343,35 @@ fn versions_table() {
         "  autodiff {:.1} ms -> {:.1} ms after acting; host learner {:.1} ms -> {:.1} ms",
         a.update, a.after_acting, h.update, h.after_acting
     );
+}
+
+/// Environment steps per second of `lp3 train` (MPO on cartpole-swingup's task, one actor
+/// thread, batch 256, control-default networks) with the samples-per-insert limiter at 32 and
+/// 256: 1,500 learner steps after 1,000 warm-up transitions.
+fn rate_limited_runs() {
+    println!("lp3 train, MPO on cartpole-swingup (one actor thread, batch 256, 1,500 updates):");
+    for samples_per_insert in [32, 256] {
+        let mut cfg = TrainConfig::for_task("cartpole-swingup", Algorithm::MoMpo);
+        cfg.objectives = vec!["task".into()];
+        cfg.actors = 1;
+        cfg.batch = 256;
+        cfg.env_steps_per_update = 256 / samples_per_insert;
+        cfg.replay_min = 1000;
+        cfg.steps = 1500;
+        cfg.log_every = 500;
+        let dir = std::env::temp_dir().join(format!("lp3-bench-spi-{samples_per_insert}"));
+        let _ = std::fs::remove_dir_all(&dir);
+        let start = Instant::now();
+        let summary = lp3_train::run::train(&cfg, &dir, true).expect("the bench run trains");
+        let wall = start.elapsed().as_secs_f64();
+        let _ = std::fs::remove_dir_all(&dir);
+        println!(
+            "  samples per insert {samples_per_insert:>3}: {:>8.0} env steps/s, {:>6.1} updates/s ({} env steps in {wall:.1} s, evaluation included)",
+            summary.env_steps as f64 / wall,
+            summary.learner_steps as f64 / wall,
+            summary.env_steps
+        );
+    }
 }
 
 fn profile_loop(threads: usize) {

@@ -69,6 +69,11 @@ pub struct TrainConfig {
     pub checkpoint_replay: bool,
     /// Episodes per policy in the final evaluation.
     pub eval_episodes: usize,
+    /// Episodes per support point when each learned p(ε) is certified before export
+    /// ([`crate::certify`]: points whose policy breaks a constraint lose their mass, so every
+    /// percentile of the exported distribution selects a policy that met them). 0: export p(ε)
+    /// as learned.
+    pub certify_episodes: usize,
     /// burn device the learner runs on: `flex` (burn's pure-Rust CPU backend). A run-time
     /// choice so that a GPU backend can be added without touching the algorithms.
     pub device: String,
@@ -193,6 +198,7 @@ impl Default for TrainConfig {
             checkpoint_every: 1000,
             checkpoint_replay: false,
             eval_episodes: 10,
+            certify_episodes: 10,
             device: "flex".into(),
             env_steps_per_update: 16,
             actors: 0,
@@ -303,6 +309,7 @@ impl TrainConfig {
             c.fitness_window = 16_000;
             c.target_update_period = 100;
             c.eval_episodes = 5;
+            c.certify_episodes = 5;
             // One actor thread per core beside the learner's, at least one.
             c.actors = std::thread::available_parallelism().map_or(1, |n| n.get().saturating_sub(1).max(1));
         }

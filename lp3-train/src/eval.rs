@@ -66,9 +66,26 @@ pub enum EvalError {
 pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<EvalReport, EvalError> {
     let policy = Policy::from_bytes(bytes)?;
     let model = policy.model();
-    let task = model.provenance.task;
-    let mut env = task.parse::<TaskSpec>()?.make()?;
-    let spec = env.spec().clone();
+    let mut env = task_env(&policy)?;
+    let names: Vec<String> = model.objectives.iter().map(|o| o.name.to_owned()).collect();
+    let mut policies = Vec::new();
+    for (eps, pct) in preferences(&policy, &names, percentiles)? {
+        let (returns, constraints) = judge(&policy, env.as_mut(), &eps, episodes, 1)?;
+        policies.push(PolicyResult {
+            preference: names.iter().cloned().zip(eps.iter().copied()).collect(),
+            percentiles: pct,
+            returns: names.iter().cloned().zip(returns).collect(),
+            constraints,
+        });
+    }
+    Ok(EvalReport { policies })
+}
+
+/// The environment of the task `policy` was trained on, checked against its shapes.
+pub fn task_env(policy: &Policy<'_>) -> Result<Box<dyn Env>, EvalError> {
+    let task = policy.model().provenance.task;
+    let env = task.parse::<TaskSpec>()?.make()?;
+    let spec = env.spec();
     if spec.obs_dim != policy.observation_dim() || spec.action_dim != policy.action_dim() {
         return Err(EvalError::Shape(
             policy.observation_dim(),
@@ -78,32 +95,35 @@ pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<Ev
             spec.action_dim,
         ));
     }
-    let names: Vec<String> = model.objectives.iter().map(|o| o.name.to_owned()).collect();
-    let mut policies = Vec::new();
-    for (eps, pct) in preferences(&policy, &names, percentiles)? {
-        let returns = mean_returns(&policy, env.as_mut(), &eps, episodes)?;
-        let constraints = model
-            .objectives
-            .iter()
-            .enumerate()
-            .filter_map(|(k, o)| match &o.role {
-                Role::Task => None,
-                Role::Constrained(c) => Some(ConstraintResult {
-                    objective: o.name.to_owned(),
-                    satisfied: c.kind.is_satisfied(returns[k], c.kind.equality_tolerance()),
-                    value: returns[k],
-                    threshold: c.kind.threshold(),
-                }),
-            })
-            .collect();
-        policies.push(PolicyResult {
-            preference: names.iter().cloned().zip(eps.iter().copied()).collect(),
-            percentiles: pct,
-            returns: names.iter().cloned().zip(returns).collect(),
-            constraints,
-        });
-    }
-    Ok(EvalReport { policies })
+    Ok(env)
+}
+
+/// The mean return per objective of `policy` at `eps` over `episodes` episodes (seeds
+/// `first_seed`, `first_seed + 1`, …) and each constraint's verdict on it.
+pub fn judge(
+    policy: &Policy<'_>,
+    env: &mut dyn Env,
+    eps: &[f32],
+    episodes: usize,
+    first_seed: u64,
+) -> Result<(Vec<f32>, Vec<ConstraintResult>), EvalError> {
+    let returns = mean_returns(policy, env, eps, episodes, first_seed)?;
+    let constraints = policy
+        .model()
+        .objectives
+        .iter()
+        .enumerate()
+        .filter_map(|(k, o)| match &o.role {
+            Role::Task => None,
+            Role::Constrained(c) => Some(ConstraintResult {
+                objective: o.name.to_owned(),
+                satisfied: c.kind.is_satisfied(returns[k], c.kind.equality_tolerance()),
+                value: returns[k],
+                threshold: c.kind.threshold(),
+            }),
+        })
+        .collect();
+    Ok((returns, constraints))
 }
 
 /// A preference to evaluate (ε per objective) and the percentile chosen per distribution.
@@ -143,20 +163,21 @@ fn preferences(
     Ok(settings)
 }
 
-/// The undiscounted return per objective, averaged over `episodes` episodes (seeds 1, 2, …)
-/// of `policy`'s deterministic action at preference `eps`.
+/// The undiscounted return per objective, averaged over `episodes` episodes (seeds
+/// `first_seed`, `first_seed + 1`, …) of `policy`'s deterministic action at preference `eps`.
 fn mean_returns(
     policy: &Policy<'_>,
     env: &mut dyn Env,
     eps: &[f32],
     episodes: usize,
+    first_seed: u64,
 ) -> Result<Vec<f32>, EvalError> {
     let pref = policy.preference(eps)?;
     let mut scratch = vec![0.0; policy.scratch_len()];
     let mut action = vec![0.0; policy.action_dim()];
     let mut totals = vec![0.0f64; policy.objective_count()];
     for e in 0..episodes {
-        let mut obs = env.reset(e as u64 + 1)?;
+        let mut obs = env.reset(first_seed + e as u64)?;
         loop {
             policy
                 .act(&obs, &pref, &mut scratch, &mut action)

@@ -68,6 +68,40 @@ pub fn export(
     provenance_steps: u64,
     golden_cases: usize,
 ) -> Result<Vec<u8>, ExportError> {
+    export_with(
+        learner,
+        task,
+        provenance_steps,
+        golden_cases,
+        distributions(learner),
+    )
+}
+
+/// [`export`] with each learned p(ε) replaced by `probabilities` (one vector per distribution,
+/// over the same support, in the learner's order): the certified distributions of
+/// [`crate::certify`].
+pub fn export_with_probabilities(
+    learner: &Learner,
+    task: &str,
+    provenance_steps: u64,
+    golden_cases: usize,
+    probabilities: &[Vec<f32>],
+) -> Result<Vec<u8>, ExportError> {
+    let dists = distributions(learner)
+        .into_iter()
+        .zip(probabilities)
+        .map(|((objective, support, _), p)| (objective, support, f32_bytes(&normalized(p))))
+        .collect();
+    export_with(learner, task, provenance_steps, golden_cases, dists)
+}
+
+fn export_with(
+    learner: &Learner,
+    task: &str,
+    provenance_steps: u64,
+    golden_cases: usize,
+    dists: Vec<(u8, Vec<u8>, Vec<u8>)>,
+) -> Result<Vec<u8>, ExportError> {
     let spec = &learner.spec;
     let current = learner.current_preference();
     let parts = Parts {
@@ -81,7 +115,7 @@ pub fn export(
         obs_offset: f32_bytes(&vec![0.0; spec.obs_dim]),
         obs_scale: f32_bytes(&vec![1.0; spec.obs_dim]),
         base: f32_bytes(&current.eps),
-        dists: distributions(learner),
+        dists,
         layers: policy_layers(learner),
         low: f32_bytes(&spec.action_low),
         high: f32_bytes(&spec.action_high),

@@ -18,6 +18,7 @@
 pub mod actor;
 pub mod actors;
 pub mod adam;
+pub mod certify;
 pub mod checkpoint;
 pub mod collector;
 pub mod config;

@@ -3,12 +3,13 @@
 //! end export `policy.lp3`, evaluate it and write `summary.json`. The run directory holds
 //! `config.toml`, `metrics.csv`, `checkpoint.bin`, `policy.lp3` and `summary.json`.
 
+use crate::certify::{certify, Certificate};
 use crate::checkpoint::{self, CheckpointError, RunState};
 use crate::collector::{Collector, CollectorError, ResumePoint};
 use crate::config::TrainConfig;
 use crate::env::{EnvError, TaskSpec};
 use crate::eval::{evaluate, EvalError, EvalReport};
-use crate::export::{export, ExportError};
+use crate::export::{export, export_with_probabilities, ExportError};
 use crate::learner::{Learner, StepStats};
 use crate::metrics::{ConstraintMetrics, MetricsLog, MetricsRow, PhaseTimes};
 use crate::objective::{Constraint, ConstraintParseError};
@@ -133,6 +134,9 @@ pub struct Summary {
     pub constraints_q_units: Vec<String>,
     /// The learned preference: ε per objective (single), or p(ε) per constrained objective.
     pub preference: serde_json::Value,
+    /// What certifying each exported p(ε) found ([`crate::certify`]); empty for single
+    /// preferences or with `certify_episodes = 0`.
+    pub certification: Vec<Certificate>,
     /// Seconds spent in the actor, replay sampling and the learner (this process's part of
     /// the run, after any resume).
     pub timing: serde_json::Value,
@@ -522,6 +526,34 @@ struct Finished {
 }
 
 /// Exports `policy.lp3`, evaluates it through lp3-runtime and writes `summary.json`.
+/// The policy file: each learned p(ε) certified on `certify_episodes` episodes per support
+/// point (points whose policy broke a constraint lose their mass), or as learned with
+/// `certify_episodes = 0`. A distribution with no satisfying point is exported as learned, with
+/// a warning.
+fn certified_export(
+    cfg: &TrainConfig,
+    learner: &Learner,
+    task: &str,
+    env_steps: u64,
+) -> Result<(Vec<u8>, Vec<Certificate>), RunError> {
+    let learned = export(learner, task, env_steps, 16)?;
+    let has_distributions = matches!(&learner.preference, PreferenceModule::Distribution(_));
+    if cfg.certify_episodes == 0 || !has_distributions {
+        return Ok((learned, Vec::new()));
+    }
+    let certificates = certify(&learned, cfg.certify_episodes)?;
+    for c in certificates.iter().filter(|c| !c.certified) {
+        eprintln!(
+            "warning: no support point of p({}) met every constraint in {} certification episodes; \
+             policy.lp3 carries the learned distribution, and its percentiles may select violating policies",
+            c.objective, cfg.certify_episodes
+        );
+    }
+    let probabilities: Vec<Vec<f32>> = certificates.iter().map(|c| c.exported.clone()).collect();
+    let bytes = export_with_probabilities(learner, task, env_steps, 16, &probabilities)?;
+    Ok((bytes, certificates))
+}
+
 fn finish(
     cfg: &TrainConfig,
     dir: &Path,
@@ -529,7 +561,7 @@ fn finish(
     learner: &Learner,
     done: Finished,
 ) -> Result<Summary, RunError> {
-    let bytes = export(learner, &task.to_string(), done.env_steps, 16)?;
+    let (bytes, certification) = certified_export(cfg, learner, &task.to_string(), done.env_steps)?;
     let policy_path = dir.join("policy.lp3");
     std::fs::write(&policy_path, &bytes).map_err(io(&policy_path))?;
     let evaluation = evaluate(&bytes, cfg.eval_episodes, &[0.1, 0.5, 0.9])?;
@@ -571,6 +603,7 @@ fn finish(
             .filter_map(|o| o.constraint_q.as_ref().map(|c| format!("{}: {c:?}", o.name)))
             .collect(),
         preference,
+        certification,
         timing: done.timing,
         evaluation,
     };

@@ -1,0 +1,206 @@
+//! lp3's learning losses against an independent oracle: `tests/oracle/mpo.py`, a float64 numpy
+//! implementation written from the losses' definitions, with gradients by finite differences
+//! (no derived formulas). On fixed inputs, for MO-MPO and for LS: the E-step's weights, the
+//! temperature dual, the M-step's loss, the mean's KL, and the gradients in the online mean and
+//! standard deviation, the temperatures and the trust-region multipliers (the host learner's
+//! `mompo_host`, itself checked against burn's autodiff in its unit tests); the categorical
+//! projection; the critic's cross-entropy and its gradient.
+
+use lp3_train::distributional::{cross_entropy, project, Support};
+use lp3_train::mompo_host::{e_step, m_step, EStepValues, GaussianValues, RawDuals, TrustRegion};
+use serde_json::{json, Value};
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+
+fn python() -> PathBuf {
+    let venv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/deps/venv/bin/python");
+    assert!(
+        venv.exists(),
+        "the test venv is missing at {}: run `cargo xtask setup`",
+        venv.display()
+    );
+    venv
+}
+
+fn values(len: usize, seed: f32, scale: f32, offset: f32) -> Vec<f32> {
+    (0..len)
+        .map(|i| (i as f32 * seed).sin() * scale + offset)
+        .collect()
+}
+
+fn rows(v: &[f32], width: usize) -> Vec<Vec<f32>> {
+    v.chunks(width).map(|r| r.to_vec()).collect()
+}
+
+fn cube(v: &[f32], a: usize, b: usize) -> Vec<Vec<Vec<f32>>> {
+    v.chunks(a * b).map(|m| rows(m, b)).collect()
+}
+
+fn flat(v: &Value) -> Vec<f32> {
+    match v {
+        Value::Array(items) => items.iter().flat_map(flat).collect(),
+        Value::Number(n) => vec![n.as_f64().unwrap() as f32],
+        _ => panic!("not numbers: {v}"),
+    }
+}
+
+fn close(what: &str, ours: &[f32], oracle: &Value) {
+    let oracle = flat(oracle);
+    assert_eq!(ours.len(), oracle.len(), "{what}: sizes");
+    let scale = oracle.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-3);
+    let worst = ours
+        .iter()
+        .zip(&oracle)
+        .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+    assert!(
+        worst / scale < 1e-4,
+        "{what}: off by {worst} (largest {scale}): {ours:?} against {oracle:?}"
+    );
+}
+
+struct Case {
+    n: usize,
+    b: usize,
+    k: usize,
+    a: usize,
+    j: usize,
+    scalarized: Option<f32>,
+}
+
+#[test]
+fn the_losses_and_gradients_agree_with_the_numpy_oracle() {
+    let cases = [
+        Case {
+            n: 6,
+            b: 4,
+            k: 2,
+            a: 2,
+            j: 3,
+            scalarized: None,
+        },
+        Case {
+            n: 5,
+            b: 3,
+            k: 3,
+            a: 1,
+            j: 1,
+            scalarized: Some(0.1),
+        },
+    ];
+    let (z, reward, discount) = (11, 0.7, 0.9);
+    let support = Support::new(-5.0, 5.0, z);
+    let mut inputs = Vec::new();
+    let mut ours = Vec::new();
+    for c in &cases {
+        let kt = if c.scalarized.is_some() { 1 } else { c.k };
+        let q = values(c.n * c.b * c.k, 0.7, 3.0, 0.0);
+        let preference = values(c.b * c.k, 1.3, 0.04, 0.06);
+        let columns: Vec<usize> = (0..c.b * kt).map(|i| (i * 7) % c.j).collect();
+        let duals = RawDuals {
+            temperature: values(kt * c.j, 0.9, 0.5, 0.2),
+            alpha_mean: values(c.a, 0.3, 0.4, -0.5),
+            alpha_stddev: values(c.a, 0.5, 0.4, 1.2),
+            support: c.j,
+        };
+        let samples = values(c.n * c.b * c.a, 0.31, 1.0, 0.1);
+        let (mu_t, sd_t) = (
+            values(c.b * c.a, 0.43, 0.5, 0.0),
+            values(c.b * c.a, 0.17, 0.2, 0.6),
+        );
+        let (mu, sd) = (
+            values(c.b * c.a, 0.47, 0.5, 0.05),
+            values(c.b * c.a, 0.19, 0.2, 0.55),
+        );
+        let bounds = TrustRegion {
+            epsilon_mean: 0.01,
+            epsilon_stddev: 1e-4,
+        };
+        let e = e_step(
+            EStepValues {
+                q: &q,
+                preference: &preference,
+                temperature_column: &columns,
+                shape: [c.n, c.b, c.k],
+                scalarized_bound: c.scalarized,
+            },
+            &duals,
+        );
+        let target = GaussianValues {
+            mean: &mu_t,
+            stddev: &sd_t,
+        };
+        let online = GaussianValues {
+            mean: &mu,
+            stddev: &sd,
+        };
+        let m = m_step(&e.weights, &samples, target, online, &duals, bounds);
+        let probs = {
+            let p = values(z, 0.61, 0.5, 0.6);
+            let total: f32 = p.iter().sum();
+            p.iter().map(|v| v / total).collect::<Vec<_>>()
+        };
+        let mut projected = vec![0.0; z];
+        project(&support, &probs, reward, discount, &mut projected);
+        let logits = values(3 * z, 0.37, 3.0, 0.0);
+        let targets: Vec<f32> = (0..3).flat_map(|_| projected.clone()).collect();
+        let (ce, ce_grad) = cross_entropy(&logits, &targets, z);
+        inputs.push(json!({
+            "q": cube(&q, c.b, c.k),
+            "preference": rows(&preference, c.k),
+            "columns": rows(&columns.iter().map(|v| *v as f32).collect::<Vec<_>>(), kt)
+                .iter().map(|r| r.iter().map(|v| *v as usize).collect::<Vec<_>>()).collect::<Vec<_>>(),
+            "scalarized": c.scalarized,
+            "raw_temperature": rows(&duals.temperature, c.j),
+            "raw_alpha_mean": duals.alpha_mean,
+            "raw_alpha_std": duals.alpha_stddev,
+            "samples": cube(&samples, c.b, c.a),
+            "target_mean": rows(&mu_t, c.a),
+            "target_std": rows(&sd_t, c.a),
+            "online_mean": rows(&mu, c.a),
+            "online_std": rows(&sd, c.a),
+            "epsilon_mean": bounds.epsilon_mean,
+            "epsilon_stddev": bounds.epsilon_stddev,
+            "projection": {"vmin": -5.0, "vmax": 5.0, "probs": probs, "reward": reward, "discount": discount},
+            "logits": logits,
+            "targets": targets,
+            "atoms": z,
+        }));
+        ours.push((e, m, projected, ce, ce_grad));
+    }
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/oracle/mpo.py");
+    let mut child = Command::new(python())
+        .arg(&script)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(serde_json::to_string(&inputs).unwrap().as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "the oracle failed");
+    let oracle: Vec<Value> = serde_json::from_slice(&out.stdout).unwrap();
+    for (i, ((e, m, projected, ce, ce_grad), o)) in ours.iter().zip(&oracle).enumerate() {
+        let at = |what: &str| format!("case {i}: {what}");
+        close(&at("weights"), &e.weights, &o["weights"]);
+        close(
+            &at("temperature loss"),
+            &[e.temperature_loss],
+            &o["temperature_loss"],
+        );
+        close(&at("policy loss"), &[m.policy_loss], &o["policy_loss"]);
+        close(&at("kl mean"), &[m.kl_mean], &o["kl_mean"]);
+        close(&at("d mean"), &m.d_mean, &o["d_mean"]);
+        close(&at("d stddev"), &m.d_stddev, &o["d_std"]);
+        close(&at("d temperature"), &e.temperature_grad, &o["d_temperature"]);
+        close(&at("d alpha mean"), &m.d_alpha_mean, &o["d_alpha_mean"]);
+        close(&at("d alpha stddev"), &m.d_alpha_stddev, &o["d_alpha_std"]);
+        close(&at("projection"), projected, &o["projected"]);
+        close(&at("cross-entropy"), &[*ce], &o["ce_loss"]);
+        close(&at("cross-entropy gradient"), ce_grad, &o["ce_grad"]);
+    }
+}

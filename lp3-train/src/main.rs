@@ -259,6 +259,7 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
             "trained {} learner steps ({} env steps) in {:.1} s",
             summary.learner_steps, summary.env_steps, summary.wall_seconds
         );
+        print_certification(&summary.certification);
         print_report(&summary.evaluation);
         return Ok(());
     }
@@ -319,6 +320,7 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
         "trained {} learner steps ({} env steps) in {:.1} s",
         summary.learner_steps, summary.env_steps, summary.wall_seconds
     );
+    print_certification(&summary.certification);
     print_report(&summary.evaluation);
     Ok(())
 }
@@ -430,6 +432,32 @@ fn cmd_inspect(file: &Path, json: bool) -> Result<(), Failure> {
     self_test
         .map(|_| ())
         .map_err(|e| (1, format!("self-test failed: {e}")))
+}
+
+/// One line per certified p(ε): which support points kept their mass.
+fn print_certification(certificates: &[lp3_train::certify::Certificate]) {
+    for c in certificates {
+        let removed: f32 = c
+            .learned
+            .iter()
+            .zip(&c.satisfied)
+            .filter(|(_, ok)| !**ok)
+            .map(|(p, _)| p)
+            .sum();
+        let kept = c.satisfied.iter().filter(|ok| **ok).count();
+        let verdict = if c.certified {
+            format!(
+                "kept {kept} of {} support points, removed learned mass {removed:.2}",
+                c.support.len()
+            )
+        } else {
+            "no support point met every constraint: exported as learned".to_string()
+        };
+        println!(
+            "p({}) certified: {verdict} (summary.json: certification)",
+            c.objective
+        );
+    }
 }
 
 fn print_report(report: &lp3_train::eval::EvalReport) {

@@ -8,7 +8,7 @@
 //! weights and biases, then the head's. Gradients come back in the same order.
 
 use crate::host_forward::{
-    dot, elu, gemm, lane_sum, sum, tanh, HostCritic, HostLinear, HostPolicy, HostTorso, View,
+    dot, elu, gemm, lane_sum, split_rows, sum, tanh, HostCritic, HostLinear, HostPolicy, HostTorso, View,
 };
 use crate::networks::MIN_SCALE;
 
@@ -43,6 +43,9 @@ impl HostLinear {
     }
 
     /// Adds `xᵀ dz` and the column sums of `dz` to `dw` and `db`; returns `dz Wᵀ` if asked.
+    /// The two products split over `threads`: `xᵀ dz` by rows of the result (input units),
+    /// `dz Wᵀ` by batch rows, so each element is computed as without the split.
+    #[allow(clippy::too_many_arguments)]
     fn backward(
         &self,
         x: &[f32],
@@ -51,20 +54,28 @@ impl HostLinear {
         dw: &mut [f32],
         db: &mut [f32],
         dx: bool,
+        threads: usize,
     ) -> Option<Vec<f32>> {
         let (i, o) = (self.input, self.output);
-        gemm(View::transposed(x, i), View::rows(dz, o), dw, [i, rows, o]);
+        split_rows(dw, o, threads, |start, block| {
+            let units = block.len() / o;
+            let xt = View {
+                values: &x[start..],
+                row_stride: 1,
+                col_stride: i,
+            };
+            gemm(xt, View::rows(dz, o), block, [units, rows, o]);
+        });
         for row in dz.chunks_exact(o) {
             db.iter_mut().zip(row).for_each(|(b, g)| *b += g);
         }
         dx.then(|| {
             let mut out = vec![0.0; rows * i];
-            gemm(
-                View::rows(dz, o),
-                View::transposed(&self.weights, o),
-                &mut out,
-                [rows, o, i],
-            );
+            split_rows(&mut out, i, threads, |start, block| {
+                let len = block.len() / i;
+                let dz = View::rows(&dz[start * o..], o);
+                gemm(dz, View::transposed(&self.weights, o), block, [len, o, i]);
+            });
             out
         })
     }
@@ -90,9 +101,9 @@ impl HostTorso {
     }
 
     /// The forward pass on `x` `[rows, input]`, keeping its tape.
-    fn forward_taped(&self, x: &[f32], rows: usize) -> TorsoTape {
+    fn forward_taped(&self, x: &[f32], rows: usize, threads: usize) -> TorsoTape {
         let width = self.first.output;
-        let z = self.first.forward(x, rows);
+        let z = self.first.forward_split(x, rows, threads);
         let mut normed = Vec::with_capacity(z.len());
         let mut inv = Vec::with_capacity(rows);
         let mut h = Vec::with_capacity(z.len());
@@ -109,7 +120,7 @@ impl HostTorso {
         }
         let mut outputs = vec![h];
         for l in &self.rest {
-            let mut y = l.forward(outputs.last().expect("one output per layer"), rows);
+            let mut y = l.forward_split(outputs.last().expect("one output per layer"), rows, threads);
             y.iter_mut().for_each(|v| *v = elu(*v));
             outputs.push(y);
         }
@@ -124,7 +135,7 @@ impl HostTorso {
 
     /// The gradients of the torso's parameters for the output gradient `dh` `[rows, width]`,
     /// written into `grads` (the torso's part of the parameter list, in its order).
-    fn backward(&self, tape: &TorsoTape, mut dh: Vec<f32>, grads: &mut [Vec<f32>]) {
+    fn backward(&self, tape: &TorsoTape, mut dh: Vec<f32>, grads: &mut [Vec<f32>], threads: usize) {
         let rows = tape.rows;
         for (i, l) in self.rest.iter().enumerate().rev() {
             // ELU's derivative from its output: 1 above zero, e^z = y + 1 below.
@@ -134,7 +145,7 @@ impl HostTorso {
                 .for_each(|(d, y)| *d *= if *y > 0.0 { 1.0 } else { y + 1.0 });
             let (dw, db) = pair(&mut grads[4 + 2 * i..6 + 2 * i]);
             dh = l
-                .backward(&tape.outputs[i], &dh, rows, dw, db, true)
+                .backward(&tape.outputs[i], &dh, rows, dw, db, true, threads)
                 .expect("asked for dx");
         }
         let width = self.first.output;
@@ -170,7 +181,8 @@ impl HostTorso {
             }
         }
         let (dw, db) = pair(&mut grads[0..2]);
-        self.first.backward(&tape.input, &dn, rows, dw, db, false);
+        self.first
+            .backward(&tape.input, &dn, rows, dw, db, false, threads);
     }
 }
 
@@ -209,7 +221,7 @@ impl HostPolicy {
 
     /// (means, standard deviations) `[rows, A]` as [`HostPolicy::forward`], with the tape.
     pub fn forward_taped(&self, x: &[f32], rows: usize) -> (Vec<f32>, Vec<f32>, PolicyTape) {
-        let torso = self.torso.forward_taped(x, rows);
+        let torso = self.torso.forward_taped(x, rows, 1);
         let out = self.head.forward(torso.output(), rows);
         let a = self.action_dim;
         let (mut mean, mut std, mut raw_scale) = (Vec::new(), Vec::new(), Vec::new());
@@ -246,9 +258,9 @@ impl HostPolicy {
         let (dw, db) = pair(head_grads);
         let dh = self
             .head
-            .backward(tape.torso.output(), &d_out, rows, dw, db, true)
+            .backward(tape.torso.output(), &d_out, rows, dw, db, true, 1)
             .expect("asked for dx");
-        self.torso.backward(&tape.torso, dh, torso_grads);
+        self.torso.backward(&tape.torso, dh, torso_grads, 1);
         grads
     }
 }
@@ -269,22 +281,24 @@ impl HostCritic {
     }
 
     /// Logits `[rows, K·Z]` for critic input rows `x` `[rows, O + A + P]`, with the tape.
-    pub fn logits_taped(&self, x: &[f32], rows: usize) -> (Vec<f32>, TorsoTape) {
-        let torso = self.torso.forward_taped(x, rows);
-        (self.head.forward(torso.output(), rows), torso)
+    /// The products split over `threads`; the results do not depend on it.
+    pub fn logits_taped(&self, x: &[f32], rows: usize, threads: usize) -> (Vec<f32>, TorsoTape) {
+        let torso = self.torso.forward_taped(x, rows, threads);
+        (self.head.forward_split(torso.output(), rows, threads), torso)
     }
 
     /// The parameters' gradients for the logits' gradient `d_logits` `[rows, K·Z]`.
-    pub fn backward(&self, tape: &TorsoTape, d_logits: &[f32]) -> Grads {
+    /// The products split over `threads`; the results do not depend on it.
+    pub fn backward(&self, tape: &TorsoTape, d_logits: &[f32], threads: usize) -> Grads {
         let mut grads = zeros(&self.sizes());
         let n = grads.len();
         let (torso_grads, head_grads) = grads.split_at_mut(n - 2);
         let (dw, db) = pair(head_grads);
         let dh = self
             .head
-            .backward(tape.output(), d_logits, tape.rows, dw, db, true)
+            .backward(tape.output(), d_logits, tape.rows, dw, db, true, threads)
             .expect("asked for dx");
-        self.torso.backward(tape, dh, torso_grads);
+        self.torso.backward(tape, dh, torso_grads, threads);
         grads
     }
 }
@@ -369,7 +383,16 @@ mod tests {
         let loss = (critic.forward(input) * weight).sum();
         let expected = burn_grads(&critic, &loss.backward());
         let hc = HostCritic::from_burn(&critic, 4, 2, vec![vec![0.0; z]; k]);
-        let (_, tape) = hc.logits_taped(&x, b);
-        assert_close(&hc.backward(&tape, &w), &expected);
+        let (logits, tape) = hc.logits_taped(&x, b, 1);
+        let grads = hc.backward(&tape, &w, 1);
+        assert_close(&grads, &expected);
+        for threads in [2, 3, 7] {
+            let (split_logits, split_tape) = hc.logits_taped(&x, b, threads);
+            assert!(split_logits == logits, "{threads} threads: other logits");
+            assert!(
+                hc.backward(&split_tape, &w, threads) == grads,
+                "{threads} threads: other gradients"
+            );
+        }
     }
 }

@@ -73,6 +73,25 @@ impl HostLinear {
         }
     }
 
+    /// [`HostLinear::forward`] with the rows split over `threads` (same bits).
+    pub(crate) fn forward_split(&self, x: &[f32], rows: usize, threads: usize) -> Vec<f32> {
+        let mut out = Vec::with_capacity(rows * self.output);
+        for _ in 0..rows {
+            out.extend_from_slice(&self.bias);
+        }
+        let (i, o) = (self.input, self.output);
+        split_rows(&mut out, o, threads, |start, block| {
+            let len = block.len() / o;
+            gemm(
+                View::rows(&x[start * i..], i),
+                View::rows(&self.weights, o),
+                block,
+                [len, i, o],
+            );
+        });
+        out
+    }
+
     /// `x W + b` for `rows` rows of `x`.
     pub(crate) fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {
         let mut out = Vec::with_capacity(rows * self.output);
@@ -539,7 +558,12 @@ impl HostCritic {
 
 /// Runs `work(first_row, block)` on `threads` contiguous blocks of the rows of `out` (`width`
 /// values per row) in parallel, the last block on the calling thread.
-fn split_rows(out: &mut [f32], width: usize, threads: usize, work: impl Fn(usize, &mut [f32]) + Sync) {
+pub(crate) fn split_rows(
+    out: &mut [f32],
+    width: usize,
+    threads: usize,
+    work: impl Fn(usize, &mut [f32]) + Sync,
+) {
     let rows = out.len() / width;
     let block = rows.div_ceil(threads.max(1)).max(1);
     let blocks = rows.div_ceil(block);

@@ -79,12 +79,12 @@ impl HostLearner {
 
     /// One Adam step of the critic on the cross-entropy between its distributions at the
     /// critic input `rows` (`b` of them) and the projected TD `targets` `[B, K, Z]`; returns
-    /// the loss.
-    pub fn critic_step(&mut self, rows: &[f32], targets: &[f32], b: usize, lr: f64) -> f32 {
+    /// the loss. The products split over `threads` (same bits for any count).
+    pub fn critic_step(&mut self, rows: &[f32], targets: &[f32], b: usize, lr: f64, threads: usize) -> f32 {
         let z = self.critic.atoms[0].len();
-        let (logits, tape) = self.critic.logits_taped(rows, b);
+        let (logits, tape) = self.critic.logits_taped(rows, b, threads);
         let (loss, d_logits) = cross_entropy(&logits, targets, z);
-        let mut grads = self.critic.backward(&tape, &d_logits);
+        let mut grads = self.critic.backward(&tape, &d_logits, threads);
         self.adam_critic.step(lr, self.critic.parameters(), &mut grads);
         loss
     }

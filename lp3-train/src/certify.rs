@@ -40,9 +40,21 @@ pub struct Certificate {
     pub certified: bool,
 }
 
+/// A constraint certification checks, on objective `objective` (its index in the model): the
+/// model's own constraints by default, or others the run names (`certify_constraints`), e.g.
+/// the inequality `cost >= -100` for a policy trained on the equality `cost == -100` to
+/// converge to the boundary.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rule {
+    /// Objective index.
+    pub objective: usize,
+    /// The relation its mean episode return must meet.
+    pub kind: lp3_model_format::ConstraintKind,
+}
+
 /// Certifies every learned distribution of the model `bytes` with `episodes` episodes per
-/// support point.
-pub fn certify(bytes: &[u8], episodes: usize) -> Result<Vec<Certificate>, EvalError> {
+/// support point, against `rules` (none: the model's constraints).
+pub fn certify(bytes: &[u8], episodes: usize, rules: &[Rule]) -> Result<Vec<Certificate>, EvalError> {
     let policy = Policy::from_bytes(bytes)?;
     let mut env = task_env(&policy)?;
     let model = policy.model();
@@ -58,9 +70,16 @@ pub fn certify(bytes: &[u8], episodes: usize) -> Result<Vec<Certificate>, EvalEr
         for &point in &support {
             let mut eps = medians.clone();
             eps[k] = point;
-            let (_, verdicts) = judge(&policy, env.as_mut(), &eps, episodes, FIRST_SEED)?;
+            let (returns, verdicts) = judge(&policy, env.as_mut(), &eps, episodes, FIRST_SEED)?;
             values.push(verdicts.iter().map(|v| (v.objective.clone(), v.value)).collect());
-            satisfied.push(verdicts.iter().all(|v| v.satisfied));
+            satisfied.push(if rules.is_empty() {
+                verdicts.iter().all(|v| v.satisfied)
+            } else {
+                rules.iter().all(|r| {
+                    r.kind
+                        .is_satisfied(returns[r.objective], r.kind.equality_tolerance())
+                })
+            });
         }
         let kept: Vec<f32> = learned
             .iter()
@@ -111,7 +130,7 @@ mod tests {
             burn::tensor::Device::flex().autodiff(),
         );
         let bytes = crate::export::export(&learner, &cfg.task, 0, 2).unwrap();
-        let certs = certify(&bytes, 2).unwrap();
+        let certs = certify(&bytes, 2, &[]).unwrap();
         assert_eq!(certs.len(), 1);
         let c = &certs[0];
         assert_eq!(c.satisfied.len(), c.support.len());
@@ -126,6 +145,15 @@ mod tests {
             assert!((c.exported.iter().sum::<f32>() - 1.0).abs() < 1e-5);
         } else {
             assert_eq!(c.exported, c.learned);
+        }
+        // Certified against another relation instead, the verdicts follow it.
+        let rule = Rule {
+            objective: 1,
+            kind: lp3_model_format::ConstraintKind::AtMost(-0.7),
+        };
+        let other = certify(&bytes, 2, &[rule]).unwrap();
+        for (ok, v) in other[0].satisfied.iter().zip(&other[0].values) {
+            assert_eq!(*ok, v["r2"] <= -0.7, "verdict against value {v:?}");
         }
     }
 }

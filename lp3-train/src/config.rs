@@ -74,6 +74,10 @@ pub struct TrainConfig {
     /// percentile of the exported distribution selects a policy that met them). 0: export p(ε)
     /// as learned.
     pub certify_episodes: usize,
+    /// The constraints certification checks, if not `constraints` (same syntax, each on a
+    /// constrained objective): e.g. train on `cost == -100` so that p(ε) converges to the
+    /// boundary (the paper's Table 1 protocol) and certify `cost >= -100`. Empty: `constraints`.
+    pub certify_constraints: Vec<String>,
     /// burn device the learner runs on: `flex` (burn's pure-Rust CPU backend). A run-time
     /// choice so that a GPU backend can be added without touching the algorithms.
     pub device: String,
@@ -199,6 +203,7 @@ impl Default for TrainConfig {
             checkpoint_replay: false,
             eval_episodes: 10,
             certify_episodes: 10,
+            certify_constraints: Vec::new(),
             device: "flex".into(),
             env_steps_per_update: 16,
             actors: 0,

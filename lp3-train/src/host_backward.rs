@@ -57,6 +57,7 @@ impl HostLinear {
         threads: usize,
     ) -> Option<Vec<f32>> {
         let (i, o) = (self.input, self.output);
+        let threads = HostLinear::threads_for(rows * i * o, threads);
         split_rows(dw, o, threads, |start, block| {
             let units = block.len() / o;
             let xt = View {
@@ -374,8 +375,10 @@ mod tests {
     #[test]
     fn the_critic_gradients_agree_with_burn() {
         let device = Device::flex().autodiff();
-        let (d, k, z, b) = (7, 2, 11, 48);
-        let critic = CriticNet::new(d, &[32, 16], k, z, &device).train();
+        // 256 rows of a 128-wide layer: large enough for the products to split over threads.
+        let (d, k, z, b) = (7, 2, 11, 256);
+        let critic = CriticNet::new(d, &[128, 128], k, z, &device).train();
+        assert!(b * 128 * 128 >= crate::host_forward::SPLIT_MACS);
         let x = values(b * d, 0.29);
         let w = values(b * k * z, 0.07);
         let input = Tensor::<2>::from_data(TensorData::new(x.clone(), [b, d]), &device);

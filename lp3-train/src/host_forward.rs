@@ -15,6 +15,11 @@ fn host<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
     t.into_data().as_slice::<f32>().expect("f32 tensors").to_vec()
 }
 
+/// Products smaller than this many multiply-adds run on one thread (measured: splitting the
+/// control defaults' critic step, 128 rows of 128-wide layers, took its phase from 1.48 ms to
+/// 2.20 ms on two threads).
+pub(crate) const SPLIT_MACS: usize = 1 << 22;
+
 /// `y = x W + b` for row-major `x` `[R, input]`, `W` `[input, output]`.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub(crate) struct HostLinear {
@@ -73,8 +78,19 @@ impl HostLinear {
         }
     }
 
+    /// The threads worth using for a product of `macs` multiply-adds: one below
+    /// [`SPLIT_MACS`], where starting a thread (about 40 µs here) costs more than it saves.
+    pub(crate) fn threads_for(macs: usize, threads: usize) -> usize {
+        if macs < SPLIT_MACS {
+            1
+        } else {
+            threads
+        }
+    }
+
     /// [`HostLinear::forward`] with the rows split over `threads` (same bits).
     pub(crate) fn forward_split(&self, x: &[f32], rows: usize, threads: usize) -> Vec<f32> {
+        let threads = HostLinear::threads_for(rows * self.input * self.output, threads);
         let mut out = Vec::with_capacity(rows * self.output);
         for _ in 0..rows {
             out.extend_from_slice(&self.bias);

@@ -3,7 +3,7 @@
 //! end export `policy.lp3`, evaluate it and write `summary.json`. The run directory holds
 //! `config.toml`, `metrics.csv`, `checkpoint.bin`, `policy.lp3` and `summary.json`.
 
-use crate::certify::{certify, Certificate};
+use crate::certify::{certify, Certificate, Rule};
 use crate::checkpoint::{self, CheckpointError, RunState};
 use crate::collector::{Collector, CollectorError, ResumePoint};
 use crate::config::TrainConfig;
@@ -35,6 +35,14 @@ pub enum RunError {
     /// Bad constraint text.
     #[error("{0}")]
     Constraint(#[from] ConstraintParseError),
+    /// A `certify_constraints` entry is not on a constrained objective.
+    #[error("certify_constraints entry {constraint:?} is not on a constrained objective (constrained: {constrained:?})")]
+    CertifyConstraint {
+        /// The entry, as written.
+        constraint: String,
+        /// The run's constrained objectives.
+        constrained: Vec<String>,
+    },
     /// Constraint does not fit the task.
     #[error("{0}")]
     Problem(#[from] ProblemError),
@@ -99,6 +107,7 @@ impl RunError {
             RunError::Config(_)
             | RunError::Constraint(_)
             | RunError::Problem(_)
+            | RunError::CertifyConstraint { .. }
             | RunError::Task(_)
             | RunError::NothingToResume(_) => 2,
             _ => 1,
@@ -197,6 +206,8 @@ struct Setup {
     task: TaskSpec,
     problem: Problem,
     spec: crate::env::EnvSpec,
+    /// What certification checks (`certify_constraints`; empty: the model's constraints).
+    certify_rules: Vec<Rule>,
 }
 
 impl Setup {
@@ -210,8 +221,40 @@ impl Setup {
         let task = task_spec(cfg, &constraints).map_err(RunError::Task)?;
         let spec = task.make().map_err(RunError::Task)?.spec().clone();
         let problem = Problem::new(&spec, &constraints, cfg.gamma)?;
-        Ok(Setup { task, problem, spec })
+        let certify_rules = certify_rules(cfg, &problem)?;
+        Ok(Setup {
+            task,
+            problem,
+            spec,
+            certify_rules,
+        })
     }
+}
+
+/// `certify_constraints` parsed, each on one of the problem's constrained objectives.
+fn certify_rules(cfg: &TrainConfig, problem: &Problem) -> Result<Vec<Rule>, RunError> {
+    let mut rules = Vec::new();
+    for text in &cfg.certify_constraints {
+        let c: Constraint = text.parse()?;
+        let objective = problem
+            .objectives
+            .iter()
+            .position(|o| o.name == c.objective && o.constraint.is_some())
+            .ok_or_else(|| RunError::CertifyConstraint {
+                constraint: text.clone(),
+                constrained: problem
+                    .objectives
+                    .iter()
+                    .filter(|o| o.constraint.is_some())
+                    .map(|o| o.name.clone())
+                    .collect(),
+            })?;
+        rules.push(Rule {
+            objective,
+            kind: c.kind,
+        });
+    }
+    Ok(rules)
 }
 
 /// Where a resumed run continues: its loop state, and the replay when the checkpoint kept it.
@@ -400,7 +443,7 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
             limiter,
         ),
     };
-    finish(cfg, dir, &setup.task, &learner, finished)
+    finish(cfg, dir, &setup, &learner, finished)
 }
 
 /// Where the loop's time goes: since the last metrics row and over this session of the run.
@@ -535,13 +578,14 @@ fn certified_export(
     learner: &Learner,
     task: &str,
     env_steps: u64,
+    rules: &[Rule],
 ) -> Result<(Vec<u8>, Vec<Certificate>), RunError> {
     let learned = export(learner, task, env_steps, 16)?;
     let has_distributions = matches!(&learner.preference, PreferenceModule::Distribution(_));
     if cfg.certify_episodes == 0 || !has_distributions {
         return Ok((learned, Vec::new()));
     }
-    let certificates = certify(&learned, cfg.certify_episodes)?;
+    let certificates = certify(&learned, cfg.certify_episodes, rules)?;
     for c in certificates.iter().filter(|c| !c.certified) {
         eprintln!(
             "warning: no support point of p({}) met every constraint in {} certification episodes; \
@@ -557,11 +601,17 @@ fn certified_export(
 fn finish(
     cfg: &TrainConfig,
     dir: &Path,
-    task: &TaskSpec,
+    setup: &Setup,
     learner: &Learner,
     done: Finished,
 ) -> Result<Summary, RunError> {
-    let (bytes, certification) = certified_export(cfg, learner, &task.to_string(), done.env_steps)?;
+    let (bytes, certification) = certified_export(
+        cfg,
+        learner,
+        &setup.task.to_string(),
+        done.env_steps,
+        &setup.certify_rules,
+    )?;
     let policy_path = dir.join("policy.lp3");
     std::fs::write(&policy_path, &bytes).map_err(io(&policy_path))?;
     let evaluation = evaluate(&bytes, cfg.eval_episodes, &[0.1, 0.5, 0.9])?;

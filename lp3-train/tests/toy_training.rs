@@ -176,6 +176,24 @@ fn the_cli_trains_exports_inspects_evaluates_and_refuses_bad_input() {
     ]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("not a number"), "{err}");
+    // A certification constraint on an objective the run does not constrain.
+    let config = dir.join("certify.toml");
+    std::fs::write(&config, "certify_constraints = [\"r1>=-1\"]\n").unwrap();
+    let (code, _, err) = lp3(&[
+        "train",
+        "--config",
+        config.to_str().unwrap(),
+        "--task",
+        "toy-schaffer",
+        "--algo",
+        "mo-mpo-d",
+        "--constraint",
+        "r2>=-1",
+        "--out",
+        d,
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("certify_constraints") && err.contains("r2"), "{err}");
 }
 
 /// Learners built at the same moment on several threads (`lp3 repro --jobs`) get the same

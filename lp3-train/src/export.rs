@@ -2,6 +2,7 @@
 //! computed by `lp3-runtime` (the code the robot runs), so a target can prove it reproduces the
 //! workstation bit for bit.
 
+use crate::certify::Rule;
 use crate::config::Algorithm;
 use crate::learner::{host, Learner};
 use crate::networks::MIN_SCALE;
@@ -74,25 +75,27 @@ pub fn export(
         provenance_steps,
         golden_cases,
         distributions(learner),
+        &[],
     )
 }
 
-/// [`export`] with each learned p(ε) replaced by `probabilities` (one vector per distribution,
-/// over the same support, in the learner's order): the certified distributions of
-/// [`crate::certify`].
-pub fn export_with_probabilities(
+/// A certified export: each learned p(ε) replaced by `probabilities` (one vector per
+/// distribution, over the same support, in the learner's order), and the constraints the dial
+/// was certified for, `certified_for` (none: the run's), recorded as the objectives'
+/// constraints ([`crate::certify`]).
+pub fn export_certified(
     learner: &Learner,
     task: &str,
     provenance_steps: u64,
-    golden_cases: usize,
     probabilities: &[Vec<f32>],
+    certified_for: &[Rule],
 ) -> Result<Vec<u8>, ExportError> {
     let dists = distributions(learner)
         .into_iter()
         .zip(probabilities)
         .map(|((objective, support, _), p)| (objective, support, f32_bytes(&normalized(p))))
         .collect();
-    export_with(learner, task, provenance_steps, golden_cases, dists)
+    export_with(learner, task, provenance_steps, 16, dists, certified_for)
 }
 
 fn export_with(
@@ -101,6 +104,7 @@ fn export_with(
     provenance_steps: u64,
     golden_cases: usize,
     dists: Vec<(u8, Vec<u8>, Vec<u8>)>,
+    certified_for: &[Rule],
 ) -> Result<Vec<u8>, ExportError> {
     let spec = &learner.spec;
     let current = learner.current_preference();
@@ -108,7 +112,7 @@ fn export_with(
         learner,
         task,
         provenance_steps,
-        objectives: objectives(learner),
+        objectives: objectives(learner, certified_for),
         inputs: preference_inputs(learner),
     };
     let mut arrays = Arrays {
@@ -130,13 +134,15 @@ fn export_with(
 }
 
 /// Each objective's name and role (task, or constrained with its per-episode relation).
-fn objectives(learner: &Learner) -> Vec<(String, fmt::Role)> {
+fn objectives(learner: &Learner, certified_for: &[Rule]) -> Vec<(String, fmt::Role)> {
     learner
         .problem
         .objectives
         .iter()
-        .map(|o| {
-            let role = match &o.constraint {
+        .enumerate()
+        .map(|(k, o)| {
+            let certified = certified_for.iter().find(|r| r.objective == k).map(|r| &r.kind);
+            let role = match certified.or(o.constraint.as_ref()) {
                 None => fmt::Role::Task,
                 Some(kind) => fmt::Role::Constrained(fmt::Constraint {
                     kind: kind.clone(),

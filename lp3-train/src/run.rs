@@ -9,7 +9,7 @@ use crate::collector::{Collector, CollectorError, ResumePoint};
 use crate::config::TrainConfig;
 use crate::env::{EnvError, TaskSpec};
 use crate::eval::{evaluate, EvalError, EvalReport};
-use crate::export::{export, export_with_probabilities, ExportError};
+use crate::export::{export, export_certified, ExportError};
 use crate::learner::{Learner, StepStats};
 use crate::metrics::{ConstraintMetrics, MetricsLog, MetricsRow, PhaseTimes};
 use crate::objective::{Constraint, ConstraintParseError};
@@ -146,6 +146,9 @@ pub struct Summary {
     /// What certifying each exported p(ε) found ([`crate::certify`]); empty for single
     /// preferences or with `certify_episodes = 0`.
     pub certification: Vec<Certificate>,
+    /// The constraints the exported p(ε) is certified for, and that `policy.lp3` records:
+    /// `certify_constraints`, or the run's constraints (empty when nothing was certified).
+    pub certified_for: Vec<String>,
     /// Seconds spent in the actor, replay sampling and the learner (this process's part of
     /// the run, after any resume).
     pub timing: serde_json::Value,
@@ -594,7 +597,7 @@ fn certified_export(
         );
     }
     let probabilities: Vec<Vec<f32>> = certificates.iter().map(|c| c.exported.clone()).collect();
-    let bytes = export_with_probabilities(learner, task, env_steps, 16, &probabilities)?;
+    let bytes = export_certified(learner, task, env_steps, &probabilities, rules)?;
     Ok((bytes, certificates))
 }
 
@@ -653,6 +656,11 @@ fn finish(
             .filter_map(|o| o.constraint_q.as_ref().map(|c| format!("{}: {c:?}", o.name)))
             .collect(),
         preference,
+        certified_for: match (certification.is_empty(), cfg.certify_constraints.is_empty()) {
+            (true, _) => Vec::new(),
+            (false, true) => cfg.constraints.clone(),
+            (false, false) => cfg.certify_constraints.clone(),
+        },
         certification,
         timing: done.timing,
         evaluation,

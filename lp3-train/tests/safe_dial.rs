@@ -33,3 +33,38 @@ fn every_percentile_of_the_exported_distribution_meets_the_constraint() {
         );
     }
 }
+
+/// Trained on an equality (so that p(ε) converges to the boundary), certified for the
+/// inequality: the file records the inequality, and every percentile meets it.
+#[test]
+fn a_dial_certified_for_another_constraint_records_and_meets_it() {
+    let mut cfg = TrainConfig::for_task("toy-fonseca-fleming", Algorithm::MoMpoD);
+    cfg.constraints = vec!["r2==-0.5".into()];
+    cfg.certify_constraints = vec!["r2>=-0.5".into()];
+    cfg.steps = 1000;
+    cfg.seed = 1;
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("safe-dial-inequality");
+    let _ = std::fs::remove_dir_all(&dir);
+    let summary = lp3_train::run::train(&cfg, &dir, true).unwrap();
+    assert!(summary.certification[0].certified, "{:?}", summary.certification);
+    let bytes = std::fs::read(dir.join("policy.lp3")).unwrap();
+    let policy = lp3_runtime::Policy::from_bytes(&bytes).unwrap();
+    match &policy.model().objectives[1].role {
+        lp3_model_format::Role::Constrained(c) => {
+            assert_eq!(c.kind, lp3_model_format::ConstraintKind::AtLeast(-0.5))
+        }
+        other => panic!("r2's role is {other:?}"),
+    }
+    let percentiles: Vec<f32> = (1..=19).map(|i| i as f32 * 0.05).collect();
+    for p in evaluate(&bytes, cfg.eval_episodes, &percentiles)
+        .unwrap()
+        .policies
+    {
+        assert!(
+            p.constraints.iter().all(|c| c.satisfied),
+            "{:?}: {:?}",
+            p.percentiles,
+            p.constraints
+        );
+    }
+}

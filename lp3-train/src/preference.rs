@@ -408,7 +408,11 @@ impl PreferenceModule {
             }
             PreferenceModule::Distribution(ds) => {
                 // Every support point of each distribution scored exactly, the others at their
-                // medians; all scored before any distribution moves.
+                // medians; all scored before any distribution moves. `current` has every
+                // distribution at its median, so it is the first distribution's row at its
+                // current index: Q̄ there needs no second evaluation (each row's value does not
+                // depend on the rows evaluated beside it).
+                let mut at_current = None;
                 let fitness: Vec<Vec<f32>> = ds
                     .iter()
                     .enumerate()
@@ -422,16 +426,17 @@ impl PreferenceModule {
                             })
                             .collect();
                         let c = constraint(d.objective);
-                        q_bar(&prefs)
-                            .iter()
-                            .map(|row| c.fitness(row[d.objective]))
-                            .collect()
+                        let rows = q_bar(&prefs);
+                        if at_current.is_none() {
+                            at_current = Some(rows[current.index[d_index]].clone());
+                        }
+                        rows.iter().map(|row| c.fitness(row[d.objective])).collect()
                     })
                     .collect();
                 for (d, f) in ds.iter_mut().zip(&fitness) {
                     d.update(f);
                 }
-                q_bar(std::slice::from_ref(current)).remove(0)
+                at_current.unwrap_or_else(|| q_bar(std::slice::from_ref(current)).remove(0))
             }
         }
     }
@@ -562,7 +567,8 @@ mod tests {
             asked.push(prefs.iter().map(|p| p.eps[1]).collect::<Vec<_>>());
             prefs.iter().map(|p| vec![0.0, -1.0 + p.eps[1]]).collect()
         });
-        assert_eq!(asked, vec![vec![0.01, 0.1, 1.0], vec![0.1]]);
+        // One evaluation: Q̄ at the current preference is the median support point's row.
+        assert_eq!(asked, vec![vec![0.01, 0.1, 1.0]]);
         assert_eq!(
             q_bar,
             vec![0.0, -0.9],

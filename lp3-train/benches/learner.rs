@@ -147,6 +147,7 @@ fn e_step_and_update_ms(task: &str, shared: bool) -> (f64, f64) {
         cfg.action_samples = 20;
         cfg.e_step_shared_state = shared;
         cfg.host_target_forward = false;
+        cfg.host_learner = false;
     });
     let refs: Vec<&Transition> = batch.iter().collect();
     learner.step(&refs);

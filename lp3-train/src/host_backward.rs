@@ -10,7 +10,6 @@
 use crate::host_forward::{
     dot, elu, gemm, lane_sum, split_rows, sum, tanh, HostCritic, HostLinear, HostPolicy, HostTorso, View,
 };
-use crate::networks::MIN_SCALE;
 
 /// Gradients in the order of the network's parameter list.
 pub type Grads = Vec<Vec<f32>>;
@@ -198,87 +197,96 @@ fn zeros(sizes: &[usize]) -> Grads {
     sizes.iter().map(|n| vec![0.0; *n]).collect()
 }
 
-/// What the policy's forward pass keeps: the torso's tape and the head's raw scales.
+/// The parameter list of a network of `torso` and `head`, in the documented order.
+fn network_parameters<'a>(torso: &'a mut HostTorso, head: &'a mut HostLinear) -> Vec<&'a mut [f32]> {
+    let mut list = torso.parameters();
+    list.extend(head.parameters());
+    list
+}
+
+/// The parameter sizes of a network of `torso` and `head`, in the same order.
+fn network_sizes(torso: &HostTorso, head: &HostLinear) -> Vec<usize> {
+    let mut list = torso.sizes();
+    list.extend(head.sizes());
+    list
+}
+
+/// The gradients of a network of `torso` and `head` for the head's output gradient `d_out`.
+fn network_backward(
+    torso: &HostTorso,
+    head: &HostLinear,
+    tape: &TorsoTape,
+    d_out: &[f32],
+    threads: usize,
+) -> Grads {
+    let mut grads = zeros(&network_sizes(torso, head));
+    let n = grads.len();
+    let (torso_grads, head_grads) = grads.split_at_mut(n - 2);
+    let (dw, db) = pair(head_grads);
+    let dh = head
+        .backward(tape.output(), d_out, tape.rows, dw, db, true, threads)
+        .expect("asked for dx");
+    torso.backward(tape, dh, torso_grads, threads);
+    grads
+}
+
+/// What the policy's forward pass keeps: the torso's tape and the head's outputs.
 #[derive(Debug)]
 pub struct PolicyTape {
     torso: TorsoTape,
-    raw_scale: Vec<f32>,
+    head_out: Vec<f32>,
 }
 
 impl HostPolicy {
     /// The parameters, in the documented order.
     pub fn parameters(&mut self) -> Vec<&mut [f32]> {
-        let mut list = self.torso.parameters();
-        list.extend(self.head.parameters());
-        list
+        network_parameters(&mut self.torso, &mut self.head)
     }
 
     /// The length of each parameter, in the same order.
     pub fn sizes(&self) -> Vec<usize> {
-        let mut list = self.torso.sizes();
-        list.extend(self.head.sizes());
-        list
+        network_sizes(&self.torso, &self.head)
     }
 
     /// (means, standard deviations) `[rows, A]` as [`HostPolicy::forward`], with the tape.
     pub fn forward_taped(&self, x: &[f32], rows: usize) -> (Vec<f32>, Vec<f32>, PolicyTape) {
         let torso = self.torso.forward_taped(x, rows, 1);
-        let out = self.head.forward(torso.output(), rows);
-        let a = self.action_dim;
-        let (mut mean, mut std, mut raw_scale) = (Vec::new(), Vec::new(), Vec::new());
-        for row in out.chunks_exact(2 * a) {
-            mean.extend_from_slice(&row[..a]);
-            raw_scale.extend_from_slice(&row[a..]);
-            std.extend(
-                row[a..]
-                    .iter()
-                    .map(|s| crate::host_forward::softplus(*s) * self.unit + MIN_SCALE),
-            );
-        }
-        (mean, std, PolicyTape { torso, raw_scale })
+        let head_out = self.head.forward(torso.output(), rows);
+        let (mean, std) = self.gaussian(&head_out);
+        (mean, std, PolicyTape { torso, head_out })
     }
 
     /// The parameters' gradients for the gradients of the means and standard deviations.
     pub fn backward(&self, tape: &PolicyTape, d_mean: &[f32], d_std: &[f32]) -> Grads {
-        let (rows, a) = (tape.torso.rows, self.action_dim);
-        let mut d_out = Vec::with_capacity(rows * 2 * a);
-        for r in 0..rows {
-            let span = r * a..(r + 1) * a;
-            d_out.extend_from_slice(&d_mean[span.clone()]);
+        let a = self.action_dim;
+        let mut d_out = Vec::with_capacity(tape.head_out.len());
+        for ((out, dm), ds) in tape
+            .head_out
+            .chunks_exact(2 * a)
+            .zip(d_mean.chunks_exact(a))
+            .zip(d_std.chunks_exact(a))
+        {
+            d_out.extend_from_slice(dm);
             // d softplus(s) / ds = sigmoid(s).
             d_out.extend(
-                d_std[span.clone()]
-                    .iter()
-                    .zip(&tape.raw_scale[span])
+                ds.iter()
+                    .zip(&out[a..])
                     .map(|(d, s)| d * self.unit / (1.0 + (-s).exp())),
             );
         }
-        let mut grads = zeros(&self.sizes());
-        let n = grads.len();
-        let (torso_grads, head_grads) = grads.split_at_mut(n - 2);
-        let (dw, db) = pair(head_grads);
-        let dh = self
-            .head
-            .backward(tape.torso.output(), &d_out, rows, dw, db, true, 1)
-            .expect("asked for dx");
-        self.torso.backward(&tape.torso, dh, torso_grads, 1);
-        grads
+        network_backward(&self.torso, &self.head, &tape.torso, &d_out, 1)
     }
 }
 
 impl HostCritic {
     /// The parameters, in the documented order.
     pub fn parameters(&mut self) -> Vec<&mut [f32]> {
-        let mut list = self.torso.parameters();
-        list.extend(self.head.parameters());
-        list
+        network_parameters(&mut self.torso, &mut self.head)
     }
 
     /// The length of each parameter, in the same order.
     pub fn sizes(&self) -> Vec<usize> {
-        let mut list = self.torso.sizes();
-        list.extend(self.head.sizes());
-        list
+        network_sizes(&self.torso, &self.head)
     }
 
     /// Logits `[rows, K·Z]` for critic input rows `x` `[rows, O + A + P]`, with the tape.
@@ -291,16 +299,7 @@ impl HostCritic {
     /// The parameters' gradients for the logits' gradient `d_logits` `[rows, K·Z]`.
     /// The products split over `threads`; the results do not depend on it.
     pub fn backward(&self, tape: &TorsoTape, d_logits: &[f32], threads: usize) -> Grads {
-        let mut grads = zeros(&self.sizes());
-        let n = grads.len();
-        let (torso_grads, head_grads) = grads.split_at_mut(n - 2);
-        let (dw, db) = pair(head_grads);
-        let dh = self
-            .head
-            .backward(tape.output(), d_logits, tape.rows, dw, db, true, threads)
-            .expect("asked for dx");
-        self.torso.backward(tape, dh, torso_grads, threads);
-        grads
+        network_backward(&self.torso, &self.head, tape, d_logits, threads)
     }
 }
 

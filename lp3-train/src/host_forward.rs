@@ -378,30 +378,31 @@ impl HostPolicy {
 
     /// [`HostPolicy::forward`] with the rows split over `threads` (same bits).
     pub fn forward_split(&self, x: &[f32], rows: usize, threads: usize) -> (Vec<f32>, Vec<f32>) {
-        let (a, d) = (self.action_dim, self.torso.first.input);
-        let mut both = vec![0.0; rows * 2 * a];
-        split_rows(&mut both, 2 * a, threads, |start, out| {
-            let len = out.len() / (2 * a);
-            let (mean, std) = self.forward(&x[start * d..(start + len) * d], len);
-            for ((row, m), s) in out
-                .chunks_exact_mut(2 * a)
-                .zip(mean.chunks_exact(a))
-                .zip(std.chunks_exact(a))
-            {
-                row[..a].copy_from_slice(m);
-                row[a..].copy_from_slice(s);
-            }
+        let (width, d) = (2 * self.action_dim, self.torso.first.input);
+        let mut out = vec![0.0; rows * width];
+        split_rows(&mut out, width, threads, |start, block| {
+            let len = block.len() / width;
+            block.copy_from_slice(&self.head_outputs(&x[start * d..(start + len) * d], len));
         });
-        let mean = both.chunks_exact(2 * a).flat_map(|r| r[..a].to_vec()).collect();
-        let std = both.chunks_exact(2 * a).flat_map(|r| r[a..].to_vec()).collect();
-        (mean, std)
+        self.gaussian(&out)
     }
 
     /// (means, standard deviations), each `[rows, A]`, for input rows `x` `[rows, O + P]`.
     pub fn forward(&self, x: &[f32], rows: usize) -> (Vec<f32>, Vec<f32>) {
+        self.gaussian(&self.head_outputs(x, rows))
+    }
+
+    /// The head's outputs `[rows, 2A]` (means, then raw scales) for input rows `x`.
+    fn head_outputs(&self, x: &[f32], rows: usize) -> Vec<f32> {
         let h = self.torso.after_first(self.torso.first.forward(x, rows), rows);
-        let out = self.head.forward(&h, rows);
+        self.head.forward(&h, rows)
+    }
+
+    /// (means, standard deviations) from the head's outputs `[rows, 2A]`:
+    /// `std = softplus(raw) · unit + MIN_SCALE`.
+    pub(crate) fn gaussian(&self, out: &[f32]) -> (Vec<f32>, Vec<f32>) {
         let a = self.action_dim;
+        let rows = out.len() / (2 * a);
         let mut mean = Vec::with_capacity(rows * a);
         let mut std = Vec::with_capacity(rows * a);
         for row in out.chunks_exact(2 * a) {

@@ -137,6 +137,11 @@ fn tensor3(values: Vec<f32>, shape: [usize; 3], device: &Device) -> Tensor<3> {
     Tensor::from_data(TensorData::new(values, shape), device)
 }
 
+/// Each objective's atoms.
+fn atoms(supports: &[Support]) -> Vec<Vec<f32>> {
+    supports.iter().map(|s| s.atoms.clone()).collect()
+}
+
 /// Values of a tensor on the host.
 pub fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().as_slice::<f32>().expect("f32 tensors").to_vec()
@@ -192,8 +197,7 @@ impl Learner {
         };
         let threads = cfg.learner_thread_count();
         let host_learner = cfg.host_learner.then(|| {
-            let atoms = supports.iter().map(|s: &Support| s.atoms.clone()).collect();
-            let host_critic = HostCritic::from_burn(&critic, spec.obs_dim, a, atoms);
+            let host_critic = HostCritic::from_burn(&critic, spec.obs_dim, a, atoms(&supports));
             HostLearner::from_burn(&policy, host_critic, &improvement.duals, &cfg)
         });
         let mut learner = Learner {
@@ -238,11 +242,10 @@ impl Learner {
     /// every change of the targets, a checkpoint's restore included.
     pub(crate) fn copy_targets_to_host(&mut self) {
         self.host_targets = self.cfg.host_target_forward.then(|| {
-            let atoms = self.supports.iter().map(|s| s.atoms.clone()).collect();
             let (o, a) = (self.spec.obs_dim, self.spec.action_dim);
             (
                 HostPolicy::from_burn(&self.target_policy),
-                HostCritic::from_burn(&self.target_critic, o, a, atoms),
+                HostCritic::from_burn(&self.target_critic, o, a, atoms(&self.supports)),
             )
         });
     }
@@ -377,14 +380,7 @@ impl Learner {
         if let Some((policy, critic)) = self.host_targets.take() {
             let rows = self.input_rows(next, prefs);
             let (mean, std) = policy.forward(&rows, b);
-            let noise = self.normal(b * a);
-            let actions: Vec<f32> = mean
-                .iter()
-                .zip(&std)
-                .zip(&noise)
-                .map(|((m, s), e)| m + s * e)
-                .collect();
-            let actions = self.clip_host(actions);
+            let actions = self.sample_clipped(&mean, &std);
             let probs = critic.probabilities_split(&self.critic_rows(&rows, &actions, b), b, self.threads);
             self.host_targets = Some((policy, critic));
             return probs;
@@ -451,7 +447,7 @@ impl Learner {
         let q = self.to_autodiff(q);
         let e_step = self.improvement.e_step(EStepInput {
             q,
-            preference: prefs.iter().flat_map(|p| p.eps.clone()).collect(),
+            preference: Learner::preference_values(prefs),
             temperature_column: self.temperature_columns(prefs),
         });
         let target = Gaussian {
@@ -477,7 +473,7 @@ impl Learner {
         } = self.host_samples(rows, b);
         let e_step = self.improvement.e_step(EStepInput {
             q: tensor3(q, [n, b, k], &self.device),
-            preference: prefs.iter().flat_map(|p| p.eps.clone()).collect(),
+            preference: Learner::preference_values(prefs),
             temperature_column: self.temperature_columns(prefs),
         });
         let target = Gaussian {
@@ -554,7 +550,7 @@ impl Learner {
         rows: &[f32],
     ) -> ImprovementStats {
         let (n, b, k) = (self.cfg.action_samples, prefs.len(), self.spec.objectives.len());
-        let preference: Vec<f32> = prefs.iter().flat_map(|p| p.eps.clone()).collect();
+        let preference = Learner::preference_values(prefs);
         let columns = self.temperature_columns(prefs);
         let input = ImprovementInput {
             e_step: EStepValues {
@@ -645,14 +641,7 @@ impl Learner {
     pub fn act_sample(&mut self, obs: &[&[f32]], prefs: &[DrawnPreference]) -> Vec<f32> {
         if let Some(h) = &self.host_learner {
             let (mean, std) = h.policy.forward(&self.input_rows(obs, prefs), obs.len());
-            let noise = self.normal(mean.len());
-            let actions = mean
-                .iter()
-                .zip(&std)
-                .zip(&noise)
-                .map(|((m, s), e)| m + s * e)
-                .collect();
-            return self.clip_host(actions);
+            return self.sample_clipped(&mean, &std);
         }
         let input = self.policy_input_on(obs, prefs, &self.forward_device);
         let (mean, std) = self.forward_only(&self.policy).forward(input);
@@ -726,6 +715,24 @@ impl Learner {
             v.extend_from_slice(&row[o..]);
         }
         v
+    }
+
+    /// One draw `mean + std · ξ` per value (ξ standard normal from the run's generator),
+    /// clamped to the action bounds.
+    fn sample_clipped(&mut self, mean: &[f32], std: &[f32]) -> Vec<f32> {
+        let noise = self.normal(mean.len());
+        let actions = mean
+            .iter()
+            .zip(std)
+            .zip(&noise)
+            .map(|((m, s), e)| m + s * e)
+            .collect();
+        self.clip_host(actions)
+    }
+
+    /// Each state's preference values, `B × K` row-major.
+    fn preference_values(prefs: &[DrawnPreference]) -> Vec<f32> {
+        prefs.iter().flat_map(|p| p.eps.iter().copied()).collect()
     }
 
     /// Actions (any number of rows of `A` values) clamped to the task's per-dimension bounds.

@@ -28,6 +28,15 @@ fn main() {
         let threads = args.get(at + 1).and_then(|t| t.parse().ok()).unwrap_or(1);
         return profile_loop(threads);
     }
+    acme_sizes_section();
+    versions_table();
+    rate_limited_runs();
+    shared_state_table();
+}
+
+/// Updates per second at Acme's sizes, the autodiff learner beside the host learner on one and
+/// two threads, with the E-step critic forward's FLOP rate against the measured peak.
+fn acme_sizes_section() {
     let task = "toy-fonseca-fleming";
     let mut lines = Vec::new();
     for (algo, version) in [
@@ -113,9 +122,11 @@ fn main() {
         "peak: {:.2} GFLOP/s (1024x1024x1024 f32 matmul, burn's backend, one thread, best of 3)",
         peak / 1e9
     );
-    versions_table();
-    rate_limited_runs();
-    println!("(the E-step lines above: target networks on the host, the state part of the critic's first layer shared; below, burn's target forward with and without sharing)");
+}
+
+/// The E-step and the update with and without `e_step_shared_state`, in burn's target forward.
+fn shared_state_table() {
+    println!("E-step with and without e_step_shared_state, through burn's target forward (host_learner and host_target_forward off), Acme sizes, ms:");
     println!(
         "{:<22} {:>16} {:>16} {:>9} {:>15} {:>15} {:>9}",
         "shape (MO-MPO-D)",

@@ -263,7 +263,7 @@ pub fn stats(e: &HostEStep, m: &MStepGrads, duals: &RawDuals) -> ImprovementStat
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mompo::{DualInit, Duals, EStepInput, Gaussian, PolicyImprovement};
+    use crate::mompo::{DualInit, Duals, EStepInput, Gaussian, ImprovementStats, PolicyImprovement};
     use burn::module::Module;
     use burn::tensor::{Device, Tensor, TensorData};
 
@@ -284,54 +284,81 @@ mod tests {
         assert!(worst / scale < 2e-4, "{what}: {a:?} against burn's {b:?}");
     }
 
-    /// One loss on fixed inputs, host against burn: values and every gradient.
-    fn compare(scalarized: Option<f32>) {
-        let device = Device::flex().autodiff();
+    /// Fixed inputs of one loss: shapes, Q values, preferences, samples and both policies.
+    struct Fixture {
+        shape: [usize; 5],
+        scalarized: Option<f32>,
+        raw: RawDuals,
+        bounds: TrustRegion,
+        q: Vec<f32>,
+        preference: Vec<f32>,
+        columns: Vec<usize>,
+        samples: Vec<f32>,
+        target: [Vec<f32>; 2],
+        online: [Vec<f32>; 2],
+    }
+
+    fn fixture(scalarized: Option<f32>) -> Fixture {
         let (n, b, k, a, j) = (5, 4, 2, 3, 3);
         let kt = if scalarized.is_some() { 1 } else { k };
+        Fixture {
+            shape: [n, b, k, a, j],
+            scalarized,
+            // Distinct temperatures per column, so the column selection matters.
+            raw: RawDuals {
+                temperature: values(kt * j, 0.9, 0.5, 0.2),
+                alpha_mean: vec![-0.5; a],
+                alpha_stddev: vec![1.2; a],
+                support: j,
+            },
+            bounds: TrustRegion {
+                epsilon_mean: 0.01,
+                epsilon_stddev: 1e-4,
+            },
+            q: values(n * b * k, 0.7, 3.0, 0.0),
+            preference: values(b * k, 1.3, 0.04, 0.06),
+            columns: (0..b * kt).map(|i| (i * 7) % j).collect(),
+            samples: values(n * b * a, 0.31, 1.0, 0.1),
+            target: [values(b * a, 0.43, 0.5, 0.0), values(b * a, 0.17, 0.2, 0.6)],
+            online: [values(b * a, 0.47, 0.5, 0.05), values(b * a, 0.19, 0.2, 0.55)],
+        }
+    }
+
+    /// [`crate::mompo`]'s loss statistics under burn, and its gradients in the online mean and
+    /// stddev, the temperatures and both multipliers, in that order.
+    fn burn_loss(f: &Fixture) -> (ImprovementStats, [Vec<f32>; 5]) {
+        let device = Device::flex().autodiff();
+        let [n, b, k, a, j] = f.shape;
+        let kt = f.raw.temperature.len() / j;
         let init = DualInit {
-            temperature: 0.3,
-            alpha_mean: -0.5,
-            alpha_stddev: 1.2,
+            temperature: 0.0,
+            alpha_mean: f.raw.alpha_mean[0],
+            alpha_stddev: f.raw.alpha_stddev[0],
         };
         let mut duals = Duals::new(kt, j, a, init, &device);
-        // Distinct temperatures per column, so the column selection matters.
-        let temps = values(kt * j, 0.9, 0.5, 0.2);
         duals.temperature = burn::module::Param::from_tensor(Tensor::from_data(
-            TensorData::new(temps.clone(), [kt, j]),
+            TensorData::new(f.raw.temperature.clone(), [kt, j]),
             &device,
         ));
         let duals = duals.train();
-        let raw = RawDuals {
-            temperature: temps,
-            alpha_mean: vec![-0.5; a],
-            alpha_stddev: vec![1.2; a],
-            support: j,
-        };
-        let bounds = TrustRegion {
-            epsilon_mean: 0.01,
-            epsilon_stddev: 1e-4,
-        };
-        let improvement =
-            PolicyImprovement::new(duals, scalarized, bounds.epsilon_mean, bounds.epsilon_stddev);
-        let q = values(n * b * k, 0.7, 3.0, 0.0);
-        let preference = values(b * k, 1.3, 0.04, 0.06);
-        let columns: Vec<usize> = (0..b * kt).map(|i| (i * 7) % j).collect();
-        let samples = values(n * b * a, 0.31, 1.0, 0.1);
-        let (mu_t, sd_t) = (values(b * a, 0.43, 0.5, 0.0), values(b * a, 0.17, 0.2, 0.6));
-        let (mu, sd) = (values(b * a, 0.47, 0.5, 0.05), values(b * a, 0.19, 0.2, 0.55));
+        let improvement = PolicyImprovement::new(
+            duals,
+            f.scalarized,
+            f.bounds.epsilon_mean,
+            f.bounds.epsilon_stddev,
+        );
         let t2 = |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [b, a]), &device);
-        let (mu_o, sd_o) = (t2(&mu).require_grad(), t2(&sd).require_grad());
+        let (mu_o, sd_o) = (t2(&f.online[0]).require_grad(), t2(&f.online[1]).require_grad());
         let loss = improvement.loss(
             EStepInput {
-                q: Tensor::from_data(TensorData::new(q.clone(), [n, b, k]), &device),
-                preference: preference.clone(),
-                temperature_column: columns.clone(),
+                q: Tensor::from_data(TensorData::new(f.q.clone(), [n, b, k]), &device),
+                preference: f.preference.clone(),
+                temperature_column: f.columns.clone(),
             },
-            Tensor::from_data(TensorData::new(samples.clone(), [n, b, a]), &device),
+            Tensor::from_data(TensorData::new(f.samples.clone(), [n, b, a]), &device),
             Gaussian {
-                mean: t2(&mu_t),
-                stddev: t2(&sd_t),
+                mean: t2(&f.target[0]),
+                stddev: t2(&f.target[1]),
             },
             Gaussian {
                 mean: mu_o.clone(),
@@ -339,52 +366,75 @@ mod tests {
             },
         );
         let grads = loss.total.backward();
+        let d = &improvement.duals;
+        let grad = |t: Tensor<2>| host(t.grad(&grads).unwrap());
+        let grad1 = |t: Tensor<1>| host(t.grad(&grads).unwrap());
+        let all = [
+            grad(mu_o),
+            grad(sd_o),
+            grad(d.temperature.val()),
+            grad1(d.alpha_mean.val()),
+            grad1(d.alpha_stddev.val()),
+        ];
+        (loss.stats, all)
+    }
+
+    /// This module's statistics and gradients on the same inputs, in the same order.
+    fn host_loss(f: &Fixture) -> (ImprovementStats, [Vec<f32>; 5]) {
+        let [n, b, k, _, _] = f.shape;
         let e = e_step(
             EStepValues {
-                q: &q,
-                preference: &preference,
-                temperature_column: &columns,
+                q: &f.q,
+                preference: &f.preference,
+                temperature_column: &f.columns,
                 shape: [n, b, k],
-                scalarized_bound: scalarized,
+                scalarized_bound: f.scalarized,
             },
-            &raw,
+            &f.raw,
         );
         let target = GaussianValues {
-            mean: &mu_t,
-            stddev: &sd_t,
+            mean: &f.target[0],
+            stddev: &f.target[1],
         };
         let online = GaussianValues {
-            mean: &mu,
-            stddev: &sd,
+            mean: &f.online[0],
+            stddev: &f.online[1],
         };
-        let m = m_step(&e.weights, &samples, target, online, &raw, bounds);
-        let s = stats(&e, &m, &raw);
-        close("policy loss", &[s.policy_loss], &[loss.stats.policy_loss]);
+        let m = m_step(&e.weights, &f.samples, target, online, &f.raw, f.bounds);
+        let s = stats(&e, &m, &f.raw);
+        let all = [
+            m.d_mean,
+            m.d_stddev,
+            e.temperature_grad,
+            m.d_alpha_mean,
+            m.d_alpha_stddev,
+        ];
+        (s, all)
+    }
+
+    /// One loss on fixed inputs, host against burn: values and every gradient.
+    fn compare(scalarized: Option<f32>) {
+        let f = fixture(scalarized);
+        let (burn_stats, burn_grads) = burn_loss(&f);
+        let (s, grads) = host_loss(&f);
+        close("policy loss", &[s.policy_loss], &[burn_stats.policy_loss]);
         close(
             "temperature loss",
             &[s.temperature_loss],
-            &[loss.stats.temperature_loss],
+            &[burn_stats.temperature_loss],
         );
-        close("temperatures", &s.temperatures, &loss.stats.temperatures);
-        close("kl mean", &[s.kl_mean], &[loss.stats.kl_mean]);
-        close("d mean", &m.d_mean, &host(mu_o.grad(&grads).unwrap()));
-        close("d stddev", &m.d_stddev, &host(sd_o.grad(&grads).unwrap()));
-        let d = &improvement.duals;
-        close(
+        close("temperatures", &s.temperatures, &burn_stats.temperatures);
+        close("kl mean", &[s.kl_mean], &[burn_stats.kl_mean]);
+        let names = [
+            "d mean",
+            "d stddev",
             "d temperature",
-            &e.temperature_grad,
-            &host(d.temperature.val().grad(&grads).unwrap()),
-        );
-        close(
             "d alpha mean",
-            &m.d_alpha_mean,
-            &host(d.alpha_mean.val().grad(&grads).unwrap()),
-        );
-        close(
             "d alpha stddev",
-            &m.d_alpha_stddev,
-            &host(d.alpha_stddev.val().grad(&grads).unwrap()),
-        );
+        ];
+        for ((name, ours), theirs) in names.iter().zip(&grads).zip(&burn_grads) {
+            close(name, ours, theirs);
+        }
     }
 
     #[test]

@@ -176,7 +176,15 @@ fn the_cli_trains_exports_inspects_evaluates_and_refuses_bad_input() {
     ]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("not a number"), "{err}");
-    // A certification constraint on an objective the run does not constrain.
+}
+
+/// A certification constraint on an objective the run does not constrain is refused before
+/// training, with exit status 2.
+#[test]
+fn the_cli_refuses_a_certification_constraint_on_an_unconstrained_objective() {
+    let dir = tmp("cli-certify");
+    std::fs::create_dir_all(&dir).unwrap();
+    let d = dir.to_str().unwrap();
     let config = dir.join("certify.toml");
     std::fs::write(&config, "certify_constraints = [\"r1>=-1\"]\n").unwrap();
     let (code, _, err) = lp3(&[

@@ -37,66 +37,21 @@ fn main() {
 /// Updates per second at Acme's sizes, the autodiff learner beside the host learner on one and
 /// two threads, with the E-step critic forward's FLOP rate against the measured peak.
 fn acme_sizes_section() {
-    let task = "toy-fonseca-fleming";
-    let mut lines = Vec::new();
-    for (algo, version) in [
+    let lines: Vec<_> = [
         (Algorithm::MoMpo, Version::Autodiff),
         (Algorithm::MoMpoD, Version::Autodiff),
         (Algorithm::MoMpo, Version::HostLearner(1)),
         (Algorithm::MoMpoD, Version::HostLearner(1)),
         (Algorithm::MoMpo, Version::HostLearner(2)),
         (Algorithm::MoMpoD, Version::HostLearner(2)),
-    ] {
-        let mut cfg = TrainConfig::for_task(task, algo);
-        version.configure(&mut cfg);
-        cfg.policy_hidden = vec![256, 256, 256];
-        cfg.critic_hidden = vec![512, 512, 256];
-        cfg.batch = 256;
-        cfg.action_samples = 20;
-        cfg.constraints = vec!["r2>=-0.5".into()];
-        cfg.e_step_shared_state = false;
-        let spec = make(task).unwrap().spec().clone();
-        let constraints: Vec<Constraint> = cfg.constraints.iter().map(|c| c.parse().unwrap()).collect();
-        let problem = Problem::new(&spec, &constraints, cfg.gamma).unwrap();
-        let mut learner = Learner::new(cfg.clone(), spec.clone(), problem, Device::flex().autodiff());
-        let batch: Vec<Transition> = (0..cfg.batch)
-            .map(|i| Transition {
-                obs: vec![1.0],
-                action: vec![(i as f32 / cfg.batch as f32) * 4.0 - 2.0],
-                rewards: vec![-0.5, -0.5],
-                discount: 0.0,
-                next_obs: vec![1.0],
-            })
-            .collect();
-        let refs: Vec<&Transition> = batch.iter().collect();
-        learner.step(&refs); // warm-up
-        let updates = 10;
-        let start = Instant::now();
-        for _ in 0..updates {
-            learner.step(&refs);
-        }
-        let per_update = start.elapsed().as_secs_f64() / updates as f64;
-        learner.e_step_q(&refs);
-        let reps = 5;
-        let start = Instant::now();
-        for _ in 0..reps {
-            std::hint::black_box(learner.e_step_q(&refs));
-        }
-        let e_step = start.elapsed().as_secs_f64() / reps as f64;
-        // FLOPs of the critic forward over N·B rows (2 per multiply-accumulate).
-        let rows = (cfg.batch * cfg.action_samples) as f64;
-        let input = spec.obs_dim + spec.action_dim + learner.features.objectives.len();
-        let mut widths = vec![input];
-        widths.extend(&cfg.critic_hidden);
-        widths.push(spec.objectives.len() * cfg.atoms);
-        let macs: f64 = widths.windows(2).map(|w| (w[0] * w[1]) as f64).sum();
-        let flops = 2.0 * rows * macs;
-        lines.push((algo, version, per_update, e_step, flops));
-    }
+    ]
+    .into_iter()
+    .map(|(algo, version)| (algo, version, acme_sizes(algo, version)))
+    .collect();
     // Measured after the updates above, on a warm core (a cold first measurement read low).
     let peak = matmul_peak();
     let mut before = std::collections::HashMap::new();
-    for (algo, version, per_update, e_step, flops) in lines {
+    for (algo, version, (per_update, e_step, flops)) in lines {
         let (name, vs) = match version {
             Version::HostLearner(n) => (
                 format!("host learner, {n} thr"),
@@ -122,6 +77,56 @@ fn acme_sizes_section() {
         "peak: {:.2} GFLOP/s (1024x1024x1024 f32 matmul, burn's backend, one thread, best of 3)",
         peak / 1e9
     );
+}
+
+/// (seconds per update, seconds per E-step critic forward, that forward's FLOPs) of `algo`
+/// with `version` at Acme's sizes on the toy shape.
+fn acme_sizes(algo: Algorithm, version: Version) -> (f64, f64, f64) {
+    let task = "toy-fonseca-fleming";
+    let mut cfg = TrainConfig::for_task(task, algo);
+    version.configure(&mut cfg);
+    cfg.policy_hidden = vec![256, 256, 256];
+    cfg.critic_hidden = vec![512, 512, 256];
+    cfg.batch = 256;
+    cfg.action_samples = 20;
+    cfg.constraints = vec!["r2>=-0.5".into()];
+    cfg.e_step_shared_state = false;
+    let spec = make(task).unwrap().spec().clone();
+    let constraints: Vec<Constraint> = cfg.constraints.iter().map(|c| c.parse().unwrap()).collect();
+    let problem = Problem::new(&spec, &constraints, cfg.gamma).unwrap();
+    let mut learner = Learner::new(cfg.clone(), spec.clone(), problem, Device::flex().autodiff());
+    let batch: Vec<Transition> = (0..cfg.batch)
+        .map(|i| Transition {
+            obs: vec![1.0],
+            action: vec![(i as f32 / cfg.batch as f32) * 4.0 - 2.0],
+            rewards: vec![-0.5, -0.5],
+            discount: 0.0,
+            next_obs: vec![1.0],
+        })
+        .collect();
+    let refs: Vec<&Transition> = batch.iter().collect();
+    learner.step(&refs); // warm-up
+    let updates = 10;
+    let start = Instant::now();
+    for _ in 0..updates {
+        learner.step(&refs);
+    }
+    let per_update = start.elapsed().as_secs_f64() / updates as f64;
+    learner.e_step_q(&refs);
+    let reps = 5;
+    let start = Instant::now();
+    for _ in 0..reps {
+        std::hint::black_box(learner.e_step_q(&refs));
+    }
+    let e_step = start.elapsed().as_secs_f64() / reps as f64;
+    // FLOPs of the critic forward over N·B rows (2 per multiply-accumulate).
+    let rows = (cfg.batch * cfg.action_samples) as f64;
+    let input = spec.obs_dim + spec.action_dim + learner.features.objectives.len();
+    let mut widths = vec![input];
+    widths.extend(&cfg.critic_hidden);
+    widths.push(spec.objectives.len() * cfg.atoms);
+    let macs: f64 = widths.windows(2).map(|w| (w[0] * w[1]) as f64).sum();
+    (per_update, e_step, 2.0 * rows * macs)
 }
 
 /// The E-step and the update with and without `e_step_shared_state`, in burn's target forward.

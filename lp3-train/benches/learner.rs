@@ -2,18 +2,25 @@
 //! 1. learner updates per second with Acme-sized networks (policy 256-256-256, critic
 //!    512-512-256, batch 256, 20 action samples, 51 atoms) for the learner before the speed
 //!    work (everything through burn's autodiff) and the host learner (the default) on one and
-//!    two threads, with the E-step critic forward's FLOP rate against the peak this machine
-//!    reaches with burn on a large square matmul (measured by this program, one thread);
+//!    two threads, with the E-step critic forward's FLOP rate against the one-thread peak of
+//!    `matrixmultiply`'s sgemm on a large square product (measured by this program; burn's
+//!    matmul peak beside it);
 //! 2. ms per update of each learner version side by side on cartpole-swingup's shapes, at the
-//!    control defaults and at Acme's sizes, with the host learner's phases, and the update
-//!    right after 1,000 inline-actor steps (what `env_steps_per_update = 1` does);
-//! 3. the E-step with and without `e_step_shared_state` in burn's target forward, on the toy
+//!    control defaults and at Acme's sizes; the host learner's phases on one and two threads,
+//!    each with the FLOP rate of its matrix products against the sgemm peak at that thread
+//!    count; and the update right after 1,000 inline-actor steps (what
+//!    `env_steps_per_update = 1` does);
+//! 3. env steps/s of `lp3 train` with the samples-per-insert limiter at 32 and 256;
+//! 4. the E-step with and without `e_step_shared_state` in burn's target forward, on the toy
 //!    shape and on humanoid-walk's (67 observations, 21 actions).
+//!
+//! The element-wise kernels run in their AVX2 versions where the CPU has them
+//! (`lp3_train::simd`); the first line says which.
 
 use burn::tensor::{Device, Tensor, TensorData};
 use lp3_train::config::{Algorithm, TrainConfig};
 use lp3_train::env::make;
-use lp3_train::learner::{host, Learner, UpdateTimes};
+use lp3_train::learner::{host, Learner, UpdateTimes, UpdateWork};
 use lp3_train::objective::Constraint;
 use lp3_train::problem::Problem;
 use lp3_train::replay::Transition;
@@ -28,6 +35,7 @@ fn main() {
         let threads = args.get(at + 1).and_then(|t| t.parse().ok()).unwrap_or(1);
         return profile_loop(threads);
     }
+    println!("element-wise kernels: {}", lp3_train::simd::active());
     acme_sizes_section();
     versions_table();
     rate_limited_runs();
@@ -49,7 +57,7 @@ fn acme_sizes_section() {
     .map(|(algo, version)| (algo, version, acme_sizes(algo, version)))
     .collect();
     // Measured after the updates above, on a warm core (a cold first measurement read low).
-    let peak = matmul_peak();
+    let (burn_peak, peak) = (matmul_peak(), sgemm_peak(1));
     let mut before = std::collections::HashMap::new();
     for (algo, version, (per_update, e_step, flops)) in lines {
         let (name, vs) = match version {
@@ -74,8 +82,9 @@ fn acme_sizes_section() {
         );
     }
     println!(
-        "peak: {:.2} GFLOP/s (1024x1024x1024 f32 matmul, burn's backend, one thread, best of 3)",
-        peak / 1e9
+        "peak: {:.2} GFLOP/s (1024x1024x1024 f32 matmul on one thread, best of 3, on matrixmultiply's sgemm, the host learner's; burn's backend reaches {:.2})",
+        peak / 1e9,
+        burn_peak / 1e9
     );
 }
 
@@ -245,6 +254,7 @@ impl Version {
 struct Measured {
     update: f64,
     phases: UpdateTimes,
+    work: UpdateWork,
     after_acting: f64,
 }
 
@@ -266,10 +276,12 @@ fn update_ms(
     let refs: Vec<&Transition> = batch.iter().collect();
     learner.step(&refs);
     let reps = if small { 30 } else { 5 };
-    let mut phases = UpdateTimes::default();
+    let (mut phases, mut work) = (UpdateTimes::default(), UpdateWork::default());
     let start = Instant::now();
     for _ in 0..reps {
-        phases += learner.step(&refs).times;
+        let stats = learner.step(&refs);
+        phases += stats.times;
+        work += stats.multiply_adds;
     }
     let update = start.elapsed().as_secs_f64() / reps as f64 * 1e3;
     let scale = 1e3 / reps as f64;
@@ -290,11 +302,56 @@ fn update_ms(
         learner.step(&refs);
         after += start.elapsed().as_secs_f64();
     }
+    let per = |w: u64| w / reps as u64;
     Measured {
         update,
         phases,
+        work: UpdateWork {
+            critic: per(work.critic),
+            e_step: per(work.e_step),
+            m_step: per(work.m_step),
+            preference: per(work.preference),
+        },
         after_acting: after / reps as f64 * 1e3,
     }
+}
+
+/// The host learner's phases of each shape on one and two threads: ms per update, and the
+/// FLOP rate of the phase's matrix products (two FLOPs per multiply-add counted by the
+/// learner) against the sgemm peak at the same thread count.
+fn phases_table(lines: &[(&str, Measured, Measured)]) {
+    let peaks = [sgemm_peak(1), sgemm_peak(2)];
+    println!("host learner phases: ms per update, the GFLOP/s of the phase's matrix products and their share of the sgemm peak at that thread count:");
+    println!(
+        "{:<40} {:>24} {:>24} {:>24} {:>24}",
+        "shape, threads", "critic", "E-step", "M-step", "Module 2"
+    );
+    for (name, one, two) in lines {
+        for (threads, m) in [(1, one), (2, two)] {
+            let peak = peaks[threads - 1];
+            let cell = |ms: f64, macs: u64| {
+                let rate = 2.0 * macs as f64 / (ms * 1e-3) / 1e9;
+                format!(
+                    "{ms:>5.2} ms {rate:>5.1} GF/s {:>3.0}%",
+                    100.0 * rate * 1e9 / peak
+                )
+            };
+            let (t, w) = (&m.phases, &m.work);
+            println!(
+                "{:<40} {:>24} {:>24} {:>24} {:>24}",
+                format!("{name}, {threads} thr"),
+                cell(t.critic, w.critic),
+                cell(t.e_step, w.e_step),
+                cell(t.m_step, w.m_step),
+                cell(t.preference, w.preference)
+            );
+        }
+    }
+    println!(
+        "sgemm peak (matrixmultiply, 1024x1024x1024 f32, rows split over the threads, best of 3): {:.1} GFLOP/s on 1 thread, {:.1} on 2",
+        peaks[0] / 1e9,
+        peaks[1] / 1e9
+    );
 }
 
 fn versions_table() {
@@ -335,24 +392,10 @@ fn versions_table() {
             a / one.update,
             a / two.update
         );
-        phase_lines.push((name, one.phases, two.phases));
+        phase_lines.push((name, one, two));
     }
     println!("(ratio N: autodiff over host learner with N threads)");
-    println!("host learner phases, ms per update (1 thread / 2 threads):");
-    println!(
-        "{:<34} {:>15} {:>15} {:>15} {:>15}",
-        "shape", "critic", "E-step", "M-step", "Module 2"
-    );
-    for (name, one, two) in phase_lines {
-        let cell = |a: f64, b: f64| format!("{a:>6.2} / {b:>5.2}");
-        println!(
-            "{name:<34} {:>15} {:>15} {:>15} {:>15}",
-            cell(one.critic, two.critic),
-            cell(one.e_step, two.e_step),
-            cell(one.m_step, two.m_step),
-            cell(one.preference, two.preference)
-        );
-    }
+    phases_table(&phase_lines);
     println!("acting between updates (the update right after 1,000 act_sample calls on 16 states, as the inline actor makes them), control defaults:");
     let a = update_ms("cartpole-swingup", None, Version::Autodiff, 1000);
     let h = update_ms("cartpole-swingup", None, Version::HostLearner(1), 1000);
@@ -414,6 +457,49 @@ fn profile_loop(threads: usize) {
     );
 }
 
+/// FLOP/s of a 1024x1024x1024 f32 product on `matrixmultiply`'s sgemm (the host learner's),
+/// its rows split over `threads`, best of 3.
+fn sgemm_peak(threads: usize) -> f64 {
+    let n = 1024;
+    let (a, b) = (vec![0.5f32; n * n], vec![0.25f32; n * n]);
+    let mut c = vec![0.0f32; n * n];
+    let rows = n / threads;
+    let mut best = 0.0f64;
+    for _ in 0..4 {
+        let start = Instant::now();
+        std::thread::scope(|scope| {
+            for (t, block) in c.chunks_mut(rows * n).enumerate() {
+                let (a, b) = (&a[t * rows * n..], &b);
+                scope.spawn(move || {
+                    // SAFETY: `a` holds this block's rows, `b` the whole matrix, `block` its
+                    // `rows` rows of the result, all row-major with stride `n`.
+                    unsafe {
+                        matrixmultiply::sgemm(
+                            block.len() / n,
+                            n,
+                            n,
+                            1.0,
+                            a.as_ptr(),
+                            n as isize,
+                            1,
+                            b.as_ptr(),
+                            n as isize,
+                            1,
+                            0.0,
+                            block.as_mut_ptr(),
+                            n as isize,
+                            1,
+                        )
+                    }
+                });
+            }
+        });
+        best = best.max(2.0 * (n * n * n) as f64 / start.elapsed().as_secs_f64());
+    }
+    best
+}
+
+/// FLOP/s of burn's 1024x1024x1024 f32 matmul on one thread, best of 3.
 fn matmul_peak() -> f64 {
     let device = Device::flex();
     let n = 1024;

@@ -1,5 +1,7 @@
 //! The categorical (C51-style) support and the L2 projection of a shifted distribution onto it.
 
+use crate::simd::avx2_dispatch;
+
 /// Evenly spaced atoms on `[vmin, vmax]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Support {
@@ -37,43 +39,63 @@ impl Support {
     }
 }
 
-/// Projects the distribution of `reward + discount · Z` (Z with `probs` on `support`) back onto
-/// `support`: each shifted atom's mass is split between its two neighbours in proportion to
-/// closeness; values outside the support land on the nearest end.
-pub fn project(support: &Support, probs: &[f32], reward: f32, discount: f32, out: &mut [f32]) {
-    out.iter_mut().for_each(|m| *m = 0.0);
-    let n = support.atoms.len();
-    let dz = (support.vmax - support.vmin) / (n - 1) as f32;
-    for (p, z) in probs.iter().zip(&support.atoms) {
-        let tz = (reward + discount * z).clamp(support.vmin, support.vmax);
-        let b = ((tz - support.vmin) / dz).clamp(0.0, (n - 1) as f32);
-        let (l, u) = (b.floor() as usize, b.ceil() as usize);
-        if l == u {
-            out[l] += p;
-        } else {
-            out[l] += p * (u as f32 - b);
-            out[u] += p * (b - l as f32);
+avx2_dispatch! {
+    /// Projects the distribution of `reward + discount · Z` (Z with `probs` on `support`) back
+    /// onto `support`: each shifted atom's mass is split between its two neighbours in
+    /// proportion to closeness; values outside the support land on the nearest end.
+    ///
+    /// The shifted positions and the two shares are computed for a block of atoms at a time
+    /// in a loop without branches (it vectorizes); only the scatter onto the neighbours, whose
+    /// indices depend on the values, is scalar.
+    pub fn project(support: &Support, probs: &[f32], reward: f32, discount: f32, out: &mut [f32]) {
+        const BLOCK: usize = 64;
+        out.iter_mut().for_each(|m| *m = 0.0);
+        let n = support.atoms.len();
+        let (vmin, vmax) = (support.vmin, support.vmax);
+        let dz = (vmax - vmin) / (n - 1) as f32;
+        let last = (n - 1) as f32;
+        for (p, z) in probs.chunks(BLOCK).zip(support.atoms.chunks(BLOCK)) {
+            let (mut lower, mut upper) = ([0.0f32; BLOCK], [0.0f32; BLOCK]);
+            let (mut to_lower, mut to_upper) = ([0.0f32; BLOCK], [0.0f32; BLOCK]);
+            for i in 0..p.len().min(z.len()) {
+                let tz = (reward + discount * z[i]).clamp(vmin, vmax);
+                let b = ((tz - vmin) / dz).clamp(0.0, last);
+                (lower[i], upper[i]) = (b.floor(), b.ceil());
+                to_lower[i] = p[i] * (upper[i] - b);
+                to_upper[i] = p[i] * (b - lower[i]);
+            }
+            for i in 0..p.len().min(z.len()) {
+                let (l, u) = (lower[i] as usize, upper[i] as usize);
+                if l == u {
+                    out[l] += p[i];
+                } else {
+                    out[l] += to_lower[i];
+                    out[u] += to_upper[i];
+                }
+            }
         }
     }
 }
 
-/// The critic's loss, `−mean over distributions of Σ_z target_z · log softmax(logits)_z`, and
-/// its gradient in the logits, `(softmax · Σ_z target_z − target) / distributions`. `logits`
-/// and `targets` hold `len / atoms` distributions of `atoms` values each.
-pub fn cross_entropy(logits: &[f32], targets: &[f32], atoms: usize) -> (f32, Vec<f32>) {
-    let count = (logits.len() / atoms) as f32;
-    let mut grad = Vec::with_capacity(logits.len());
-    let mut loss = 0.0f32;
-    for (l, t) in logits.chunks_exact(atoms).zip(targets.chunks_exact(atoms)) {
-        let peak = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let exps: Vec<f32> = l.iter().map(|v| crate::host_forward::exp(v - peak)).collect();
-        let total: f32 = exps.iter().sum();
-        let lse = total.ln() + peak;
-        let mass: f32 = t.iter().sum();
-        loss -= l.iter().zip(t).map(|(l, t)| t * (l - lse)).sum::<f32>();
-        grad.extend(exps.iter().zip(t).map(|(e, t)| (e / total * mass - t) / count));
+avx2_dispatch! {
+    /// The critic's loss, `−mean over distributions of Σ_z target_z · log softmax(logits)_z`,
+    /// and its gradient in the logits, `(softmax · Σ_z target_z − target) / distributions`.
+    /// `logits` and `targets` hold `len / atoms` distributions of `atoms` values each.
+    pub fn cross_entropy(logits: &[f32], targets: &[f32], atoms: usize) -> (f32, Vec<f32>) {
+        let count = (logits.len() / atoms) as f32;
+        let mut grad = Vec::with_capacity(logits.len());
+        let mut loss = 0.0f32;
+        for (l, t) in logits.chunks_exact(atoms).zip(targets.chunks_exact(atoms)) {
+            let peak = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let exps: Vec<f32> = l.iter().map(|v| crate::host_forward::exp(v - peak)).collect();
+            let total: f32 = exps.iter().sum();
+            let lse = total.ln() + peak;
+            let mass: f32 = t.iter().sum();
+            loss -= l.iter().zip(t).map(|(l, t)| t * (l - lse)).sum::<f32>();
+            grad.extend(exps.iter().zip(t).map(|(e, t)| (e / total * mass - t) / count));
+        }
+        (loss / count, grad)
     }
-    (loss / count, grad)
 }
 
 #[cfg(test)]

@@ -8,8 +8,10 @@
 //! weights and biases, then the head's. Gradients come back in the same order.
 
 use crate::host_forward::{
-    dot, elu, gemm, lane_sum, split_rows, sum, tanh, HostCritic, HostLinear, HostPolicy, HostTorso, View,
+    dot, elu_in_place, gemm, lane_sum, split_rows, sum, tanh, HostCritic, HostLinear, HostPolicy, HostTorso,
+    View,
 };
+use crate::simd::avx2_dispatch;
 
 /// Gradients in the order of the network's parameter list.
 pub type Grads = Vec<Vec<f32>>;
@@ -104,24 +106,19 @@ impl HostTorso {
     fn forward_taped(&self, x: &[f32], rows: usize, threads: usize) -> TorsoTape {
         let width = self.first.output;
         let z = self.first.forward_split(x, rows, threads);
-        let mut normed = Vec::with_capacity(z.len());
-        let mut inv = Vec::with_capacity(rows);
-        let mut h = Vec::with_capacity(z.len());
-        for row in z.chunks_exact(width) {
-            let mean = sum(row) / width as f32;
-            let var = lane_sum(width, |i| (row[i] - mean) * (row[i] - mean)) / width as f32;
-            let r = 1.0 / (var + 1e-5).sqrt();
-            inv.push(r);
-            for ((v, g), b) in row.iter().zip(&self.gamma).zip(&self.beta) {
-                let n = (v - mean) * r;
-                normed.push(n);
-                h.push(tanh(n * g + b));
-            }
-        }
+        let mut normed = vec![0.0; z.len()];
+        let mut inv = vec![0.0; rows];
+        let mut h = vec![0.0; z.len()];
+        layer_norm_tanh_taped(
+            &z,
+            width,
+            [&self.gamma, &self.beta],
+            [&mut normed, &mut inv, &mut h],
+        );
         let mut outputs = vec![h];
         for l in &self.rest {
             let mut y = l.forward_split(outputs.last().expect("one output per layer"), rows, threads);
-            y.iter_mut().for_each(|v| *v = elu(*v));
+            elu_in_place(&mut y);
             outputs.push(y);
         }
         TorsoTape {
@@ -139,50 +136,92 @@ impl HostTorso {
         let rows = tape.rows;
         for (i, l) in self.rest.iter().enumerate().rev() {
             // ELU's derivative from its output: 1 above zero, e^z = y + 1 below.
-            let y = &tape.outputs[i + 1];
-            dh.iter_mut()
-                .zip(y)
-                .for_each(|(d, y)| *d *= if *y > 0.0 { 1.0 } else { y + 1.0 });
+            elu_backward(&mut dh, &tape.outputs[i + 1]);
             let (dw, db) = pair(&mut grads[4 + 2 * i..6 + 2 * i]);
             dh = l
                 .backward(&tape.outputs[i], &dh, rows, dw, db, true, threads)
                 .expect("asked for dx");
         }
-        let width = self.first.output;
-        let h0 = &tape.outputs[0];
-        // tanh, then the affine map: du = dh (1 − h²); dγ = Σ du·n, dβ = Σ du, dn = du γ.
         let mut dn = vec![0.0; dh.len()];
+        let (dgamma, dbeta) = pair(&mut grads[2..4]);
+        let tape_rows = [&tape.normed[..], &tape.inv, &tape.outputs[0]];
+        layer_norm_tanh_backward(&mut dh, &mut dn, tape_rows, &self.gamma, [dgamma, dbeta]);
+        let (dw, db) = pair(&mut grads[0..2]);
+        self.first
+            .backward(&tape.input, &dn, rows, dw, db, false, threads);
+    }
+}
+
+avx2_dispatch! {
+    /// The first layer's layer norm and tanh, keeping the tape: for pre-activations `z`
+    /// (rows of `width`), writes the normalized values, each row's inverse standard deviation
+    /// and `tanh(n·γ + β)`, as [`HostTorso::forward_taped`] needs them.
+    fn layer_norm_tanh_taped(z: &[f32], width: usize, affine: [&[f32]; 2], tape: [&mut [f32]; 3]) {
+        let ([gamma, beta], [normed, inv, h]) = (affine, tape);
+        for (((row, n_row), r), h_row) in z
+            .chunks_exact(width)
+            .zip(normed.chunks_exact_mut(width))
+            .zip(inv.iter_mut())
+            .zip(h.chunks_exact_mut(width))
         {
-            let (dgamma, dbeta) = pair(&mut grads[2..4]);
-            for ((du_row, n_row), (h_row, dn_row)) in dh
-                .chunks_exact_mut(width)
-                .zip(tape.normed.chunks_exact(width))
-                .zip(h0.chunks_exact(width).zip(dn.chunks_exact_mut(width)))
-            {
-                for c in 0..width {
-                    let du = du_row[c] * (1.0 - h_row[c] * h_row[c]);
-                    du_row[c] = du;
-                    dgamma[c] += du * n_row[c];
-                    dbeta[c] += du;
-                    dn_row[c] = du * self.gamma[c];
-                }
+            let mean = sum(row) / width as f32;
+            let var = lane_sum(width, |i| (row[i] - mean) * (row[i] - mean)) / width as f32;
+            *r = 1.0 / (var + 1e-5).sqrt();
+            for c in 0..width {
+                let n = (row[c] - mean) * *r;
+                n_row[c] = n;
+                h_row[c] = tanh(n * gamma[c] + beta[c]);
+            }
+        }
+    }
+}
+
+avx2_dispatch! {
+    /// `dh ·= ELU'(z)`, the derivative from ELU's output `y`: 1 above zero, `e^z = y + 1`
+    /// below.
+    fn elu_backward(dh: &mut [f32], y: &[f32]) {
+        dh.iter_mut()
+            .zip(y)
+            .for_each(|(d, y)| *d *= if *y > 0.0 { 1.0 } else { y + 1.0 });
+    }
+}
+
+avx2_dispatch! {
+    /// Back through tanh, the affine map and the layer norm of the first layer: from the
+    /// gradient `dh` at tanh's output and the tape (normalized values, inverse standard
+    /// deviations, tanh outputs), adds to `dγ`, `dβ` and writes the pre-activation gradient
+    /// into `dn` (`dh` is overwritten with the gradient before tanh).
+    fn layer_norm_tanh_backward(
+        dh: &mut [f32],
+        dn: &mut [f32],
+        tape: [&[f32]; 3],
+        gamma: &[f32],
+        d_affine: [&mut [f32]; 2],
+    ) {
+        let ([normed, inv, h0], [dgamma, dbeta]) = (tape, d_affine);
+        let width = gamma.len();
+        // tanh, then the affine map: du = dh (1 − h²); dγ = Σ du·n, dβ = Σ du, dn = du γ.
+        for ((du_row, n_row), (h_row, dn_row)) in dh
+            .chunks_exact_mut(width)
+            .zip(normed.chunks_exact(width))
+            .zip(h0.chunks_exact(width).zip(dn.chunks_exact_mut(width)))
+        {
+            for c in 0..width {
+                let du = du_row[c] * (1.0 - h_row[c] * h_row[c]);
+                du_row[c] = du;
+                dgamma[c] += du * n_row[c];
+                dbeta[c] += du;
+                dn_row[c] = du * gamma[c];
             }
         }
         // Layer norm: dz = inv · (dn − mean(dn) − n · mean(dn · n)) per row.
-        for ((dn_row, n_row), r) in dn
-            .chunks_exact_mut(width)
-            .zip(tape.normed.chunks_exact(width))
-            .zip(&tape.inv)
-        {
+        for ((dn_row, n_row), r) in dn.chunks_exact_mut(width).zip(normed.chunks_exact(width)).zip(inv) {
             let mean_dn = sum(dn_row) / width as f32;
             let mean_dnn = dot(dn_row, n_row) / width as f32;
             for (d, n) in dn_row.iter_mut().zip(n_row) {
                 *d = r * (*d - mean_dn - n * mean_dnn);
             }
         }
-        let (dw, db) = pair(&mut grads[0..2]);
-        self.first
-            .backward(&tape.input, &dn, rows, dw, db, false, threads);
     }
 }
 

@@ -9,6 +9,7 @@
 //! within 3e-7 absolute).
 
 use crate::networks::{CriticNet, PolicyNet, Torso, MIN_SCALE};
+use crate::simd::avx2_dispatch;
 use burn::nn::Linear;
 
 fn host<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
@@ -19,6 +20,10 @@ fn host<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
 /// control defaults' critic step, 128 rows of 128-wide layers, took its phase from 1.48 ms to
 /// 2.20 ms on two threads).
 pub(crate) const SPLIT_MACS: usize = 1 << 22;
+
+/// Rows per block of the E-step's critic forward: 256 rows of a 512-wide layer are 512 KiB of
+/// activations, which stay in a core's L2 cache from one layer to the next.
+const CACHE_ROWS: usize = 256;
 
 /// `y = x W + b` for row-major `x` `[R, input]`, `W` `[input, output]`.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
@@ -160,6 +165,23 @@ fn sgemm_accumulate(a: &[f32], b: &[f32], c: &mut [f32], m: usize, k: usize, n: 
     gemm(View::rows(a, k), View::rows(b, n), c, [m, k, n]);
 }
 
+thread_local! {
+    /// Multiply-adds of the matrix products this thread has run ([`multiply_adds`]).
+    static MULTIPLY_ADDS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// The multiply-adds of every matrix product ([`gemm`]) run so far on this thread, those of
+/// the helper threads [`split_rows`] started from it included: read before and after a piece
+/// of work, it gives that work's FLOPs (two per multiply-add), as the learner benchmark does
+/// per phase.
+pub fn multiply_adds() -> u64 {
+    MULTIPLY_ADDS.with(|c| c.get())
+}
+
+fn count_multiply_adds(n: u64) {
+    MULTIPLY_ADDS.with(|c| c.set(c.get() + n));
+}
+
 /// `c += a b` for `a` `[m, k]`, `b` `[k, n]` (any strides) and row-major `c` `[m, n]`, on
 /// `matrixmultiply`'s sgemm. Each element of `c` is computed the same way whichever rows or
 /// columns of it a call covers, so splitting a product into blocks does not change its bits.
@@ -168,6 +190,7 @@ pub(crate) fn gemm(a: View, b: View, c: &mut [f32], [m, k, n]: [usize; 3]) {
     if m == 0 || n == 0 || k == 0 {
         return;
     }
+    count_multiply_adds((m * k * n) as u64);
     // SAFETY: every element the strides address lies inside its slice (checked above: the last
     // element of each operand is in bounds and strides are non-negative), and `c` does not
     // alias `a` or `b` (it is borrowed mutably while they are borrowed shared).
@@ -240,8 +263,9 @@ pub(crate) fn max(v: &[f32]) -> f32 {
             *a = if *x > *a { *x } else { *a };
         }
     }
-    let lanes = acc.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    chunks.remainder().iter().copied().fold(lanes, f32::max)
+    let larger = |a: f32, x: f32| if x > a { x } else { a };
+    let lanes = acc.iter().copied().fold(f32::NEG_INFINITY, larger);
+    chunks.remainder().iter().copied().fold(lanes, larger)
 }
 
 /// `e^x`, branch-free (vectorizable): `x = n ln 2 + r`, `e^r` by a degree-6 polynomial on
@@ -288,16 +312,50 @@ pub fn elu(x: f32) -> f32 {
     }
 }
 
-/// Layer norm over each row of `x` (`width` values; biased variance, `eps` 1e-5 as burn's),
-/// the affine map, then tanh.
-#[inline(always)]
-fn layer_norm_tanh(x: &mut [f32], width: usize, gamma: &[f32], beta: &[f32]) {
-    for row in x.chunks_exact_mut(width) {
-        let mean = sum(row) / width as f32;
-        let var = lane_sum(width, |i| (row[i] - mean) * (row[i] - mean)) / width as f32;
-        let inv = 1.0 / (var + 1e-5).sqrt();
-        for ((v, g), b) in row.iter_mut().zip(gamma).zip(beta) {
-            *v = tanh((*v - mean) * inv * g + b);
+avx2_dispatch! {
+    /// Layer norm over each row of `x` (`width` values; biased variance, `eps` 1e-5 as burn's),
+    /// the affine map, then tanh.
+    fn layer_norm_tanh(x: &mut [f32], width: usize, gamma: &[f32], beta: &[f32]) {
+        for row in x.chunks_exact_mut(width) {
+            let mean = sum(row) / width as f32;
+            let var = lane_sum(width, |i| (row[i] - mean) * (row[i] - mean)) / width as f32;
+            let inv = 1.0 / (var + 1e-5).sqrt();
+            for ((v, g), b) in row.iter_mut().zip(gamma).zip(beta) {
+                *v = tanh((*v - mean) * inv * g + b);
+            }
+        }
+    }
+}
+
+avx2_dispatch! {
+    /// ELU of every value of `v`.
+    pub(crate) fn elu_in_place(v: &mut [f32]) {
+        v.iter_mut().for_each(|x| *x = elu(*x));
+    }
+}
+
+avx2_dispatch! {
+    /// The softmax of each `z` consecutive values of `v`, in place.
+    fn softmax_rows(v: &mut [f32], z: usize) {
+        v.chunks_exact_mut(z).for_each(softmax_in_place);
+    }
+}
+
+avx2_dispatch! {
+    /// Expected Q of each head of `logits` `[rows, K·Z]` into `out` `[rows, K]`, head `k`
+    /// on `atoms[k]` (overwrites `logits` with exponentials).
+    fn softmax_means(logits: &mut [f32], atoms: &[Vec<f32>], out: &mut [f32]) {
+        // Σ softmax(logits)_z · atoms_z without normalizing each probability: each head
+        // shifted by its largest logit, one exponential pass over the whole block (no
+        // per-head remainder loop), then each head's dot with its atoms over its sum.
+        let z = atoms[0].len();
+        logits.chunks_exact_mut(z).for_each(|head| {
+            let peak = max(head);
+            head.iter_mut().for_each(|x| *x -= peak);
+        });
+        logits.iter_mut().for_each(|x| *x = exp(*x));
+        for ((i, head), q) in logits.chunks_exact(z).enumerate().zip(out.iter_mut()) {
+            *q = dot(head, &atoms[i % atoms.len()]) / sum(head);
         }
     }
 }
@@ -343,7 +401,7 @@ impl HostTorso {
         layer_norm_tanh(&mut h, self.first.output, &self.gamma, &self.beta);
         for l in &self.rest {
             h = l.forward(&h, rows);
-            h.iter_mut().for_each(|v| *v = elu(*v));
+            elu_in_place(&mut h);
         }
         h
     }
@@ -490,7 +548,7 @@ impl HostCritic {
     pub fn probabilities(&self, x: &[f32], rows: usize) -> Vec<f32> {
         let mut logits = self.logits(x, rows);
         let z = self.atoms[0].len();
-        logits.chunks_exact_mut(z).for_each(softmax_in_place);
+        softmax_rows(&mut logits, z);
         logits
     }
 
@@ -500,9 +558,11 @@ impl HostCritic {
         let (k, d) = (self.objectives, self.torso.first.input);
         let mut q = vec![0.0; rows * k];
         split_rows(&mut q, k, threads, |start, out| {
-            let len = out.len() / k;
-            let mut logits = self.logits(&x[start * d..(start + len) * d], len);
-            self.means(&mut logits, out);
+            for (i, block) in out.chunks_mut(CACHE_ROWS * k).enumerate() {
+                let (first, len) = (start + i * CACHE_ROWS, block.len() / k);
+                let mut logits = self.logits(&x[first * d..(first + len) * d], len);
+                self.means(&mut logits, block);
+            }
         });
         q
     }
@@ -540,9 +600,14 @@ impl HostCritic {
         let (rows, k, a) = (n * b, self.objectives, self.action_part.input);
         let mut q = vec![0.0; rows * k];
         split_rows(&mut q, k, threads, |start, out| {
-            let len = out.len() / k;
-            let actions = &actions[start * a..(start + len) * a];
-            self.q_rows(&per_state, actions, start, b, out);
+            // Blocks of rows small enough for their activations to stay in the core's cache
+            // between layers (each row's value does not depend on the block it is in).
+            for (i, block) in out.chunks_mut(CACHE_ROWS * k).enumerate() {
+                let first = start + i * CACHE_ROWS;
+                let len = block.len() / k;
+                let actions = &actions[first * a..(first + len) * a];
+                self.q_rows(&per_state, actions, first, b, block);
+            }
         });
         q
     }
@@ -566,10 +631,8 @@ impl HostCritic {
 
     /// Expected Q of each head of `logits` `[rows, K·Z]` into `out` `[rows, K]`.
     fn means(&self, logits: &mut [f32], out: &mut [f32]) {
-        let z = self.atoms[0].len();
-        for ((i, head), q) in logits.chunks_exact_mut(z).enumerate().zip(out.iter_mut()) {
-            *q = softmax_mean(head, &self.atoms[i % self.objectives]);
-        }
+        debug_assert_eq!(self.atoms.len(), self.objectives);
+        softmax_means(logits, &self.atoms, out);
     }
 }
 
@@ -586,23 +649,25 @@ pub(crate) fn split_rows(
     let blocks = rows.div_ceil(block);
     let work = &work;
     std::thread::scope(|scope| {
+        let mut helpers = Vec::new();
         for (t, chunk) in out.chunks_mut(block * width).enumerate() {
             if t + 1 == blocks {
                 work(t * block, chunk);
             } else {
-                scope.spawn(move || work(t * block, chunk));
+                // A fresh thread counts from zero: what it returns is its block's work.
+                helpers.push(scope.spawn(move || {
+                    work(t * block, chunk);
+                    multiply_adds()
+                }));
+            }
+        }
+        for helper in helpers {
+            match helper.join() {
+                Ok(done) => count_multiply_adds(done),
+                Err(panic) => std::panic::resume_unwind(panic),
             }
         }
     });
-}
-
-/// `Σ softmax(logits)_z · atoms_z`, without normalizing each probability: the exponentials
-/// (written over `logits`) dotted with the atoms, over their sum.
-#[inline(always)]
-fn softmax_mean(logits: &mut [f32], atoms: &[f32]) -> f32 {
-    let peak = max(logits);
-    logits.iter_mut().for_each(|x| *x = exp(*x - peak));
-    dot(logits, atoms) / sum(logits)
 }
 
 #[inline(always)]
@@ -679,6 +744,27 @@ mod tests {
             3,
         );
         assert_eq!(c, vec![2.0, 3.0, 9.0, 4.0, 5.0, 19.0]);
+    }
+
+    #[test]
+    fn the_multiply_adds_of_split_products_are_counted_on_the_calling_thread() {
+        let layer = HostLinear {
+            input: 3,
+            output: 5,
+            weights: vec![0.5; 15],
+            bias: vec![0.0; 5],
+        };
+        let x = vec![1.0; 7 * 3];
+        for threads in [1, 2, 3] {
+            let before = multiply_adds();
+            layer.forward_split(&x, 7, threads);
+            let mut out = vec![0.0; 7 * 5];
+            split_rows(&mut out, 5, threads, |start, block| {
+                let rows = block.len() / 5;
+                block.copy_from_slice(&layer.forward(&x[start * 3..(start + rows) * 3], rows));
+            });
+            assert_eq!(multiply_adds() - before, 2 * 7 * 3 * 5, "{threads} threads");
+        }
     }
 }
 

@@ -10,7 +10,7 @@
 use crate::config::{Algorithm, TrainConfig};
 use crate::distributional::{project, Support};
 use crate::env::EnvSpec;
-use crate::host_forward::{HostCritic, HostPolicy};
+use crate::host_forward::{multiply_adds, HostCritic, HostPolicy};
 use crate::host_learner::{HostLearner, ImprovementInput};
 use crate::mompo::{DualInit, Duals, EStep, EStepInput, Gaussian, ImprovementStats, PolicyImprovement};
 use crate::mompo_host::{EStepValues, GaussianValues, TrustRegion};
@@ -50,6 +50,25 @@ impl std::ops::AddAssign for UpdateTimes {
     }
 }
 
+/// Multiply-adds of the host learner's matrix products in each part of one update
+/// ([`crate::host_forward::multiply_adds`]; zero for the parts that run in burn).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct UpdateWork {
+    pub critic: u64,
+    pub e_step: u64,
+    pub m_step: u64,
+    pub preference: u64,
+}
+
+impl std::ops::AddAssign for UpdateWork {
+    fn add_assign(&mut self, other: UpdateWork) {
+        self.critic += other.critic;
+        self.e_step += other.e_step;
+        self.m_step += other.m_step;
+        self.preference += other.preference;
+    }
+}
+
 /// The learner's record of one step, for `metrics.csv`.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct StepStats {
@@ -62,6 +81,8 @@ pub struct StepStats {
     pub q_bar: Vec<f32>,
     /// Where the step's time went.
     pub times: UpdateTimes,
+    /// The matrix products' work in each part.
+    pub multiply_adds: UpdateWork,
 }
 
 /// What the host E-step draws and scores: the target policy's means and standard deviations
@@ -311,19 +332,19 @@ impl Learner {
         batch: &[&Transition],
         fitness_states: &[&[f32]],
     ) -> StepStats {
-        let t_start = Instant::now();
+        let (t_start, m_start) = (Instant::now(), multiply_adds());
         // Hindsight relabelling: every transition gets a preference from p_old(ε).
         let prefs: Vec<DrawnPreference> = (0..batch.len()).map(|_| self.draw_preference()).collect();
         let obs: Vec<&[f32]> = batch.iter().map(|t| t.obs.as_slice()).collect();
         let rows = self.input_rows(&obs, &prefs);
         let critic_loss = self.evaluate_policy(batch, &prefs, &rows);
-        let t_critic = Instant::now();
+        let (t_critic, m_critic) = (Instant::now(), multiply_adds());
         let sampled = self.e_step(&prefs, &rows);
-        let t_e_step = Instant::now();
+        let (t_e_step, m_e_step) = (Instant::now(), multiply_adds());
         let improvement = self.m_step(sampled, &prefs, &rows);
-        let t_m_step = Instant::now();
+        let (t_m_step, m_m_step) = (Instant::now(), multiply_adds());
         let q_bar = self.update_preference(fitness_states);
-        let t_preference = Instant::now();
+        let (t_preference, m_preference) = (Instant::now(), multiply_adds());
         self.steps += 1;
         if self.steps % self.cfg.target_update_period == 0 {
             self.update_targets();
@@ -337,6 +358,12 @@ impl Learner {
                 e_step: (t_e_step - t_critic).as_secs_f64(),
                 m_step: (t_m_step - t_e_step).as_secs_f64(),
                 preference: (t_preference - t_m_step).as_secs_f64(),
+            },
+            multiply_adds: UpdateWork {
+                critic: m_critic - m_start,
+                e_step: m_e_step - m_critic,
+                m_step: m_m_step - m_e_step,
+                preference: m_preference - m_m_step,
             },
         }
     }

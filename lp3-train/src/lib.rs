@@ -42,3 +42,4 @@ pub mod progress;
 pub mod replay;
 pub mod repro;
 pub mod run;
+pub mod simd;

@@ -48,6 +48,21 @@ pub fn release_bin(package: &str, bin: &str) -> Command {
     c
 }
 
+/// Builds a workspace binary with cargo's progress shown, after a line saying what is being
+/// built and why (the `cargo run -q` that follows would otherwise sit silent while it compiles).
+pub fn build_bin(package: &str, bin: &str, release: bool, why: &str) -> Result {
+    eprintln!(
+        "building {bin} ({package}, {}): {why}",
+        if release { "release" } else { "dev" }
+    );
+    let mut c = cargo();
+    c.args(["build", "-p", package, "--bin", bin]);
+    if release {
+        c.arg("--release");
+    }
+    run(&mut c)
+}
+
 fn describe(c: &Command) -> String {
     let mut s = c.get_program().to_string_lossy().into_owned();
     for a in c.get_args() {

@@ -12,6 +12,12 @@ pub fn run(args: &[String]) -> Result {
         return Err(Error::Usage("usage: cargo xtask demo".into()));
     }
     crate::setup::run()?;
+    cmd::build_bin(
+        "lp3-train",
+        "lp3",
+        true,
+        "the trainer and the CLI; several minutes on a fresh clone (burn and MuJoCo's bindings), seconds afterwards",
+    )?;
     let run_dir = root().join("runs/demo");
     let lp3 = |args: &[&str]| {
         let mut c = cmd::release_bin("lp3-train", "lp3");

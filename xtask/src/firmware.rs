@@ -34,6 +34,12 @@ pub fn reference_model(shape: &str, cases: usize) -> Result<PathBuf> {
     let dir = root().join("target/lp3-firmware");
     std::fs::create_dir_all(&dir).map_err(|e| Error::Check(format!("{}: {e}", dir.display())))?;
     let path = dir.join(format!("reference-{shape}.lp3"));
+    cmd::build_bin(
+        "lp3-tests",
+        "lp3-reference",
+        true,
+        "writes the reference policy file",
+    )?;
     cmd::run(cmd::release_bin("lp3-tests", "lp3-reference").args([
         shape,
         path.to_str().unwrap_or_default(),
@@ -61,6 +67,12 @@ pub fn run_model(model: &Path) -> Result<Report> {
     }
     // The host replay exits 3 for a model without the plant's shape (2 observations, 2
     // actions); any other failure stops the task rather than skipping the comparison.
+    cmd::build_bin(
+        "lp3-tests",
+        "lp3-controller-trace",
+        false,
+        "the host replay of the controller loop, to compare with the MCU's",
+    )?;
     let trace = cmd::output_with_status(
         cmd::cargo()
             .args(["run", "-q", "-p", "lp3-tests", "--bin", "lp3-controller-trace"])

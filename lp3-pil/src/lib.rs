@@ -7,8 +7,8 @@
 //! - the host sends [`ToController`]: an observation, or a command that moves the preference
 //!   dial (the percentile of each learned p(ε));
 //! - the controller answers every observation with [`ToHost`]: the action, whether it is the
-//!   policy's or the safe action held after a fault, the dial, the fault counts and the cycles
-//!   the evaluation took.
+//!   policy's or the safe action held after a fault, the dial, the fault counts and the
+//!   instructions the evaluation took.
 //!
 //! On the wire a frame is its postcard encoding followed by a CRC-32 (iSCSI polynomial) of
 //! those bytes, all COBS-encoded and ended by one zero byte. COBS leaves no zero inside a frame,
@@ -71,12 +71,24 @@ pub struct ToHost {
     pub held: bool,
     /// The dial's percentile in force for this action.
     pub percentile: f32,
-    /// A [`ToController::Dial`] command took effect since the previous action frame.
-    pub dial_acknowledged: bool,
+    /// What became of a [`ToController::Dial`] command received since the previous answer.
+    pub dial: DialState,
     /// The controller's fault counts.
     pub faults: Faults,
-    /// Cycles (SysTick counts) of this step's policy evaluation.
-    pub cycles: u32,
+    /// Instructions of this step's policy evaluation (0 for a held action).
+    pub instructions: u32,
+}
+
+/// The acknowledgement of a dial command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum DialState {
+    /// No dial command since the previous answer.
+    Unchanged,
+    /// The percentile took effect for this answer.
+    Applied,
+    /// The command was refused (the model has no learned p(ε), or the percentile is outside
+    /// [0, 1]); the previous percentile stays.
+    Refused,
 }
 
 /// Why a frame could not be encoded or decoded.
@@ -197,13 +209,13 @@ mod tests {
             action: [0.5f32, -0.25].into_iter().collect(),
             held: false,
             percentile: 0.9,
-            dial_acknowledged: true,
+            dial: DialState::Applied,
             faults: Faults {
                 corrupt: 1,
                 missing: 2,
                 out_of_order: 3,
             },
-            cycles: 12_345,
+            instructions: 123_456,
         }
     }
 

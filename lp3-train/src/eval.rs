@@ -108,7 +108,13 @@ pub fn judge(
     first_seed: u64,
 ) -> Result<(Vec<f32>, Vec<ConstraintResult>), EvalError> {
     let returns = mean_returns(policy, env, eps, episodes, first_seed)?;
-    let constraints = policy
+    let constraints = verdicts(policy, &returns);
+    Ok((returns, constraints))
+}
+
+/// Each of `policy`'s constraints judged on `returns` (one per objective, per-episode units).
+pub fn verdicts(policy: &Policy<'_>, returns: &[f32]) -> Vec<ConstraintResult> {
+    policy
         .model()
         .objectives
         .iter()
@@ -122,8 +128,7 @@ pub fn judge(
                 threshold: c.kind.threshold(),
             }),
         })
-        .collect();
-    Ok((returns, constraints))
+        .collect()
 }
 
 /// A preference to evaluate (ε per objective) and the percentile chosen per distribution.

@@ -35,6 +35,7 @@ pub mod mompo;
 pub mod mompo_host;
 pub mod networks;
 pub mod objective;
+pub mod pil;
 pub mod plot;
 pub mod preference;
 pub mod problem;

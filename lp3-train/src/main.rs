@@ -130,6 +130,9 @@ enum Command {
         /// Run directory.
         run: PathBuf,
     },
+    /// Processor in the loop: the policy on the emulated Cortex-M4F (QEMU), the task in MuJoCo
+    /// here, one frame each way per control step over the emulated UART; prints a JSON summary.
+    Pil(PilArgs),
     /// Show what a model file holds and run its golden self-test.
     Inspect {
         /// Model file.
@@ -200,7 +203,109 @@ fn run(command: Command) -> Result<(), Failure> {
         Command::Plot { run } => cmd_plot(&run),
         Command::Export { run, output } => cmd_export(&run, &output),
         Command::Inspect { file, json } => cmd_inspect(&file, json),
+        Command::Pil(args) => cmd_pil(args),
     }
+}
+
+/// `lp3 pil`'s arguments.
+#[derive(clap::Args)]
+struct PilArgs {
+    /// The task (must be the policy's).
+    #[arg(long)]
+    task: Option<String>,
+    /// The policy file.
+    #[arg(long)]
+    policy: PathBuf,
+    /// The dial's percentile of each learned p(ε) at the start (default: the firmware's 0.5).
+    #[arg(long)]
+    percentile: Option<f32>,
+    /// Move the dial at a step: STEP:PERCENTILE (repeatable).
+    #[arg(long = "switch", value_parser = parse_switch)]
+    switches: Vec<(usize, f32)>,
+    /// Control steps (default: one episode).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// The episode's seed (`lp3 eval`'s first episode is seed 1).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Inject a fault at a step: STEP:corrupt|drop|late (repeatable).
+    #[arg(long = "inject", value_parser = parse_fault)]
+    faults: Vec<(usize, lp3_train::pil::Injected)>,
+    /// The controller's deadline for an observation, ms of emulated time (default: two control
+    /// periods of the task).
+    #[arg(long)]
+    deadline_ms: Option<u32>,
+    /// The `pil` firmware image (`cargo xtask firmware` builds it).
+    #[arg(
+        long,
+        default_value = "firmware-example/target/thumbv7em-none-eabihf/release/pil"
+    )]
+    firmware: PathBuf,
+}
+
+fn parse_switch(s: &str) -> Result<(usize, f32), String> {
+    let (step, q) = s
+        .split_once(':')
+        .ok_or(format!("{s:?}: expected STEP:PERCENTILE"))?;
+    let step = step
+        .parse()
+        .map_err(|_| format!("{s:?}: the step is not a count"))?;
+    let q: f32 = q
+        .parse()
+        .map_err(|_| format!("{s:?}: the percentile is not a number"))?;
+    if !(0.0..=1.0).contains(&q) {
+        return Err(format!("{s:?}: the percentile is outside [0, 1]"));
+    }
+    Ok((step, q))
+}
+
+fn parse_fault(s: &str) -> Result<(usize, lp3_train::pil::Injected), String> {
+    use lp3_train::pil::Injected;
+    let (step, kind) = s
+        .split_once(':')
+        .ok_or(format!("{s:?}: expected STEP:corrupt|drop|late"))?;
+    let step = step
+        .parse()
+        .map_err(|_| format!("{s:?}: the step is not a count"))?;
+    let kind = match kind {
+        "corrupt" => Injected::Corrupt,
+        "drop" => Injected::Drop,
+        "late" => Injected::Late,
+        _ => return Err(format!("{s:?}: the fault is corrupt, drop or late")),
+    };
+    Ok((step, kind))
+}
+
+/// Runs one PIL episode and prints its summary as JSON.
+fn cmd_pil(args: PilArgs) -> Result<(), Failure> {
+    read_policy(&args.policy)?;
+    if let Some(q) = args.percentile.filter(|q| !(0.0..=1.0).contains(q)) {
+        return Err((2, format!("percentile {q} is outside [0, 1]")));
+    }
+    let cfg = lp3_train::pil::PilConfig {
+        policy: args.policy,
+        firmware: args.firmware,
+        task: args.task,
+        percentile: args.percentile,
+        switches: args.switches,
+        steps: args.steps,
+        seed: args.seed,
+        faults: args.faults,
+        deadline_ms: args.deadline_ms,
+    };
+    let (summary, _) = lp3_train::pil::run(&cfg).map_err(|e| {
+        use lp3_train::pil::PilError::*;
+        let code = match e {
+            Task { .. } | Firmware(_) | ModelTooLarge(_) | Format(_) | Eval(_) => 2,
+            _ => 1,
+        };
+        (code, e.to_string())
+    })?;
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&summary).expect("summaries serialize")
+    );
+    Ok(())
 }
 
 /// Lists the tasks with their dimensions and objectives.

@@ -1,0 +1,171 @@
+//! Processor in the loop, end to end: the `pil` firmware built for thumbv7em-none-eabihf, run
+//! under QEMU `mps2-an386`, controlling MuJoCo's cartpole through `lp3_train::pil` (what `lp3
+//! pil` runs). The tools come from `cargo xtask setup`.
+//!
+//! - A whole episode of `policies/cartpole-swingup-mpo.lp3` gives every step the action bits the
+//!   host's lp3-runtime computes for the same observation, and the return `lp3 eval` reports
+//!   for seed 1.
+//! - A corrupted, a dropped and a late frame are each answered with the safe action and counted;
+//!   the episode completes.
+//! - The dial moves a toy MO-MPO-D policy's p(ε) and is acknowledged; it is refused for a policy
+//!   without one.
+
+use lp3_runtime::Policy;
+use lp3_train::config::{Algorithm, TrainConfig};
+use lp3_train::pil::{Injected, PilConfig, StepRecord};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+fn cartpole() -> PathBuf {
+    root().join("policies/cartpole-swingup-mpo.lp3")
+}
+
+/// The `pil` image, built once per test run.
+fn firmware() -> &'static PathBuf {
+    static ELF: OnceLock<PathBuf> = OnceLock::new();
+    ELF.get_or_init(|| {
+        let dir = root().join("firmware-example");
+        let status = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()))
+            .current_dir(&dir)
+            .env_remove("RUSTFLAGS")
+            .env_remove("CARGO_ENCODED_RUSTFLAGS")
+            // Every image of the crate embeds a model at build time; `pil` reads its own from
+            // where `lp3 pil` loads it.
+            .env("LP3_MODEL", cartpole())
+            .args([
+                "build",
+                "--release",
+                "-q",
+                "--bin",
+                "pil",
+                "--target",
+                "thumbv7em-none-eabihf",
+            ])
+            .status()
+            .expect("cargo starts");
+        assert!(status.success(), "the pil firmware builds");
+        dir.join("target/thumbv7em-none-eabihf/release/pil")
+    })
+}
+
+fn config(policy: PathBuf) -> PilConfig {
+    PilConfig {
+        policy,
+        firmware: firmware().clone(),
+        task: None,
+        percentile: None,
+        switches: Vec::new(),
+        steps: None,
+        seed: 1,
+        faults: Vec::new(),
+        deadline_ms: None,
+    }
+}
+
+/// The host runtime's action for `record`'s observation at the percentile it was taken at.
+fn host_action(policy: &Policy<'_>, record: &StepRecord) -> Vec<f32> {
+    let mut selector = policy.selector();
+    for d in &policy.model().preference.distributions {
+        selector
+            .set_percentile(d.objective as usize, record.percentile)
+            .unwrap();
+    }
+    let mut scratch = vec![0.0; policy.scratch_len()];
+    let mut action = vec![0.0; policy.action_dim()];
+    policy
+        .act(&record.obs, selector.preference(), &mut scratch, &mut action)
+        .unwrap();
+    action
+}
+
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+#[test]
+fn a_pil_episode_matches_the_host_runtime_bit_for_bit_and_lp3_eval_exactly() {
+    let (summary, records) = lp3_train::pil::run(&config(cartpole())).unwrap();
+    let bytes = std::fs::read(cartpole()).unwrap();
+    let policy = Policy::from_bytes(&bytes).unwrap();
+    assert_eq!(records.len(), 1000, "one whole episode");
+    for (step, r) in records.iter().enumerate() {
+        assert!(!r.held, "step {step} held without a fault");
+        assert_eq!(bits(&r.action), bits(&host_action(&policy, r)), "step {step}");
+    }
+    let eval = lp3_train::eval::evaluate(&bytes, 1, &[0.5]).unwrap();
+    let expected = eval.policies[0].returns["task"];
+    assert_eq!(
+        summary.returns["task"].to_bits(),
+        expected.to_bits(),
+        "PIL {summary:?} vs eval {expected}"
+    );
+    assert!(expected > 800.0, "the policy balances ({expected})");
+    let budget = &summary.budget;
+    assert!(
+        budget.instructions_max > 0 && budget.share_of_period < 1.0,
+        "{budget:?}"
+    );
+}
+
+#[test]
+fn corrupted_dropped_and_late_frames_get_the_safe_action_and_are_counted() {
+    let mut cfg = config(cartpole());
+    cfg.steps = Some(200);
+    cfg.faults = vec![
+        (40, Injected::Corrupt),
+        (80, Injected::Drop),
+        (120, Injected::Late),
+    ];
+    cfg.switches = vec![(160, 0.9)];
+    let (summary, records) = lp3_train::pil::run(&cfg).unwrap();
+    assert_eq!(records.len(), 200, "the episode completes");
+    let held: Vec<usize> = records
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| r.held)
+        .map(|(i, _)| i)
+        .collect();
+    assert_eq!(held, [40, 80, 120]);
+    for i in held {
+        assert_eq!(records[i].action, [0.0], "the safe action: zero force");
+    }
+    let f = summary.faults;
+    assert_eq!((f.corrupt, f.missing, f.out_of_order), (1, 2, 1), "{f:?}");
+    assert_eq!(summary.held_steps, 3);
+    assert_eq!(summary.dial.len(), 1);
+    assert_eq!(summary.dial[0].state, "refused", "the policy has no p(ε)");
+}
+
+#[test]
+fn the_dial_moves_a_learned_distribution_and_is_acknowledged() {
+    let mut train = TrainConfig::for_task("toy-fonseca-fleming", Algorithm::MoMpoD);
+    train.constraints = vec!["r2>=-0.5".into()];
+    train.steps = 60;
+    train.seed = 4;
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("pil-toy");
+    let _ = std::fs::remove_dir_all(&dir);
+    lp3_train::run::train(&train, &dir, true).unwrap();
+    let bytes = std::fs::read(dir.join("policy.lp3")).unwrap();
+    let policy = Policy::from_bytes(&bytes).unwrap();
+    for q in [0.1f32, 0.9] {
+        let mut cfg = config(dir.join("policy.lp3"));
+        cfg.percentile = Some(q);
+        let (summary, records) = lp3_train::pil::run(&cfg).unwrap();
+        assert_eq!(summary.dial.len(), 1);
+        assert_eq!(summary.dial[0].state, "applied");
+        assert_eq!(records[0].percentile, q);
+        assert_eq!(
+            bits(&records[0].action),
+            bits(&host_action(&policy, &records[0])),
+            "percentile {q}"
+        );
+    }
+}

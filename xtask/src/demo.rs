@@ -2,7 +2,9 @@
 //! the constraint `r2 >= -0.7`, exports the policy, inspects it, evaluates the percentile
 //! policies of its learned p(ε) through lp3-runtime, then runs the same file on the emulated
 //! Cortex-M4F and shows that its golden cases reproduce bit for bit. The reference-policy
-//! firmware controller loop runs too (the plant needs a 2-observation, 2-action policy).
+//! firmware controller loop runs too (the plant needs a 2-observation, 2-action policy), and
+//! last a processor-in-the-loop episode: the committed cartpole policy on the emulated MCU
+//! balancing MuJoCo's cartpole (`lp3 pil`).
 
 use crate::cmd::{self, root, Error, Result};
 use crate::firmware;
@@ -68,6 +70,24 @@ pub fn run(args: &[String]) -> Result {
     if let Some(summary) = &report.controller_summary {
         println!("controller summary | {summary}");
     }
+    // Processor in the loop: the balancing cartpole policy on the emulated MCU, MuJoCo here,
+    // the dial moved half-way (refused: this policy has no learned p(ε)) and one corrupted
+    // frame, which the controller answers with its safe action.
+    let pil_policy = root().join("policies/cartpole-swingup-mpo.lp3");
+    let pil_firmware = root().join("firmware-example/target/thumbv7em-none-eabihf/release/pil");
+    cmd::run(&mut lp3(&[
+        "pil",
+        "--task",
+        "cartpole-swingup",
+        "--policy",
+        pil_policy.to_str().unwrap_or_default(),
+        "--switch",
+        "500:0.9",
+        "--inject",
+        "250:corrupt",
+        "--firmware",
+        pil_firmware.to_str().unwrap_or_default(),
+    ]))?;
     println!(
         "demo: trained {} -> {} ({} bytes); its golden cases are bit-identical on x86_64 and on the emulated Cortex-M4F",
         dir,

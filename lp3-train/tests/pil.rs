@@ -56,6 +56,14 @@ fn firmware() -> &'static PathBuf {
     })
 }
 
+/// The controller's deadline in these tests, ms of emulated time. Under `-icount shift=0` an
+/// emulated ms is a million instructions, which QEMU runs in about 12 ms of real time here
+/// (measured with `lp3 pil --inject 5:drop --deadline-ms 20|200|1000`: 1.4, 3.6, 14.0 s). The
+/// default (two control periods, 20 ms) leaves the host about 0.25 s of real time per step;
+/// 200 ms leaves 2.5 s, ample while other tests load both cores, and costs that only where a
+/// fault is injected.
+const DEADLINE_MS: u32 = 200;
+
 fn config(policy: PathBuf) -> PilConfig {
     PilConfig {
         policy,
@@ -66,7 +74,7 @@ fn config(policy: PathBuf) -> PilConfig {
         steps: None,
         seed: 1,
         faults: Vec::new(),
-        deadline_ms: None,
+        deadline_ms: Some(DEADLINE_MS),
     }
 }
 

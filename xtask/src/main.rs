@@ -7,7 +7,7 @@
 //! * `firmware`  build the firmware for a model, run it under QEMU, report sizes and counts
 //! * `bench`     benchmarks: `bench runtime`, `bench learner`, `bench env`, `bench train [STEPS]`
 //! * `repro`     reproduce the paper: `repro toy|cartpole|walker`
-//! * `fuzz`      fuzz the model decoder: `fuzz --seconds N`
+//! * `fuzz`      fuzz the model decoder and the evaluation: `fuzz [--runs N] [--seconds S]`
 
 mod bench;
 mod cmd;
@@ -32,7 +32,7 @@ fn main() -> ExitCode {
         Some("fuzz") => fuzz::run(rest),
         Some("repro") => repro::run(rest),
         _ => Err(cmd::Error::Usage(
-            "usage: cargo xtask <setup|test|demo|firmware [--model FILE]|bench runtime|learner|env|train|repro toy|cartpole|walker|fuzz [--seconds N]>"
+            "usage: cargo xtask <setup|test|demo|firmware [--model FILE]|bench runtime|learner|env|train|repro toy|cartpole|walker|fuzz [--runs N] [--seconds S]>"
                 .into(),
         )),
     };

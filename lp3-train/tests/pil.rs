@@ -177,3 +177,36 @@ fn the_dial_moves_a_learned_distribution_and_is_acknowledged() {
         );
     }
 }
+
+#[test]
+fn lp3_pil_refuses_bad_input_with_exit_status_2_before_starting_qemu() {
+    let policy = cartpole();
+    let policy = policy.to_str().unwrap();
+    let firmware = firmware().to_str().unwrap();
+    let cases: [(&[&str], &str); 4] = [
+        (
+            &["--task", "walker-walk"],
+            "the policy is for task cartpole-swingup, not walker-walk",
+        ),
+        (
+            &["--firmware", "/nonexistent/pil"],
+            "firmware image /nonexistent/pil is missing",
+        ),
+        (&["--switch", "5:1.5"], "the percentile is outside [0, 1]"),
+        (&["--inject", "5:explode"], "the fault is corrupt, drop or late"),
+    ];
+    for (extra, message) in cases {
+        let mut args = vec!["pil", "--policy", policy];
+        if !extra.contains(&"--firmware") {
+            args.extend(["--firmware", firmware]);
+        }
+        args.extend_from_slice(extra);
+        let out = Command::new(env!("CARGO_BIN_EXE_lp3"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {err}");
+        assert!(err.contains(message), "{extra:?}: {err}");
+    }
+}

@@ -215,51 +215,12 @@ fn episode(
         returns: Vec::new(),
         faults: Faults::default(),
     };
-    let mut pending: Vec<(usize, f32)> = Vec::new();
+    let mut pending = Vec::new();
     let mut obs = env.reset(cfg.seed)?;
-    let steps = cfg.steps.unwrap_or(env.spec().episode_len);
-    for step in 0..steps {
-        let initial = cfg.percentile.filter(|_| step == 0).map(|q| (0, q));
-        let switches = cfg.switches.iter().filter(|(at, _)| *at == step).copied();
-        for (at, q) in initial.into_iter().chain(switches) {
-            link.send(&ToController::Dial { percentile: q }, false)?;
-            pending.push((at, q));
-        }
-        let frame = ToController::Observation {
-            step: step as u32,
-            values: obs.iter().copied().collect(),
-        };
-        let fault = cfg.faults.iter().find(|(at, _)| *at == step).map(|(_, f)| *f);
-        match fault {
-            // Late: sent once the controller has given up on it (its held answer is in), so
-            // "late" does not depend on how fast QEMU runs.
-            Some(Injected::Drop | Injected::Late) => {}
-            Some(Injected::Corrupt) => link.send(&frame, true)?,
-            None => link.send(&frame, false)?,
-        }
-        let answer = link.receive(step)?;
-        if fault == Some(Injected::Late) {
-            link.send(&frame, false)?;
-        }
-        if answer.step as usize != step {
-            return Err(PilError::Protocol {
-                step,
-                what: format!("the controller answered step {}", answer.step),
-            });
-        }
-        if answer.dial != DialState::Unchanged {
-            let state = if answer.dial == DialState::Applied {
-                "applied"
-            } else {
-                "refused"
-            };
-            run.dial
-                .extend(pending.drain(..).map(|(step, percentile)| DialEvent {
-                    step,
-                    percentile,
-                    state,
-                }));
-        }
+    for step in 0..cfg.steps.unwrap_or(env.spec().episode_len) {
+        send_dials(cfg, step, link, &mut pending)?;
+        let answer = exchange(cfg, step, &obs, link)?;
+        acknowledge(&answer, &mut pending, &mut run.dial);
         let action: Vec<f32> = answer.action.iter().copied().collect();
         let out = env.step(&action)?;
         for (t, r) in totals.iter_mut().zip(&out.rewards) {
@@ -279,6 +240,65 @@ fn episode(
     }
     run.returns = totals.iter().map(|t| *t as f32).collect();
     Ok(run)
+}
+
+/// Sends the dial commands due before `step`'s observation (the starting percentile before
+/// step 0), noting each as awaiting its acknowledgement.
+fn send_dials(
+    cfg: &PilConfig,
+    step: usize,
+    link: &mut Link,
+    pending: &mut Vec<(usize, f32)>,
+) -> Result<(), PilError> {
+    let initial = cfg.percentile.filter(|_| step == 0).map(|q| (0, q));
+    let switches = cfg.switches.iter().filter(|(at, _)| *at == step).copied();
+    for (at, q) in initial.into_iter().chain(switches) {
+        link.send(&ToController::Dial { percentile: q }, false)?;
+        pending.push((at, q));
+    }
+    Ok(())
+}
+
+/// Sends `step`'s observation (or not, or corrupted, or late, as `cfg` injects) and returns the
+/// controller's answer for that step.
+fn exchange(cfg: &PilConfig, step: usize, obs: &[f32], link: &mut Link) -> Result<ToHost, PilError> {
+    let frame = ToController::Observation {
+        step: step as u32,
+        values: obs.iter().copied().collect(),
+    };
+    let fault = cfg.faults.iter().find(|(at, _)| *at == step).map(|(_, f)| *f);
+    match fault {
+        // Late: sent once the controller has given up on it (its held answer is in), so
+        // "late" does not depend on how fast QEMU runs.
+        Some(Injected::Drop | Injected::Late) => {}
+        Some(Injected::Corrupt) => link.send(&frame, true)?,
+        None => link.send(&frame, false)?,
+    }
+    let answer = link.receive(step)?;
+    if fault == Some(Injected::Late) {
+        link.send(&frame, false)?;
+    }
+    if answer.step as usize != step {
+        return Err(PilError::Protocol {
+            step,
+            what: format!("the controller answered step {}", answer.step),
+        });
+    }
+    Ok(answer)
+}
+
+/// Records what became of the pending dial commands when `answer` reports it.
+fn acknowledge(answer: &ToHost, pending: &mut Vec<(usize, f32)>, events: &mut Vec<DialEvent>) {
+    let state = match answer.dial {
+        DialState::Unchanged => return,
+        DialState::Applied => "applied",
+        DialState::Refused => "refused",
+    };
+    events.extend(pending.drain(..).map(|(step, percentile)| DialEvent {
+        step,
+        percentile,
+        state,
+    }));
 }
 
 /// The summary of `run` on `task`.

@@ -359,13 +359,7 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
     } = args;
     if let Some(dir) = resume {
         let summary = lp3_train::run::resume(&dir, quiet).map_err(|e| (e.exit_code(), e.to_string()))?;
-        println!("run directory: {}", dir.display());
-        println!(
-            "trained {} learner steps ({} env steps) in {:.1} s",
-            summary.learner_steps, summary.env_steps, summary.wall_seconds
-        );
-        print_certification(&summary.certification);
-        print_report(&summary.evaluation);
+        print_summary(&dir, &summary);
         return Ok(());
     }
     let algo = match &algo {
@@ -420,6 +414,13 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
         ))
     });
     let summary = lp3_train::run::train(&cfg, &dir, quiet).map_err(|e| (e.exit_code(), e.to_string()))?;
+    print_summary(&dir, &summary);
+    Ok(())
+}
+
+/// What `lp3 train` prints when a run ends: where it is, how long it took, the certification
+/// of its p(ε) and the evaluation of the exported file.
+fn print_summary(dir: &Path, summary: &lp3_train::run::Summary) {
     println!("run directory: {}", dir.display());
     println!(
         "trained {} learner steps ({} env steps) in {:.1} s",
@@ -427,7 +428,6 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
     );
     print_certification(&summary.certification);
     print_report(&summary.evaluation);
-    Ok(())
 }
 
 /// Evaluates a policy at percentiles of its p(ε).

@@ -318,8 +318,9 @@ fn summarize(
         .collect();
     let max = acted.iter().copied().max().unwrap_or(0);
     let mean = acted.iter().map(|i| *i as f64).sum::<f64>() / acted.len().max(1) as f64;
+    // In f32, as the task states its timestep: 1 / 0.01f32 is exactly 100 there.
     let control_hz = if control_timestep > 0.0 {
-        1.0 / control_timestep as f64
+        (1.0 / control_timestep) as f64
     } else {
         0.0
     };

@@ -13,6 +13,8 @@
 //!   learned p(ε) and can be moved between two control steps.
 //! * [`Policy::self_test`] re-evaluates the golden cases written at export and reports the
 //!   first bit that differs.
+//! * With the `nalgebra` feature, `nalgebra::SizedPolicy` takes `SVector` observations and
+//!   gives `SVector` actions, their sizes checked against the file when it is made.
 //!
 //! The operation order of every kernel is part of the format specification (see
 //! `lp3_model_format`, section "Evaluation"). `tanh`, `expm1`, `exp`, `log`, `sqrt` come from
@@ -35,6 +37,8 @@
 
 pub mod error;
 pub mod kernels;
+#[cfg(feature = "nalgebra")]
+pub mod nalgebra;
 pub mod policy;
 pub mod preference;
 pub mod summary;

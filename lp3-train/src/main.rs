@@ -296,7 +296,7 @@ fn cmd_pil(args: PilArgs) -> Result<(), Failure> {
     let (summary, _) = lp3_train::pil::run(&cfg).map_err(|e| {
         use lp3_train::pil::PilError::*;
         let code = match e {
-            Task { .. } | Firmware(_) | ModelTooLarge(_) | Format(_) | Eval(_) => 2,
+            Task { .. } | Firmware(_) | ModelTooLarge(_) | Schedule(_) | Format(_) | Eval(_) => 2,
             _ => 1,
         };
         (code, e.to_string())

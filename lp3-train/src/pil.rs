@@ -145,6 +145,8 @@ pub enum PilError {
     Firmware(String),
     #[error("the model is {0} bytes; the firmware reads at most {MODEL_MAX}")]
     ModelTooLarge(usize),
+    #[error("{0}")]
+    Schedule(String),
     #[error("cannot start {0}: {1}")]
     Qemu(String, std::io::Error),
     #[error("the controller stopped: {0}")]
@@ -175,6 +177,7 @@ pub fn run(cfg: &PilConfig) -> Result<(PilSummary, Vec<StepRecord>), PilError> {
     if !cfg.firmware.is_file() {
         return Err(PilError::Firmware(cfg.firmware.display().to_string()));
     }
+    check_schedule(cfg, cfg.steps.unwrap_or(env.spec().episode_len))?;
     let period_ms = (env.spec().control_timestep * 1000.0).ceil().max(1.0) as u32;
     let deadline_ms = cfg.deadline_ms.unwrap_or(2 * period_ms);
     let mut link = Link::start(&cfg.firmware, &bytes, deadline_ms)?;
@@ -189,6 +192,32 @@ pub fn run(cfg: &PilConfig) -> Result<(PilSummary, Vec<StepRecord>), PilError> {
     let records = run.records.clone();
     let summary = summarize(cfg, &policy, env.spec().control_timestep, task, run);
     Ok((summary, records))
+}
+
+/// Refuses injected faults and dial switches that could not happen as asked: at a step the
+/// episode does not reach, or a fault at step 0 (the controller's deadline starts with its first
+/// observation, so a first frame dropped or corrupted would leave nothing to answer).
+fn check_schedule(cfg: &PilConfig, steps: usize) -> Result<(), PilError> {
+    if let Some((at, f)) = cfg.faults.iter().find(|(at, _)| *at == 0 || *at >= steps) {
+        return Err(PilError::Schedule(format!(
+            "cannot inject {f:?} at step {at}: faults go at steps 1 to {} (the deadline starts with the first observation)",
+            steps.saturating_sub(1)
+        )));
+    }
+    if let Some((at, _)) = cfg.switches.iter().find(|(at, _)| *at >= steps) {
+        return Err(PilError::Schedule(format!(
+            "cannot move the dial at step {at}: the episode has {steps} steps"
+        )));
+    }
+    let mut seen: Vec<usize> = cfg.faults.iter().map(|(at, _)| *at).collect();
+    seen.sort_unstable();
+    if let Some(w) = seen.windows(2).find(|w| w[0] == w[1]) {
+        return Err(PilError::Schedule(format!(
+            "two faults at step {}: one per step",
+            w[0]
+        )));
+    }
+    Ok(())
 }
 
 /// What an episode leaves.

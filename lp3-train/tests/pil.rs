@@ -183,7 +183,7 @@ fn lp3_pil_refuses_bad_input_with_exit_status_2_before_starting_qemu() {
     let policy = cartpole();
     let policy = policy.to_str().unwrap();
     let firmware = firmware().to_str().unwrap();
-    let cases: [(&[&str], &str); 4] = [
+    let cases: [(&[&str], &str); 8] = [
         (
             &["--task", "walker-walk"],
             "the policy is for task cartpole-swingup, not walker-walk",
@@ -194,6 +194,22 @@ fn lp3_pil_refuses_bad_input_with_exit_status_2_before_starting_qemu() {
         ),
         (&["--switch", "5:1.5"], "the percentile is outside [0, 1]"),
         (&["--inject", "5:explode"], "the fault is corrupt, drop or late"),
+        (
+            &["--inject", "0:drop"],
+            "cannot inject Drop at step 0: faults go at steps 1 to 999",
+        ),
+        (
+            &["--steps", "10", "--inject", "10:late"],
+            "cannot inject Late at step 10: faults go at steps 1 to 9",
+        ),
+        (
+            &["--steps", "10", "--switch", "12:0.5"],
+            "cannot move the dial at step 12: the episode has 10 steps",
+        ),
+        (
+            &["--inject", "3:drop", "--inject", "3:late"],
+            "two faults at step 3",
+        ),
     ];
     for (extra, message) in cases {
         let mut args = vec!["pil", "--policy", policy];

@@ -13,8 +13,8 @@
 //! * `conformance`: validates the embedded model, runs its golden self-test, and measures the
 //!   instructions of one inference, the stack high-water mark, and the model size.
 //! * `pil`: the processor-in-the-loop controller ([`pil`]). It reads its model from the address
-//!   `lp3 pil` loads it at ([`PIL_MODEL_ADDR`]), then answers observation frames from the host
-//!   over UART0 with action frames (`lp3-pil`), one per control step.
+//!   `lp3 pil` loads it at (`lp3_pil::MODEL_ADDR`), then answers observation frames from the
+//!   host over UART0 with action frames (`lp3-pil`), one per control step.
 #![no_std]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
@@ -28,13 +28,6 @@ pub mod text;
 pub mod mcu;
 #[cfg(all(target_arch = "arm", target_os = "none"))]
 pub mod uart;
-
-/// Where `lp3 pil` places the model for the `pil` firmware (QEMU's generic loader): a `u32`
-/// little-endian length here, the file's bytes from [`PIL_MODEL_ADDR`] + 16. The top MiB of the
-/// code memory, which `memory.x` leaves out of the image.
-pub const PIL_MODEL_ADDR: usize = 0x0030_0000;
-/// The largest model the `pil` firmware reads, bytes.
-pub const PIL_MODEL_MAX: usize = 0x000F_FFF0;
 
 /// Places bytes on a 16-byte boundary, so an embedded model's arrays are aligned in flash and the
 /// runtime reads them with plain float loads:

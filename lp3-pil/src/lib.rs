@@ -32,6 +32,24 @@ pub const MAX_FRAME: usize = 512;
 
 const CRC32: Crc<u32> = Crc::<u32>::new(&CRC_32_ISCSI);
 
+/// Where the host places the model for the controller before it starts (the top MiB of the
+/// MPS2 boards' code memory, which the firmware image leaves free): a 16-byte [`image_header`],
+/// then the model file from `MODEL_ADDR + MODEL_OFFSET`.
+pub const MODEL_ADDR: u32 = 0x0030_0000;
+/// Offset of the model file from [`MODEL_ADDR`] (16-byte aligned).
+pub const MODEL_OFFSET: u32 = 16;
+/// The largest model file the region holds, bytes.
+pub const MODEL_MAX: usize = 0x0010_0000 - MODEL_OFFSET as usize;
+
+/// The header before the model: its length and the controller's deadline for an observation
+/// (ms of the controller's clock), each a `u32` little-endian, then 8 reserved zero bytes.
+pub fn image_header(model_len: u32, deadline_ms: u32) -> [u8; MODEL_OFFSET as usize] {
+    let mut header = [0u8; MODEL_OFFSET as usize];
+    header[..4].copy_from_slice(&model_len.to_le_bytes());
+    header[4..8].copy_from_slice(&deadline_ms.to_le_bytes());
+    header
+}
+
 /// Host → controller.
 // Boxing the observation would need a heap; the controller has none, and one frame at a time
 // on its stack is what it can afford.

@@ -10,7 +10,10 @@
 
 use crate::env::{Env, EnvError};
 use crate::eval::{self, ConstraintResult, EvalError};
-use lp3_pil::{decode, encode, DialState, Faults, Receiver, ToController, ToHost, MAX_FRAME};
+use lp3_pil::{
+    decode, encode, image_header, DialState, Faults, Receiver, ToController, ToHost, MAX_FRAME, MODEL_ADDR,
+    MODEL_MAX,
+};
 use lp3_runtime::Policy;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -20,13 +23,6 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// Where `lp3 pil` loads the model (the firmware's `PIL_MODEL_ADDR`): a length word, the
-/// deadline word, 8 reserved bytes, then the file.
-const MODEL_ADDR: u32 = 0x0030_0000;
-/// The largest model the firmware reads (its `PIL_MODEL_MAX`).
-const MODEL_MAX: usize = 0x000F_FFF0;
-/// SysTick counts per millisecond of the MPS2 boards' 25 MHz clock.
-const COUNTS_PER_MS: u32 = 25_000;
 /// The clock of the part the budget is stated for: a 168 MHz Cortex-M4F.
 pub const TARGET_HZ: f64 = 168e6;
 
@@ -111,21 +107,13 @@ pub struct PilSummary {
     pub returns: BTreeMap<String, f32>,
     pub constraints: Vec<ConstraintResult>,
     /// The controller's fault counts at the last step.
-    pub faults: FaultCounts,
+    pub faults: Faults,
     /// The faults the host injected.
     pub injected: BTreeMap<String, usize>,
     /// Steps answered with the safe action.
     pub held_steps: usize,
     pub dial: Vec<DialEvent>,
     pub budget: Budget,
-}
-
-/// [`Faults`] in the summary.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq, Eq)]
-pub struct FaultCounts {
-    pub corrupt: u32,
-    pub missing: u32,
-    pub out_of_order: u32,
 }
 
 /// Why a PIL run failed.
@@ -189,9 +177,8 @@ pub fn run(cfg: &PilConfig) -> Result<(PilSummary, Vec<StepRecord>), PilError> {
         }
         e => e,
     })?;
-    let records = run.records.clone();
-    let summary = summarize(cfg, &policy, env.spec().control_timestep, task, run);
-    Ok((summary, records))
+    let summary = summarize(cfg, &policy, env.spec().control_timestep, task, &run);
+    Ok((summary, run.records))
 }
 
 /// Refuses injected faults and dial switches that could not happen as asked: at a step the
@@ -336,7 +323,7 @@ fn summarize(
     policy: &Policy<'_>,
     control_timestep: f32,
     task: String,
-    run: Episode,
+    run: &Episode,
 ) -> PilSummary {
     let names = policy.model().objectives.iter().map(|o| o.name.to_owned());
     let records = &run.records;
@@ -368,14 +355,10 @@ fn summarize(
         seed: cfg.seed,
         returns: names.zip(run.returns.iter().copied()).collect(),
         constraints: eval::verdicts(policy, &run.returns),
-        faults: FaultCounts {
-            corrupt: run.faults.corrupt,
-            missing: run.faults.missing,
-            out_of_order: run.faults.out_of_order,
-        },
+        faults: run.faults,
         injected,
         held_steps: records.iter().filter(|r| r.held).count(),
-        dial: run.dial,
+        dial: run.dial.clone(),
         budget: Budget {
             instructions_mean: mean,
             instructions_max: max,
@@ -406,10 +389,7 @@ impl Link {
         let dir = std::env::temp_dir().join(format!("lp3-pil-{}-{}", std::process::id(), unique()));
         std::fs::create_dir_all(&dir).map_err(io(&dir))?;
         let image = dir.join("model.bin");
-        let mut bytes = Vec::with_capacity(16 + model.len());
-        bytes.extend((model.len() as u32).to_le_bytes());
-        bytes.extend(deadline_ms.saturating_mul(COUNTS_PER_MS).to_le_bytes());
-        bytes.extend([0u8; 8]);
+        let mut bytes = image_header(model.len() as u32, deadline_ms).to_vec();
         bytes.extend(model);
         std::fs::write(&image, &bytes).map_err(io(&image))?;
         let socket = dir.join("uart.sock");

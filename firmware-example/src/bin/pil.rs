@@ -1,5 +1,5 @@
 //! The processor-in-the-loop controller (see `firmware_example::pil`): `lp3 pil` loads a model
-//! at `PIL_MODEL_ADDR`, steps the plant on the host and exchanges one observation frame and one
+//! at `lp3_pil::MODEL_ADDR`, steps the plant on the host and exchanges one observation frame and one
 //! action frame per control step with this firmware over UART0.
 #![no_std]
 #![no_main]
@@ -7,11 +7,11 @@
 
 use cortex_m::peripheral::SYST;
 use cortex_m_rt::entry;
-use firmware_example::mcu::{self, print_str, println, SYST_MAX};
+use firmware_example::mcu::{self, print_str, println, CORE_HZ, SYST_MAX};
 use firmware_example::pil::Controller;
 use firmware_example::text::Line;
-use firmware_example::{uart, PIL_MODEL_ADDR, PIL_MODEL_MAX};
-use lp3_pil::{encode, Receiver, MAX_FRAME};
+use firmware_example::uart;
+use lp3_pil::{encode, Receiver, MAX_FRAME, MODEL_ADDR, MODEL_MAX, MODEL_OFFSET};
 
 // Unlike `controller`, this image keeps a panic path in release: the frame code (postcard's
 // COBS encoder and decoder) indexes slices with bounds checks the compiler cannot prove away.
@@ -24,22 +24,24 @@ const SCRATCH: usize = 4096;
 /// The dial's percentile until the host moves it.
 const START_PERCENTILE: f32 = 0.5;
 
-/// The loaded model's bytes and the deadline (SysTick counts) `lp3 pil` wrote beside them.
+/// The loaded model's bytes and the deadline in SysTick counts, from the header `lp3 pil`
+/// wrote before them (`lp3_pil::image_header`).
 #[allow(unsafe_code)]
 fn loaded() -> (&'static [u8], u32) {
-    let header = PIL_MODEL_ADDR as *const u32;
-    // SAFETY: the loader wrote two words at PIL_MODEL_ADDR, in code memory the image leaves
-    // free (memory.x); nothing writes there while the firmware runs.
-    let (len, deadline) = unsafe { (header.read_volatile(), header.add(1).read_volatile()) };
+    let header = MODEL_ADDR as usize as *const u32;
+    // SAFETY: the loader wrote the header's words at MODEL_ADDR, in code memory the image
+    // leaves free (memory.x); nothing writes there while the firmware runs.
+    let (len, deadline_ms) = unsafe { (header.read_volatile(), header.add(1).read_volatile()) };
     let len = len as usize;
-    if len == 0 || len > PIL_MODEL_MAX {
-        print_str("FAIL model: no model at PIL_MODEL_ADDR (lp3 pil loads one)");
+    if len == 0 || len > MODEL_MAX {
+        print_str("FAIL model: no model at lp3_pil::MODEL_ADDR (lp3 pil loads one)");
         mcu::exit(false);
     }
-    // SAFETY: `len` bytes from PIL_MODEL_ADDR + 16 lie in the same free region (checked against
-    // PIL_MODEL_MAX above) and are never written while borrowed.
-    let bytes = unsafe { core::slice::from_raw_parts((PIL_MODEL_ADDR + 16) as *const u8, len) };
-    (bytes, deadline)
+    let start = (MODEL_ADDR + MODEL_OFFSET) as usize as *const u8;
+    // SAFETY: `len` bytes from the model's offset lie in the same free region (checked against
+    // MODEL_MAX above) and are never written while borrowed.
+    let bytes = unsafe { core::slice::from_raw_parts(start, len) };
+    (bytes, deadline_ms.saturating_mul(CORE_HZ / 1000))
 }
 
 #[entry]

@@ -21,8 +21,9 @@ fn host<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
 /// 2.20 ms on two threads).
 pub(crate) const SPLIT_MACS: usize = 1 << 22;
 
-/// Rows per block of the E-step's critic forward: 256 rows of a 512-wide layer are 512 KiB of
-/// activations, which stay in a core's L2 cache from one layer to the next.
+/// Rows per block of the E-step's and Q̄'s critic forwards ([`split_cached_rows`]): 256 rows of
+/// a 512-wide layer are 512 KiB of activations, which stay in a core's L2 cache from one layer
+/// to the next.
 const CACHE_ROWS: usize = 256;
 
 /// `y = x W + b` for row-major `x` `[R, input]`, `W` `[input, output]`.
@@ -557,12 +558,10 @@ impl HostCritic {
     pub fn expected_q(&self, x: &[f32], rows: usize, threads: usize) -> Vec<f32> {
         let (k, d) = (self.objectives, self.torso.first.input);
         let mut q = vec![0.0; rows * k];
-        split_rows(&mut q, k, threads, |start, out| {
-            for (i, block) in out.chunks_mut(CACHE_ROWS * k).enumerate() {
-                let (first, len) = (start + i * CACHE_ROWS, block.len() / k);
-                let mut logits = self.logits(&x[first * d..(first + len) * d], len);
-                self.means(&mut logits, block);
-            }
+        split_cached_rows(&mut q, k, threads, |first, block| {
+            let len = block.len() / k;
+            let mut logits = self.logits(&x[first * d..(first + len) * d], len);
+            self.means(&mut logits, block);
         });
         q
     }
@@ -599,15 +598,10 @@ impl HostCritic {
         let per_state = self.state_part.forward(state, b);
         let (rows, k, a) = (n * b, self.objectives, self.action_part.input);
         let mut q = vec![0.0; rows * k];
-        split_rows(&mut q, k, threads, |start, out| {
-            // Blocks of rows small enough for their activations to stay in the core's cache
-            // between layers (each row's value does not depend on the block it is in).
-            for (i, block) in out.chunks_mut(CACHE_ROWS * k).enumerate() {
-                let first = start + i * CACHE_ROWS;
-                let len = block.len() / k;
-                let actions = &actions[first * a..(first + len) * a];
-                self.q_rows(&per_state, actions, first, b, block);
-            }
+        split_cached_rows(&mut q, k, threads, |first, block| {
+            let len = block.len() / k;
+            let actions = &actions[first * a..(first + len) * a];
+            self.q_rows(&per_state, actions, first, b, block);
         });
         q
     }
@@ -666,6 +660,17 @@ pub(crate) fn split_rows(
                 Ok(done) => count_multiply_adds(done),
                 Err(panic) => std::panic::resume_unwind(panic),
             }
+        }
+    });
+}
+
+/// [`split_rows`], each thread then running `work(first_row, block)` on blocks of at most
+/// [`CACHE_ROWS`] rows, small enough for a network's activations to stay in the core's cache
+/// from one layer to the next (a row's value does not depend on the block it is in).
+fn split_cached_rows(out: &mut [f32], width: usize, threads: usize, work: impl Fn(usize, &mut [f32]) + Sync) {
+    split_rows(out, width, threads, |start, rows| {
+        for (i, block) in rows.chunks_mut(CACHE_ROWS * width).enumerate() {
+            work(start + i * CACHE_ROWS, block);
         }
     });
 }

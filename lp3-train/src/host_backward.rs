@@ -8,8 +8,8 @@
 //! weights and biases, then the head's. Gradients come back in the same order.
 
 use crate::host_forward::{
-    dot, elu_in_place, gemm, lane_sum, split_rows, sum, tanh, HostCritic, HostLinear, HostPolicy, HostTorso,
-    View,
+    dot, elu_in_place, gemm, row_statistics, split_rows, sum, tanh, HostCritic, HostLinear, HostPolicy,
+    HostTorso, View,
 };
 use crate::simd::avx2_dispatch;
 
@@ -164,9 +164,8 @@ avx2_dispatch! {
             .zip(inv.iter_mut())
             .zip(h.chunks_exact_mut(width))
         {
-            let mean = sum(row) / width as f32;
-            let var = lane_sum(width, |i| (row[i] - mean) * (row[i] - mean)) / width as f32;
-            *r = 1.0 / (var + 1e-5).sqrt();
+            let (mean, inv) = row_statistics(row);
+            *r = inv;
             for c in 0..width {
                 let n = (row[c] - mean) * *r;
                 n_row[c] = n;

@@ -313,14 +313,22 @@ pub fn elu(x: f32) -> f32 {
     }
 }
 
+/// A layer-norm row's mean and inverse standard deviation (biased variance, `eps` 1e-5 as
+/// burn's), in [`lane_sum`]'s order.
+#[inline(always)]
+pub(crate) fn row_statistics(row: &[f32]) -> (f32, f32) {
+    let width = row.len();
+    let mean = sum(row) / width as f32;
+    let var = lane_sum(width, |i| (row[i] - mean) * (row[i] - mean)) / width as f32;
+    (mean, 1.0 / (var + 1e-5).sqrt())
+}
+
 avx2_dispatch! {
     /// Layer norm over each row of `x` (`width` values; biased variance, `eps` 1e-5 as burn's),
     /// the affine map, then tanh.
     fn layer_norm_tanh(x: &mut [f32], width: usize, gamma: &[f32], beta: &[f32]) {
         for row in x.chunks_exact_mut(width) {
-            let mean = sum(row) / width as f32;
-            let var = lane_sum(width, |i| (row[i] - mean) * (row[i] - mean)) / width as f32;
-            let inv = 1.0 / (var + 1e-5).sqrt();
+            let (mean, inv) = row_statistics(row);
             for ((v, g), b) in row.iter_mut().zip(gamma).zip(beta) {
                 *v = tanh((*v - mean) * inv * g + b);
             }

@@ -82,7 +82,7 @@ fn acme_sizes_section() {
         );
     }
     println!(
-        "peak: {:.2} GFLOP/s (1024x1024x1024 f32 matmul on one thread, best of 3, on matrixmultiply's sgemm, the host learner's; burn's backend reaches {:.2})",
+        "peak: {:.2} GFLOP/s (1024x1024x1024 f32 matmul on one thread, best of 4, on matrixmultiply's sgemm, the host learner's; burn's backend reaches {:.2})",
         peak / 1e9,
         burn_peak / 1e9
     );
@@ -348,7 +348,7 @@ fn phases_table(lines: &[(&str, Measured, Measured)]) {
         }
     }
     println!(
-        "sgemm peak (matrixmultiply, 1024x1024x1024 f32, rows split over the threads, best of 3): {:.1} GFLOP/s on 1 thread, {:.1} on 2",
+        "sgemm peak (matrixmultiply, 1024x1024x1024 f32, rows split over the threads, best of 4): {:.1} GFLOP/s on 1 thread, {:.1} on 2",
         peaks[0] / 1e9,
         peaks[1] / 1e9
     );
@@ -458,7 +458,7 @@ fn profile_loop(threads: usize) {
 }
 
 /// FLOP/s of a 1024x1024x1024 f32 product on `matrixmultiply`'s sgemm (the host learner's),
-/// its rows split over `threads`, best of 3.
+/// its rows split over `threads`, best of 4.
 fn sgemm_peak(threads: usize) -> f64 {
     let n = 1024;
     let (a, b) = (vec![0.5f32; n * n], vec![0.25f32; n * n]);

@@ -50,11 +50,6 @@ impl<'p, 'm> Controller<'p, 'm> {
         self.started
     }
 
-    /// The faults counted so far.
-    pub fn faults(&self) -> Faults {
-        self.faults
-    }
-
     /// Handles one received frame. `act` evaluates the policy for an observation at a
     /// preference into the action and returns the instructions it took. Returns the answer to
     /// send, if the frame calls for one.

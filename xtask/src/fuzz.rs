@@ -42,7 +42,7 @@ pub fn run(args: &[String]) -> Result {
     let start = Instant::now();
     let stats = run_fuzzer(&dir, runs, seconds)?;
     let wall = start.elapsed().as_secs_f64();
-    let crashes = count_files(&artifacts) - crashes_before;
+    let crashes = count_files(&artifacts).saturating_sub(crashes_before);
     let done = stats.executed.unwrap_or(0);
     println!(
         "fuzz: {done} inputs in {wall:.0} s ({} execs/s as libFuzzer counts them), {crashes} new crash files in {}",

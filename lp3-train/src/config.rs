@@ -186,6 +186,10 @@ pub struct TrainConfig {
     /// Probability that an ε drawn for relabelling or acting (MO-MPO-D) is uniform over the
     /// support instead of from p(ε): keeps the critic trained at every support point.
     pub preference_explore: f32,
+    /// Learner steps during which Module 2 only scores the preference (Q̄ is still reported)
+    /// without moving it: the policy first learns the task at `preference_init` (or p(ε)'s
+    /// initial distribution) before the constraint's weight starts to follow its fitness.
+    pub preference_warmup: usize,
 }
 
 impl Default for TrainConfig {
@@ -242,6 +246,7 @@ impl Default for TrainConfig {
             preference_temperature: 0.1,
             fitness_window: 0,
             preference_explore: 0.1,
+            preference_warmup: 0,
         }
     }
 }

@@ -611,7 +611,9 @@ impl Learner {
         let current = self.current_preference();
         let mut module = self.preference.clone();
         let q_bar = module.step(&self.problem, &current, |prefs| self.q_bar(states, prefs));
-        self.preference = module;
+        if self.steps >= self.cfg.preference_warmup {
+            self.preference = module;
+        }
         q_bar
     }
 

@@ -5,7 +5,7 @@
 //! lp3 train --task T --algo ls|mo-mpo|mo-mpo-d [--constraint C]... [--steps N] [--seed S] [--actors K] [--config F] [--out DIR]
 //! lp3 train --resume RUN_DIR
 //! lp3 eval RUN_DIR_OR_POLICY [--episodes N] [--percentiles 0.1,0.5,0.9] [--json]
-//! lp3 export RUN_DIR -o FILE.lp3
+//! lp3 export RUN_DIR|FILE.lp3 [-o FILE.lp3] [--onnx FILE.onnx]
 //! lp3 inspect FILE.lp3 [--json]
 //! lp3 plot RUN_DIR
 //! lp3 rollout --task T --seed S --steps N [--actions zero|random|FILE]   (JSON lines)
@@ -87,11 +87,15 @@ enum Command {
     },
     /// Copy a run's exported policy to a file (after checking it).
     Export {
-        /// Run directory.
+        /// Run directory or a .lp3 file.
         run: PathBuf,
-        /// Output file.
-        #[arg(short = 'o', long = "output")]
-        output: PathBuf,
+        /// Write the .lp3 policy here.
+        #[arg(short = 'o', long = "output", required_unless_present = "onnx")]
+        output: Option<PathBuf>,
+        /// Write the policy as an ONNX graph here (inputs `obs`, `preference`; outputs `mean`,
+        /// `std`, `action`; see README "ONNX").
+        #[arg(long)]
+        onnx: Option<PathBuf>,
     },
     /// Reproduce the paper's experiments: `lp3 repro toy|cartpole|walker`.
     Repro {
@@ -201,7 +205,7 @@ fn run(command: Command) -> Result<(), Failure> {
             out,
         } => cmd_repro(&what, steps, seeds, jobs, &out),
         Command::Plot { run } => cmd_plot(&run),
-        Command::Export { run, output } => cmd_export(&run, &output),
+        Command::Export { run, output, onnx } => cmd_export(&run, output.as_deref(), onnx.as_deref()),
         Command::Inspect { file, json } => cmd_inspect(&file, json),
         Command::Pil(args) => cmd_pil(args),
     }
@@ -475,10 +479,20 @@ fn cmd_plot(run: &Path) -> Result<(), Failure> {
 }
 
 /// Copies a run's validated policy file.
-fn cmd_export(run: &Path, output: &Path) -> Result<(), Failure> {
+fn cmd_export(run: &Path, output: Option<&Path>, onnx: Option<&Path>) -> Result<(), Failure> {
     let bytes = read_policy(run)?;
-    std::fs::write(output, &bytes).map_err(|e| (1, format!("{}: {e}", output.display())))?;
-    println!("wrote {} ({} bytes)", output.display(), bytes.len());
+    let write = |path: &Path, bytes: &[u8]| {
+        std::fs::write(path, bytes).map_err(|e| (1, format!("{}: {e}", path.display())))?;
+        println!("wrote {} ({} bytes)", path.display(), bytes.len());
+        Ok::<(), Failure>(())
+    };
+    if let Some(path) = output {
+        write(path, &bytes)?;
+    }
+    if let Some(path) = onnx {
+        let policy = lp3_runtime::Policy::from_bytes(&bytes).map_err(|e| (2, e.to_string()))?;
+        write(path, &lp3_onnx::to_onnx(&policy))?;
+    }
     Ok(())
 }
 

@@ -87,7 +87,7 @@ pub fn run() -> Result {
     }
     python_deps()?;
     eprintln!(
-        "setup: targets {}, QEMU, binutils, aarch64 cross tools, MuJoCo {MUJOCO}, dm_control {DM_CONTROL} and its venv present",
+        "setup: targets {}, QEMU, binutils, aarch64 cross tools, MuJoCo {MUJOCO}, dm_control {DM_CONTROL} and its venv (with onnx {ONNX}, onnxruntime {ONNXRUNTIME}) present",
         TARGETS.join(", ")
     );
     Ok(())
@@ -97,6 +97,10 @@ pub fn run() -> Result {
 pub const MUJOCO: &str = "3.17.0";
 /// dm_control release: the Control Suite's models, and the reference the parity tests use.
 pub const DM_CONTROL: &str = "1.0.50";
+/// onnx release whose checker the ONNX export test runs.
+pub const ONNX: &str = "1.23.2";
+/// onnxruntime release that runs the exported graphs in the ONNX export test.
+pub const ONNXRUNTIME: &str = "1.31.1";
 
 /// The ignored folder the Python-side dependencies go into.
 pub fn deps_dir() -> std::path::PathBuf {
@@ -169,6 +173,21 @@ fn python_deps() -> Result {
                     "-c",
                     "from dm_control import suite; suite.load('cartpole', 'swingup')",
                 ]),
+        )?;
+        std::fs::write(&marker, b"").map_err(|e| Error::Check(format!("{}: {e}", marker.display())))?;
+    }
+    venv_extras(&venv)
+}
+
+/// The venv's packages for the ONNX tests (onnx's checker and onnxruntime), installed once per
+/// set of versions.
+fn venv_extras(venv: &std::path::Path) -> Result {
+    let marker = venv.join(format!(".lp3-onnx-{ONNX}-onnxruntime-{ONNXRUNTIME}"));
+    if !marker.exists() {
+        cmd::run(
+            pip(venv.join("bin/python"))
+                .arg(format!("onnx=={ONNX}"))
+                .arg(format!("onnxruntime=={ONNXRUNTIME}")),
         )?;
         std::fs::write(&marker, b"").map_err(|e| Error::Check(format!("{}: {e}", marker.display())))?;
     }

@@ -87,7 +87,7 @@ pub fn run() -> Result {
     }
     python_deps()?;
     eprintln!(
-        "setup: targets {}, QEMU, binutils, aarch64 cross tools, MuJoCo {MUJOCO}, dm_control {DM_CONTROL} and its venv (with onnx {ONNX}, onnxruntime {ONNXRUNTIME}) present",
+        "setup: targets {}, QEMU, binutils, aarch64 cross tools, MuJoCo {MUJOCO}, dm_control {DM_CONTROL} and its venv (with onnx {ONNX}, onnxruntime {ONNXRUNTIME}, the lp3 Python package) present",
         TARGETS.join(", ")
     );
     Ok(())
@@ -101,6 +101,12 @@ pub const DM_CONTROL: &str = "1.0.50";
 pub const ONNX: &str = "1.23.2";
 /// onnxruntime release that runs the exported graphs in the ONNX export test.
 pub const ONNXRUNTIME: &str = "1.31.1";
+/// maturin release that builds the Python package's wheel.
+pub const MATURIN: &str = "1.16.0";
+/// pytest release that runs the Python package's tests.
+pub const PYTEST: &str = "9.2.0";
+/// gymnasium release of the Python package's example loop.
+pub const GYMNASIUM: &str = "1.4.0";
 
 /// The ignored folder the Python-side dependencies go into.
 pub fn deps_dir() -> std::path::PathBuf {
@@ -179,17 +185,45 @@ fn python_deps() -> Result {
     venv_extras(&venv)
 }
 
-/// The venv's packages for the ONNX tests (onnx's checker and onnxruntime), installed once per
-/// set of versions.
+/// The venv's packages for the ONNX tests (onnx's checker and onnxruntime) and the Python
+/// package (maturin, pytest, gymnasium for its example), installed once per set of versions.
 fn venv_extras(venv: &std::path::Path) -> Result {
-    let marker = venv.join(format!(".lp3-onnx-{ONNX}-onnxruntime-{ONNXRUNTIME}"));
+    let marker = venv.join(format!(
+        ".lp3-onnx-{ONNX}-onnxruntime-{ONNXRUNTIME}-maturin-{MATURIN}-pytest-{PYTEST}-gymnasium-{GYMNASIUM}"
+    ));
     if !marker.exists() {
         cmd::run(
             pip(venv.join("bin/python"))
                 .arg(format!("onnx=={ONNX}"))
-                .arg(format!("onnxruntime=={ONNXRUNTIME}")),
+                .arg(format!("onnxruntime=={ONNXRUNTIME}"))
+                .arg(format!("maturin=={MATURIN}"))
+                .arg(format!("pytest=={PYTEST}"))
+                .arg(format!("gymnasium=={GYMNASIUM}")),
         )?;
         std::fs::write(&marker, b"").map_err(|e| Error::Check(format!("{}: {e}", marker.display())))?;
     }
-    Ok(())
+    python_package(venv)
+}
+
+/// The Python package (`lp3-py`) built by maturin into a wheel and installed into the venv.
+/// cargo rebuilds only what changed, so this is quick when nothing did.
+fn python_package(venv: &std::path::Path) -> Result {
+    let python = venv.join("bin/python");
+    let wheels = cmd::root().join("target/wheels");
+    let _ = std::fs::remove_dir_all(&wheels);
+    cmd::run(
+        Command::new(venv.join("bin/maturin"))
+            .args(["build", "--release", "--quiet", "--manifest-path"])
+            .arg(cmd::root().join("lp3-py/Cargo.toml"))
+            .arg("--interpreter")
+            .arg(&python)
+            .arg("--out")
+            .arg(&wheels),
+    )?;
+    let wheel = std::fs::read_dir(&wheels)
+        .map_err(|e| Error::Check(format!("{}: {e}", wheels.display())))?
+        .filter_map(|entry| entry.ok().map(|e| e.path()))
+        .find(|p| p.extension().is_some_and(|x| x == "whl"))
+        .ok_or_else(|| Error::Check(format!("maturin wrote no wheel into {}", wheels.display())))?;
+    cmd::run(pip(&python).args(["--force-reinstall", "--no-deps"]).arg(&wheel))
 }

@@ -7,10 +7,28 @@ use std::process::Command;
 pub fn run() -> Result {
     crate::setup::run()?;
     cmd::run(cmd::cargo().args(["fmt", "--all", "--check"]))?;
-    for manifest in ["firmware-example/Cargo.toml", "bench/Cargo.toml"] {
+    for manifest in [
+        "firmware-example/Cargo.toml",
+        "bench/Cargo.toml",
+        "lp3-py/Cargo.toml",
+    ] {
         cmd::run(cmd::cargo().args(["fmt", "--check", "--manifest-path", manifest]))?;
     }
     cmd::run(cmd::cargo().args(["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"]))?;
+    // The Python package, against the venv's interpreter (as maturin builds it).
+    cmd::run(
+        cmd::cargo()
+            .env("PYO3_PYTHON", crate::setup::deps_dir().join("venv/bin/python"))
+            .args([
+                "clippy",
+                "--release",
+                "--manifest-path",
+                "lp3-py/Cargo.toml",
+                "--",
+                "-D",
+                "warnings",
+            ]),
+    )?;
     let model = firmware::reference_model("tiny", 16)?;
     let mut clippy = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
     clippy

@@ -6,6 +6,7 @@
 //! lp3 train --resume RUN_DIR
 //! lp3 eval RUN_DIR_OR_POLICY [--episodes N] [--percentiles 0.1,0.5,0.9] [--json]
 //! lp3 export RUN_DIR|FILE.lp3 [-o FILE.lp3] [--onnx FILE.onnx]
+//! lp3 front RUN_DIR|FILE.lp3 [--grid N] [--episodes N] [--ref R1,R2,…] [--json]
 //! lp3 inspect FILE.lp3 [--json]
 //! lp3 plot RUN_DIR
 //! lp3 rollout --task T --seed S --steps N [--actions zero|random|FILE]   (JSON lines)
@@ -137,6 +138,26 @@ enum Command {
     /// Processor in the loop: the policy on the emulated Cortex-M4F (QEMU), the task in MuJoCo
     /// here, one frame each way per control step over the emulated UART; prints a JSON summary.
     Pil(PilArgs),
+    /// The learned trade-off: evaluate the policy at every support point of p(ε) (or a grid),
+    /// mark the non-dominated and constraint-meeting points, report hypervolume and sparsity.
+    Front {
+        /// A run directory (front.json is written into it) or a .lp3 file.
+        path: PathBuf,
+        /// Points per distribution between its smallest and largest support point, instead of
+        /// the support points.
+        #[arg(long)]
+        grid: Option<usize>,
+        /// Episodes per point.
+        #[arg(long, default_value_t = 5)]
+        episodes: usize,
+        /// Hypervolume reference point, one value per objective, comma-separated (default:
+        /// each objective's worst episode return).
+        #[arg(long = "ref", value_delimiter = ',', allow_hyphen_values = true)]
+        reference: Option<Vec<f64>>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Show what a model file holds and run its golden self-test.
     Inspect {
         /// Model file.
@@ -206,6 +227,13 @@ fn run(command: Command) -> Result<(), Failure> {
         } => cmd_repro(&what, steps, seeds, jobs, &out),
         Command::Plot { run } => cmd_plot(&run),
         Command::Export { run, output, onnx } => cmd_export(&run, output.as_deref(), onnx.as_deref()),
+        Command::Front {
+            path,
+            grid,
+            episodes,
+            reference,
+            json,
+        } => cmd_front(&path, grid, episodes, reference, json),
         Command::Inspect { file, json } => cmd_inspect(&file, json),
         Command::Pil(args) => cmd_pil(args),
     }
@@ -493,6 +521,59 @@ fn cmd_export(run: &Path, output: Option<&Path>, onnx: Option<&Path>) -> Result<
         let policy = lp3_runtime::Policy::from_bytes(&bytes).map_err(|e| (2, e.to_string()))?;
         write(path, &lp3_onnx::to_onnx(&policy))?;
     }
+    Ok(())
+}
+
+/// Evaluates and prints a policy's front; in a run directory also writes `front.json`.
+fn cmd_front(
+    path: &Path,
+    grid: Option<usize>,
+    episodes: usize,
+    reference: Option<Vec<f64>>,
+    json: bool,
+) -> Result<(), Failure> {
+    let bytes = read_policy(path)?;
+    let options = lp3_train::front::FrontOptions {
+        episodes,
+        grid,
+        reference,
+    };
+    let front = lp3_train::front::front(&bytes, &options).map_err(|e| match e {
+        lp3_train::front::FrontError::Eval(e) => (1, e.to_string()),
+        refused => (2, refused.to_string()),
+    })?;
+    let text = serde_json::to_string_pretty(&front).map_err(|e| (1, e.to_string()))?;
+    if path.is_dir() {
+        let file = path.join("front.json");
+        std::fs::write(&file, &text).map_err(|e| (1, format!("{}: {e}", file.display())))?;
+    }
+    if json {
+        println!("{text}");
+        return Ok(());
+    }
+    let names = &front.objectives;
+    println!(
+        "{:<28} {:>8}  {}  meets  front",
+        "ε",
+        "p(ε)",
+        names.iter().map(|n| format!("{n:>16}")).collect::<String>()
+    );
+    for p in &front.points {
+        let eps: Vec<String> = names.iter().map(|n| format!("{}", p.preference[n])).collect();
+        let prob = p.probability.map_or("-".to_owned(), |q| format!("{q:.3}"));
+        let returns: String = names.iter().map(|n| format!("{:>16.3}", p.returns[n])).collect();
+        let mark = |b: bool| if b { "yes" } else { "no" };
+        println!(
+            "{:<28} {prob:>8}  {returns}  {:<5}  {}",
+            eps.join(" "),
+            mark(p.satisfied),
+            mark(p.non_dominated)
+        );
+    }
+    println!(
+        "reference point {:?}; hypervolume {:.6e}, of the constraint-meeting points {:.6e}; sparsity {:.6e} ({} episodes per point)",
+        front.reference, front.hypervolume, front.feasible_hypervolume, front.sparsity, front.episodes
+    );
     Ok(())
 }
 

@@ -228,10 +228,62 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
             } else {
                 format!("pareto-{}", c.objective)
             };
-            written.extend(pareto(&out.join(name), &config.task, &task, c, &points)?);
+            let title = format!(
+                "{}: percentile policies of p(ε), {task} vs {}",
+                config.task, c.objective
+            );
+            written.extend(pareto(&out.join(name), &title, &task, c, &points)?);
+        }
+    }
+    if let Ok(text) = read(&run.join("front.json")) {
+        let front: serde_json::Value = serde_json::from_str(&text).map_err(|e| PlotError::Read {
+            path: run.join("front.json"),
+            reason: e.to_string(),
+        })?;
+        let task = metrics.objectives().first().cloned().unwrap_or_default();
+        for (ci, c) in constraints.iter().enumerate() {
+            let name = if ci == 0 {
+                "front".to_owned()
+            } else {
+                format!("front-{}", c.objective)
+            };
+            let title = format!(
+                "{}: lp3 front, {task} vs {} (* non-dominated)",
+                config.task, c.objective
+            );
+            written.extend(pareto(
+                &out.join(name),
+                &title,
+                &task,
+                c,
+                &front_points(&front, c, &task),
+            )?);
         }
     }
     Ok(written)
+}
+
+/// `lp3 front`'s points as (constrained return, task return, label): the label is the
+/// constrained objective's ε, starred where the point is non-dominated.
+fn front_points(front: &serde_json::Value, c: &Constraint, task: &str) -> Vec<(f64, f64, String)> {
+    front["points"]
+        .as_array()
+        .map(|ps| {
+            ps.iter()
+                .filter_map(|p| {
+                    let x = p["returns"][&c.objective].as_f64()?;
+                    let y = p["returns"][task].as_f64()?;
+                    let eps = p["preference"][&c.objective].as_f64()?;
+                    let star = if p["non_dominated"].as_bool() == Some(true) {
+                        "*"
+                    } else {
+                        ""
+                    };
+                    Some((x, y, format!("{eps:.3}{star}")))
+                })
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 /// `metrics.csv` as numbers (empty cells as NaN).
@@ -358,10 +410,11 @@ fn pareto_points(
     merged
 }
 
-/// Task return against `c`'s return for each point, the satisfying region shaded.
+/// Task return against `c`'s return for each point, the satisfying region shaded, under
+/// `title`.
 fn pareto(
     base: &Path,
-    run_task: &str,
+    title: &str,
     task: &str,
     c: &Constraint,
     points: &[(f64, f64, String)],
@@ -392,13 +445,7 @@ fn pareto(
         .map(|(p, _)| p)
         .unwrap_or(SeriesLabelPosition::LowerLeft);
         let mut chart = ChartBuilder::on(&root)
-            .caption(
-                format!(
-                    "{}: percentile policies of p(ε), {} vs {}",
-                    run_task, task, c.objective
-                ),
-                ("sans-serif", 20),
-            )
+            .caption(title, ("sans-serif", 20))
             .margin(10)
             .x_label_area_size(40)
             .y_label_area_size(60)

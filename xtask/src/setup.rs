@@ -107,6 +107,8 @@ pub const MATURIN: &str = "1.16.0";
 pub const PYTEST: &str = "9.2.0";
 /// gymnasium release of the Python package's example loop.
 pub const GYMNASIUM: &str = "1.4.0";
+/// pymoo release whose hypervolume checks `lp3 front`'s.
+pub const PYMOO: &str = "0.6.2";
 
 /// The ignored folder the Python-side dependencies go into.
 pub fn deps_dir() -> std::path::PathBuf {
@@ -186,10 +188,11 @@ fn python_deps() -> Result {
 }
 
 /// The venv's packages for the ONNX tests (onnx's checker and onnxruntime) and the Python
-/// package (maturin, pytest, gymnasium for its example), installed once per set of versions.
+/// package (maturin, pytest, gymnasium for its example) and pymoo (the front's hypervolume),
+/// installed once per set of versions.
 fn venv_extras(venv: &std::path::Path) -> Result {
     let marker = venv.join(format!(
-        ".lp3-onnx-{ONNX}-onnxruntime-{ONNXRUNTIME}-maturin-{MATURIN}-pytest-{PYTEST}-gymnasium-{GYMNASIUM}"
+        ".lp3-onnx-{ONNX}-onnxruntime-{ONNXRUNTIME}-maturin-{MATURIN}-pytest-{PYTEST}-gymnasium-{GYMNASIUM}-pymoo-{PYMOO}"
     ));
     if !marker.exists() {
         cmd::run(
@@ -198,7 +201,8 @@ fn venv_extras(venv: &std::path::Path) -> Result {
                 .arg(format!("onnxruntime=={ONNXRUNTIME}"))
                 .arg(format!("maturin=={MATURIN}"))
                 .arg(format!("pytest=={PYTEST}"))
-                .arg(format!("gymnasium=={GYMNASIUM}")),
+                .arg(format!("gymnasium=={GYMNASIUM}"))
+                .arg(format!("pymoo=={PYMOO}")),
         )?;
         std::fs::write(&marker, b"").map_err(|e| Error::Check(format!("{}: {e}", marker.display())))?;
     }

@@ -6,8 +6,12 @@
 //!   measured peak rate of non-fused f32 multiply + add) and weight-read bandwidth (weight
 //!   bytes ÷ the measured read bandwidth of a buffer of that size).
 //!
-//! After criterion's own report it prints one table with each latency, its ratio to the larger
-//! bound, and candle's latency over lp3's.
+//! * the activation bound: each activation layer's width times the measured per-element cost
+//!   of the runtime's own tanh, ELU and layer-norm kernels.
+//!
+//! After criterion's own report it prints one table with each latency, its ratio to the bound
+//! (the larger of the first two, plus the activation bound: activations wait for their layer's
+//! outputs), and candle's latency over lp3's.
 
 use candle_core::{Device, Tensor};
 use criterion::Criterion;
@@ -243,6 +247,69 @@ fn read_bandwidth(bytes: usize) -> f64 {
     best
 }
 
+/// Nanoseconds per element of the runtime's own activation kernels (`lp3_runtime::kernels`:
+/// `libm::tanhf`, ELU through `libm::expm1f`, layer normalization), each timed on a 256-wide
+/// buffer of values spread over [-3, 3] (half of ELU's inputs negative), best of three.
+struct ActivationCost {
+    tanh: f64,
+    elu: f64,
+    layer_norm: f64,
+}
+
+fn activation_cost() -> ActivationCost {
+    const WIDTH: usize = 256;
+    let input: Vec<f32> = (0..WIDTH)
+        .map(|i| ((i as f32 * 0.618_034).fract() - 0.5) * 6.0)
+        .collect();
+    let scale = lp3_runtime::format::f32_bytes(&[1.0; WIDTH]);
+    let offset = lp3_runtime::format::f32_bytes(&[0.0; WIDTH]);
+    let reps = 20_000;
+    let time = |f: &mut dyn FnMut(&mut [f32])| -> f64 {
+        let mut best = f64::INFINITY;
+        for _ in 0..3 {
+            let mut buf = input.clone();
+            let start = Instant::now();
+            for _ in 0..reps {
+                buf.copy_from_slice(&input);
+                f(black_box(&mut buf));
+            }
+            black_box(&buf);
+            best = best.min(start.elapsed().as_secs_f64() * 1e9 / (reps * WIDTH) as f64);
+        }
+        best
+    };
+    let copy = time(&mut |_| {});
+    ActivationCost {
+        tanh: time(&mut |b| lp3_runtime::kernels::tanh(b)) - copy,
+        elu: time(&mut |b| lp3_runtime::kernels::elu(b)) - copy,
+        layer_norm: time(&mut |b| {
+            lp3_runtime::kernels::layer_norm(
+                b,
+                1e-5,
+                lp3_runtime::format::F32s::from_le_bytes(&scale),
+                lp3_runtime::format::F32s::from_le_bytes(&offset),
+            )
+        }) - copy,
+    }
+}
+
+/// The activation bound of `policy`: each activation layer's width times the measured cost of
+/// one element (ReLU, a compare, is left out).
+fn activation_bound_ns(policy: &Policy<'_>, cost: &ActivationCost) -> f64 {
+    let mut width = policy.observation_dim() + policy.model().preference.inputs.len();
+    let mut total = 0.0;
+    for layer in policy.model().network.layers.iter() {
+        match *layer {
+            Layer::Linear { output, .. } => width = output as usize,
+            Layer::Tanh => total += width as f64 * cost.tanh,
+            Layer::Elu => total += width as f64 * cost.elu,
+            Layer::LayerNorm { .. } => total += width as f64 * cost.layer_norm,
+            Layer::Relu => {}
+        }
+    }
+    total
+}
+
 fn criterion_mean_ns(group: &str, id: &str) -> Option<f64> {
     let dir = std::env::var_os("CARGO_TARGET_DIR")
         .map(PathBuf::from)
@@ -315,13 +382,17 @@ fn main() {
     c.final_summary();
 
     let peak = peak_mac_rate();
+    let cost = activation_cost();
     println!();
     println!(
-        "measured peak non-fused f32 multiply+add: {:.2} GMAC/s (one core)",
-        peak / 1e9
+        "measured peak non-fused f32 multiply+add: {:.2} GMAC/s (one core); per element: tanh {:.2} ns, ELU {:.2} ns, layer norm {:.2} ns",
+        peak / 1e9,
+        cost.tanh,
+        cost.elu,
+        cost.layer_norm
     );
     println!(
-        "{:<9} {:>7} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9} {:>10} {:>11}",
+        "{:<9} {:>7} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9} {:>9} {:>10} {:>11}",
         "shape",
         "MACs",
         "weights",
@@ -330,6 +401,7 @@ fn main() {
         "nalgebra",
         "MAC bnd",
         "BW bnd",
+        "act bnd",
         "lp3/bound",
         "candle/lp3"
     );
@@ -348,11 +420,12 @@ fn main() {
         let bw = read_bandwidth(weight_bytes.max(4096));
         let mac_bound = shape.macs() as f64 / peak * 1e9;
         let bw_bound = weight_bytes as f64 / bw * 1e9;
-        let bound = mac_bound.max(bw_bound);
+        let act_bound = activation_bound_ns(&policy, &cost);
+        let bound = mac_bound.max(bw_bound) + act_bound;
         let get = |id| criterion_mean_ns(shape.name(), id).unwrap_or(f64::NAN);
         let (lp3, candle, na) = (get("lp3"), get("candle"), get("nalgebra"));
         println!(
-            "{:<9} {:>7} {:>7}KB {:>7.2}us {:>7.2}us {:>8.2}us {:>7.2}us {:>7.2}us {:>9.2}x {:>10.1}x",
+            "{:<9} {:>7} {:>7}KB {:>7.2}us {:>7.2}us {:>8.2}us {:>7.2}us {:>7.2}us {:>7.2}us {:>9.2}x {:>10.1}x",
             shape.name(),
             shape.macs(),
             weight_bytes / 1024,
@@ -361,6 +434,7 @@ fn main() {
             na / 1e3,
             mac_bound / 1e3,
             bw_bound / 1e3,
+            act_bound / 1e3,
             lp3 / bound,
             candle / lp3
         );

@@ -144,9 +144,12 @@ impl CandleNet {
     }
 }
 
+/// A linear layer's `Wᵀ` and `b` as nalgebra values.
+type NalgebraLinear = (DMatrix<f32>, DVector<f32>);
+
 /// The network with nalgebra: `y = Wᵀ x + b` as a `DMatrix` times a `DVector`.
 struct NalgebraNet {
-    layers: Vec<(Option<(DMatrix<f32>, DVector<f32>)>, PeerLayer)>,
+    layers: Vec<(Option<NalgebraLinear>, PeerLayer)>,
 }
 
 impl NalgebraNet {

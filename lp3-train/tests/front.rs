@@ -11,15 +11,9 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
-fn python() -> PathBuf {
-    let venv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/deps/venv/bin/python");
-    assert!(
-        venv.exists(),
-        "the test venv is missing at {}: run `cargo xtask setup`",
-        venv.display()
-    );
-    venv
-}
+#[path = "oracle/venv.rs"]
+mod venv;
+use venv::python;
 
 /// pymoo's hypervolume and numpy's sparsity of each `(points, reference)` set.
 fn oracle(sets: &[(Vec<Vec<f64>>, Vec<f64>)]) -> (Vec<f64>, Vec<f64>) {

@@ -15,15 +15,9 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
-fn python() -> PathBuf {
-    let venv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/deps/venv/bin/python");
-    assert!(
-        venv.exists(),
-        "the test venv is missing at {}: run `cargo xtask setup`",
-        venv.display()
-    );
-    venv
-}
+#[path = "oracle/venv.rs"]
+mod venv;
+use venv::python;
 
 fn values(len: usize, seed: f32, scale: f32, offset: f32) -> Vec<f32> {
     (0..len)

@@ -116,7 +116,7 @@ pub fn front(bytes: &[u8], options: &FrontOptions) -> Result<Front, FrontError> 
     };
     let mut points = Vec::new();
     let mut returns = Vec::new();
-    for (eps, probability) in preferences(&policy, options.grid) {
+    for (eps, probability) in preference_points(&policy, options.grid) {
         let (r, constraints) = judge(&policy, env.as_mut(), &eps, options.episodes, 1)?;
         returns.push(r.iter().map(|x| *x as f64).collect::<Vec<f64>>());
         points.push(FrontPoint {
@@ -152,9 +152,10 @@ pub fn front(bytes: &[u8], options: &FrontOptions) -> Result<Front, FrontError> 
     })
 }
 
-/// Every combination of each distribution's points (support points with their probability, or
-/// the grid), the other objectives at the file's base ε.
-fn preferences(policy: &Policy<'_>, grid: Option<usize>) -> Vec<(Vec<f32>, Option<f32>)> {
+/// Every combination of each distribution's points (support points with their probability
+/// under p(ε), the product over distributions; or the grid, where a point off the support has
+/// none), the other objectives at the file's base ε.
+pub fn preference_points(policy: &Policy<'_>, grid: Option<usize>) -> Vec<(Vec<f32>, Option<f32>)> {
     let model = policy.model();
     let base: Vec<f32> = policy.selector().preference().values().to_vec();
     let mut settings = vec![(base, Some(1.0f32))];

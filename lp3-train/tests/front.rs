@@ -205,3 +205,41 @@ fn lp3_front_reports_a_consistent_front_of_a_trained_policy() {
         );
     }
 }
+
+#[test]
+fn every_combination_of_several_distributions_is_evaluated() {
+    // The humanoid reference policy: four objectives, a p(ε) on each of the last three.
+    let bytes = lp3_tests::golden::reference_file(lp3_tests::reference::Shape::Humanoid, 5, 0);
+    let policy = lp3_runtime::Policy::from_bytes(&bytes).unwrap();
+    let dists = &policy.model().preference.distributions;
+    assert_eq!(dists.len(), 3);
+    let base: Vec<f32> = policy.selector().preference().values().to_vec();
+    let points = lp3_train::front::preference_points(&policy, None);
+    let combinations: usize = dists.iter().map(|d| d.support.len()).product();
+    assert!(combinations > 1);
+    assert_eq!(points.len(), combinations);
+    let total: f32 = points.iter().map(|(_, p)| p.unwrap()).sum();
+    assert!(
+        (total - 1.0).abs() < 1e-4,
+        "probabilities of all combinations sum to {total}"
+    );
+    let mut seen = std::collections::HashSet::new();
+    for (eps, _) in &points {
+        assert_eq!(
+            eps[0], base[0],
+            "the objective without a distribution stays at its base"
+        );
+        assert!(
+            seen.insert(eps.iter().map(|e| e.to_bits()).collect::<Vec<_>>()),
+            "duplicate {eps:?}"
+        );
+        for d in dists.iter() {
+            assert!(d.support.iter().any(|s| s == eps[d.objective as usize]));
+        }
+    }
+    let grid = lp3_train::front::preference_points(&policy, Some(3));
+    assert_eq!(grid.len(), 27);
+    // The grid's ends are support points (probability known), its middle is not.
+    let ends = grid.iter().filter(|(_, p)| p.is_some()).count();
+    assert_eq!(ends, 8, "2 × 2 × 2 combinations of the ends");
+}

@@ -37,6 +37,20 @@ impl Algorithm {
     }
 }
 
+/// How a single learned preference (LP3[LS], LP3[MO-MPO]) takes its step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PreferenceStep {
+    /// Adam on `L = Σ ε_k f_k` (the paper's Module 2): the step's size is about
+    /// `lr_preference` whatever the size of the gap.
+    #[default]
+    Adam,
+    /// `θ_k −= lr_preference · f_k / s_k` on the unconstrained parameter (log ε, or λ's
+    /// softplus argument): a step proportional to the gap relative to the threshold's magnitude
+    /// `s_k`, so it shrinks as the constraint is approached.
+    Proportional,
+}
+
 /// A run's configuration. Saved as `config.toml` in the run directory.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -190,6 +204,8 @@ pub struct TrainConfig {
     /// without moving it: the policy first learns the task at `preference_init` (or p(ε)'s
     /// initial distribution) before the constraint's weight starts to follow its fitness.
     pub preference_warmup: usize,
+    /// The step rule of a single learned preference: `adam` or `proportional`.
+    pub preference_step: PreferenceStep,
 }
 
 impl Default for TrainConfig {
@@ -247,6 +263,7 @@ impl Default for TrainConfig {
             fitness_window: 0,
             preference_explore: 0.1,
             preference_warmup: 0,
+            preference_step: PreferenceStep::Adam,
         }
     }
 }

@@ -7,7 +7,7 @@
 //!   on every support point with fitness (8)/(9): every satisfying point scores 0, so the mass
 //!   settles on the whole satisfying set, and follows it as the policy changes.
 
-use crate::config::{Algorithm, TrainConfig};
+use crate::config::{Algorithm, PreferenceStep, TrainConfig};
 use crate::problem::Problem;
 use rand::Rng;
 
@@ -160,6 +160,9 @@ pub struct LearnedPreference {
     /// Range of ε (MO-MPO).
     pub range: (f32, f32),
     adam: HostAdam,
+    /// The step rule (runs saved before it existed took Adam steps).
+    #[serde(default)]
+    step: PreferenceStep,
 }
 
 fn inverse_softplus(y: f32) -> f32 {
@@ -171,7 +174,7 @@ fn inverse_softplus(y: f32) -> f32 {
 }
 
 impl LearnedPreference {
-    /// Starts every covered objective at `init`.
+    /// Starts every covered objective at `init`, stepping with Adam.
     pub fn new(objectives: Vec<usize>, init: f32, scalarization: bool, range: (f32, f32), lr: f64) -> Self {
         let theta = if scalarization {
             inverse_softplus(init)
@@ -185,7 +188,14 @@ impl LearnedPreference {
             scalarization,
             range,
             adam: HostAdam::new(n, lr),
+            step: PreferenceStep::Adam,
         }
+    }
+
+    /// The same with the step rule `step`.
+    pub fn with_step(mut self, step: PreferenceStep) -> Self {
+        self.step = step;
+        self
     }
 
     /// The current values (λ or ε), one per covered objective.
@@ -202,8 +212,27 @@ impl LearnedPreference {
             .collect()
     }
 
-    /// One descent step on `L = Σ ε_k f_k` given the signed gaps `f_k`.
-    pub fn update(&mut self, gaps: &[f32]) {
+    /// One step given the signed gaps `f_k` and the thresholds' magnitudes `s_k` (both in Q
+    /// units): Adam descent on `L = Σ ε_k f_k`, or the proportional step `θ_k −= lr f_k / s_k`.
+    pub fn update(&mut self, gaps: &[f32], scales: &[f32]) {
+        match self.step {
+            PreferenceStep::Adam => self.adam_step(gaps),
+            PreferenceStep::Proportional => {
+                let lr = self.adam.lr;
+                for ((t, f), s) in self.theta.iter_mut().zip(gaps).zip(scales) {
+                    *t -= (lr * (*f as f64) / (*s as f64)) as f32;
+                }
+            }
+        }
+        if !self.scalarization {
+            let (lo, hi) = (self.range.0.ln(), self.range.1.ln());
+            for t in &mut self.theta {
+                *t = t.clamp(lo, hi);
+            }
+        }
+    }
+
+    fn adam_step(&mut self, gaps: &[f32]) {
         let grads: Vec<f32> = self
             .theta
             .iter()
@@ -218,12 +247,6 @@ impl LearnedPreference {
             })
             .collect();
         self.adam.descend(&mut self.theta, &grads);
-        if !self.scalarization {
-            let (lo, hi) = (self.range.0.ln(), self.range.1.ln());
-            for t in &mut self.theta {
-                *t = t.clamp(lo, hi);
-            }
-        }
     }
 }
 
@@ -291,7 +314,8 @@ impl PreferenceModule {
                 cfg.algo == Algorithm::Ls,
                 cfg.preference_range,
                 cfg.lr_preference,
-            );
+            )
+            .with_step(cfg.preference_step);
             let features = PreferenceFeatures {
                 objectives: vec![],
                 centre: vec![],
@@ -403,7 +427,8 @@ impl PreferenceModule {
                     .iter()
                     .map(|o| constraint(*o).signed_gap(q[*o]))
                     .collect();
-                p.update(&gaps);
+                let scales: Vec<f32> = p.objectives.iter().map(|o| constraint(*o).scale()).collect();
+                p.update(&gaps, &scales);
                 q
             }
             PreferenceModule::Distribution(ds) => {
@@ -509,18 +534,40 @@ mod tests {
     fn a_violated_constraint_raises_its_preference_and_slack_lowers_it() {
         let mut lagrange = LearnedPreference::new(vec![1], 1.0, true, (1e-3, 1.0), 0.1);
         for _ in 0..10 {
-            lagrange.update(&[-0.5]); // Q̄ below β
+            lagrange.update(&[-0.5], &[1.0]); // Q̄ below β
         }
         assert!(lagrange.values()[0] > 1.5, "{:?}", lagrange.values());
         let mut kl = LearnedPreference::new(vec![1], 0.1, false, (1e-3, 1.0), 0.1);
         for _ in 0..10 {
-            kl.update(&[0.3]); // Q̄ above β: less weight needed
+            kl.update(&[0.3], &[1.0]); // Q̄ above β: less weight needed
         }
         assert!(kl.values()[0] < 0.1);
         for _ in 0..1000 {
-            kl.update(&[1.0]);
+            kl.update(&[1.0], &[1.0]);
         }
         assert_eq!(kl.values()[0], 1e-3, "clipped to the range");
+    }
+
+    #[test]
+    fn the_proportional_step_is_the_relative_gap_times_the_rate() {
+        let mut kl = LearnedPreference::new(vec![1], 0.1, false, (1e-3, 1.0), 0.01)
+            .with_step(PreferenceStep::Proportional);
+        // Q̄ 5 below a threshold of magnitude 10: θ = ln ε rises by 0.01 · 0.5.
+        kl.update(&[-5.0], &[10.0]);
+        let expected = (0.1f32.ln() + 0.005).exp();
+        assert!((kl.values()[0] - expected).abs() < 1e-6, "{:?}", kl.values());
+        // A gap ten times smaller moves it ten times less; none, not at all.
+        let before = kl.theta[0];
+        kl.update(&[-0.5], &[10.0]);
+        assert!((kl.theta[0] - before - 0.0005).abs() < 1e-7);
+        let before = kl.theta[0];
+        kl.update(&[0.0], &[10.0]);
+        assert_eq!(kl.theta[0], before);
+        // Slack lowers it; the range still clips.
+        for _ in 0..10_000 {
+            kl.update(&[10.0], &[10.0]);
+        }
+        assert_eq!(kl.values()[0], 1e-3);
     }
 
     #[test]

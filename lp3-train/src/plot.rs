@@ -208,59 +208,75 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
     })?;
     let mut written = curves(&out, &metrics, &config, &constraints)?;
     written.extend(preference(&out, &metrics, &config)?);
-    let summary = match read(&run.join("summary.json")) {
-        Ok(text) => Some(
-            serde_json::from_str::<serde_json::Value>(&text).map_err(|e| PlotError::Read {
-                path: run.join("summary.json"),
-                reason: e.to_string(),
-            })?,
-        ),
-        Err(_) => None,
-    };
-    if let (crate::config::Algorithm::MoMpoD, Some(summary)) = (config.algo, &summary) {
-        // One figure per constraint (`pareto` for the first, `pareto-{objective}` for the
-        // others), each with every evaluated policy.
-        let task = metrics.objectives().first().cloned().unwrap_or_default();
-        for (ci, c) in constraints.iter().enumerate() {
-            let points = pareto_points(summary, c, &task, constraints.len());
-            let name = if ci == 0 {
-                "pareto".to_owned()
-            } else {
-                format!("pareto-{}", c.objective)
-            };
-            let title = format!(
-                "{}: percentile policies of p(ε), {task} vs {}",
-                config.task, c.objective
-            );
-            written.extend(pareto(&out.join(name), &title, &task, c, &points)?);
-        }
+    let task = metrics.objectives().first().cloned().unwrap_or_default();
+    if let (crate::config::Algorithm::MoMpoD, Some(summary)) =
+        (config.algo, optional_json(&run.join("summary.json"))?)
+    {
+        written.extend(pareto_figures(
+            &out,
+            "pareto",
+            &constraints,
+            |c| {
+                let title = format!(
+                    "{}: percentile policies of p(ε), {task} vs {}",
+                    config.task, c.objective
+                );
+                (title, pareto_points(&summary, c, &task, constraints.len()))
+            },
+            &task,
+        )?);
     }
-    if let Ok(text) = read(&run.join("front.json")) {
-        let front: serde_json::Value = serde_json::from_str(&text).map_err(|e| PlotError::Read {
-            path: run.join("front.json"),
-            reason: e.to_string(),
-        })?;
-        let task = metrics.objectives().first().cloned().unwrap_or_default();
-        for (ci, c) in constraints.iter().enumerate() {
-            let name = if ci == 0 {
-                "front".to_owned()
-            } else {
-                format!("front-{}", c.objective)
-            };
-            let title = format!(
-                "{}: lp3 front, {task} vs {} (* non-dominated)",
-                config.task, c.objective
-            );
-            written.extend(pareto(
-                &out.join(name),
-                &title,
-                &task,
-                c,
-                &front_points(&front, c, &task),
-            )?);
-        }
+    if let Some(front) = optional_json(&run.join("front.json"))? {
+        written.extend(pareto_figures(
+            &out,
+            "front",
+            &constraints,
+            |c| {
+                let title = format!(
+                    "{}: lp3 front, {task} vs {} (* non-dominated)",
+                    config.task, c.objective
+                );
+                (title, front_points(&front, c, &task))
+            },
+            &task,
+        )?);
     }
     Ok(written)
+}
+
+/// One figure per constraint, `STEM` for the first and `STEM-OBJECTIVE` for the others, each
+/// with the title and points `figure` gives for it.
+fn pareto_figures(
+    out: &Path,
+    stem: &str,
+    constraints: &[Constraint],
+    figure: impl Fn(&Constraint) -> (String, Vec<(f64, f64, String)>),
+    task: &str,
+) -> Result<Vec<PathBuf>, PlotError> {
+    let mut written = Vec::new();
+    for (ci, c) in constraints.iter().enumerate() {
+        let name = if ci == 0 {
+            stem.to_owned()
+        } else {
+            format!("{stem}-{}", c.objective)
+        };
+        let (title, points) = figure(c);
+        written.extend(pareto(&out.join(name), &title, task, c, &points)?);
+    }
+    Ok(written)
+}
+
+/// A JSON file of the run parsed, or `None` when it is not there.
+fn optional_json(path: &Path) -> Result<Option<serde_json::Value>, PlotError> {
+    let Ok(text) = read(path) else {
+        return Ok(None);
+    };
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|e| PlotError::Read {
+            path: path.to_owned(),
+            reason: e.to_string(),
+        })
 }
 
 /// `lp3 front`'s points as (constrained return, task return, label): the label is the

@@ -7,34 +7,18 @@
 use lp3_train::config::{Algorithm, TrainConfig};
 use lp3_train::pareto::{dominates, hypervolume, non_dominated, sparsity};
 use serde_json::{json, Value};
-use std::io::Write;
 use std::path::PathBuf;
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 #[path = "oracle/venv.rs"]
 mod venv;
-use venv::python;
+use venv::run_oracle;
 
 /// pymoo's hypervolume and numpy's sparsity of each `(points, reference)` set.
 fn oracle(sets: &[(Vec<Vec<f64>>, Vec<f64>)]) -> (Vec<f64>, Vec<f64>) {
-    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/oracle/front.py");
-    let mut child = Command::new(python())
-        .arg(script)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
     let request =
         json!({ "sets": sets.iter().map(|(p, r)| json!({"points": p, "reference": r})).collect::<Vec<_>>() });
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(request.to_string().as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    assert!(out.status.success(), "front.py failed");
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = run_oracle("front.py", &request);
     let floats = |k: &str| {
         v[k].as_array()
             .unwrap()

@@ -11,13 +11,10 @@ use lp3_train::mompo_host::{
     e_step, m_step, EStepValues, GaussianValues, HostEStep, MStepGrads, RawDuals, TrustRegion,
 };
 use serde_json::{json, Value};
-use std::io::Write;
-use std::path::PathBuf;
-use std::process::{Command, Stdio};
 
 #[path = "oracle/venv.rs"]
 mod venv;
-use venv::python;
+use venv::run_oracle;
 
 fn values(len: usize, seed: f32, scale: f32, offset: f32) -> Vec<f32> {
     (0..len)
@@ -166,22 +163,7 @@ fn critic_case() -> (Value, CriticValues) {
 
 /// The oracle's outputs for `inputs`, one per case.
 fn oracle(inputs: &[Value]) -> Vec<Value> {
-    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/oracle/mpo.py");
-    let mut child = Command::new(python())
-        .arg(&script)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(serde_json::to_string(inputs).unwrap().as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    assert!(out.status.success(), "the oracle failed");
-    serde_json::from_slice(&out.stdout).unwrap()
+    serde_json::from_value(run_oracle("mpo.py", &Value::Array(inputs.to_vec()))).unwrap()
 }
 
 #[test]

@@ -1,7 +1,10 @@
-//! The test venv's interpreter (made by `cargo xtask setup`), shared by the tests that check
-//! lp3 against Python implementations (`#[path]`-included, so it is not a test of its own).
+//! The test venv's interpreter (made by `cargo xtask setup`) and the JSON-in, JSON-out call of
+//! an oracle script, shared by the tests that check lp3 against Python implementations
+//! (`#[path]`-included, so it is not a test of its own).
 
+use std::io::Write;
 use std::path::PathBuf;
+use std::process::{Command, Stdio};
 
 /// `target/deps/venv/bin/python`, or a panic that says how to make it.
 pub fn python() -> PathBuf {
@@ -12,4 +15,26 @@ pub fn python() -> PathBuf {
         venv.display()
     );
     venv
+}
+
+/// Runs `tests/oracle/SCRIPT` with `request` as JSON on its stdin; returns its stdout's JSON.
+pub fn run_oracle(script: &str, request: &serde_json::Value) -> serde_json::Value {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/oracle")
+        .join(script);
+    let mut child = Command::new(python())
+        .arg(&path)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(request.to_string().as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{script} failed");
+    serde_json::from_slice(&out.stdout).unwrap()
 }

@@ -249,6 +249,46 @@ pub struct Provenance<'a> {
     pub trainer_version: &'a str,
 }
 
+impl PreferenceKind {
+    /// The name lp3's tools print for it (ONNX metadata, the Python package).
+    pub const fn name(self) -> &'static str {
+        match self {
+            PreferenceKind::ScalarizationWeights => "scalarization_weights",
+            PreferenceKind::KlBounds => "kl_bounds",
+        }
+    }
+}
+
+impl PreferenceEncoding {
+    /// The name lp3's tools print for it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            PreferenceEncoding::Linear => "linear",
+            PreferenceEncoding::Log => "log",
+        }
+    }
+}
+
+impl GaussianHead<'_> {
+    /// The name lp3's tools print for the head's kind.
+    pub const fn name(&self) -> &'static str {
+        match self {
+            GaussianHead::FixedLogStd { .. } => "fixed_log_std",
+            GaussianHead::StateDependentScale { .. } => "state_dependent_scale",
+        }
+    }
+}
+
+impl ClipRule {
+    /// The name lp3's tools print for it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            ClipRule::Clamp => "clamp",
+            ClipRule::TanhRescale => "tanh_rescale",
+        }
+    }
+}
+
 impl<'a> Model<'a> {
     /// Visits every float array in file order, naming each one. Decoding uses it to bind the
     /// arrays to the data section; encoding uses it to lay the data section out.

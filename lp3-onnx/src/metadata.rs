@@ -2,7 +2,7 @@
 //! provenance, as JSON values of `metadata_props`.
 
 use crate::proto::StringStringEntryProto;
-use lp3_model_format::{ClipRule, Model, PreferenceEncoding, PreferenceKind, ReturnUnit, Role};
+use lp3_model_format::{Model, ReturnUnit, Role};
 use serde_json::{json, Value};
 
 /// The metadata entries of `model`.
@@ -60,10 +60,7 @@ fn preference(model: &Model<'_>) -> Value {
     let p = &model.preference;
     let name = |k: u8| model.objectives.get(k as usize).map(|o| o.name).unwrap_or("");
     json!({
-        "kind": match p.kind {
-            PreferenceKind::ScalarizationWeights => "scalarization_weights",
-            PreferenceKind::KlBounds => "kl_bounds",
-        },
+        "kind": p.kind.name(),
         "base": p.base.iter().collect::<Vec<f32>>(),
         "distributions": p.distributions.iter().map(|d| json!({
             "objective": name(d.objective),
@@ -72,10 +69,7 @@ fn preference(model: &Model<'_>) -> Value {
         })).collect::<Vec<_>>(),
         "inputs": p.inputs.iter().map(|i| json!({
             "objective": name(i.objective),
-            "encoding": match i.encoding {
-                PreferenceEncoding::Linear => "linear",
-                PreferenceEncoding::Log => "log",
-            },
+            "encoding": i.encoding.name(),
             "offset": i.offset,
             "scale": i.scale,
         })).collect::<Vec<_>>(),
@@ -87,9 +81,6 @@ fn action(model: &Model<'_>) -> Value {
     json!({
         "low": a.low.iter().collect::<Vec<f32>>(),
         "high": a.high.iter().collect::<Vec<f32>>(),
-        "clip": match a.clip {
-            ClipRule::Clamp => "clamp",
-            ClipRule::TanhRescale => "tanh_rescale",
-        },
+        "clip": a.clip.name(),
     })
 }

@@ -11,7 +11,7 @@
 //! Every error is a Python exception carrying lp3's message: `lp3.Lp3Error` (a `ValueError`)
 //! for a file, observation or preference the runtime refuses, `OSError` for an unreadable file.
 
-use lp3_model_format::{ClipRule, GaussianHead, Layer, PreferenceKind, Role};
+use lp3_model_format::{Layer, Role};
 use lp3_runtime::{Preference, PreferenceSelector};
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyReadonlyArrayDyn, PyUntypedArrayMethods};
@@ -352,11 +352,7 @@ impl Policy {
             objectives.append(entry)?;
         }
         d.set_item("objectives", objectives)?;
-        let kind = match model.preference.kind {
-            PreferenceKind::ScalarizationWeights => "scalarization_weights",
-            PreferenceKind::KlBounds => "kl_bounds",
-        };
-        d.set_item("preference_kind", kind)?;
+        d.set_item("preference_kind", model.preference.kind.name())?;
         d.set_item(
             "preference_base",
             model.preference.base.iter().collect::<Vec<f32>>(),
@@ -364,18 +360,10 @@ impl Policy {
         d.set_item("preference_distribution", self.preference_distribution(py)?)?;
         let layers: Vec<String> = model.network.layers.iter().map(describe).collect();
         d.set_item("layers", layers)?;
-        let head = match model.head {
-            GaussianHead::FixedLogStd { .. } => "fixed_log_std",
-            GaussianHead::StateDependentScale { .. } => "state_dependent_scale",
-        };
-        d.set_item("head", head)?;
+        d.set_item("head", model.head.name())?;
         d.set_item("action_low", model.action.low.iter().collect::<Vec<f32>>())?;
         d.set_item("action_high", model.action.high.iter().collect::<Vec<f32>>())?;
-        let clip = match model.action.clip {
-            ClipRule::Clamp => "clamp",
-            ClipRule::TanhRescale => "tanh_rescale",
-        };
-        d.set_item("clip", clip)?;
+        d.set_item("clip", model.action.clip.name())?;
         d.set_item("golden_cases", model.golden.count)?;
         d.set_item("self_test_passed", self.self_test().is_ok())?;
         Ok(d)

@@ -189,12 +189,11 @@ impl Policy {
         let (rows, batched) = rows(&array, policy.observation_dim(), "obs")?;
         let prefs = self.preferences(rows.len(), percentile, eps)?;
         let a = policy.action_dim();
-        let mut outs: Vec<Vec<f32>> = vec![vec![0.0; rows.len() * a]; N];
+        let mut outs: [Vec<f32>; N] = std::array::from_fn(|_| vec![0.0; rows.len() * a]);
         let mut scratch = vec![0.0; policy.scratch_len()];
         for (i, row) in rows.iter().enumerate() {
-            let mut slices: Vec<&mut [f32]> = outs.iter_mut().map(|o| &mut o[i * a..(i + 1) * a]).collect();
-            let mut fixed: [&mut [f32]; N] = std::array::from_fn(|_| slices.remove(0));
-            f(policy, row, prefs.get(i), &mut scratch, &mut fixed).map_err(|e| match batched {
+            let mut row_outs = outs.each_mut().map(|o| &mut o[i * a..(i + 1) * a]);
+            f(policy, row, prefs.get(i), &mut scratch, &mut row_outs).map_err(|e| match batched {
                 true => lp3_error(format!("row {i}: {e}")),
                 false => lp3_error(e),
             })?;

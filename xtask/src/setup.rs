@@ -11,12 +11,14 @@ pub const TARGETS: [&str; 3] = [
 ];
 
 /// Debian packages, each with a program that shows it is installed.
-const PACKAGES: [(&str, &str); 5] = [
+const PACKAGES: [(&str, &str); 6] = [
     ("qemu-system-arm", "qemu-system-arm"),
     ("binutils-arm-none-eabi", "arm-none-eabi-size"),
     ("qemu-user", "qemu-aarch64"),
     ("gcc-aarch64-linux-gnu", "aarch64-linux-gnu-gcc"),
     ("libc6-dev-arm64-cross", "/usr/aarch64-linux-gnu/lib/libc.so.6"),
+    // The broker of distributed runs; the tests start their own server on a free port.
+    ("redis-server", "redis-server"),
 ];
 
 pub fn run() -> Result {
@@ -87,7 +89,7 @@ pub fn run() -> Result {
     }
     python_deps()?;
     eprintln!(
-        "setup: targets {}, QEMU, binutils, aarch64 cross tools, MuJoCo {MUJOCO}, dm_control {DM_CONTROL} and its venv (with onnx {ONNX}, onnxruntime {ONNXRUNTIME}, the lp3 Python package) present",
+        "setup: targets {}, QEMU, binutils, aarch64 cross tools, Redis, MuJoCo {MUJOCO}, dm_control {DM_CONTROL} and its venv (with onnx {ONNX}, onnxruntime {ONNXRUNTIME}, the lp3 Python package) present",
         TARGETS.join(", ")
     );
     Ok(())

@@ -56,8 +56,10 @@ pub struct LearnerLink {
 }
 
 impl LearnerLink {
-    /// Connects (the broker must answer now) and publishes `info` for `run`.
-    pub fn open(url: &BrokerUrl, run: &RunId, info: RunInfo, quiet: bool) -> Result<Self, BrokerError> {
+    /// Connects (the broker must answer now) and publishes `info` for `run`. A `fresh` run
+    /// first deletes whatever an earlier run under the same id left; a resumed one keeps the
+    /// stream, so the batches its actors sent meanwhile are read.
+    pub fn open(url: &BrokerUrl, run: &RunId, info: RunInfo, fresh: bool, quiet: bool) -> Result<Self, BrokerError> {
         let link = Link::open(url, "learner", false, quiet)?;
         let mut l = LearnerLink {
             link,
@@ -68,6 +70,11 @@ impl LearnerLink {
             open: redis::Script::new(OPEN),
             ack: redis::Script::new(ACK),
         };
+        if fresh {
+            let k = &l.keys;
+            let all = [&k.info, &k.snapshot, &k.transitions, &k.produced, &k.consumed, &k.limit, &k.seqs];
+            l.link.call(|con| con.del::<_, ()>(&all[..]))?;
+        }
         l.restore()?;
         Ok(l)
     }

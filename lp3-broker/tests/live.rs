@@ -52,7 +52,7 @@ fn the_limit_sequence_numbers_and_acks_hold_across_a_broker_restart() {
     assert_eq!(actor.info().unwrap(), None, "nothing published yet");
     assert_eq!(actor.send(&batch(0), 2, "a/5", 0).unwrap(), Send::NoRun);
 
-    let mut learner = LearnerLink::open(&url, &run, info(), true).unwrap();
+    let mut learner = LearnerLink::open(&url, &run, info(), true, true).unwrap();
     assert_eq!(actor.info().unwrap(), Some(Ok(info())));
     assert_eq!(actor.send(&batch(0), 2, "a/5", 0).unwrap(), Send::Wait, "limit 0");
     learner.open_room(3).unwrap();

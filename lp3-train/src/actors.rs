@@ -11,14 +11,12 @@
 //! transition: threaded runs are not bit-reproducible. `actors = 0` keeps the single-threaded,
 //! bit-reproducible loop of [`crate::actor::Actor`].
 
-use crate::actor::EpisodeState;
 use crate::env::{EnvError, TaskSpec};
-use crate::preference::draw_index;
+use crate::remote_feed::{run_feed, FeedReport, FeedSettings};
 use crate::replay::{Replay, Transition};
+use crate::snapshot_actor::SnapshotActor;
 use lp3_runtime::Policy;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha12Rng;
-use rand_distr::StandardNormal;
+use rand::Rng;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex, RwLock};
 use std::thread::JoinHandle;
@@ -96,20 +94,31 @@ impl RateLimiter {
         self.changed.notify_all();
     }
 
+    /// Transitions that may still be inserted before the inserters are `extra` transitions
+    /// beyond the tolerance ahead of the learner.
+    pub fn insert_room(&self, extra: u64) -> u64 {
+        let (i, s) = self.counts();
+        let allowed = self.min_size as f64 + (s as f64 + self.tolerance) / self.samples_per_insert;
+        (allowed.floor() as u64 + extra).saturating_sub(i)
+    }
+
     /// (inserts, samples) so far.
     pub fn counts(&self) -> (u64, u64) {
         *self.counts.lock().expect("limiter lock")
     }
 }
 
-/// What the actors and the learner share.
-struct Shared {
-    replay: Mutex<Replay>,
-    limiter: RateLimiter,
-    snapshot: RwLock<(u64, Arc<Vec<u8>>)>,
-    finished: Mutex<Vec<Vec<f32>>>,
-    env_steps: AtomicU64,
-    stop: AtomicBool,
+/// What the actors, the broker feed and the learner share.
+pub(crate) struct Shared {
+    pub(crate) replay: Mutex<Replay>,
+    pub(crate) limiter: RateLimiter,
+    /// The newest snapshot and its version (the learner step it was exported at).
+    pub(crate) snapshot: RwLock<(u64, Arc<Vec<u8>>)>,
+    pub(crate) finished: Mutex<Vec<Vec<f32>>>,
+    pub(crate) env_steps: AtomicU64,
+    pub(crate) stop: AtomicBool,
+    /// Raised by [`ActorPool::stop`]: the run ended normally (the feed tells the actors).
+    pub(crate) finish: AtomicBool,
     error: Mutex<Option<String>>,
 }
 
@@ -138,10 +147,11 @@ pub struct PoolSettings {
     pub explore: f32,
 }
 
-/// K actor threads and the replay they fill.
+/// K actor threads (and, in a distributed run, the broker feed) and the replay they fill.
 pub struct ActorPool {
     shared: Arc<Shared>,
     threads: Vec<JoinHandle<()>>,
+    feed: Option<JoinHandle<Option<FeedReport>>>,
 }
 
 /// Why the pool failed.
@@ -160,8 +170,14 @@ pub enum PoolError {
 
 impl ActorPool {
     /// Starts the threads of `settings`, acting with the model `snapshot` (an exported `.lp3`
-    /// file) until the first [`ActorPool::publish`].
-    pub fn start(task: &TaskSpec, settings: &PoolSettings, snapshot: Vec<u8>) -> Result<Self, PoolError> {
+    /// file) until the first [`ActorPool::publish`], and the broker feed when `remote` is
+    /// given.
+    pub fn start(
+        task: &TaskSpec,
+        settings: &PoolSettings,
+        snapshot: Vec<u8>,
+        remote: Option<FeedSettings>,
+    ) -> Result<Self, PoolError> {
         let PoolSettings {
             actors,
             envs_per_actor,
@@ -182,6 +198,7 @@ impl ActorPool {
             finished: Mutex::new(Vec::new()),
             env_steps: AtomicU64::new(0),
             stop: AtomicBool::new(false),
+            finish: AtomicBool::new(false),
             error: Mutex::new(None),
         });
         let mut threads = Vec::with_capacity(actors);
@@ -194,25 +211,45 @@ impl ActorPool {
             let seed = crate::actor::episode_seed_base(seed, a + 1);
             threads.push(std::thread::spawn(move || {
                 if let Err(e) = run_actor(&shared, envs, n_step, gamma, seed, explore) {
-                    *shared.error.lock().expect("error lock") = Some(e);
-                    shared.stop.store(true, Ordering::Relaxed);
-                    shared.limiter.changed.notify_all();
+                    shared.fail(e);
                 }
             }));
         }
-        Ok(ActorPool { shared, threads })
+        let feed = remote.map(|settings| {
+            let shared = shared.clone();
+            std::thread::spawn(move || match run_feed(&shared, settings) {
+                Ok(report) => Some(report),
+                Err(e) => {
+                    shared.fail(format!("broker: {e}"));
+                    None
+                }
+            })
+        });
+        Ok(ActorPool {
+            shared,
+            threads,
+            feed,
+        })
     }
 
-    /// Publishes a new policy snapshot (the actors pick it up before their next step).
-    pub fn publish(&self, snapshot: Vec<u8>) {
-        let mut s = self.shared.snapshot.write().expect("snapshot lock");
-        *s = (s.0 + 1, Arc::new(snapshot));
+    /// Publishes the policy snapshot exported at learner step `version` (the actors pick it
+    /// up before their next step).
+    pub fn publish(&self, version: u64, snapshot: Vec<u8>) {
+        *self.shared.snapshot.write().expect("snapshot lock") = (version, Arc::new(snapshot));
     }
 
     /// Waits for permission and returns a batch of `n` transitions (copied out of the replay);
     /// an actor's failure is returned instead.
     pub fn sample(&self, n: usize, rng: &mut impl Rng) -> Result<Vec<Transition>, PoolError> {
+        let (since, mut said) = (std::time::Instant::now(), false);
         loop {
+            if !said && self.feed.is_some() && since.elapsed() > Duration::from_secs(10) {
+                let (inserted, _) = self.shared.limiter.counts();
+                eprintln!(
+                    "learner: waited 10 s for transitions ({inserted} inserted so far); actor processes join with `lp3 actor`"
+                );
+                said = true;
+            }
             if let Some(e) = self.shared.error.lock().expect("error lock").clone() {
                 return Err(PoolError::Actor(e));
             }
@@ -273,17 +310,29 @@ impl ActorPool {
         self.shared.limiter.counts()
     }
 
-    /// Stops the actors and waits for them.
-    pub fn stop(mut self) {
-        self.halt();
+    /// Ends the run: stops the actors and waits for them; the broker feed (if any) tells the
+    /// remote actors the run is finished and returns its counts.
+    pub fn stop(mut self) -> Option<FeedReport> {
+        self.shared.finish.store(true, Ordering::Relaxed);
+        self.halt()
     }
 
-    fn halt(&mut self) {
+    fn halt(&mut self) -> Option<FeedReport> {
         self.shared.stop.store(true, Ordering::Relaxed);
         self.shared.limiter.changed.notify_all();
         for t in self.threads.drain(..) {
             let _ = t.join();
         }
+        self.feed.take().and_then(|f| f.join().ok().flatten())
+    }
+}
+
+impl Shared {
+    /// Records an actor's (or the feed's) failure and stops the pool.
+    fn fail(&self, e: String) {
+        *self.error.lock().expect("error lock") = Some(e);
+        self.stop.store(true, Ordering::Relaxed);
+        self.limiter.changed.notify_all();
     }
 }
 
@@ -293,78 +342,38 @@ impl Drop for ActorPool {
     }
 }
 
-/// One ε draw from the model's preference: each learned p(ε_k) sampled (uniformly with
-/// probability `explore`, as the learner draws), the rest at base.
-fn draw_preference(policy: &Policy<'_>, explore: f32, rng: &mut ChaCha12Rng) -> Vec<f32> {
-    let spec = &policy.model().preference;
-    let mut eps: Vec<f32> = spec.base.iter().collect();
-    for d in spec.distributions.iter() {
-        let probabilities: Vec<f32> = d.probabilities.iter().collect();
-        let pick = draw_index(&probabilities, explore, rng);
-        eps[d.objective as usize] = d.support.get(pick).unwrap_or(eps[d.objective as usize]);
-    }
-    eps
-}
-
 fn run_actor(
     shared: &Shared,
-    mut envs: Vec<Box<dyn crate::env::Env>>,
+    envs: Vec<Box<dyn crate::env::Env>>,
     n_step: usize,
     gamma: f32,
     seed: u64,
     explore: f32,
 ) -> Result<(), String> {
-    let mut rng = ChaCha12Rng::seed_from_u64(seed);
-    let mut next_seed = seed;
-    let n = envs.len();
-    let spec = envs[0].spec().clone();
-    let mut episodes = Vec::with_capacity(n);
-    for env in envs.iter_mut() {
-        next_seed += 1;
-        let obs = env.reset(next_seed).map_err(|e| e.to_string())?;
-        episodes.push(EpisodeState::new(obs, n_step, gamma, spec.objectives.len()));
-    }
-    let (mut mean, mut std) = (vec![0.0; spec.action_dim], vec![0.0; spec.action_dim]);
+    let mut actor = SnapshotActor::new(envs, n_step, gamma, seed, explore).map_err(|e| e.to_string())?;
+    let n = actor.len() as u64;
+    let (mut batch, mut finished) = (Vec::new(), Vec::new());
     while !shared.stop.load(Ordering::Relaxed) {
         let (version, bytes) = shared.snapshot.read().expect("snapshot lock").clone();
         let policy = Policy::from_bytes(&bytes).map_err(|e| e.to_string())?;
-        let mut scratch = vec![0.0; policy.scratch_len()];
-        let mut prefs: Vec<Vec<f32>> = (0..n)
-            .map(|_| draw_preference(&policy, explore, &mut rng))
-            .collect();
+        actor.adopt(&policy);
         while !shared.stop.load(Ordering::Relaxed)
             && shared.snapshot.read().expect("snapshot lock").0 == version
         {
-            if !shared.limiter.await_insert(n as u64, Duration::from_millis(100)) {
+            if !shared.limiter.await_insert(n, Duration::from_millis(100)) {
                 continue;
             }
-            let mut batch = Vec::new();
-            for i in 0..n {
-                let pref = policy.preference(&prefs[i]).map_err(|e| e.to_string())?;
-                policy
-                    .gaussian(&episodes[i].obs, &pref, &mut scratch, &mut mean, &mut std)
-                    .map_err(|e| e.to_string())?;
-                let action: Vec<f32> = (0..spec.action_dim)
-                    .map(|d| {
-                        let xi: f32 = rng.sample(StandardNormal);
-                        (mean[d] + std[d] * xi).clamp(spec.action_low[d], spec.action_high[d])
-                    })
-                    .collect();
-                let step = envs[i].step(&action).map_err(|e| e.to_string())?;
-                let (transitions, ended) = episodes[i].record(action, step);
-                batch.extend(transitions);
-                if let Some(r) = ended {
-                    shared.finished.lock().expect("finished lock").push(r);
-                    next_seed += 1;
-                    episodes[i].begin(envs[i].reset(next_seed).map_err(|e| e.to_string())?);
-                    prefs[i] = draw_preference(&policy, explore, &mut rng);
-                }
+            actor
+                .step(&policy, &mut batch, &mut finished)
+                .map_err(|e| e.to_string())?;
+            if !finished.is_empty() {
+                shared.finished.lock().expect("finished lock").append(&mut finished);
             }
-            shared.env_steps.fetch_add(n as u64, Ordering::Relaxed);
+            shared.env_steps.fetch_add(n, Ordering::Relaxed);
             let count = batch.len() as u64;
             {
                 let mut replay = shared.replay.lock().expect("replay lock");
-                for t in batch {
+                for t in batch.drain(..) {
                     replay.insert(t);
                 }
             }

@@ -8,6 +8,7 @@ use crate::config::TrainConfig;
 use crate::env::{EnvError, TaskSpec};
 use crate::export::{export, ExportError};
 use crate::learner::Learner;
+use crate::remote_feed::{BrokerSettings, FeedReport};
 use crate::replay::{Replay, Transition};
 use rand_chacha::ChaCha12Rng;
 
@@ -23,6 +24,18 @@ pub enum CollectorError {
     /// The policy snapshot for the actor threads could not be exported.
     #[error(transparent)]
     Export(#[from] ExportError),
+    /// The broker of a distributed run refused or could not be reached.
+    #[error(transparent)]
+    Broker(#[from] lp3_broker::BrokerError),
+}
+
+/// What stopping the collector reports.
+#[derive(Debug, Default)]
+pub struct Stopped {
+    /// The rate limiter's (inserts, samples), when there was one.
+    pub limiter: Option<(u64, u64)>,
+    /// The broker feed's counts, in a distributed run.
+    pub broker: Option<FeedReport>,
 }
 
 /// Where a resumed run's actors continue from.
@@ -43,7 +56,7 @@ pub enum Collector {
         /// The replay buffer.
         replay: Replay,
     },
-    /// `actors ≥ 1`: threads acting with policy snapshots.
+    /// `actors ≥ 1`, or a broker: threads and remote actors acting with policy snapshots.
     Pool {
         /// The threads and their shared replay.
         pool: ActorPool,
@@ -56,7 +69,8 @@ pub enum Collector {
 
 impl Collector {
     /// Starts collecting for `learner` on `task`: from scratch, or from a checkpoint's
-    /// `resume` point and (when it saved one) `replay`. The inline actor fills the replay to
+    /// `resume` point and (when it saved one) `replay`; with `broker`, actor processes feed
+    /// the replay too (publishing the run there first). The inline actor fills the replay to
     /// `max(replay_min, batch)` before returning.
     pub fn start(
         cfg: &TrainConfig,
@@ -64,8 +78,9 @@ impl Collector {
         learner: &mut Learner,
         resume: Option<ResumePoint>,
         replay: Option<Replay>,
+        broker: Option<&BrokerSettings>,
     ) -> Result<Self, CollectorError> {
-        if cfg.actors == 0 {
+        if cfg.actors == 0 && broker.is_none() {
             let mut actor = Actor::new(task, cfg.env_steps_per_update, cfg.seed, learner)?;
             let mut replay = replay.unwrap_or_else(|| Replay::new(cfg.replay_max));
             if let Some(at) = resume {
@@ -79,7 +94,13 @@ impl Collector {
             return Ok(Collector::Inline { actor, replay });
         }
         let (seed, env_steps_before) = resume.map_or((cfg.seed, 0), |at| (at.actor_seed, at.env_steps));
-        let envs_per_actor = cfg.env_steps_per_update.div_ceil(cfg.actors);
+        let envs_per_actor = cfg.env_steps_per_update.div_ceil(cfg.actors.max(1));
+        // Threads step envs_per_actor × actors environments per learner step; without threads
+        // the remote actors are held to env_steps_per_update.
+        let steps_per_update = match cfg.actors {
+            0 => cfg.env_steps_per_update,
+            k => envs_per_actor * k,
+        };
         let settings = PoolSettings {
             actors: cfg.actors,
             envs_per_actor,
@@ -87,13 +108,15 @@ impl Collector {
             gamma: cfg.gamma,
             replay_min: cfg.replay_min.max(cfg.batch),
             replay_max: cfg.replay_max,
-            samples_per_insert: cfg.batch as f64 / (envs_per_actor * cfg.actors) as f64,
+            samples_per_insert: cfg.batch as f64 / steps_per_update as f64,
             tolerance: 2.0 * cfg.batch as f64,
             seed,
             explore: cfg.preference_explore,
         };
         let snapshot = export(learner, &task.to_string(), env_steps_before, 1)?;
-        let pool = ActorPool::start(task, &settings, snapshot)?;
+        let fresh = resume.is_none();
+        let feed = broker.map(|b| b.open_feed(cfg, &learner.spec, fresh)).transpose()?;
+        let pool = ActorPool::start(task, &settings, snapshot, feed)?;
         if let Some(replay) = replay {
             pool.preload(replay);
         }
@@ -181,21 +204,23 @@ impl Collector {
     ) -> Result<(), CollectorError> {
         if let Collector::Pool { pool, .. } = self {
             if step % every == 0 {
-                pool.publish(export(learner, &task.to_string(), self.env_steps(), 1)?);
+                let snapshot = export(learner, &task.to_string(), self.env_steps(), 1)?;
+                pool.publish(step as u64, snapshot);
             }
         }
         Ok(())
     }
 
-    /// Stops the threads; returns the limiter's (inserts, samples) when there were any.
-    pub fn stop(self) -> Option<(u64, u64)> {
+    /// Ends the run: stops the threads (and tells remote actors it is finished); returns the
+    /// limiter's (inserts, samples) and the broker's counts when there were any.
+    pub fn stop(self) -> Stopped {
         match self {
             Collector::Pool { pool, .. } => {
-                let counts = pool.limiter_counts();
-                pool.stop();
-                Some(counts)
+                let limiter = Some(pool.limiter_counts());
+                let broker = pool.stop();
+                Stopped { limiter, broker }
             }
-            Collector::Inline { .. } => None,
+            Collector::Inline { .. } => Stopped::default(),
         }
     }
 }

@@ -4,6 +4,8 @@
 //! lp3 tasks
 //! lp3 train --task T --algo ls|mo-mpo|mo-mpo-d [--constraint C]... [--steps N] [--seed S] [--actors K] [--config F] [--out DIR]
 //! lp3 train --resume RUN_DIR
+//! lp3 train ... --broker redis://HOST:PORT/DB [--run-id ID] [--broker-ca CA.pem]   (actor processes join)
+//! lp3 actor --broker redis://HOST:PORT/DB --run RUN_ID [--envs N] [--id NAME] [--broker-ca CA.pem]
 //! lp3 eval RUN_DIR_OR_POLICY [--episodes N] [--percentiles 0.1,0.5,0.9] [--json]
 //! lp3 export RUN_DIR|FILE.lp3 [-o FILE.lp3] [--onnx FILE.onnx]
 //! lp3 front RUN_DIR|FILE.lp3 [--grid N] [--episodes N] [--ref R1,R2,…] [--json]
@@ -64,6 +66,77 @@ struct TrainArgs {
     /// Continue the run in this directory from its last checkpoint (other flags ignored).
     #[arg(long, conflicts_with_all = ["task", "algo", "config", "out"])]
     resume: Option<PathBuf>,
+    #[command(flatten)]
+    broker: BrokerArgs,
+    /// The run's id on the broker (default: the run directory's name).
+    #[arg(long, requires = "broker")]
+    run_id: Option<String>,
+}
+
+/// Where a distributed run's broker is.
+#[derive(clap::Args)]
+struct BrokerArgs {
+    /// Redis URL of the broker actor processes join through: redis://[:PASSWORD@]HOST:PORT/DB,
+    /// or rediss:// for TLS.
+    #[arg(long)]
+    broker: Option<String>,
+    /// PEM file of the CA that signed a rediss:// broker's certificate (default: the system's
+    /// roots).
+    #[arg(long, requires = "broker")]
+    broker_ca: Option<PathBuf>,
+}
+
+impl BrokerArgs {
+    /// The checked URL, if one was given.
+    fn url(&self) -> Result<Option<lp3_broker::BrokerUrl>, Failure> {
+        let Some(url) = &self.broker else {
+            return Ok(None);
+        };
+        let ca = match &self.broker_ca {
+            Some(path) => Some(std::fs::read(path).map_err(|e| (2, format!("{}: {e}", path.display())))?),
+            None => None,
+        };
+        lp3_broker::BrokerUrl::parse(url, ca)
+            .map(Some)
+            .map_err(|e| (2, e.to_string()))
+    }
+}
+
+/// The broker settings of `lp3 train`: the URL, and the run id (default: the directory's name).
+fn broker_settings(
+    args: &BrokerArgs,
+    run_id: Option<&str>,
+    dir: &Path,
+) -> Result<Option<lp3_train::remote_feed::BrokerSettings>, Failure> {
+    let Some(url) = args.url()? else {
+        return Ok(None);
+    };
+    let name = dir.file_name().map(|n| n.to_string_lossy().into_owned());
+    let id = run_id
+        .map(str::to_owned)
+        .or(name)
+        .ok_or((2, format!("{}: no directory name to use as run id: pass --run-id", dir.display())))?;
+    let run = lp3_broker::RunId::new(&id).map_err(|e| (2, format!("{e} (pass --run-id)")))?;
+    Ok(Some(lp3_train::remote_feed::BrokerSettings { url, run }))
+}
+
+/// `lp3 actor`'s arguments.
+#[derive(clap::Args)]
+struct ActorArgs {
+    #[command(flatten)]
+    broker: BrokerArgs,
+    /// The run to act for (the learner's --run-id, by default its run directory's name).
+    #[arg(long)]
+    run: String,
+    /// Environments stepped together (default: as many as one of the learner's threads).
+    #[arg(long)]
+    envs: Option<usize>,
+    /// Name in the learner's per-actor counts (default: HOST-PID).
+    #[arg(long)]
+    id: Option<String>,
+    /// Only errors on stderr.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(Subcommand)]
@@ -72,6 +145,9 @@ enum Command {
     Tasks,
     /// Train a policy and write a run directory.
     Train(TrainArgs),
+    /// Act for a distributed run: step environments with the learner's newest snapshot and send
+    /// the transitions through the broker, until the learner finishes the run.
+    Actor(ActorArgs),
     /// Evaluate an exported policy through lp3-runtime.
     Eval {
         /// A run directory or a .lp3 file.
@@ -212,6 +288,7 @@ fn run(command: Command) -> Result<(), Failure> {
             actions,
         } => cmd_rollout(&task, seed, steps, &actions),
         Command::Train(args) => cmd_train(args),
+        Command::Actor(args) => cmd_actor(args),
         Command::Eval {
             path,
             episodes,
@@ -388,9 +465,13 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
         out,
         quiet,
         resume,
+        broker,
+        run_id,
     } = args;
     if let Some(dir) = resume {
-        let summary = lp3_train::run::resume(&dir, quiet).map_err(|e| (e.exit_code(), e.to_string()))?;
+        let broker = broker_settings(&broker, run_id.as_deref(), &dir)?;
+        let summary = lp3_train::run::resume_via(&dir, quiet, broker.as_ref())
+            .map_err(|e| (e.exit_code(), e.to_string()))?;
         print_summary(&dir, &summary);
         return Ok(());
     }
@@ -445,9 +526,42 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
             time
         ))
     });
-    let summary = lp3_train::run::train(&cfg, &dir, quiet).map_err(|e| (e.exit_code(), e.to_string()))?;
+    let broker = broker_settings(&broker, run_id.as_deref(), &dir)?;
+    let summary = lp3_train::run::train_via(&cfg, &dir, quiet, broker.as_ref())
+        .map_err(|e| (e.exit_code(), e.to_string()))?;
     print_summary(&dir, &summary);
     Ok(())
+}
+
+/// Runs an actor process until its run is finished.
+fn cmd_actor(args: ActorArgs) -> Result<(), Failure> {
+    let url = args.broker.url()?.ok_or((2, "--broker is required".to_string()))?;
+    let run = lp3_broker::RunId::new(&args.run).map_err(|e| (2, e.to_string()))?;
+    let id = match args.id {
+        Some(id) if id.is_empty() || id.contains('/') => {
+            return Err((2, format!("--id {id:?}: use a non-empty name without '/'")))
+        }
+        Some(id) => id,
+        None => format!("{}-{}", hostname(), std::process::id()),
+    };
+    let opts = lp3_train::remote_actor::ActorOptions {
+        url,
+        run,
+        envs: args.envs,
+        id,
+        quiet: args.quiet,
+    };
+    lp3_train::remote_actor::run_remote_actor(opts).map_err(|e| (1, e.to_string()))?;
+    Ok(())
+}
+
+/// This machine's name (for default actor names), or "actor".
+fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .map(|h| h.trim().to_owned())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "actor".to_owned())
 }
 
 /// What `lp3 train` prints when a run ends: where it is, how long it took, the certification

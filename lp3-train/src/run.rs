@@ -16,6 +16,7 @@ use crate::objective::{Constraint, ConstraintParseError};
 use crate::preference::PreferenceModule;
 use crate::problem::{Problem, ProblemError};
 use crate::progress::Progress;
+use crate::remote_feed::{BrokerSettings, FeedReport};
 use crate::replay::{Replay, Transition};
 use burn::tensor::Device;
 use rand::SeedableRng;
@@ -154,6 +155,10 @@ pub struct Summary {
     pub timing: serde_json::Value,
     /// Evaluation of the exported policy through lp3-runtime.
     pub evaluation: EvalReport,
+    /// A distributed run's broker counts (this process's part of the run): entries read,
+    /// accepted, dropped and why, per actor, and the transport's time.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub broker: Option<FeedReport>,
 }
 
 /// The autodiff device named by `TrainConfig::device` (validated: only "flex" today; another
@@ -189,18 +194,33 @@ pub fn task_spec(cfg: &TrainConfig, constraints: &[Constraint]) -> Result<TaskSp
 
 /// Trains with `cfg`, writing into `dir` (created). Returns the summary.
 pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunError> {
-    train_or_resume(cfg, dir, quiet, false)
+    train_or_resume(cfg, dir, quiet, false, None)
+}
+
+/// [`train`], with actor processes feeding the replay through `broker` when given.
+pub fn train_via(
+    cfg: &TrainConfig,
+    dir: &Path,
+    quiet: bool,
+    broker: Option<&BrokerSettings>,
+) -> Result<Summary, RunError> {
+    train_or_resume(cfg, dir, quiet, false, broker)
 }
 
 /// Continues the run in `dir` from its last checkpoint, with the config it saved.
 pub fn resume(dir: &Path, quiet: bool) -> Result<Summary, RunError> {
+    resume_via(dir, quiet, None)
+}
+
+/// [`resume`], with actor processes feeding the replay through `broker` when given.
+pub fn resume_via(dir: &Path, quiet: bool, broker: Option<&BrokerSettings>) -> Result<Summary, RunError> {
     let config_path = dir.join("config.toml");
     let text = std::fs::read_to_string(&config_path).map_err(io(&config_path))?;
     let cfg: TrainConfig = toml::from_str(&text).map_err(|e| RunError::Io {
         path: config_path.clone(),
         source: std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()),
     })?;
-    train_or_resume(&cfg, dir, quiet, true)
+    train_or_resume(&cfg, dir, quiet, true, broker)
 }
 
 /// What a run trains on: the parsed constraints, the task with its objectives, its spec, and
@@ -308,6 +328,7 @@ fn start(
     setup: &Setup,
     quiet: bool,
     resuming: bool,
+    broker: Option<&BrokerSettings>,
 ) -> Result<Start, RunError> {
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     if !resuming {
@@ -329,7 +350,7 @@ fn start(
         sample_rng = run.sample_rng;
         replay = saved;
     }
-    let collector = Collector::start(cfg, &setup.task, &mut learner, resume_point, replay)?;
+    let collector = Collector::start(cfg, &setup.task, &mut learner, resume_point, replay, broker)?;
     Ok(Start {
         learner,
         sample_rng,
@@ -348,7 +369,13 @@ fn stop_flag(dir: &Path) -> Result<Arc<AtomicBool>, RunError> {
     Ok(stop)
 }
 
-fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -> Result<Summary, RunError> {
+fn train_or_resume(
+    cfg: &TrainConfig,
+    dir: &Path,
+    quiet: bool,
+    resuming: bool,
+    broker: Option<&BrokerSettings>,
+) -> Result<Summary, RunError> {
     let setup = Setup::new(cfg)?;
     let stop = stop_flag(dir)?;
     let clock = Instant::now();
@@ -358,7 +385,7 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
         mut collector,
         first_step,
         wall_before,
-    } = start(cfg, dir, &setup, quiet, resuming)?;
+    } = start(cfg, dir, &setup, quiet, resuming, broker)?;
     let names: Vec<String> = setup.spec.objectives.iter().map(|s| s.to_string()).collect();
     let constrained = setup.problem.constrained();
     let metrics_path = dir.join("metrics.csv");
@@ -436,15 +463,16 @@ fn train_or_resume(cfg: &TrainConfig, dir: &Path, quiet: bool, resuming: bool) -
     }
     progress.finish(&times.run);
     let env_steps = collector.env_steps();
-    let limiter = collector.stop();
+    let stopped = collector.stop();
     let finished = Finished {
         env_steps,
         wall_seconds: wall_before + clock.elapsed().as_secs_f64(),
         timing: times.summary(
             env_steps - loop_env_steps_start,
             (cfg.steps + 1).saturating_sub(first_step),
-            limiter,
+            stopped.limiter,
         ),
+        broker: stopped.broker,
     };
     finish(cfg, dir, &setup, &learner, finished)
 }
@@ -569,6 +597,7 @@ struct Finished {
     env_steps: u64,
     wall_seconds: f64,
     timing: serde_json::Value,
+    broker: Option<FeedReport>,
 }
 
 /// Exports `policy.lp3`, evaluates it through lp3-runtime and writes `summary.json`.
@@ -664,6 +693,7 @@ fn finish(
         certification,
         timing: done.timing,
         evaluation,
+        broker: done.broker,
     };
     let summary_path = dir.join("summary.json");
     let json = serde_json::to_string_pretty(&summary).expect("summaries serialize");

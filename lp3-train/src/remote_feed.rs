@@ -1,0 +1,315 @@
+//! The learner's end of a distributed run: a thread beside the actor threads that publishes
+//! each new policy snapshot to the broker, opens the send limit as far as the samples-per-insert
+//! limiter allows, and moves the actors' batches from the stream into the shared replay —
+//! each one validated ([`lp3_broker::wire`]), deduplicated by actor incarnation and sequence
+//! number, counted, and acknowledged once it is in.
+
+use crate::actors::Shared;
+use crate::replay::Transition;
+use crate::config::TrainConfig;
+use crate::env::EnvSpec;
+use lp3_broker::{Batch, BrokerError, BrokerUrl, Dims, Entry, LearnerLink, RunId, RunInfo, Snapshot};
+use serde::Serialize;
+use std::collections::{BTreeMap, HashMap};
+use std::sync::atomic::Ordering;
+use std::time::Instant;
+
+/// Entries taken from the stream per read.
+const READ_COUNT: usize = 16;
+/// How long a read waits for new entries, milliseconds.
+const READ_BLOCK_MS: usize = 20;
+/// Entries the learner lets each actor keep in flight beyond the limiter's own tolerance, so
+/// that an actor gathers its next batch while the learner trains on the last.
+pub const ENTRIES_AHEAD: u64 = 2;
+
+/// Transitions an actor gathers before it sends them as one entry.
+pub const ENTRY_TRANSITIONS: u32 = 32;
+
+/// A distributed run's broker, and the run's id on it.
+#[derive(Debug, Clone)]
+pub struct BrokerSettings {
+    /// Where.
+    pub url: BrokerUrl,
+    /// Under which id (key prefix `lp3:{run}:`).
+    pub run: RunId,
+}
+
+impl BrokerSettings {
+    /// Connects (the broker must answer now) and publishes the run: `cfg`, the sizes of
+    /// `spec`'s transitions and a new learner session; a `fresh` run clears what an earlier
+    /// run under its id left.
+    pub fn open_feed(&self, cfg: &TrainConfig, spec: &EnvSpec, fresh: bool) -> Result<FeedSettings, BrokerError> {
+        let dims = Dims {
+            obs: spec.obs_dim as u32,
+            action: spec.action_dim as u32,
+            objectives: spec.objectives.len() as u32,
+        };
+        let session = rand::random::<u64>();
+        let info = RunInfo {
+            config: toml::to_string(cfg).expect("configs serialize"),
+            session,
+            entry_transitions: ENTRY_TRANSITIONS,
+            dims,
+            finished: false,
+        };
+        let link = LearnerLink::open(&self.url, &self.run, info, fresh, false)?;
+        Ok(FeedSettings {
+            link,
+            run: self.run.to_string(),
+            dims,
+            session,
+            entry_transitions: ENTRY_TRANSITIONS,
+        })
+    }
+}
+
+/// What the learner's end of the broker is told.
+pub struct FeedSettings {
+    /// The connection, with the run already published.
+    pub link: LearnerLink,
+    /// The run id batches must carry.
+    pub run: String,
+    /// Their sizes.
+    pub dims: Dims,
+    /// This learner process.
+    pub session: u64,
+    /// Transitions per entry the actors were told to send.
+    pub entry_transitions: u32,
+}
+
+/// One actor's counts, over all its incarnations.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ActorCounts {
+    /// Processes seen under this name (a restarted actor is a new one).
+    pub incarnations: usize,
+    /// Batches put in replay.
+    pub batches: u64,
+    /// Transitions put in replay.
+    pub transitions: u64,
+    /// Environment steps behind them.
+    pub env_steps: u64,
+    /// Episodes that ended in them.
+    pub episodes: u64,
+    /// Batches missing from the sequences (lost with a broker that restarted).
+    pub lost: u64,
+    /// Mean learner steps between the snapshot a batch acted with and the newest one.
+    pub mean_policy_lag: f64,
+    #[serde(skip)]
+    lag_sum: f64,
+}
+
+/// Where the feed's time went, seconds.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct TransportTimes {
+    /// Reading the stream (including the wait for new entries).
+    pub read: f64,
+    /// Decoding and validating.
+    pub decode: f64,
+    /// Inserting into replay.
+    pub insert: f64,
+    /// Acknowledging.
+    pub ack: f64,
+    /// Publishing snapshots and the send limit.
+    pub publish: f64,
+}
+
+/// `summary.json`'s `broker`.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct FeedReport {
+    /// The broker, password hidden.
+    pub url: String,
+    /// The run id.
+    pub run: String,
+    /// Stream entries read.
+    pub entries: u64,
+    /// Entries put in replay.
+    pub accepted: u64,
+    /// Entries whose (incarnation, sequence number) was already in.
+    pub duplicates: u64,
+    /// Entries refused: no payload, bad encoding or CRC, wrong dimensions or lengths, values
+    /// not finite.
+    pub malformed: u64,
+    /// Entries of another run.
+    pub foreign: u64,
+    /// Transitions put in replay.
+    pub transitions: u64,
+    /// Environment steps behind them.
+    pub env_steps: u64,
+    /// Snapshots published.
+    pub snapshots: u64,
+    /// Connections replaced after failures.
+    pub reconnects: u64,
+    /// Per actor name.
+    pub actors: BTreeMap<String, ActorCounts>,
+    /// Where the time went.
+    pub seconds: TransportTimes,
+}
+
+/// The feed's state between reads.
+struct Feed {
+    settings: FeedSettings,
+    report: FeedReport,
+    /// Next expected sequence number per (actor, incarnation).
+    next_seq: HashMap<(String, u64), u64>,
+    published: Option<u64>,
+    warnings: u64,
+}
+
+/// Runs the feed until the pool stops; marks the run finished when the pool finishes it.
+pub(crate) fn run_feed(shared: &Shared, settings: FeedSettings) -> Result<FeedReport, BrokerError> {
+    let mut feed = Feed {
+        report: FeedReport {
+            url: settings.link.url().to_string(),
+            run: settings.run.clone(),
+            ..FeedReport::default()
+        },
+        settings,
+        next_seq: HashMap::new(),
+        published: None,
+        warnings: 0,
+    };
+    while !shared.stop.load(Ordering::Relaxed) {
+        feed.publish(shared)?;
+        let t = Instant::now();
+        let entries = feed.settings.link.read(READ_COUNT, READ_BLOCK_MS)?;
+        feed.report.seconds.read += t.elapsed().as_secs_f64();
+        let done: Vec<(String, u64)> = entries.into_iter().map(|e| feed.take(shared, e)).collect();
+        let t = Instant::now();
+        feed.settings.link.ack(&done)?;
+        feed.report.seconds.ack += t.elapsed().as_secs_f64();
+    }
+    if shared.finish.load(Ordering::Relaxed) {
+        feed.settings.link.finish()?;
+    }
+    feed.report.reconnects = feed.settings.link.reconnects();
+    Ok(feed.report)
+}
+
+impl Feed {
+    /// Publishes a snapshot the actors have not seen, and the send limit.
+    fn publish(&mut self, shared: &Shared) -> Result<(), BrokerError> {
+        let t = Instant::now();
+        let (version, bytes) = shared.snapshot.read().expect("snapshot lock").clone();
+        if self.published != Some(version) {
+            self.settings.link.publish_snapshot(Snapshot {
+                session: self.settings.session,
+                version,
+                model: bytes.to_vec(),
+            })?;
+            self.published = Some(version);
+            self.report.snapshots += 1;
+        }
+        let ahead = ENTRIES_AHEAD * u64::from(self.settings.entry_transitions);
+        self.settings.link.open_room(shared.limiter.insert_room(ahead))?;
+        self.report.seconds.publish += t.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// Validates one entry and puts it in replay; returns its id and the transitions it added.
+    fn take(&mut self, shared: &Shared, entry: Entry) -> (String, u64) {
+        self.report.entries += 1;
+        let t = Instant::now();
+        let decoded = match &entry.payload {
+            Some(bytes) => Batch::decode(bytes, &self.settings.run, self.settings.dims),
+            None => Err(lp3_broker::WireError::Encoding("no `b` field".into())),
+        };
+        self.report.seconds.decode += t.elapsed().as_secs_f64();
+        let batch = match decoded {
+            Ok(b) => b,
+            Err(e) => {
+                if matches!(e, lp3_broker::WireError::ForeignRun { .. }) {
+                    self.report.foreign += 1;
+                } else {
+                    self.report.malformed += 1;
+                }
+                self.warn(format!("dropped stream entry {}: {e}", entry.id));
+                return (entry.id, 0);
+            }
+        };
+        let h = &batch.header;
+        let key = (h.actor.clone(), h.incarnation);
+        let new_incarnation = !self.next_seq.contains_key(&key);
+        let next = self.next_seq.entry(key).or_insert(0);
+        let counts = self.report.actors.entry(h.actor.clone()).or_default();
+        if h.seq < *next {
+            self.report.duplicates += 1;
+            return (entry.id, 0);
+        }
+        if new_incarnation {
+            counts.incarnations += 1;
+        }
+        counts.lost += h.seq - *next;
+        *next = h.seq + 1;
+        let t = Instant::now();
+        let n = insert(shared, &batch);
+        self.report.seconds.insert += t.elapsed().as_secs_f64();
+        let lag = self.published.unwrap_or(0).saturating_sub(h.snapshot_version) as f64;
+        counts.batches += 1;
+        counts.transitions += n;
+        counts.env_steps += u64::from(h.env_steps);
+        counts.episodes += (batch.episodes.len() / batch.dims.objectives as usize) as u64;
+        counts.lag_sum += lag;
+        counts.mean_policy_lag = counts.lag_sum / counts.batches as f64;
+        self.report.accepted += 1;
+        self.report.transitions += n;
+        self.report.env_steps += u64::from(h.env_steps);
+        (entry.id, n)
+    }
+
+    /// The first 10 warnings, then every 1000th.
+    fn warn(&mut self, line: String) {
+        self.warnings += 1;
+        if self.warnings <= 10 || self.warnings % 1000 == 0 {
+            eprintln!("learner: {line} ({} dropped so far)", self.warnings);
+        }
+    }
+}
+
+/// Puts a validated batch's transitions and finished episodes where the actor threads put
+/// theirs; returns the transitions added.
+fn insert(shared: &Shared, batch: &Batch) -> u64 {
+    let Dims {
+        obs,
+        action,
+        objectives,
+    } = batch.dims;
+    let (o, a, k) = (obs as usize, action as usize, objectives as usize);
+    let n = batch.transitions as usize;
+    {
+        let mut replay = shared.replay.lock().expect("replay lock");
+        for i in 0..n {
+            replay.insert(Transition {
+                obs: batch.obs[i * o..(i + 1) * o].to_vec(),
+                action: batch.action[i * a..(i + 1) * a].to_vec(),
+                rewards: batch.rewards[i * k..(i + 1) * k].to_vec(),
+                discount: batch.discount[i],
+                next_obs: batch.next_obs[i * o..(i + 1) * o].to_vec(),
+            });
+        }
+    }
+    let episodes: Vec<Vec<f32>> = batch.episodes.chunks(k).map(<[f32]>::to_vec).collect();
+    if !episodes.is_empty() {
+        shared.finished.lock().expect("finished lock").extend(episodes);
+    }
+    shared
+        .env_steps
+        .fetch_add(u64::from(batch.header.env_steps), Ordering::Relaxed);
+    shared.limiter.inserted(n as u64);
+    n as u64
+}
+
+/// A batch of `transitions` in the wire layout.
+pub fn to_batch(header: lp3_broker::Header, dims: Dims, transitions: &[Transition], episodes: &[Vec<f32>]) -> Batch {
+    let flat = |f: fn(&Transition) -> &[f32]| transitions.iter().flat_map(f).copied().collect::<Vec<f32>>();
+    Batch {
+        header,
+        dims,
+        transitions: transitions.len() as u32,
+        obs: flat(|t| &t.obs),
+        action: flat(|t| &t.action),
+        rewards: flat(|t| &t.rewards),
+        discount: transitions.iter().map(|t| t.discount).collect(),
+        next_obs: flat(|t| &t.next_obs),
+        episodes: episodes.iter().flatten().copied().collect(),
+    }
+}

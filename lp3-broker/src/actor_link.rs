@@ -76,8 +76,13 @@ impl ActorLink {
     /// (session, version) of the published snapshot, if there is one.
     pub fn snapshot_stamp(&mut self) -> Result<Option<(u64, u64)>, BrokerError> {
         let key = self.keys.snapshot.clone();
-        let (s, v): (Option<u64>, Option<u64>) =
-            self.link.call(|con| redis::cmd("HMGET").arg(&key).arg("session").arg("version").query(con))?;
+        let (s, v): (Option<u64>, Option<u64>) = self.link.call(|con| {
+            redis::cmd("HMGET")
+                .arg(&key)
+                .arg("session")
+                .arg("version")
+                .query(con)
+        })?;
         Ok(s.zip(v))
     }
 

@@ -34,16 +34,17 @@ impl RunInfo {
             ("obs", self.dims.obs.to_string()),
             ("action", self.dims.action.to_string()),
             ("objectives", self.dims.objectives.to_string()),
-            ("state", if self.finished { "finished" } else { "running" }.to_owned()),
+            (
+                "state",
+                if self.finished { "finished" } else { "running" }.to_owned(),
+            ),
         ]
     }
 
     /// Reads the fields back, refusing a hash written by another format.
     pub fn from_fields(get: impl Fn(&str) -> Option<String>) -> Result<RunInfo, InfoError> {
         let number = |name: &'static str| -> Result<u64, InfoError> {
-            get(name)
-                .and_then(|s| s.parse().ok())
-                .ok_or(InfoError(name))
+            get(name).and_then(|s| s.parse().ok()).ok_or(InfoError(name))
         };
         let small = |name: &'static str| -> Result<u32, InfoError> {
             u32::try_from(number(name)?).map_err(|_| InfoError(name))
@@ -91,7 +92,10 @@ mod tests {
         let mut f: HashMap<&str, String> = info.fields().into_iter().collect();
         assert_eq!(RunInfo::from_fields(|k| f.get(k).cloned()), Ok(info));
         f.insert("state", "paused".into());
-        assert_eq!(RunInfo::from_fields(|k| f.get(k).cloned()), Err(InfoError("state")));
+        assert_eq!(
+            RunInfo::from_fields(|k| f.get(k).cloned()),
+            Err(InfoError("state"))
+        );
         f.remove("obs");
         assert!(RunInfo::from_fields(|k| f.get(k).cloned()).is_err());
     }

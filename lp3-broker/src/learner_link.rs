@@ -59,7 +59,13 @@ impl LearnerLink {
     /// Connects (the broker must answer now) and publishes `info` for `run`. A `fresh` run
     /// first deletes whatever an earlier run under the same id left; a resumed one keeps the
     /// stream, so the batches its actors sent meanwhile are read.
-    pub fn open(url: &BrokerUrl, run: &RunId, info: RunInfo, fresh: bool, quiet: bool) -> Result<Self, BrokerError> {
+    pub fn open(
+        url: &BrokerUrl,
+        run: &RunId,
+        info: RunInfo,
+        fresh: bool,
+        quiet: bool,
+    ) -> Result<Self, BrokerError> {
         let link = Link::open(url, "learner", false, quiet)?;
         let mut l = LearnerLink {
             link,
@@ -72,7 +78,15 @@ impl LearnerLink {
         };
         if fresh {
             let k = &l.keys;
-            let all = [&k.info, &k.snapshot, &k.transitions, &k.produced, &k.consumed, &k.limit, &k.seqs];
+            let all = [
+                &k.info,
+                &k.snapshot,
+                &k.transitions,
+                &k.produced,
+                &k.consumed,
+                &k.limit,
+                &k.seqs,
+            ];
             l.link.call(|con| con.del::<_, ()>(&all[..]))?;
         }
         l.restore()?;

@@ -28,8 +28,8 @@ pub mod snapshot;
 pub mod wire;
 
 pub use actor_link::{ActorLink, Send};
-pub use keys::{RunId, RunKeys};
 pub use info::RunInfo;
+pub use keys::{RunId, RunKeys};
 pub use learner_link::{Entry, LearnerLink};
 pub use link::{BrokerError, BrokerUrl};
 pub use snapshot::{Snapshot, SnapshotError};

@@ -282,12 +282,7 @@ mod tests {
     fn urls_are_checked_and_passwords_hidden() {
         let u = BrokerUrl::parse("redis://:s3cret@host:6380/2", None).unwrap();
         assert_eq!(u.to_string(), "redis://:***@host:6380/2");
-        for bad in [
-            "http://host",
-            "redis://",
-            "redis://host/db",
-            "not a url",
-        ] {
+        for bad in ["http://host", "redis://", "redis://host/db", "not a url"] {
             let e = BrokerUrl::parse(bad, None).unwrap_err();
             assert!(matches!(e, BrokerError::Url { .. }), "{bad}: {e}");
         }

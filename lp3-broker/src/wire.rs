@@ -21,6 +21,8 @@ pub struct Header {
     pub incarnation: u64,
     /// Position of the batch in this incarnation's sequence (0, 1, 2, …).
     pub seq: u64,
+    /// Learner session of the policy snapshot that acted.
+    pub snapshot_session: u64,
     /// Version of the policy snapshot that acted.
     pub snapshot_version: u64,
     /// Environment steps taken to produce the batch.
@@ -156,7 +158,8 @@ impl Batch {
                 computed,
             });
         }
-        let batch: Batch = postcard::from_bytes(&content[6..]).map_err(|e| WireError::Encoding(e.to_string()))?;
+        let batch: Batch =
+            postcard::from_bytes(&content[6..]).map_err(|e| WireError::Encoding(e.to_string()))?;
         batch.check(run, dims)?;
         Ok(batch)
     }
@@ -226,6 +229,7 @@ mod tests {
                 actor: "a".into(),
                 incarnation: 7,
                 seq: 3,
+                snapshot_session: 1,
                 snapshot_version: 100,
                 env_steps: 2,
             },
@@ -251,7 +255,10 @@ mod tests {
         let good = batch().encode();
         let mut flipped = good.clone();
         flipped[10] ^= 1;
-        assert!(matches!(Batch::decode(&flipped, "r", DIMS), Err(WireError::Crc { .. })));
+        assert!(matches!(
+            Batch::decode(&flipped, "r", DIMS),
+            Err(WireError::Crc { .. })
+        ));
         assert_eq!(Batch::decode(&good[..5], "r", DIMS), Err(WireError::TooShort(5)));
         assert_eq!(Batch::decode(b"JUNKJUNKJUNK", "r", DIMS), Err(WireError::Magic));
         assert!(matches!(
@@ -259,12 +266,18 @@ mod tests {
             Err(WireError::ForeignRun { .. })
         ));
         let wide = Dims { obs: 3, ..DIMS };
-        assert!(matches!(Batch::decode(&good, "r", wide), Err(WireError::Dims { .. })));
+        assert!(matches!(
+            Batch::decode(&good, "r", wide),
+            Err(WireError::Dims { .. })
+        ));
         let mut short = batch();
         short.discount.pop();
         assert!(matches!(
             Batch::decode(&short.encode(), "r", DIMS),
-            Err(WireError::Length { field: "discount", .. })
+            Err(WireError::Length {
+                field: "discount",
+                ..
+            })
         ));
         let mut nan = batch();
         nan.next_obs[1] = f32::NAN;
@@ -276,7 +289,10 @@ mod tests {
         odd.episodes.push(1.0);
         assert!(matches!(
             Batch::decode(&odd.encode(), "r", DIMS),
-            Err(WireError::Length { field: "episodes", .. })
+            Err(WireError::Length {
+                field: "episodes",
+                ..
+            })
         ));
         // A CRC-valid entry whose body is not a batch.
         let mut garbage = MAGIC.to_vec();
@@ -284,6 +300,9 @@ mod tests {
         garbage.extend_from_slice(&[0xff; 8]);
         let crc = CRC.checksum(&garbage);
         garbage.extend_from_slice(&crc.to_le_bytes());
-        assert!(matches!(Batch::decode(&garbage, "r", DIMS), Err(WireError::Encoding(_))));
+        assert!(matches!(
+            Batch::decode(&garbage, "r", DIMS),
+            Err(WireError::Encoding(_))
+        ));
     }
 }

@@ -28,6 +28,7 @@ fn batch(seq: u64) -> Vec<u8> {
             actor: "a".into(),
             incarnation: 5,
             seq,
+            snapshot_session: 0,
             snapshot_version: 0,
             env_steps: 2,
         },
@@ -62,7 +63,10 @@ fn the_limit_sequence_numbers_and_acks_hold_across_a_broker_restart() {
     assert_eq!(actor.send(&batch(2), 2, "a/5", 2).unwrap(), Send::Wait, "4 ≥ 3");
 
     let entries = learner.read(10, 10).unwrap();
-    assert!(entries.is_empty(), "the first read returns this consumer's pending entries: none");
+    assert!(
+        entries.is_empty(),
+        "the first read returns this consumer's pending entries: none"
+    );
     let entries = learner.read(10, 10).unwrap();
     assert_eq!(entries.len(), 2);
     assert_eq!(entries[0].payload.as_deref(), Some(batch(0).as_slice()));
@@ -70,7 +74,11 @@ fn the_limit_sequence_numbers_and_acks_hold_across_a_broker_restart() {
     learner.ack(&done).unwrap();
     learner.ack(&done).unwrap();
     learner.open_room(3).unwrap();
-    assert_eq!(actor.send(&batch(2), 2, "a/5", 2).unwrap(), Send::Sent, "limit 4 + 3 = 7");
+    assert_eq!(
+        actor.send(&batch(2), 2, "a/5", 2).unwrap(),
+        Send::Sent,
+        "limit 4 + 3 = 7"
+    );
 
     learner
         .publish_snapshot(Snapshot {
@@ -90,10 +98,18 @@ fn the_limit_sequence_numbers_and_acks_hold_across_a_broker_restart() {
     assert_eq!(actor.send(&batch(3), 2, "a/5", 3).unwrap(), Send::NoRun);
     learner.open_room(3).unwrap();
     assert!(learner.reconnects() >= 1 && actor.reconnects() >= 1);
-    assert_eq!(actor.snapshot_stamp().unwrap(), Some((1, 10)), "snapshot published again");
+    assert_eq!(
+        actor.snapshot_stamp().unwrap(),
+        Some((1, 10)),
+        "snapshot published again"
+    );
     assert_eq!(actor.send(&batch(3), 2, "a/5", 3).unwrap(), Send::Sent);
     let entries = learner.read(10, 10).unwrap();
-    assert_eq!(entries.len(), 1, "only the entry sent after the restart: {entries:?}");
+    assert_eq!(
+        entries.len(),
+        1,
+        "only the entry sent after the restart: {entries:?}"
+    );
     learner.finish().unwrap();
     assert!(actor.info().unwrap().unwrap().unwrap().finished);
 }

@@ -311,10 +311,12 @@ impl ActorPool {
     }
 
     /// Ends the run: stops the actors and waits for them; the broker feed (if any) tells the
-    /// remote actors the run is finished and returns its counts.
-    pub fn stop(mut self) -> Option<FeedReport> {
+    /// remote actors the run is finished. Returns the broker's counts, the limiter's
+    /// (inserts, samples) and the environment steps, all taken once nothing inserts any more.
+    pub fn stop(mut self) -> (Option<FeedReport>, (u64, u64), u64) {
         self.shared.finish.store(true, Ordering::Relaxed);
-        self.halt()
+        let report = self.halt();
+        (report, self.limiter_counts(), self.env_steps())
     }
 
     fn halt(&mut self) -> Option<FeedReport> {
@@ -367,7 +369,11 @@ fn run_actor(
                 .step(&policy, &mut batch, &mut finished)
                 .map_err(|e| e.to_string())?;
             if !finished.is_empty() {
-                shared.finished.lock().expect("finished lock").append(&mut finished);
+                shared
+                    .finished
+                    .lock()
+                    .expect("finished lock")
+                    .append(&mut finished);
             }
             shared.env_steps.fetch_add(n, Ordering::Relaxed);
             let count = batch.len() as u64;

@@ -36,6 +36,8 @@ pub struct Stopped {
     pub limiter: Option<(u64, u64)>,
     /// The broker feed's counts, in a distributed run.
     pub broker: Option<FeedReport>,
+    /// Environment steps over the whole run.
+    pub env_steps: u64,
 }
 
 /// Where a resumed run's actors continue from.
@@ -115,7 +117,9 @@ impl Collector {
         };
         let snapshot = export(learner, &task.to_string(), env_steps_before, 1)?;
         let fresh = resume.is_none();
-        let feed = broker.map(|b| b.open_feed(cfg, &learner.spec, fresh)).transpose()?;
+        let feed = broker
+            .map(|b| b.open_feed(cfg, &learner.spec, fresh))
+            .transpose()?;
         let pool = ActorPool::start(task, &settings, snapshot, feed)?;
         if let Some(replay) = replay {
             pool.preload(replay);
@@ -215,12 +219,22 @@ impl Collector {
     /// limiter's (inserts, samples) and the broker's counts when there were any.
     pub fn stop(self) -> Stopped {
         match self {
-            Collector::Pool { pool, .. } => {
-                let limiter = Some(pool.limiter_counts());
-                let broker = pool.stop();
-                Stopped { limiter, broker }
+            Collector::Pool {
+                pool,
+                env_steps_before,
+                ..
+            } => {
+                let (broker, limiter, env_steps) = pool.stop();
+                Stopped {
+                    limiter: Some(limiter),
+                    broker,
+                    env_steps: env_steps_before + env_steps,
+                }
             }
-            Collector::Inline { .. } => Stopped::default(),
+            Collector::Inline { actor, .. } => Stopped {
+                env_steps: actor.env_steps,
+                ..Stopped::default()
+            },
         }
     }
 }

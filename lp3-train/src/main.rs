@@ -112,10 +112,13 @@ fn broker_settings(
         return Ok(None);
     };
     let name = dir.file_name().map(|n| n.to_string_lossy().into_owned());
-    let id = run_id
-        .map(str::to_owned)
-        .or(name)
-        .ok_or((2, format!("{}: no directory name to use as run id: pass --run-id", dir.display())))?;
+    let id = run_id.map(str::to_owned).or(name).ok_or((
+        2,
+        format!(
+            "{}: no directory name to use as run id: pass --run-id",
+            dir.display()
+        ),
+    ))?;
     let run = lp3_broker::RunId::new(&id).map_err(|e| (2, format!("{e} (pass --run-id)")))?;
     Ok(Some(lp3_train::remote_feed::BrokerSettings { url, run }))
 }
@@ -535,7 +538,10 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
 
 /// Runs an actor process until its run is finished.
 fn cmd_actor(args: ActorArgs) -> Result<(), Failure> {
-    let url = args.broker.url()?.ok_or((2, "--broker is required".to_string()))?;
+    let url = args
+        .broker
+        .url()?
+        .ok_or((2, "--broker is required".to_string()))?;
     let run = lp3_broker::RunId::new(&args.run).map_err(|e| (2, e.to_string()))?;
     let id = match args.id {
         Some(id) if id.is_empty() || id.contains('/') => {

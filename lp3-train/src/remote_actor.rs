@@ -163,7 +163,10 @@ fn wait_for_run(link: &mut ActorLink, opts: &ActorOptions) -> Result<RunInfo, Re
                 })
             }
             None if !said => {
-                opts.say(format!("waiting for a learner to publish run {} on {}", opts.run, opts.url));
+                opts.say(format!(
+                    "waiting for a learner to publish run {} on {}",
+                    opts.run, opts.url
+                ));
                 said = true;
             }
             None => {}
@@ -274,7 +277,7 @@ impl RemoteActor {
     fn act_once(&mut self) -> Result<bool, RemoteActorError> {
         self.refresh()?;
         let current = self.current.as_ref().expect("refresh leaves a snapshot");
-        let version = current.stamp.1;
+        let (session, version) = current.stamp;
         let (mut transitions, mut episodes, mut env_steps) = (Vec::new(), Vec::new(), 0u32);
         {
             let policy = Policy::from_bytes(&current.model).expect("checked when adopted");
@@ -288,6 +291,7 @@ impl RemoteActor {
             actor: self.opts.id.clone(),
             incarnation: self.incarnation,
             seq: self.seq,
+            snapshot_session: session,
             snapshot_version: version,
             env_steps,
         };

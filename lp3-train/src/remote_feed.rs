@@ -5,9 +5,9 @@
 //! number, counted, and acknowledged once it is in.
 
 use crate::actors::Shared;
-use crate::replay::Transition;
 use crate::config::TrainConfig;
 use crate::env::EnvSpec;
+use crate::replay::Transition;
 use lp3_broker::{Batch, BrokerError, BrokerUrl, Dims, Entry, LearnerLink, RunId, RunInfo, Snapshot};
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
@@ -38,7 +38,12 @@ impl BrokerSettings {
     /// Connects (the broker must answer now) and publishes the run: `cfg`, the sizes of
     /// `spec`'s transitions and a new learner session; a `fresh` run clears what an earlier
     /// run under its id left.
-    pub fn open_feed(&self, cfg: &TrainConfig, spec: &EnvSpec, fresh: bool) -> Result<FeedSettings, BrokerError> {
+    pub fn open_feed(
+        &self,
+        cfg: &TrainConfig,
+        spec: &EnvSpec,
+        fresh: bool,
+    ) -> Result<FeedSettings, BrokerError> {
         let dims = Dims {
             obs: spec.obs_dim as u32,
             action: spec.action_dim as u32,
@@ -92,10 +97,17 @@ pub struct ActorCounts {
     pub episodes: u64,
     /// Batches missing from the sequences (lost with a broker that restarted).
     pub lost: u64,
-    /// Mean learner steps between the snapshot a batch acted with and the newest one.
+    /// Mean learner steps between the snapshot a batch acted with and the newest one
+    /// (batches of this learner session's snapshots).
     pub mean_policy_lag: f64,
+    /// Batches that acted with a snapshot of an earlier learner session (before a resume).
+    pub earlier_session: u64,
+    /// Batches still in the stream when the run finished (not trained on).
+    pub left_in_stream: u64,
     #[serde(skip)]
     lag_sum: f64,
+    #[serde(skip)]
+    lag_batches: u64,
 }
 
 /// Where the feed's time went, seconds.
@@ -180,6 +192,7 @@ pub(crate) fn run_feed(shared: &Shared, settings: FeedSettings) -> Result<FeedRe
     }
     if shared.finish.load(Ordering::Relaxed) {
         feed.settings.link.finish()?;
+        feed.count_leftovers()?;
     }
     feed.report.reconnects = feed.settings.link.reconnects();
     Ok(feed.report)
@@ -243,17 +256,45 @@ impl Feed {
         let t = Instant::now();
         let n = insert(shared, &batch);
         self.report.seconds.insert += t.elapsed().as_secs_f64();
-        let lag = self.published.unwrap_or(0).saturating_sub(h.snapshot_version) as f64;
+        if h.snapshot_session == self.settings.session {
+            counts.lag_sum += self.published.unwrap_or(0).saturating_sub(h.snapshot_version) as f64;
+            counts.lag_batches += 1;
+            counts.mean_policy_lag = counts.lag_sum / counts.lag_batches as f64;
+        } else {
+            counts.earlier_session += 1;
+        }
         counts.batches += 1;
         counts.transitions += n;
         counts.env_steps += u64::from(h.env_steps);
         counts.episodes += (batch.episodes.len() / batch.dims.objectives as usize) as u64;
-        counts.lag_sum += lag;
-        counts.mean_policy_lag = counts.lag_sum / counts.batches as f64;
         self.report.accepted += 1;
         self.report.transitions += n;
         self.report.env_steps += u64::from(h.env_steps);
         (entry.id, n)
+    }
+
+    /// Counts (per actor) and acknowledges the batches sent before the actors saw the run
+    /// finish, so that every actor's sent batches add up to accepted + lost + left.
+    fn count_leftovers(&mut self) -> Result<(), BrokerError> {
+        loop {
+            let entries = self.settings.link.read(READ_COUNT, 1)?;
+            if entries.is_empty() {
+                return Ok(());
+            }
+            let mut done = Vec::with_capacity(entries.len());
+            for e in entries {
+                let batch = e
+                    .payload
+                    .as_deref()
+                    .and_then(|b| Batch::decode(b, &self.settings.run, self.settings.dims).ok());
+                if let Some(b) = batch {
+                    let counts = self.report.actors.entry(b.header.actor.clone()).or_default();
+                    counts.left_in_stream += 1;
+                }
+                done.push((e.id, 0));
+            }
+            self.settings.link.ack(&done)?;
+        }
     }
 
     /// The first 10 warnings, then every 1000th.
@@ -299,7 +340,12 @@ fn insert(shared: &Shared, batch: &Batch) -> u64 {
 }
 
 /// A batch of `transitions` in the wire layout.
-pub fn to_batch(header: lp3_broker::Header, dims: Dims, transitions: &[Transition], episodes: &[Vec<f32>]) -> Batch {
+pub fn to_batch(
+    header: lp3_broker::Header,
+    dims: Dims,
+    transitions: &[Transition],
+    episodes: &[Vec<f32>],
+) -> Batch {
     let flat = |f: fn(&Transition) -> &[f32]| transitions.iter().flat_map(f).copied().collect::<Vec<f32>>();
     Batch {
         header,

@@ -462,8 +462,8 @@ fn train_or_resume(
         }
     }
     progress.finish(&times.run);
-    let env_steps = collector.env_steps();
     let stopped = collector.stop();
+    let env_steps = stopped.env_steps;
     let finished = Finished {
         env_steps,
         wall_seconds: wall_before + clock.elapsed().as_secs_f64(),

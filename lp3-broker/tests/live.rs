@@ -113,3 +113,106 @@ fn the_limit_sequence_numbers_and_acks_hold_across_a_broker_restart() {
     learner.finish().unwrap();
     assert!(actor.info().unwrap().unwrap().unwrap().finished);
 }
+
+/// A CA and a localhost certificate it signed, made with the openssl command.
+fn certificates(dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf, std::path::PathBuf) {
+    let openssl = |args: &[&str]| {
+        let out = std::process::Command::new("openssl")
+            .args(args)
+            .current_dir(dir)
+            .output()
+            .expect("openssl is not installed: run `cargo xtask setup`");
+        assert!(
+            out.status.success(),
+            "openssl {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let days = ["-days", "2"];
+    openssl(
+        &[
+            &[
+                "req",
+                "-x509",
+                "-newkey",
+                "rsa:2048",
+                "-nodes",
+                "-keyout",
+                "ca.key",
+                "-out",
+                "ca.pem",
+                "-subj",
+                "/CN=lp3 test CA",
+            ][..],
+            &days,
+        ]
+        .concat(),
+    );
+    openssl(&[
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "server.key",
+        "-out",
+        "server.csr",
+        "-subj",
+        "/CN=localhost",
+    ]);
+    std::fs::write(dir.join("ext.cnf"), "subjectAltName=DNS:localhost,IP:127.0.0.1\n").unwrap();
+    openssl(
+        &[
+            &[
+                "x509",
+                "-req",
+                "-in",
+                "server.csr",
+                "-CA",
+                "ca.pem",
+                "-CAkey",
+                "ca.key",
+                "-CAcreateserial",
+                "-out",
+                "server.pem",
+                "-extfile",
+                "ext.cnf",
+            ][..],
+            &days,
+        ]
+        .concat(),
+    );
+    (dir.join("ca.pem"), dir.join("server.pem"), dir.join("server.key"))
+}
+
+#[test]
+fn tls_with_a_private_ca_and_a_password() {
+    let dir = std::env::temp_dir().join(format!("lp3-tls-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let (ca, cert, key) = certificates(&dir);
+    let server = RedisServer::start_tls(&cert, &key, &["--requirepass", "pw"]);
+    let url = format!("rediss://:pw@localhost:{}/0", server.port);
+    let run = RunId::new("r").unwrap();
+
+    let system_roots = BrokerUrl::parse(&url, None).unwrap();
+    let e = LearnerLink::open(&system_roots, &run, info(), true, true)
+        .err()
+        .expect("unknown CA accepted");
+    assert!(!e.to_string().contains(":pw@"), "{e}");
+    let plain = BrokerUrl::parse(&format!("redis://:pw@localhost:{}/0", server.port), None).unwrap();
+    assert!(
+        LearnerLink::open(&plain, &run, info(), true, true).is_err(),
+        "plain TCP to a TLS port"
+    );
+
+    let url = BrokerUrl::parse(&url, Some(std::fs::read(&ca).unwrap())).unwrap();
+    let mut learner = LearnerLink::open(&url, &run, info(), true, true).unwrap();
+    learner.open_room(10).unwrap();
+    let mut actor = ActorLink::open(&url, &run, "actor", true).unwrap();
+    assert_eq!(actor.send(&batch(0), 2, "a/5", 0).unwrap(), Send::Sent);
+    let _ = learner.read(10, 10).unwrap();
+    let entries = learner.read(10, 10).unwrap();
+    assert_eq!(entries.len(), 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -21,6 +21,30 @@ impl RedisServer {
     /// TLS options). Panics with a clear message when `redis-server` is not installed
     /// (`cargo xtask setup` installs it).
     pub fn start(extra: &[&str]) -> RedisServer {
+        Self::start_with(|_| extra.iter().map(|s| s.to_string()).collect())
+    }
+
+    /// Starts a server that speaks only TLS on its port, with the certificate and key given
+    /// (PEM files) and `extra` arguments; clients are not asked for certificates.
+    pub fn start_tls(cert: &std::path::Path, key: &std::path::Path, extra: &[&str]) -> RedisServer {
+        Self::start_with(|port| {
+            let mut args: Vec<String> =
+                vec!["--port".into(), "0".into(), "--tls-port".into(), port.to_string()];
+            for (flag, file) in [
+                ("--tls-cert-file", cert),
+                ("--tls-key-file", key),
+                ("--tls-ca-cert-file", cert),
+            ] {
+                args.push(flag.into());
+                args.push(file.display().to_string());
+            }
+            args.extend(["--tls-auth-clients".to_owned(), "no".to_owned()]);
+            args.extend(extra.iter().map(|s| s.to_string()));
+            args
+        })
+    }
+
+    fn start_with(extra: impl FnOnce(u16) -> Vec<String>) -> RedisServer {
         let port = TcpListener::bind("127.0.0.1:0")
             .and_then(|l| l.local_addr())
             .expect("a free port")
@@ -31,7 +55,7 @@ impl RedisServer {
         let mut server = RedisServer {
             port,
             dir,
-            extra: extra.iter().map(|s| s.to_string()).collect(),
+            extra: extra(port),
             child: None,
         };
         server.restart();

@@ -2,6 +2,8 @@
 //! nalgebra version, and two physical bounds measured on this machine (see `bench/`).
 //! learner: updates/s and the E-step FLOP rate (see `lp3-train/benches/learner.rs`).
 //! env: Control Suite steps/s beside a raw `mj_step` loop and dm_control (`lp3-env/benches/env.rs`).
+//! broker: transitions/s through Redis beside an in-process actor thread, and the learner's
+//! updates/s with 0, 1 and 2 actor processes (`lp3-train/benches/broker.rs`).
 
 use crate::cmd::{self, Error, Result};
 
@@ -19,9 +21,19 @@ pub fn run(args: &[String]) -> Result {
             crate::setup::run()?;
             cmd::run(cmd::cargo().args(["bench", "-p", "lp3-env", "--bench", "env"]))
         }
+        Some("broker") => {
+            crate::setup::run()?;
+            cmd::build_bin(
+                "lp3-train",
+                "lp3",
+                true,
+                "the broker bench spawns learners and actors",
+            )?;
+            cmd::run(cmd::cargo().args(["bench", "-p", "lp3-train", "--bench", "broker"]))
+        }
         Some("train") => train(args.get(1).and_then(|s| s.parse().ok()).unwrap_or(200)),
         _ => Err(Error::Usage(
-            "usage: cargo xtask bench runtime|learner|env|train [STEPS]".into(),
+            "usage: cargo xtask bench runtime|learner|env|broker|train [STEPS]".into(),
         )),
     }
 }

@@ -11,7 +11,7 @@ pub const TARGETS: [&str; 3] = [
 ];
 
 /// Debian packages, each with a program that shows it is installed.
-const PACKAGES: [(&str, &str); 6] = [
+const PACKAGES: [(&str, &str); 7] = [
     ("qemu-system-arm", "qemu-system-arm"),
     ("binutils-arm-none-eabi", "arm-none-eabi-size"),
     ("qemu-user", "qemu-aarch64"),
@@ -19,6 +19,8 @@ const PACKAGES: [(&str, &str); 6] = [
     ("libc6-dev-arm64-cross", "/usr/aarch64-linux-gnu/lib/libc.so.6"),
     // The broker of distributed runs; the tests start their own server on a free port.
     ("redis-server", "redis-server"),
+    // Makes the certificates of the broker's TLS test.
+    ("openssl", "openssl"),
 ];
 
 pub fn run() -> Result {

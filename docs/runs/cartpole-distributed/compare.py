@@ -1,0 +1,28 @@
+"""Draws the training returns of the in-process and the distributed cartpole-swingup runs in
+one figure (docs/plots/cartpole-distributed.png). Run from the repository root with any Python
+that has matplotlib, e.g. target/deps/venv/bin/python docs/runs/cartpole-distributed/compare.py"""
+import csv
+import json
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+HERE = "docs/runs/cartpole-distributed"
+RUNS = [("threads", "2 actor threads in the learner's process"), ("remote", "2 `lp3 actor` processes through Redis")]
+
+fig, ax = plt.subplots(figsize=(7, 4))
+for name, label in RUNS:
+    with open(f"{HERE}/{name}/metrics.csv") as f:
+        rows = [r for r in csv.DictReader(f) if r["return/task"] not in ("", "nan")]
+    final = json.load(open(f"{HERE}/{name}/summary.json"))["evaluation"]["policies"][0]["returns"]["task"]
+    x = [int(r["env_steps"]) for r in rows]
+    y = [float(r["return/task"]) for r in rows]
+    ax.plot(x, y, label=f"{label} (final evaluation {final:.1f})")
+ax.set_xlabel("environment steps")
+ax.set_ylabel("training return (exploring policy)")
+ax.set_title("cartpole-swingup, MPO, 128 samples per insert, seed 0")
+ax.legend(loc="lower right", fontsize=8)
+ax.grid(alpha=0.3)
+fig.tight_layout()
+fig.savefig("docs/plots/cartpole-distributed.png", dpi=110)

@@ -334,7 +334,7 @@ impl RemoteActor {
                 }
             }
             std::thread::sleep(delay);
-            delay = (delay * 2).min(Duration::from_millis(20)).max(delay);
+            delay = (delay * 2).min(Duration::from_millis(4)).max(delay);
         }
         if said_no_run {
             self.opts.say(format!("run {} is running again", self.opts.run));

@@ -18,9 +18,10 @@ use std::time::Instant;
 const READ_COUNT: usize = 16;
 /// How long a read waits for new entries, milliseconds.
 const READ_BLOCK_MS: usize = 20;
-/// Entries the learner lets each actor keep in flight beyond the limiter's own tolerance, so
-/// that an actor gathers its next batch while the learner trains on the last.
-pub const ENTRIES_AHEAD: u64 = 2;
+/// Entries the actors may keep in flight together beyond the limiter's own tolerance, so that
+/// they gather their next batches while the learner trains on the last (measured with
+/// `cargo xtask bench broker`: at 2 the learner waited on each entry's round trip).
+pub const ENTRIES_AHEAD: u64 = 4;
 
 /// Transitions an actor gathers before it sends them as one entry.
 pub const ENTRY_TRANSITIONS: u32 = 32;

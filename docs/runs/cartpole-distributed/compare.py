@@ -9,7 +9,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 HERE = "docs/runs/cartpole-distributed"
-RUNS = [("threads", "2 actor threads in the learner's process"), ("remote", "2 `lp3 actor` processes through Redis")]
+RUNS = [
+    ("threads", "2 actor threads, seed 0"),
+    ("remote", "2 `lp3 actor` processes through Redis, seed 0"),
+    ("threads1", "2 actor threads, seed 1"),
+    ("remote1", "2 `lp3 actor` processes through Redis, seed 1"),
+]
+STYLE = {"threads": ("C0", "-"), "remote": ("C1", "-"), "threads1": ("C0", "--"), "remote1": ("C1", "--")}
 
 fig, ax = plt.subplots(figsize=(7, 4))
 for name, label in RUNS:
@@ -18,10 +24,11 @@ for name, label in RUNS:
     final = json.load(open(f"{HERE}/{name}/summary.json"))["evaluation"]["policies"][0]["returns"]["task"]
     x = [int(r["env_steps"]) for r in rows]
     y = [float(r["return/task"]) for r in rows]
-    ax.plot(x, y, label=f"{label} (final evaluation {final:.1f})")
+    color, line = STYLE[name]
+    ax.plot(x, y, color=color, linestyle=line, label=f"{label} (final evaluation {final:.1f})")
 ax.set_xlabel("environment steps")
 ax.set_ylabel("training return (exploring policy)")
-ax.set_title("cartpole-swingup, MPO, 128 samples per insert, seed 0")
+ax.set_title("cartpole-swingup, MPO, 128 samples per insert")
 ax.legend(loc="lower right", fontsize=8)
 ax.grid(alpha=0.3)
 fig.tight_layout()

@@ -119,6 +119,8 @@ pub(crate) struct Shared {
     pub(crate) stop: AtomicBool,
     /// Raised by [`ActorPool::stop`]: the run ended normally (the feed tells the actors).
     pub(crate) finish: AtomicBool,
+    /// The broker feed's counts, refreshed after every read.
+    pub(crate) broker: Mutex<Option<FeedReport>>,
     error: Mutex<Option<String>>,
 }
 
@@ -199,6 +201,7 @@ impl ActorPool {
             env_steps: AtomicU64::new(0),
             stop: AtomicBool::new(false),
             finish: AtomicBool::new(false),
+            broker: Mutex::new(None),
             error: Mutex::new(None),
         });
         let mut threads = Vec::with_capacity(actors);
@@ -303,6 +306,12 @@ impl ActorPool {
     /// Environment steps taken by all actors.
     pub fn env_steps(&self) -> u64 {
         self.shared.env_steps.load(Ordering::Relaxed)
+    }
+
+    /// The broker feed's counts so far (distributed runs; zeros before its first read).
+    pub fn broker_report(&self) -> Option<FeedReport> {
+        let report = self.shared.broker.lock().expect("broker lock").clone();
+        self.feed.as_ref().map(|_| report.unwrap_or_default())
     }
 
     /// (inserts, samples) counted by the limiter.

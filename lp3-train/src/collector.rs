@@ -215,6 +215,14 @@ impl Collector {
         Ok(())
     }
 
+    /// The broker feed's counts so far, in a distributed run.
+    pub fn broker_report(&self) -> Option<FeedReport> {
+        match self {
+            Collector::Pool { pool, .. } => pool.broker_report(),
+            Collector::Inline { .. } => None,
+        }
+    }
+
     /// Ends the run: stops the threads (and tells remote actors it is finished); returns the
     /// limiter's (inserts, samples) and the broker's counts when there were any.
     pub fn stop(self) -> Stopped {

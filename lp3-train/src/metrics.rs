@@ -76,6 +76,8 @@ pub struct MetricsRow {
     pub times: PhaseTimes,
     /// Learner steps since the last row (to turn `times` into per-step milliseconds).
     pub steps_in_row: usize,
+    /// A distributed run's broker counts so far (columns `broker/…`, only in such runs).
+    pub broker: Option<crate::remote_feed::FeedReport>,
 }
 
 impl MetricsRow {
@@ -131,8 +133,44 @@ impl MetricsRow {
         for (name, t) in phases.iter().zip(self.times.all()) {
             cells.push((format!("time/{name}_ms"), format!("{:.3}", 1e3 * t / per_step)));
         }
+        if let Some(b) = &self.broker {
+            cells.extend(broker_cells(b));
+        }
         cells
     }
+}
+
+/// A distributed run's columns: counts and transport seconds since the learner started.
+fn broker_cells(b: &crate::remote_feed::FeedReport) -> Vec<(String, String)> {
+    let lost: u64 = b.actors.values().map(|a| a.lost).sum();
+    let incarnations: usize = b.actors.values().map(|a| a.incarnations).sum();
+    let counts = [
+        ("actors", b.actors.len() as u64),
+        ("incarnations", incarnations as u64),
+        ("entries", b.entries),
+        ("transitions", b.transitions),
+        ("duplicates", b.duplicates),
+        ("dropped", b.malformed + b.foreign),
+        ("lost", lost),
+        ("reconnects", b.reconnects),
+    ];
+    let t = &b.seconds;
+    let seconds = [
+        ("read", t.read),
+        ("decode", t.decode),
+        ("insert", t.insert),
+        ("ack", t.ack),
+        ("publish", t.publish),
+    ];
+    counts
+        .iter()
+        .map(|(name, v)| (format!("broker/{name}"), v.to_string()))
+        .chain(
+            seconds
+                .iter()
+                .map(|(name, v)| (format!("broker/{name}_s"), format!("{v:.3}"))),
+        )
+        .collect()
 }
 
 /// The open `metrics.csv` of a run.
@@ -143,17 +181,39 @@ pub struct MetricsLog {
 }
 
 impl MetricsLog {
-    /// Opens `path` for appending. A fresh file gets the header for `objectives` and the
-    /// constrained objectives `constrained`; a resumed one (`resume_at`: the checkpoint's learner
-    /// step) keeps its rows up to that step.
+    /// Opens `path` for appending. A fresh file gets the header for `objectives`, the
+    /// constrained objectives `constrained` and (a distributed run) the `broker` columns; a
+    /// resumed one (`resume_at`: the checkpoint's learner step) keeps its rows up to that step,
+    /// and is refused if its header is not that one.
     pub fn open(
         path: &Path,
         objectives: Vec<String>,
         constrained: &[usize],
+        broker: bool,
         resume_at: Option<usize>,
     ) -> std::io::Result<Self> {
+        let blank = MetricsRow {
+            constraints: constrained
+                .iter()
+                .map(|k| ConstraintMetrics {
+                    name: objectives[*k].clone(),
+                    ..ConstraintMetrics::default()
+                })
+                .collect(),
+            broker: broker.then(Default::default),
+            ..MetricsRow::default()
+        };
+        let header: Vec<String> = blank.cells(&objectives).into_iter().map(|c| c.0).collect();
+        let header = header.join(",");
         let fresh = resume_at.is_none() || !path.exists();
         if let (false, Some(kept)) = (fresh, resume_at) {
+            let text = std::fs::read_to_string(path)?;
+            if text.lines().next() != Some(header.as_str()) {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::InvalidData,
+                    "its columns differ from this run's (resumed with or without --broker unlike before?)",
+                ));
+            }
             truncate(path, kept)?;
         }
         let file = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
@@ -163,18 +223,7 @@ impl MetricsLog {
             objectives,
         };
         if fresh {
-            let blank = MetricsRow {
-                constraints: constrained
-                    .iter()
-                    .map(|k| ConstraintMetrics {
-                        name: log.objectives[*k].clone(),
-                        ..ConstraintMetrics::default()
-                    })
-                    .collect(),
-                ..MetricsRow::default()
-            };
-            let header: Vec<String> = blank.cells(&log.objectives).into_iter().map(|c| c.0).collect();
-            writeln!(log.file, "{}", header.join(","))?;
+            writeln!(log.file, "{header}")?;
         }
         Ok(log)
     }
@@ -257,9 +306,23 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("lp3-metrics-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("metrics.csv");
-        std::fs::write(&path, "steps,x\n10,a\n20,b\n30,c\n").unwrap();
-        MetricsLog::open(&path, vec!["task".into()], &[], Some(20)).unwrap();
-        assert_eq!(std::fs::read_to_string(&path).unwrap(), "steps,x\n10,a\n20,b\n");
+        let objectives = vec!["task".to_owned()];
+        let header: Vec<String> = MetricsRow::default()
+            .cells(&objectives)
+            .into_iter()
+            .map(|c| c.0)
+            .collect();
+        let header = header.join(",");
+        std::fs::write(&path, format!("{header}\n10,a\n20,b\n30,c\n")).unwrap();
+        MetricsLog::open(&path, objectives.clone(), &[], false, Some(20)).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            format!("{header}\n10,a\n20,b\n")
+        );
+        let e = MetricsLog::open(&path, objectives, &[], true, Some(20))
+            .err()
+            .expect("broker columns");
+        assert_eq!(e.kind(), std::io::ErrorKind::InvalidData);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -190,6 +190,8 @@ pub(crate) fn run_feed(shared: &Shared, settings: FeedSettings) -> Result<FeedRe
         let t = Instant::now();
         feed.settings.link.ack(&done)?;
         feed.report.seconds.ack += t.elapsed().as_secs_f64();
+        feed.report.reconnects = feed.settings.link.reconnects();
+        *shared.broker.lock().expect("broker lock") = Some(feed.report.clone());
     }
     if shared.finish.load(Ordering::Relaxed) {
         feed.settings.link.finish()?;

@@ -390,8 +390,14 @@ fn train_or_resume(
     let constrained = setup.problem.constrained();
     let metrics_path = dir.join("metrics.csv");
     let resume_at = resuming.then_some(first_step - 1);
-    let mut metrics =
-        MetricsLog::open(&metrics_path, names.clone(), &constrained, resume_at).map_err(io(&metrics_path))?;
+    let mut metrics = MetricsLog::open(
+        &metrics_path,
+        names.clone(),
+        &constrained,
+        broker.is_some(),
+        resume_at,
+    )
+    .map_err(io(&metrics_path))?;
     let save = |learner: &Learner, collector: &Collector, rng: &ChaCha12Rng, step: usize| {
         let run = RunState {
             learner_steps: step,
@@ -449,7 +455,8 @@ fn train_or_resume(
         }
         if step % cfg.log_every == 0 || step == cfg.steps {
             let returns = mean_returns(&std::mem::take(&mut episodes), names.len());
-            let row = times.row(step, collector.env_steps(), returns, &learner, stats);
+            let broker = collector.broker_report();
+            let row = times.row(step, collector.env_steps(), broker, returns, &learner, stats);
             metrics.write(&row).map_err(io(metrics.path()))?;
             let eps = learner.current_preference().eps;
             progress.report(
@@ -505,10 +512,12 @@ impl LoopTimes {
     }
 
     /// The metrics row at `step`, closing the row's time window.
+    #[allow(clippy::too_many_arguments)]
     fn row(
         &mut self,
         step: usize,
         env_steps: u64,
+        broker: Option<FeedReport>,
         returns: Option<Vec<f32>>,
         learner: &Learner,
         stats: StepStats,
@@ -523,6 +532,7 @@ impl LoopTimes {
             steps_per_second: steps_in_row as f64 / self.last_row.elapsed().as_secs_f64(),
             times: std::mem::take(&mut self.row),
             steps_in_row,
+            broker,
         };
         (self.last_row, self.last_row_step) = (Instant::now(), step);
         row

@@ -423,4 +423,17 @@ mod tests {
         assert!(!l.await_sample(4, t), "12 behind is not");
         assert_eq!(l.counts(), (12, 16));
     }
+
+    #[test]
+    fn the_room_published_to_remote_actors_follows_the_samples_taken() {
+        let l = RateLimiter::new(4.0, 10, 8.0);
+        assert_eq!(l.insert_room(0), 12, "min_size plus the tolerance's 2 inserts");
+        assert_eq!(l.insert_room(5), 17);
+        l.inserted(12);
+        assert_eq!(l.insert_room(0), 0);
+        assert!(l.await_sample(8, Duration::from_millis(1)));
+        assert_eq!(l.insert_room(0), 2, "8 samples earn 2 inserts");
+        l.inserted(20);
+        assert_eq!(l.insert_room(5), 0, "never negative");
+    }
 }

@@ -158,12 +158,49 @@ pub struct FeedReport {
     pub seconds: TransportTimes,
 }
 
+/// What [`Sequences::admit`] decides about a batch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Admit {
+    /// Put it in: `first` when it is its incarnation's first batch seen, `lost` batches of the
+    /// sequence were skipped before it.
+    New {
+        /// The incarnation's first accepted batch.
+        first: bool,
+        /// Sequence numbers missing before this one.
+        lost: u64,
+    },
+    /// Its sequence number was already taken in: drop it.
+    Duplicate,
+}
+
+/// The next sequence number expected of each actor incarnation.
+#[derive(Debug, Default)]
+pub struct Sequences {
+    next: HashMap<(String, u64), u64>,
+}
+
+impl Sequences {
+    /// Admits batch `seq` of (`actor`, `incarnation`) once; numbers below the next expected
+    /// one are duplicates, numbers above it skip lost batches.
+    pub fn admit(&mut self, actor: &str, incarnation: u64, seq: u64) -> Admit {
+        let key = (actor.to_owned(), incarnation);
+        let first = !self.next.contains_key(&key);
+        let next = self.next.entry(key).or_insert(0);
+        if seq < *next {
+            return Admit::Duplicate;
+        }
+        let lost = seq - *next;
+        *next = seq + 1;
+        Admit::New { first, lost }
+    }
+}
+
 /// The feed's state between reads.
 struct Feed {
     settings: FeedSettings,
     report: FeedReport,
     /// Next expected sequence number per (actor, incarnation).
-    next_seq: HashMap<(String, u64), u64>,
+    sequences: Sequences,
     published: Option<u64>,
     warnings: u64,
 }
@@ -177,7 +214,7 @@ pub(crate) fn run_feed(shared: &Shared, settings: FeedSettings) -> Result<FeedRe
             ..FeedReport::default()
         },
         settings,
-        next_seq: HashMap::new(),
+        sequences: Sequences::default(),
         published: None,
         warnings: 0,
     };
@@ -243,19 +280,17 @@ impl Feed {
             }
         };
         let h = &batch.header;
-        let key = (h.actor.clone(), h.incarnation);
-        let new_incarnation = !self.next_seq.contains_key(&key);
-        let next = self.next_seq.entry(key).or_insert(0);
         let counts = self.report.actors.entry(h.actor.clone()).or_default();
-        if h.seq < *next {
-            self.report.duplicates += 1;
-            return (entry.id, 0);
+        match self.sequences.admit(&h.actor, h.incarnation, h.seq) {
+            Admit::Duplicate => {
+                self.report.duplicates += 1;
+                return (entry.id, 0);
+            }
+            Admit::New { first, lost } => {
+                counts.incarnations += usize::from(first);
+                counts.lost += lost;
+            }
         }
-        if new_incarnation {
-            counts.incarnations += 1;
-        }
-        counts.lost += h.seq - *next;
-        *next = h.seq + 1;
         let t = Instant::now();
         let n = insert(shared, &batch);
         self.report.seconds.insert += t.elapsed().as_secs_f64();
@@ -360,5 +395,43 @@ pub fn to_batch(
         discount: transitions.iter().map(|t| t.discount).collect(),
         next_obs: flat(|t| &t.next_obs),
         episodes: episodes.iter().flatten().copied().collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_batch_is_admitted_once_and_gaps_count_as_lost() {
+        let mut s = Sequences::default();
+        assert_eq!(s.admit("a", 1, 0), Admit::New { first: true, lost: 0 });
+        assert_eq!(
+            s.admit("a", 1, 1),
+            Admit::New {
+                first: false,
+                lost: 0
+            }
+        );
+        assert_eq!(s.admit("a", 1, 1), Admit::Duplicate);
+        assert_eq!(s.admit("a", 1, 0), Admit::Duplicate);
+        assert_eq!(
+            s.admit("a", 1, 4),
+            Admit::New {
+                first: false,
+                lost: 2
+            }
+        );
+        // A restarted process is a new incarnation: its sequence starts again.
+        assert_eq!(s.admit("a", 2, 0), Admit::New { first: true, lost: 0 });
+        // Its first batch may have been lost with the broker.
+        assert_eq!(s.admit("b", 9, 3), Admit::New { first: true, lost: 3 });
+        assert_eq!(
+            s.admit("a", 1, 5),
+            Admit::New {
+                first: false,
+                lost: 0
+            }
+        );
     }
 }

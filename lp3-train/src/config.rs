@@ -133,6 +133,9 @@ pub struct TrainConfig {
     // --- policy improvement (Module 1) ---
     /// Actions sampled per state in the E-step.
     pub action_samples: usize,
+    /// Next actions sampled per transition for the TD target; the target distribution is
+    /// their average (Acme's MPO averages over its E-step's samples). 1: one sample.
+    pub target_action_samples: usize,
     /// E-step: compute the state part of the critic's first layer once per state instead of
     /// once per sampled action (`cargo xtask bench learner` measures both).
     pub e_step_shared_state: bool,
@@ -239,6 +242,7 @@ impl Default for TrainConfig {
             init_scale: 0.7,
             target_update_period: 100,
             action_samples: 20,
+            target_action_samples: 1,
             e_step_shared_state: true,
             plain_forward: true,
             host_target_forward: true,
@@ -395,6 +399,20 @@ impl TrainConfig {
         }
         if self.action_samples < 2 {
             return bad("action_samples", &self.action_samples, "must be at least 2");
+        }
+        if self.target_action_samples == 0 {
+            return bad(
+                "target_action_samples",
+                &self.target_action_samples,
+                "must be at least 1",
+            );
+        }
+        if self.target_action_samples > 1 && !self.host_target_forward {
+            return bad(
+                "target_action_samples",
+                &self.target_action_samples,
+                "above 1 needs host_target_forward = true",
+            );
         }
         if self.policy_hidden.is_empty() || self.policy_hidden.contains(&0) {
             return bad(

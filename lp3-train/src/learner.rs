@@ -401,14 +401,26 @@ impl Learner {
     }
 
     /// The target critic's distributions `[B, K, Z]` at next actions drawn from the target
-    /// policy at `next`.
+    /// policy at `next`: one draw, or the average over `target_action_samples` draws.
     fn target_distributions(&mut self, next: &[&[f32]], prefs: &[DrawnPreference]) -> Vec<f32> {
         let (b, a) = (next.len(), self.spec.action_dim);
         if let Some((policy, critic)) = self.host_targets.take() {
             let rows = self.input_rows(next, prefs);
             let (mean, std) = policy.forward(&rows, b);
-            let actions = self.sample_clipped(&mean, &std);
-            let probs = critic.probabilities_split(&self.critic_rows(&rows, &actions, b), b, self.threads);
+            let m = self.cfg.target_action_samples;
+            let probs = if m == 1 {
+                let actions = self.sample_clipped(&mean, &std);
+                critic.probabilities_split(&self.critic_rows(&rows, &actions, b), b, self.threads)
+            } else {
+                let (rows_m, mean_m, std_m) = (rows.repeat(m), mean.repeat(m), std.repeat(m));
+                let actions = self.sample_clipped(&mean_m, &std_m);
+                let all = critic.probabilities_split(
+                    &self.critic_rows(&rows_m, &actions, m * b),
+                    m * b,
+                    self.threads,
+                );
+                average_over_samples(&all, m)
+            };
             self.host_targets = Some((policy, critic));
             return probs;
         }
@@ -832,8 +844,33 @@ impl Learner {
     }
 }
 
+/// The mean of `m` equal-sized blocks of `all` (block j: the j-th draw for every row), in
+/// draw order for each element.
+fn average_over_samples(all: &[f32], m: usize) -> Vec<f32> {
+    let len = all.len() / m;
+    let mut out = all[..len].to_vec();
+    for block in all.chunks_exact(len).skip(1) {
+        for (o, v) in out.iter_mut().zip(block) {
+            *o += v;
+        }
+    }
+    let scale = 1.0 / m as f32;
+    out.iter_mut().for_each(|o| *o *= scale);
+    out
+}
+
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn target_draws_average_block_by_block() {
+        let all = [0.2, 0.8, 0.6, 0.4, 0.1, 0.9];
+        let avg = super::average_over_samples(&all, 3);
+        assert!(
+            (avg[0] - 0.3).abs() < 1e-6 && (avg[1] - 0.7).abs() < 1e-6,
+            "{avg:?}"
+        );
+    }
     use super::*;
 
     #[test]

@@ -19,7 +19,7 @@ use lp3_train::env::{EnvSpec, TaskSpec};
 use lp3_train::export::export;
 use lp3_train::learner::Learner;
 use lp3_train::problem::Problem;
-use lp3_train::remote_feed::to_batch;
+use lp3_train::remote_feed::{from_batch, to_batch};
 use lp3_train::replay::{Replay, Transition};
 use lp3_train::snapshot_actor::SnapshotActor;
 use std::path::{Path, PathBuf};
@@ -137,15 +137,8 @@ fn transport(url: &BrokerUrl, task: &str, spec: &EnvSpec, made: &[Transition], s
         let mut done = Vec::with_capacity(entries.len());
         for e in entries {
             let b = Batch::decode(e.payload.as_deref().unwrap(), run.as_str(), dims(spec)).unwrap();
-            let (o, a, k) = (spec.obs_dim, spec.action_dim, spec.objectives.len());
-            for i in 0..b.transitions as usize {
-                replay.insert(Transition {
-                    obs: b.obs[i * o..(i + 1) * o].to_vec(),
-                    action: b.action[i * a..(i + 1) * a].to_vec(),
-                    rewards: b.rewards[i * k..(i + 1) * k].to_vec(),
-                    discount: b.discount[i],
-                    next_obs: b.next_obs[i * o..(i + 1) * o].to_vec(),
-                });
+            for t in from_batch(&b) {
+                replay.insert(t);
             }
             received += u64::from(b.transitions);
             done.push((e.id, u64::from(b.transitions)));

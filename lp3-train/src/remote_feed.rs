@@ -347,23 +347,13 @@ impl Feed {
 /// Puts a validated batch's transitions and finished episodes where the actor threads put
 /// theirs; returns the transitions added.
 fn insert(shared: &Shared, batch: &Batch) -> u64 {
-    let Dims {
-        obs,
-        action,
-        objectives,
-    } = batch.dims;
-    let (o, a, k) = (obs as usize, action as usize, objectives as usize);
-    let n = batch.transitions as usize;
+    let k = batch.dims.objectives as usize;
+    let transitions = from_batch(batch);
+    let n = transitions.len();
     {
         let mut replay = shared.replay.lock().expect("replay lock");
-        for i in 0..n {
-            replay.insert(Transition {
-                obs: batch.obs[i * o..(i + 1) * o].to_vec(),
-                action: batch.action[i * a..(i + 1) * a].to_vec(),
-                rewards: batch.rewards[i * k..(i + 1) * k].to_vec(),
-                discount: batch.discount[i],
-                next_obs: batch.next_obs[i * o..(i + 1) * o].to_vec(),
-            });
+        for t in transitions {
+            replay.insert(t);
         }
     }
     let episodes: Vec<Vec<f32>> = batch.episodes.chunks(k).map(<[f32]>::to_vec).collect();
@@ -375,6 +365,25 @@ fn insert(shared: &Shared, batch: &Batch) -> u64 {
         .fetch_add(u64::from(batch.header.env_steps), Ordering::Relaxed);
     shared.limiter.inserted(n as u64);
     n as u64
+}
+
+/// The transitions of a validated batch (the inverse of [`to_batch`]).
+pub fn from_batch(batch: &Batch) -> Vec<Transition> {
+    let Dims {
+        obs,
+        action,
+        objectives,
+    } = batch.dims;
+    let (o, a, k) = (obs as usize, action as usize, objectives as usize);
+    (0..batch.transitions as usize)
+        .map(|i| Transition {
+            obs: batch.obs[i * o..(i + 1) * o].to_vec(),
+            action: batch.action[i * a..(i + 1) * a].to_vec(),
+            rewards: batch.rewards[i * k..(i + 1) * k].to_vec(),
+            discount: batch.discount[i],
+            next_obs: batch.next_obs[i * o..(i + 1) * o].to_vec(),
+        })
+        .collect()
 }
 
 /// A batch of `transitions` in the wire layout.
@@ -401,6 +410,35 @@ pub fn to_batch(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn transitions_survive_the_wire_layout() {
+        let t = |x: f32| Transition {
+            obs: vec![x, x + 1.0],
+            action: vec![-x],
+            rewards: vec![x, 2.0 * x],
+            discount: 0.9,
+            next_obs: vec![x + 2.0, x + 3.0],
+        };
+        let made = vec![t(0.0), t(10.0)];
+        let dims = Dims {
+            obs: 2,
+            action: 1,
+            objectives: 2,
+        };
+        let header = lp3_broker::Header {
+            run: "r".into(),
+            actor: "a".into(),
+            incarnation: 1,
+            seq: 0,
+            snapshot_session: 1,
+            snapshot_version: 0,
+            env_steps: 2,
+        };
+        let batch = to_batch(header, dims, &made, &[vec![1.0, -1.0]]);
+        assert_eq!(batch.episodes, vec![1.0, -1.0]);
+        assert_eq!(from_batch(&batch), made);
+    }
 
     #[test]
     fn each_batch_is_admitted_once_and_gaps_count_as_lost() {

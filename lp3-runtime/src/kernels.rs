@@ -7,6 +7,10 @@
 use lp3_model_format::array::{read_f32, Rows};
 use lp3_model_format::F32s;
 
+#[cfg(all(target_arch = "arm", target_abi = "eabihf", target_os = "none"))]
+#[allow(unsafe_code)]
+mod m4f;
+
 /// `out_j = b_j + Σ_i x_i W[i][j]`, with the sum taken for `i` ascending, starting from the bias.
 ///
 /// `weights` is input-major (`W[i][j]` at `i * out.len() + j`). Several inputs are folded per
@@ -27,6 +31,15 @@ pub fn linear(x: &[f32], weights: F32s<'_>, bias: F32s<'_>, out: &mut [f32]) {
 
 #[inline]
 fn linear_aligned(x: &[f32], weights: &[f32], out: &mut [f32]) {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf", target_os = "none"))]
+    if m4f::linear(x, weights, out) {
+        return;
+    }
+    linear_portable(x, weights, out);
+}
+
+#[inline]
+fn linear_portable(x: &[f32], weights: &[f32], out: &mut [f32]) {
     // Eight inputs per pass: on a Cortex-M4F each accumulator is loaded and stored once per
     // eight `vldr` + `vmla` pairs.
     let n = out.len();

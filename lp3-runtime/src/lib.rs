@@ -32,7 +32,16 @@
 //! }
 //! ```
 #![cfg_attr(not(test), no_std)]
-#![forbid(unsafe_code)]
+// No `unsafe` on any target but bare-metal hard-float Arm, where one assembly kernel
+// (`kernels/m4f.rs`) is the only exception.
+#![cfg_attr(
+    not(all(target_arch = "arm", target_abi = "eabihf", target_os = "none")),
+    forbid(unsafe_code)
+)]
+#![cfg_attr(
+    all(target_arch = "arm", target_abi = "eabihf", target_os = "none"),
+    deny(unsafe_code)
+)]
 #![warn(missing_docs)]
 
 pub mod error;

@@ -1,6 +1,7 @@
 //! Conformance: the embedded model's golden self-test on this target, plus measurements.
 //!
-//! Prints `self-test: N cases bit-exact`, then `instructions-per-inference`, `stack-high-water`
+//! Prints `self-test: N cases bit-exact`, then `instructions-per-inference`, one line per
+//! linear layer (its instructions alone and per multiply-accumulate), `stack-high-water`
 //! (bytes) and `model-bytes`, and exits 0 only if every golden case matched.
 #![no_std]
 #![no_main]
@@ -49,46 +50,6 @@ fn main() -> ! {
     let ticks = mcu::measure_ticks(|| {
         act_ok = policy.act(obs, selector.preference(), &mut scratch, out).is_ok();
     });
-    // The widest linear layer alone: instructions per multiply-accumulate of the kernel.
-    let mut widest = None;
-    for (i, layer) in policy.model().network.layers.iter().enumerate() {
-        if let lp3_runtime::format::Layer::Linear {
-            input,
-            output,
-            weights,
-            bias,
-        } = *layer
-        {
-            let macs = input as u32 * output as u32;
-            if widest.is_none_or(|(_, m, ..): (usize, u32, u16, u16, _, _)| macs > m) {
-                widest = Some((i, macs, input, output, weights, bias));
-            }
-        }
-    }
-    let mut layer_report = Line::default();
-    if let Some((i, macs, input, output, weights, bias)) = widest {
-        let (x, y) = scratch.split_at_mut(SCRATCH / 2);
-        let x = x.get(..input as usize).unwrap_or(&[]);
-        let y = y.get_mut(..output as usize).unwrap_or(&mut []);
-        let ticks = mcu::measure_ticks(|| lp3_runtime::kernels::linear(x, weights, bias, y));
-        let instructions = ticks.saturating_mul(per_tick);
-        layer_report.push_str("layer ");
-        layer_report.push_dec(i as u32);
-        layer_report.push_str(" (");
-        layer_report.push_dec(input as u32);
-        layer_report.push_str("x");
-        layer_report.push_dec(output as u32);
-        layer_report.push_str("): ");
-        layer_report.push_dec(instructions);
-        layer_report.push_str(" instructions, ");
-        // Two decimals without floats in the formatter.
-        let hundredths = instructions.saturating_mul(100) / macs.max(1);
-        layer_report.push_dec(hundredths / 100);
-        layer_report.push_str(".");
-        layer_report.push_byte(b'0' + (hundredths / 10 % 10) as u8);
-        layer_report.push_byte(b'0' + (hundredths % 10) as u8);
-        layer_report.push_str(" per MAC");
-    }
     let ok = match result {
         Ok(n) => {
             line.push_str("self-test: ");
@@ -128,7 +89,7 @@ fn main() -> ! {
     line.push_dec(per_tick);
     line.push_str(" instructions per count)");
     println(&line);
-    println(&layer_report);
+    report_layers(&policy, &mut scratch, per_tick);
     line.clear();
     line.push_str("stack-high-water ");
     line.push_dec(mcu::stack_high_water() as u32);
@@ -138,4 +99,44 @@ fn main() -> ! {
     line.push_dec(MODEL.len() as u32);
     println(&line);
     mcu::exit(ok);
+}
+
+/// Times each linear layer's kernel alone on scratch inputs and prints
+/// `layer I (INxOUT): N instructions, X.XX per MAC`.
+fn report_layers(policy: &lp3_runtime::Policy<'_>, scratch: &mut [f32; SCRATCH], per_tick: u32) {
+    let (x, y) = scratch.split_at_mut(SCRATCH / 2);
+    for (i, layer) in policy.model().network.layers.iter().enumerate() {
+        let lp3_runtime::format::Layer::Linear {
+            input,
+            output,
+            weights,
+            bias,
+        } = *layer
+        else {
+            continue;
+        };
+        let x = x.get(..input as usize).unwrap_or(&[]);
+        let y = y.get_mut(..output as usize).unwrap_or(&mut []);
+        let ticks = mcu::measure_ticks(|| lp3_runtime::kernels::linear(x, weights, bias, y));
+        let instructions = ticks.saturating_mul(per_tick);
+        let macs = input as u32 * output as u32;
+        let mut line = Line::default();
+        line.push_str("layer ");
+        line.push_dec(i as u32);
+        line.push_str(" (");
+        line.push_dec(input as u32);
+        line.push_str("x");
+        line.push_dec(output as u32);
+        line.push_str("): ");
+        line.push_dec(instructions);
+        line.push_str(" instructions, ");
+        // Two decimals without floats in the formatter.
+        let hundredths = instructions.saturating_mul(100) / macs.max(1);
+        line.push_dec(hundredths / 100);
+        line.push_str(".");
+        line.push_byte(b'0' + (hundredths / 10 % 10) as u8);
+        line.push_byte(b'0' + (hundredths % 10) as u8);
+        line.push_str(" per MAC");
+        println(&line);
+    }
 }

@@ -17,7 +17,7 @@ use candle_core::{Device, Tensor};
 use criterion::Criterion;
 use lp3_runtime::format::Layer;
 use lp3_runtime::Policy;
-use lp3_tests::golden::reference_file;
+use lp3_tests::golden::{reference_file, reference_file_f16};
 use lp3_tests::reference::Shape;
 use nalgebra::{DMatrix, DVector};
 use std::hint::black_box;
@@ -50,6 +50,17 @@ fn peer_layers(policy: &Policy<'_>) -> Vec<PeerLayer> {
         .iter()
         .map(|l| match *l {
             Layer::Linear {
+                input,
+                output,
+                weights,
+                bias,
+            } => PeerLayer::Linear {
+                w: weights.iter().collect(),
+                b: bias.iter().collect(),
+                input: input as usize,
+                output: output as usize,
+            },
+            Layer::LinearF16 {
                 input,
                 output,
                 weights,
@@ -303,7 +314,7 @@ fn activation_bound_ns(policy: &Policy<'_>, cost: &ActivationCost) -> f64 {
     let mut total = 0.0;
     for layer in policy.model().network.layers.iter() {
         match *layer {
-            Layer::Linear { output, .. } => width = output as usize,
+            Layer::Linear { output, .. } | Layer::LinearF16 { output, .. } => width = output as usize,
             Layer::Tanh => total += width as f64 * cost.tanh,
             Layer::Elu => total += width as f64 * cost.elu,
             Layer::LayerNorm { .. } => total += width as f64 * cost.layer_norm,
@@ -378,6 +389,16 @@ fn main() {
                     .unwrap()
             })
         });
+        // The same draws with binary16 weights (`lp3 export --weights f16`).
+        let half = reference_file_f16(*shape, 99, 0);
+        let half_policy = Policy::from_bytes(&half).unwrap();
+        group.bench_function("lp3-f16", |b| {
+            b.iter(|| {
+                half_policy
+                    .act(black_box(&obs), &pref, &mut scratch, &mut out)
+                    .unwrap()
+            })
+        });
         group.bench_function("candle", |b| b.iter(|| candle.act(black_box(&candle_in))));
         group.bench_function("nalgebra", |b| b.iter(|| nalgebra.act(black_box(&na_in))));
         group.finish();
@@ -410,16 +431,7 @@ fn main() {
     );
     for (shape, bytes) in &files {
         let policy = Policy::from_bytes(bytes).unwrap();
-        let weight_bytes: usize = policy
-            .model()
-            .network
-            .layers
-            .iter()
-            .map(|l| match l {
-                Layer::Linear { weights, bias, .. } => weights.as_bytes().len() + bias.as_bytes().len(),
-                _ => 0,
-            })
-            .sum();
+        let weight_bytes: usize = policy.model().network.layers.iter().map(layer_bytes).sum();
         let bw = read_bandwidth(weight_bytes.max(4096));
         let mac_bound = shape.macs() as f64 / peak * 1e9;
         let bw_bound = weight_bytes as f64 / bw * 1e9;
@@ -441,5 +453,44 @@ fn main() {
             lp3 / bound,
             candle / lp3
         );
+    }
+    println!();
+    println!("binary16 weights (same draws, rounded; weights and biases in bytes, latency as above):");
+    println!(
+        "{:<9} {:>11} {:>11} {:>9} {:>9} {:>9}",
+        "shape", "f32 bytes", "f16 bytes", "lp3", "lp3-f16", "f16/f32"
+    );
+    for (shape, bytes) in &files {
+        let half = reference_file_f16(*shape, 99, 0);
+        let size = |b: &[u8]| -> usize {
+            Policy::from_bytes(b)
+                .unwrap()
+                .model()
+                .network
+                .layers
+                .iter()
+                .map(layer_bytes)
+                .sum()
+        };
+        let get = |id| criterion_mean_ns(shape.name(), id).unwrap_or(f64::NAN);
+        let (full, halved) = (get("lp3"), get("lp3-f16"));
+        println!(
+            "{:<9} {:>11} {:>11} {:>7.2}us {:>7.2}us {:>8.2}x",
+            shape.name(),
+            size(bytes),
+            size(&half),
+            full / 1e3,
+            halved / 1e3,
+            halved / full
+        );
+    }
+}
+
+/// Bytes of a layer's weights and bias.
+fn layer_bytes(layer: &Layer<'_>) -> usize {
+    match layer {
+        Layer::Linear { weights, bias, .. } => weights.as_bytes().len() + bias.as_bytes().len(),
+        Layer::LinearF16 { weights, bias, .. } => weights.as_bytes().len() + bias.as_bytes().len(),
+        _ => 0,
     }
 }

@@ -125,6 +125,93 @@ impl<'a> F32s<'a> {
     }
 }
 
+/// A borrowed array of little-endian IEEE 754 binary16 values, each widened exactly to `f32`
+/// when read ([`crate::half::f16_to_f32`]).
+///
+/// On the wire it is the same span as an [`F32s`], in bytes, two per value.
+#[derive(Clone, Copy, Default, PartialEq)]
+pub struct F16s<'a> {
+    raw: F32s<'a>,
+}
+
+impl<'a> F16s<'a> {
+    /// Wraps raw little-endian binary16 bytes. The length is checked by model validation.
+    pub const fn from_le_bytes(bytes: &'a [u8]) -> Self {
+        F16s {
+            raw: F32s::from_le_bytes(bytes),
+        }
+    }
+
+    /// The byte span, bound and laid out like an [`F32s`]'s.
+    pub(crate) fn raw_mut(&mut self) -> &mut F32s<'a> {
+        &mut self.raw
+    }
+
+    /// The raw bytes.
+    pub const fn as_bytes(&self) -> &'a [u8] {
+        self.raw.as_bytes()
+    }
+
+    /// Number of whole values.
+    pub const fn len(&self) -> usize {
+        self.raw.as_bytes().len() / 2
+    }
+
+    /// True when the array holds no value.
+    pub const fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The bits as `&[u16]` when the bytes are 2-byte aligned in memory (on a little-endian
+    /// target); `None` otherwise.
+    #[inline]
+    pub fn as_aligned(&self) -> Option<&'a [u16]> {
+        if cfg!(target_endian = "little") {
+            bytemuck::try_cast_slice(self.raw.as_bytes()).ok()
+        } else {
+            None
+        }
+    }
+
+    /// Iterates over the values in order, widened to `f32`.
+    #[inline]
+    pub fn iter(&self) -> impl Iterator<Item = f32> + 'a {
+        self.raw.as_bytes().chunks_exact(2).map(|c| match *c {
+            [a, b] => crate::half::f16_to_f32(u16::from_le_bytes([a, b])),
+            _ => 0.0,
+        })
+    }
+}
+
+impl fmt::Debug for F16s<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_list().entries(self.iter()).finish()
+    }
+}
+
+impl Serialize for F16s<'_> {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        self.raw.serialize(serializer)
+    }
+}
+
+impl<'de> Deserialize<'de> for F16s<'_> {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        Ok(F16s {
+            raw: F32s::deserialize(deserializer)?,
+        })
+    }
+}
+
+/// Little-endian binary16 bytes of `values`, each rounded to the nearest half.
+#[cfg(feature = "alloc")]
+pub fn f16_bytes(values: &[f32]) -> alloc::vec::Vec<u8> {
+    values
+        .iter()
+        .flat_map(|v| crate::half::f32_to_f16(*v).to_le_bytes())
+        .collect()
+}
+
 /// Iterator over the values of an [`F32s`].
 ///
 /// Splits four bytes at a time and never divides, so zipping it adds no panic path.

@@ -7,9 +7,11 @@ use crate::ConstraintKind;
 
 /// The first four bytes of every model file.
 pub const MAGIC: [u8; 4] = *b"LP3M";
-/// The format version this crate writes (and the newest it reads). Version 2 added
-/// union-of-intervals constraints ([`crate::ConstraintKind::AnyOf`]).
-pub const FORMAT_VERSION: u16 = 2;
+/// The newest format version this crate reads and writes. Version 2 added union-of-intervals
+/// constraints ([`crate::ConstraintKind::AnyOf`]); version 3 added binary16 weights
+/// ([`crate::Layer::LinearF16`]). [`encode`] writes version 3 only for a model with binary16
+/// weights, and version 2 otherwise, so a reader of version 2 reads every `f32` file.
+pub const FORMAT_VERSION: u16 = 3;
 /// The oldest format version this crate reads.
 pub const OLDEST_VERSION: u16 = 1;
 /// Bytes of the fixed header: magic (4), version (2), flags (2), body length (4).
@@ -44,7 +46,7 @@ pub fn decode(bytes: &[u8]) -> Result<Model<'_>, FormatError> {
     }
     model.for_each_array_mut(|field, array| {
         let (offset, len) = array.span();
-        if offset as usize % DATA_ALIGN != 0 || len % 4 != 0 {
+        if offset as usize % DATA_ALIGN != 0 || len as usize % field.element_bytes() != 0 {
             return Err(FormatError::MisalignedArray { field });
         }
         if !array.bind(data) {
@@ -58,6 +60,20 @@ pub fn decode(bytes: &[u8]) -> Result<Model<'_>, FormatError> {
         );
         if let Some(i) = union {
             return Err(FormatError::BadConstraint { objective: i as u8 });
+        }
+    }
+    if version < 3 {
+        let half = model
+            .network
+            .layers
+            .iter()
+            .position(|l| matches!(l, crate::Layer::LinearF16 { .. }));
+        if let Some(i) = half {
+            return Err(FormatError::LayerNeedsNewerVersion {
+                layer: i as u8,
+                version,
+                needs: 3,
+            });
         }
     }
     validate(&model)?;
@@ -144,7 +160,8 @@ pub fn encode(model: &Model<'_>) -> Result<alloc::vec::Vec<u8>, FormatError> {
     let body_len = u32::try_from(body.len()).map_err(|_| FormatError::TooLarge)?;
     let mut out = Vec::with_capacity(HEADER_LEN + body.len() + DATA_ALIGN + data.len() + CRC_LEN);
     out.extend_from_slice(&MAGIC);
-    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    let version: u16 = if model.has_f16_weights() { 3 } else { 2 };
+    out.extend_from_slice(&version.to_le_bytes());
     out.extend_from_slice(&0u16.to_le_bytes());
     out.extend_from_slice(&body_len.to_le_bytes());
     out.extend_from_slice(&body);

@@ -22,6 +22,8 @@ pub enum Field {
     Weights(u8),
     /// `network.layers[i]` bias
     Bias(u8),
+    /// `network.layers[i]` binary16 weights (a `LinearF16` layer)
+    HalfWeights(u8),
     /// `network.layers[i]` layer-norm scale
     NormScale(u8),
     /// `network.layers[i]` layer-norm offset
@@ -36,6 +38,16 @@ pub enum Field {
     GoldenCases,
 }
 
+impl Field {
+    /// Bytes per element of the array this field names: 2 for binary16 weights, 4 otherwise.
+    pub const fn element_bytes(self) -> usize {
+        match self {
+            Field::HalfWeights(_) => 2,
+            _ => 4,
+        }
+    }
+}
+
 impl fmt::Display for Field {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
@@ -48,6 +60,7 @@ impl fmt::Display for Field {
             }
             Field::Weights(i) => write!(f, "network.layers[{i}].weights"),
             Field::Bias(i) => write!(f, "network.layers[{i}].bias"),
+            Field::HalfWeights(i) => write!(f, "network.layers[{i}].weights (f16)"),
             Field::NormScale(i) => write!(f, "network.layers[{i}].scale"),
             Field::NormOffset(i) => write!(f, "network.layers[{i}].offset"),
             Field::LogStd => f.write_str("head.log_std"),
@@ -117,7 +130,8 @@ pub enum FormatError {
         /// Number of bytes left over.
         count: usize,
     },
-    /// A float array's byte length is not a multiple of 4, or its offset is not a multiple of
+    /// A float array's byte length is not a multiple of its element size (4, or 2 for binary16
+    /// weights), or its offset is not a multiple of
     /// [`crate::DATA_ALIGN`].
     MisalignedArray {
         /// Which array.
@@ -209,6 +223,16 @@ pub enum FormatError {
         /// Action dimension.
         index: usize,
     },
+    /// A layer kind that the file's format version does not have (binary16 weights in a file
+    /// older than version 3).
+    LayerNeedsNewerVersion {
+        /// Layer index.
+        layer: u8,
+        /// The file's version.
+        version: u16,
+        /// The first version with this layer kind.
+        needs: u16,
+    },
     /// A layer parameter is out of range (e.g. a layer-norm epsilon that is not positive).
     BadLayerParameter {
         /// Layer index.
@@ -297,6 +321,14 @@ impl fmt::Display for FormatError {
             }
             BadActionBounds { index } => write!(f, "action dimension {index}: low > high"),
             BadLayerParameter { layer } => write!(f, "layer {layer}: parameter out of range"),
+            LayerNeedsNewerVersion {
+                layer,
+                version,
+                needs,
+            } => write!(
+                f,
+                "layer {layer} has binary16 weights, which need format version {needs}; the file says {version}"
+            ),
             BadObservationNames { found } => write!(
                 f,
                 "{found} observation names given, which is not the observation dimension"

@@ -10,12 +10,13 @@ pub mod array;
 pub mod constraint;
 pub mod container;
 pub mod error;
+pub mod half;
 pub mod schema;
 pub mod validate;
 
 #[cfg(feature = "alloc")]
-pub use array::f32_bytes;
-pub use array::F32s;
+pub use array::{f16_bytes, f32_bytes};
+pub use array::{F16s, F32s};
 pub use constraint::{Bounds, Constraint, ConstraintKind, ReturnUnit};
 #[cfg(feature = "alloc")]
 pub use container::encode;

@@ -1,6 +1,6 @@
 //! The model's fields, in file order. See the crate documentation for the specification.
 
-use crate::array::F32s;
+use crate::array::{F16s, F32s};
 use crate::constraint::Constraint;
 use crate::error::Field;
 use crate::{MAX_LAYERS, MAX_OBJECTIVES};
@@ -174,6 +174,21 @@ pub enum Layer<'a> {
     Elu,
     /// `x > 0 ? x : 0` elementwise.
     Relu,
+    /// [`Layer::Linear`] with its weights stored as IEEE 754 binary16 (format version 3): each
+    /// weight is widened exactly to `f32` before its multiply, so the evaluation order and
+    /// arithmetic are those of `Linear` on the widened weights.
+    LinearF16 {
+        /// Input width.
+        input: u16,
+        /// Output width.
+        output: u16,
+        /// `input × output` binary16 values, input-major: `W[i][j]` at `i * output + j`.
+        #[serde(borrow)]
+        weights: F16s<'a>,
+        /// `output` values (`f32`).
+        #[serde(borrow)]
+        bias: F32s<'a>,
+    },
 }
 
 /// The Gaussian policy head.
@@ -290,6 +305,14 @@ impl ClipRule {
 }
 
 impl<'a> Model<'a> {
+    /// True when a layer stores binary16 weights (which needs format version 3).
+    pub fn has_f16_weights(&self) -> bool {
+        self.network
+            .layers
+            .iter()
+            .any(|l| matches!(l, Layer::LinearF16 { .. }))
+    }
+
     /// Visits every float array in file order, naming each one. Decoding uses it to bind the
     /// arrays to the data section; encoding uses it to lay the data section out.
     pub fn for_each_array_mut<E>(
@@ -308,6 +331,10 @@ impl<'a> Model<'a> {
             match layer {
                 Layer::Linear { weights, bias, .. } => {
                     f(Field::Weights(i), weights)?;
+                    f(Field::Bias(i), bias)?;
+                }
+                Layer::LinearF16 { weights, bias, .. } => {
+                    f(Field::HalfWeights(i), weights.raw_mut())?;
                     f(Field::Bias(i), bias)?;
                 }
                 Layer::LayerNorm { scale, offset, .. } => {

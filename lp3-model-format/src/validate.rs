@@ -186,6 +186,35 @@ fn validate_network(net: &Network<'_>, input: usize) -> Result<usize, FormatErro
                 }
                 width = out;
             }
+            Layer::LinearF16 {
+                input,
+                output,
+                weights,
+                bias,
+            } => {
+                if input as usize != width {
+                    return Err(FormatError::LayerDimMismatch {
+                        layer: li,
+                        expected: width,
+                        found: input as usize,
+                    });
+                }
+                let out = dim("layer output width", output)?;
+                if weights.len() * 2 != weights.as_bytes().len() || weights.len() != width * out {
+                    return Err(FormatError::LengthMismatch {
+                        field: Field::HalfWeights(li),
+                        expected: width * out,
+                        found: weights.len(),
+                    });
+                }
+                lengths(bias, Field::Bias(li), out)?;
+                for (index, w) in weights.iter().chain(bias.iter()).enumerate() {
+                    if !w.is_finite() {
+                        return Err(FormatError::NonFiniteWeight { layer: li, index });
+                    }
+                }
+                width = out;
+            }
             Layer::LayerNorm {
                 dim: d,
                 epsilon,

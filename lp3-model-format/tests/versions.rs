@@ -24,7 +24,7 @@ fn with_version(bytes: &[u8], version: u16) -> Vec<u8> {
 
 #[test]
 fn a_version_1_file_is_read() {
-    assert_eq!((OLDEST_VERSION, FORMAT_VERSION), (1, 2));
+    assert_eq!((OLDEST_VERSION, FORMAT_VERSION), (1, 3));
     assert_eq!(u16::from_le_bytes([VERSION_1[4], VERSION_1[5]]), 1);
     let model = decode(VERSION_1).expect("version-1 files stay readable");
     assert_eq!(model.provenance.task, "toy-fonseca-fleming");
@@ -40,9 +40,10 @@ fn a_version_1_file_is_read() {
 }
 
 #[test]
-fn the_same_body_reads_as_version_2_and_unknown_versions_are_refused() {
+fn the_same_body_reads_as_versions_2_and_3_and_unknown_versions_are_refused() {
     assert!(decode(&with_version(VERSION_1, 2)).is_ok());
-    for bad in [0, 3, 0xffff] {
+    assert!(decode(&with_version(VERSION_1, 3)).is_ok());
+    for bad in [0, 4, 0xffff] {
         assert_eq!(
             decode(&with_version(VERSION_1, bad)).unwrap_err(),
             FormatError::UnsupportedVersion {

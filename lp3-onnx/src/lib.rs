@@ -139,6 +139,23 @@ fn network(g: &mut Builder, model: &Model<'_>, mut x: String) -> String {
                 let product = g.node("MatMul", &[&x, &w], &[], None);
                 g.node("Add", &[&product, &b], &[], None)
             }
+            // binary16 weights enter the graph widened (exactly) to f32, the values the runtime
+            // multiplies by.
+            Layer::LinearF16 {
+                input,
+                output,
+                weights,
+                bias,
+            } => {
+                let w = g.floats(
+                    "weights",
+                    &[input as usize, output as usize],
+                    weights.iter().collect(),
+                );
+                let b = g.floats("bias", &[output as usize], bias.iter().collect());
+                let product = g.node("MatMul", &[&x, &w], &[], None);
+                g.node("Add", &[&product, &b], &[], None)
+            }
             Layer::LayerNorm {
                 dim,
                 epsilon,

@@ -428,6 +428,7 @@ impl Policy {
 fn describe(layer: &Layer<'_>) -> String {
     match layer {
         Layer::Linear { input, output, .. } => format!("linear {input}->{output}"),
+        Layer::LinearF16 { input, output, .. } => format!("linear {input}->{output} f16"),
         Layer::LayerNorm { dim, .. } => format!("layer_norm {dim}"),
         Layer::Tanh => "tanh".to_owned(),
         Layer::Elu => "elu".to_owned(),

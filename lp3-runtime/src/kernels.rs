@@ -5,9 +5,15 @@
 //! output values only, which never changes a result bit.
 
 use lp3_model_format::array::{read_f32, Rows};
-use lp3_model_format::F32s;
+use lp3_model_format::half::widen_finite;
+use lp3_model_format::{F16s, F32s};
 
-#[cfg(all(target_arch = "arm", target_abi = "eabihf", target_os = "none"))]
+#[cfg(all(
+    target_arch = "arm",
+    target_abi = "eabihf",
+    target_os = "none",
+    not(feature = "portable-kernels")
+))]
 #[allow(unsafe_code)]
 mod m4f;
 
@@ -29,9 +35,78 @@ pub fn linear(x: &[f32], weights: F32s<'_>, bias: F32s<'_>, out: &mut [f32]) {
     }
 }
 
+/// [`linear`] with binary16 weights, each widened exactly to `f32` before its multiply: the
+/// same additions in the same order as [`linear`] on the widened weights.
+#[inline]
+pub fn linear_f16(x: &[f32], weights: F16s<'_>, bias: F32s<'_>, out: &mut [f32]) {
+    for (o, b) in out.iter_mut().zip(bias.iter()) {
+        *o = b;
+    }
+    match weights.as_aligned() {
+        Some(w) => {
+            #[cfg(all(
+                target_arch = "arm",
+                target_abi = "eabihf",
+                target_os = "none",
+                not(feature = "portable-kernels")
+            ))]
+            if m4f::linear_f16(x, w, out) {
+                return;
+            }
+            linear_portable(x, w, out)
+        }
+        None => {
+            for (xi, row) in x.iter().zip(Rows::new(weights.as_bytes(), 2 * out.len())) {
+                for (o, h) in out.iter_mut().zip(row.chunks_exact(2)) {
+                    if let [a, b] = *h {
+                        *o += xi * widen_finite(u16::from_le_bytes([a, b]));
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A stored weight: `f32`, or binary16 bits widened exactly.
+trait Weight: Copy {
+    fn widen(&self) -> f32;
+}
+
+impl Weight for f32 {
+    #[inline(always)]
+    fn widen(&self) -> f32 {
+        *self
+    }
+}
+
+impl Weight for u16 {
+    #[inline(always)]
+    fn widen(&self) -> f32 {
+        #[cfg(all(
+            target_arch = "arm",
+            target_abi = "eabihf",
+            target_os = "none",
+            not(feature = "portable-kernels")
+        ))]
+        return m4f::widen(*self);
+        #[cfg(not(all(
+            target_arch = "arm",
+            target_abi = "eabihf",
+            target_os = "none",
+            not(feature = "portable-kernels")
+        )))]
+        widen_finite(*self)
+    }
+}
+
 #[inline]
 fn linear_aligned(x: &[f32], weights: &[f32], out: &mut [f32]) {
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf", target_os = "none"))]
+    #[cfg(all(
+        target_arch = "arm",
+        target_abi = "eabihf",
+        target_os = "none",
+        not(feature = "portable-kernels")
+    ))]
     if m4f::linear(x, weights, out) {
         return;
     }
@@ -39,7 +114,7 @@ fn linear_aligned(x: &[f32], weights: &[f32], out: &mut [f32]) {
 }
 
 #[inline]
-fn linear_portable(x: &[f32], weights: &[f32], out: &mut [f32]) {
+fn linear_portable<W: Weight>(x: &[f32], weights: &[W], out: &mut [f32]) {
     // Eight inputs per pass: on a Cortex-M4F each accumulator is loaded and stored once per
     // eight `vldr` + `vmla` pairs.
     let n = out.len();
@@ -60,16 +135,16 @@ fn linear_portable(x: &[f32], weights: &[f32], out: &mut [f32]) {
             .iter_mut()
             .zip(r0.iter().zip(r1).zip(r2.iter().zip(r3)))
             .zip(r4.iter().zip(r5).zip(r6.iter().zip(r7)));
-        for ((o, ((&w0, &w1), (&w2, &w3))), ((&w4, &w5), (&w6, &w7))) in lanes {
+        for ((o, ((w0, w1), (w2, w3))), ((w4, w5), (w6, w7))) in lanes {
             let mut acc = *o;
-            acc += x0 * w0;
-            acc += x1 * w1;
-            acc += x2 * w2;
-            acc += x3 * w3;
-            acc += x4 * w4;
-            acc += x5 * w5;
-            acc += x6 * w6;
-            acc += x7 * w7;
+            acc += x0 * w0.widen();
+            acc += x1 * w1.widen();
+            acc += x2 * w2.widen();
+            acc += x3 * w3.widen();
+            acc += x4 * w4.widen();
+            acc += x5 * w5.widen();
+            acc += x6 * w6.widen();
+            acc += x7 * w7.widen();
             *o = acc;
         }
     }
@@ -77,8 +152,8 @@ fn linear_portable(x: &[f32], weights: &[f32], out: &mut [f32]) {
     let tail_x = x.get(consumed..).unwrap_or(&[]);
     let tail_w = weights.get(consumed * n..).unwrap_or(&[]);
     for (&xi, r) in tail_x.iter().zip(Rows::new(tail_w, n)) {
-        for (o, &w) in out.iter_mut().zip(r) {
-            *o += xi * w;
+        for (o, w) in out.iter_mut().zip(r) {
+            *o += xi * w.widen();
         }
     }
 }

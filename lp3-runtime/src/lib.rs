@@ -35,11 +35,21 @@
 // No `unsafe` on any target but bare-metal hard-float Arm, where one assembly kernel
 // (`kernels/m4f.rs`) is the only exception.
 #![cfg_attr(
-    not(all(target_arch = "arm", target_abi = "eabihf", target_os = "none")),
+    not(all(
+        target_arch = "arm",
+        target_abi = "eabihf",
+        target_os = "none",
+        not(feature = "portable-kernels")
+    )),
     forbid(unsafe_code)
 )]
 #![cfg_attr(
-    all(target_arch = "arm", target_abi = "eabihf", target_os = "none"),
+    all(
+        target_arch = "arm",
+        target_abi = "eabihf",
+        target_os = "none",
+        not(feature = "portable-kernels")
+    ),
     deny(unsafe_code)
 )]
 #![warn(missing_docs)]

@@ -29,7 +29,7 @@ impl<'a> Policy<'a> {
         let obs_dim = model.observation.dim as usize;
         let mut widest = obs_dim + model.preference.inputs.len();
         for layer in model.network.layers.iter() {
-            if let Layer::Linear { output, .. } = layer {
+            if let Layer::Linear { output, .. } | Layer::LinearF16 { output, .. } = layer {
                 widest = widest.max(*output as usize);
             }
         }
@@ -227,6 +227,19 @@ impl<'a> Policy<'a> {
                     let x = a.get(..width).unwrap_or(&[]);
                     let y = b.get_mut(..out).unwrap_or(&mut []);
                     kernels::linear(x, weights, bias, y);
+                    core::mem::swap(&mut a, &mut b);
+                    width = out;
+                }
+                Layer::LinearF16 {
+                    output,
+                    weights,
+                    bias,
+                    ..
+                } => {
+                    let out = output as usize;
+                    let x = a.get(..width).unwrap_or(&[]);
+                    let y = b.get_mut(..out).unwrap_or(&mut []);
+                    kernels::linear_f16(x, weights, bias, y);
                     core::mem::swap(&mut a, &mut b);
                     width = out;
                 }

@@ -55,6 +55,10 @@ impl fmt::Display for Summary<'_, '_> {
                     params += (*input as usize + 1) * *output as usize;
                     write!(f, "linear {input}x{output}")?
                 }
+                Layer::LinearF16 { input, output, .. } => {
+                    params += (*input as usize + 1) * *output as usize;
+                    write!(f, "linear {input}x{output} f16")?
+                }
                 Layer::LayerNorm { dim, .. } => {
                     params += 2 * *dim as usize;
                     write!(f, "layer-norm")?

@@ -21,6 +21,109 @@ pub enum ExportError {
     /// A golden case could not be evaluated.
     #[error("golden case could not be evaluated: {0}")]
     Golden(String),
+    /// A weight is too large for binary16 (it would round to infinity).
+    #[error(
+        "layer {layer} weight {index} is {value}, beyond binary16's range (|w| < 65520); keep this policy's weights f32"
+    )]
+    F16Range {
+        /// Layer index.
+        layer: usize,
+        /// Weight index within the layer.
+        index: usize,
+        /// The weight.
+        value: f32,
+    },
+}
+
+/// What [`with_f16_weights`] changed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct F16Report {
+    /// The new file.
+    pub bytes: Vec<u8>,
+    /// Weights rounded to binary16.
+    pub weights: usize,
+    /// The largest |w − f16(w)| over them.
+    pub max_error: f32,
+}
+
+/// The policy file `file` with every linear layer's weights stored as binary16 (format
+/// version 3): each weight rounded to the nearest half (ties to even), biases and everything
+/// else unchanged, and the golden cases' actions recomputed by lp3-runtime on the rounded model
+/// (same inputs), so the file's self-test holds on every target. Refused, naming the weight,
+/// when a weight would round to infinity.
+pub fn with_f16_weights(file: &[u8]) -> Result<F16Report, ExportError> {
+    let model = fmt::decode(file)?;
+    let mut halves: Vec<Option<Vec<u8>>> = Vec::new();
+    let (mut weights, mut max_error) = (0usize, 0.0f32);
+    for (layer, l) in model.network.layers.iter().enumerate() {
+        let fmt::Layer::Linear { weights: w, .. } = l else {
+            halves.push(None);
+            continue;
+        };
+        let mut bytes = Vec::with_capacity(w.len() * 2);
+        for (index, value) in w.iter().enumerate() {
+            let h = fmt::half::f32_to_f16(value);
+            let wide = fmt::half::f16_to_f32(h);
+            if wide.is_infinite() {
+                return Err(ExportError::F16Range { layer, index, value });
+            }
+            max_error = max_error.max((wide - value).abs());
+            bytes.extend_from_slice(&h.to_le_bytes());
+        }
+        weights += w.len();
+        halves.push(Some(bytes));
+    }
+    let mut rounded = model.clone();
+    for (l, half) in rounded.network.layers.iter_mut().zip(&halves) {
+        if let (
+            fmt::Layer::Linear {
+                input, output, bias, ..
+            },
+            Some(bytes),
+        ) = (*l, half)
+        {
+            *l = fmt::Layer::LinearF16 {
+                input,
+                output,
+                weights: fmt::F16s::from_le_bytes(bytes),
+                bias,
+            };
+        }
+    }
+    let stale = fmt::encode(&rounded)?;
+    let golden = recomputed_golden(&stale)?;
+    let mut recorded = rounded.clone();
+    recorded.golden.cases = F32s::from_le_bytes(&golden);
+    Ok(F16Report {
+        bytes: fmt::encode(&recorded)?,
+        weights,
+        max_error,
+    })
+}
+
+/// The golden records of `file` with each case's expected action re-evaluated by lp3-runtime.
+fn recomputed_golden(file: &[u8]) -> Result<Vec<u8>, ExportError> {
+    let policy = lp3_runtime::Policy::from_bytes(file)?;
+    let (obs_dim, action_dim) = (policy.observation_dim(), policy.action_dim());
+    let k = policy.model().objectives.len();
+    let record = obs_dim + k + action_dim;
+    let words: Vec<f32> = policy.model().golden.cases.iter().collect();
+    let mut scratch = vec![0.0; policy.scratch_len()];
+    let mut out = vec![0.0; action_dim];
+    let mut records = Vec::with_capacity(words.len() * 4);
+    for case in words.chunks_exact(record) {
+        let (obs, eps) = (&case[..obs_dim], &case[obs_dim..obs_dim + k]);
+        let pref = policy
+            .preference(eps)
+            .map_err(|e| ExportError::Golden(e.to_string()))?;
+        policy
+            .act(obs, &pref, &mut scratch, &mut out)
+            .map_err(|e| ExportError::Golden(e.to_string()))?;
+        for v in obs.iter().chain(eps).chain(&out) {
+            records.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    Ok(records)
 }
 
 /// Owned arrays of a model being built.

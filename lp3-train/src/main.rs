@@ -176,6 +176,10 @@ enum Command {
         /// `std`, `action`; see README "ONNX").
         #[arg(long)]
         onnx: Option<PathBuf>,
+        /// Weight storage of the written policy: f32 (as trained), or f16 (IEEE binary16,
+        /// half the flash, format version 3; golden cases recomputed)
+        #[arg(long, value_enum, default_value_t = WeightStorage::F32)]
+        weights: WeightStorage,
     },
     /// Reproduce the paper's experiments: `lp3 repro toy|cartpole|walker`.
     Repro {
@@ -306,7 +310,12 @@ fn run(command: Command) -> Result<(), Failure> {
             out,
         } => cmd_repro(&what, steps, seeds, jobs, &out),
         Command::Plot { run } => cmd_plot(&run),
-        Command::Export { run, output, onnx } => cmd_export(&run, output.as_deref(), onnx.as_deref()),
+        Command::Export {
+            run,
+            output,
+            onnx,
+            weights,
+        } => cmd_export(&run, output.as_deref(), onnx.as_deref(), weights),
         Command::Front {
             path,
             grid,
@@ -626,9 +635,36 @@ fn cmd_plot(run: &Path) -> Result<(), Failure> {
     Ok(())
 }
 
-/// Copies a run's validated policy file.
-fn cmd_export(run: &Path, output: Option<&Path>, onnx: Option<&Path>) -> Result<(), Failure> {
-    let bytes = read_policy(run)?;
+/// How `lp3 export` stores the weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum WeightStorage {
+    F32,
+    F16,
+}
+
+/// Copies a run's validated policy file (its weights rounded to binary16 with `--weights f16`).
+fn cmd_export(
+    run: &Path,
+    output: Option<&Path>,
+    onnx: Option<&Path>,
+    weights: WeightStorage,
+) -> Result<(), Failure> {
+    let mut bytes = read_policy(run)?;
+    if weights == WeightStorage::F16 {
+        let before = bytes.len();
+        let report = lp3_train::export::with_f16_weights(&bytes).map_err(|e| match e {
+            lp3_train::export::ExportError::F16Range { .. } => (2, e.to_string()),
+            other => (1, other.to_string()),
+        })?;
+        bytes = report.bytes;
+        println!(
+            "f16 weights: {} weights rounded (largest change {:.3e}), {} -> {} bytes, golden cases recomputed",
+            report.weights,
+            report.max_error,
+            before,
+            bytes.len()
+        );
+    }
     let write = |path: &Path, bytes: &[u8]| {
         std::fs::write(path, bytes).map_err(|e| (1, format!("{}: {e}", path.display())))?;
         println!("wrote {} ({} bytes)", path.display(), bytes.len());

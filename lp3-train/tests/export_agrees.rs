@@ -62,3 +62,89 @@ fn the_runtime_acts_like_the_learner_on_the_toy_task() {
 fn the_runtime_acts_like_the_learner_on_cartpole() {
     check("cartpole-swingup", Algorithm::MoMpoD, "balance_velocity>=-100");
 }
+
+/// `lp3 export --weights f16`: the committed cartpole policy rounded to binary16 keeps its golden
+/// inputs, recomputes their actions (the self-test holds) and acts within rounding of the f32
+/// file; a weight beyond binary16's range is refused, naming it, with exit code 2.
+#[test]
+fn f16_export_recomputes_the_golden_cases_and_refuses_out_of_range_weights() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let original = std::fs::read(root.join("policies/cartpole-swingup-mpo.lp3")).unwrap();
+    let report = lp3_train::export::with_f16_weights(&original).unwrap();
+    assert_eq!(u16::from_le_bytes([report.bytes[4], report.bytes[5]]), 3);
+    assert!(report.weights > 4000 && report.max_error > 0.0 && report.max_error < 1e-3);
+    let (f32_policy, f16_policy) = (
+        lp3_runtime::Policy::from_bytes(&original).unwrap(),
+        lp3_runtime::Policy::from_bytes(&report.bytes).unwrap(),
+    );
+    let mut scratch = vec![0.0; f16_policy.scratch_len()];
+    let mut out = vec![0.0; f16_policy.action_dim()];
+    assert_eq!(f16_policy.self_test(&mut scratch, &mut out), Ok(16));
+    let (a, b) = (f32_policy.model().golden.cases, f16_policy.model().golden.cases);
+    let record = f32_policy.observation_dim() + f32_policy.model().objectives.len() + 1;
+    for (ra, rb) in a
+        .iter()
+        .collect::<Vec<_>>()
+        .chunks(record)
+        .zip(b.iter().collect::<Vec<_>>().chunks(record))
+    {
+        assert_eq!(ra[..record - 1], rb[..record - 1], "the inputs are kept");
+        assert!((ra[record - 1] - rb[record - 1]).abs() < 1e-2, "{ra:?} {rb:?}");
+    }
+
+    // A weight of 1e5 in layer 0 (index 7) does not fit binary16.
+    let model = lp3_model_format::decode(&original).unwrap();
+    let lp3_model_format::Layer::Linear { weights, .. } = model.network.layers[0] else {
+        panic!("the policy starts with a linear layer");
+    };
+    let at = weights.as_bytes().as_ptr() as usize - original.as_ptr() as usize + 7 * 4;
+    let mut hot = original.clone();
+    hot[at..at + 4].copy_from_slice(&1e5f32.to_le_bytes());
+    let n = hot.len() - lp3_model_format::CRC_LEN;
+    let crc = lp3_model_format::CRC.checksum(&hot[..n]);
+    hot[n..].copy_from_slice(&crc.to_le_bytes());
+    match lp3_train::export::with_f16_weights(&hot) {
+        Err(lp3_train::export::ExportError::F16Range {
+            layer: 0,
+            index: 7,
+            value,
+        }) => assert_eq!(value, 1e5),
+        other => panic!("expected a range error, got {other:?}"),
+    }
+    let dir = std::env::temp_dir().join(format!("lp3-f16-export-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (hot_file, out_file) = (dir.join("hot.lp3"), dir.join("out.lp3"));
+    std::fs::write(&hot_file, &hot).unwrap();
+    let lp3 = |args: &[&std::ffi::OsStr]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_lp3"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let refused = lp3(&[
+        "export".as_ref(),
+        hot_file.as_os_str(),
+        "--weights".as_ref(),
+        "f16".as_ref(),
+        "-o".as_ref(),
+        out_file.as_os_str(),
+    ]);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("layer 0 weight 7"),
+        "{refused:?}"
+    );
+    assert!(!out_file.exists());
+    let policy_file = root.join("policies/cartpole-swingup-mpo.lp3");
+    let written = lp3(&[
+        "export".as_ref(),
+        policy_file.as_os_str(),
+        "--weights".as_ref(),
+        "f16".as_ref(),
+        "-o".as_ref(),
+        out_file.as_os_str(),
+    ]);
+    assert!(written.status.success(), "{written:?}");
+    assert_eq!(std::fs::read(&out_file).unwrap(), report.bytes);
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -145,7 +145,18 @@ pub fn attach_golden(owned: &mut OwnedModel, cases: &[Case]) {
 
 /// A reference model of `shape` with `cases` golden cases, encoded.
 pub fn reference_file(shape: crate::reference::Shape, seed: u64, cases: usize) -> Vec<u8> {
-    let mut owned = crate::reference::reference_model(shape, seed);
+    let owned = crate::reference::reference_model(shape, seed);
+    with_golden(owned, cases, seed)
+}
+
+/// [`reference_file`] with binary16 weights (the same draws, rounded), golden cases computed on
+/// the rounded model.
+pub fn reference_file_f16(shape: crate::reference::Shape, seed: u64, cases: usize) -> Vec<u8> {
+    let owned = crate::reference::reference_model(shape, seed).with_f16_weights();
+    with_golden(owned, cases, seed)
+}
+
+fn with_golden(mut owned: OwnedModel, cases: usize, seed: u64) -> Vec<u8> {
     let inputs = stress_cases(&owned, cases, seed.wrapping_add(1));
     attach_golden(&mut owned, &inputs);
     owned.encode()

@@ -3,9 +3,9 @@
 
 use crate::rng::SplitMix64;
 use lp3_model_format::{
-    f32_bytes, ActionSpec, ClipRule, Constraint, ConstraintKind, F32s, GaussianHead, GoldenCases, Layer,
-    Model, Network, Objective, ObservationSpec, PreferenceDistribution, PreferenceEncoding, PreferenceInput,
-    PreferenceKind, PreferenceSpec, Provenance, ReturnUnit, Role,
+    f16_bytes, f32_bytes, ActionSpec, ClipRule, Constraint, ConstraintKind, F16s, F32s, GaussianHead,
+    GoldenCases, Layer, Model, Network, Objective, ObservationSpec, PreferenceDistribution,
+    PreferenceEncoding, PreferenceInput, PreferenceKind, PreferenceSpec, Provenance, ReturnUnit, Role,
 };
 
 /// The three reference shapes (network input = observation + one ε input per objective).
@@ -110,6 +110,9 @@ pub struct OwnedModel {
 pub enum OwnedLayer {
     /// Linear layer: input width, output width, input-major weights, bias.
     Linear(u16, u16, Vec<u8>, Vec<u8>),
+    /// Linear layer with binary16 weights: input width, output width, input-major binary16
+    /// weights, `f32` bias.
+    LinearF16(u16, u16, Vec<u8>, Vec<u8>),
     /// Layer norm: width, epsilon, scale, offset.
     LayerNorm(u16, f32, Vec<u8>, Vec<u8>),
     /// tanh.
@@ -164,6 +167,12 @@ impl OwnedModel {
                             weights: b(w),
                             bias: b(bias),
                         },
+                        OwnedLayer::LinearF16(i, o, w, bias) => Layer::LinearF16 {
+                            input: *i,
+                            output: *o,
+                            weights: F16s::from_le_bytes(w),
+                            bias: b(bias),
+                        },
                         OwnedLayer::LayerNorm(d, e, s, o) => Layer::LayerNorm {
                             dim: *d,
                             epsilon: *e,
@@ -197,6 +206,18 @@ impl OwnedModel {
                 trainer_version: env!("CARGO_PKG_VERSION"),
             },
         }
+    }
+
+    /// The same model with every linear layer's weights rounded to binary16 (golden cases,
+    /// if any, are then stale: recompute them).
+    pub fn with_f16_weights(mut self) -> OwnedModel {
+        for layer in &mut self.layers {
+            if let OwnedLayer::Linear(i, o, w, b) = layer {
+                let values: Vec<f32> = F32s::from_le_bytes(w).iter().collect();
+                *layer = OwnedLayer::LinearF16(*i, *o, f16_bytes(&values), std::mem::take(b));
+            }
+        }
+        self
     }
 
     /// The encoded file.

@@ -1,6 +1,6 @@
-//! Bit equality across targets: the three reference shapes, 256 golden cases each (zeros, large
-//! magnitudes, subnormals, actions at the bounds), written by this (debug) build of the runtime
-//! and re-evaluated by
+//! Bit equality across targets: the three reference shapes, each with `f32` weights and with
+//! binary16 weights, 256 golden cases each (zeros, large magnitudes, subnormals, actions at the
+//! bounds), written by this (debug) build of the runtime and re-evaluated by
 //! * this process (debug build),
 //! * `lp3-conformance` built in release, and in release with `-C target-cpu=native`,
 //! * `lp3-conformance` built for aarch64-unknown-linux-gnu, run under `qemu-aarch64`,
@@ -11,7 +11,7 @@
 //! `cargo xtask setup`.
 
 use lp3_runtime::Policy;
-use lp3_tests::golden::reference_file;
+use lp3_tests::golden::{reference_file, reference_file_f16};
 use lp3_tests::reference::Shape;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -30,19 +30,25 @@ fn work_dir() -> PathBuf {
     root().join("target/lp3-cross")
 }
 
-/// The three model files, written once per test run.
-fn models() -> &'static Vec<(Shape, PathBuf)> {
-    static MODELS: OnceLock<Vec<(Shape, PathBuf)>> = OnceLock::new();
+/// The six model files (each shape with `f32` and with binary16 weights) and their names,
+/// written once per test run.
+fn models() -> &'static Vec<(String, PathBuf)> {
+    static MODELS: OnceLock<Vec<(String, PathBuf)>> = OnceLock::new();
     MODELS.get_or_init(|| {
         std::fs::create_dir_all(work_dir()).unwrap();
-        Shape::ALL
-            .iter()
-            .map(|&shape| {
-                let path = work_dir().join(format!("{}.lp3", shape.name()));
-                std::fs::write(&path, reference_file(shape, 2024, CASES)).unwrap();
-                (shape, path)
-            })
-            .collect()
+        let mut files = Vec::new();
+        for &shape in Shape::ALL.iter() {
+            for (suffix, bytes) in [
+                ("", reference_file(shape, 2024, CASES)),
+                ("-f16", reference_file_f16(shape, 2024, CASES)),
+            ] {
+                let name = format!("{}{suffix}", shape.name());
+                let path = work_dir().join(format!("{name}.lp3"));
+                std::fs::write(&path, bytes).unwrap();
+                files.push((name, path));
+            }
+        }
+        files
     })
 }
 
@@ -96,28 +102,19 @@ fn host_conformance(dir: &str, target: Option<&str>, rustflags: Option<&str>) ->
     bin.join("release/lp3-conformance")
 }
 
-fn assert_bit_exact(output: &str, shape: Shape, target: &str) {
+fn assert_bit_exact(output: &str, name: &str, target: &str) {
     let expected = format!("self-test: {CASES} cases bit-exact");
-    assert!(
-        output.contains(&expected),
-        "{} on {target}: {output}",
-        shape.name()
-    );
+    assert!(output.contains(&expected), "{name} on {target}: {output}");
 }
 
 #[test]
 fn debug_build_in_process() {
-    for (shape, path) in models() {
+    for (name, path) in models() {
         let bytes = std::fs::read(path).unwrap();
         let policy = Policy::from_bytes(&bytes).unwrap();
         let mut scratch = vec![0.0; policy.scratch_len()];
         let mut out = vec![0.0; policy.action_dim()];
-        assert_eq!(
-            policy.self_test(&mut scratch, &mut out),
-            Ok(CASES),
-            "{}",
-            shape.name()
-        );
+        assert_eq!(policy.self_test(&mut scratch, &mut out), Ok(CASES), "{name}");
     }
 }
 
@@ -125,9 +122,9 @@ fn debug_build_in_process() {
 fn x86_64_release_and_target_cpu_native() {
     for (dir, flags) in [("release", None), ("native", Some("-C target-cpu=native"))] {
         let bin = host_conformance(dir, None, flags);
-        for (shape, path) in models() {
+        for (name, path) in models() {
             let out = run(Command::new(&bin).arg(path));
-            assert_bit_exact(&out, *shape, dir);
+            assert_bit_exact(&out, name, dir);
         }
     }
 }
@@ -135,12 +132,12 @@ fn x86_64_release_and_target_cpu_native() {
 #[test]
 fn aarch64_linux_under_qemu_user() {
     let bin = host_conformance("aarch64", Some("aarch64-unknown-linux-gnu"), None);
-    for (shape, path) in models() {
+    for (name, path) in models() {
         let out = run(Command::new("qemu-aarch64")
             .args(["-L", "/usr/aarch64-linux-gnu"])
             .arg(&bin)
             .arg(path));
-        assert_bit_exact(&out, *shape, "aarch64");
+        assert_bit_exact(&out, name, "aarch64");
         assert!(out.contains("aarch64"), "{out}");
     }
 }
@@ -151,7 +148,7 @@ static FIRMWARE: Mutex<()> = Mutex::new(());
 fn firmware(target: &str, machine: &str, cpu: &str) {
     let _guard = FIRMWARE.lock().unwrap_or_else(|e| e.into_inner());
     let dir = root().join("firmware-example");
-    for (shape, path) in models() {
+    for (name, path) in models() {
         let mut build = cargo();
         build.current_dir(&dir).env("LP3_MODEL", path).args([
             "build",
@@ -178,7 +175,7 @@ fn firmware(target: &str, machine: &str, cpu: &str) {
                 "-kernel",
             ])
             .arg(&elf));
-        assert_bit_exact(&out, *shape, target);
+        assert_bit_exact(&out, name, target);
     }
 }
 

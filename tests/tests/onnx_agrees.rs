@@ -9,7 +9,7 @@
 //! reference across targets.
 
 use lp3_runtime::Policy;
-use lp3_tests::golden::reference_file;
+use lp3_tests::golden::{reference_file, reference_file_f16};
 use lp3_tests::reference::Shape;
 use serde_json::{json, Value};
 use std::io::Write;
@@ -160,6 +160,17 @@ fn reference_shapes_agree_with_the_runtime() {
         assert_eq!(got["inputs"], json!(["obs", "preference"]));
         assert_eq!(got["outputs"], json!(["mean", "std", "action"]));
         assert_eq!(got["opset"], json!(lp3_onnx::OPSET));
+    }
+}
+
+/// Binary16 weights enter the graph widened to the f32 values the runtime multiplies by.
+#[test]
+fn f16_weights_agree_with_the_runtime() {
+    for shape in Shape::ALL {
+        check(
+            &format!("{}-f16", shape.name()),
+            &reference_file_f16(shape, 7, 64),
+        );
     }
 }
 

@@ -4,6 +4,9 @@
 //! env: Control Suite steps/s beside a raw `mj_step` loop and dm_control (`lp3-env/benches/env.rs`).
 //! broker: transitions/s through Redis beside an in-process actor thread, and the learner's
 //! updates/s with 0, 1 and 2 actor processes (`lp3-train/benches/broker.rs`).
+//! mcu: instructions per inference and per multiply-accumulate on the emulated Cortex-M4F,
+//! the assembly kernels beside the portable ones, for each reference shape with f32 and with
+//! binary16 weights, and the flash each file takes.
 
 use crate::cmd::{self, Error, Result};
 
@@ -32,8 +35,9 @@ pub fn run(args: &[String]) -> Result {
             cmd::run(cmd::cargo().args(["bench", "-p", "lp3-train", "--bench", "broker"]))
         }
         Some("train") => train(args.get(1).and_then(|s| s.parse().ok()).unwrap_or(200)),
+        Some("mcu") => mcu(),
         _ => Err(Error::Usage(
-            "usage: cargo xtask bench runtime|learner|env|broker|train [STEPS]".into(),
+            "usage: cargo xtask bench runtime|learner|env|broker|mcu|train [STEPS]".into(),
         )),
     }
 }
@@ -109,5 +113,93 @@ fn train(steps: usize) -> Result {
     }
     println!("env steps/s: environment steps over the training loop's wall time; updates/s: over the learner phase;");
     println!("loop s: both phases; command s: the whole `lp3 train` (build check, replay warm-up, export, evaluation)");
+    Ok(())
+}
+
+/// What one conformance run printed.
+struct McuRun {
+    instructions: u64,
+    model_bytes: u64,
+    /// `(layer, "INxOUT", instructions per MAC)` per linear layer.
+    layers: Vec<(String, String)>,
+}
+
+/// Runs the `conformance` image for `model`, with the assembly kernels or the portable ones.
+fn conformance(model: &std::path::Path, portable: bool) -> Result<McuRun> {
+    let mut c = crate::firmware::firmware_cargo(model);
+    c.args(["run", "-q", "--release", "--bin", "conformance"]);
+    if portable {
+        c.args(["--features", "portable-kernels"]);
+    }
+    let out = cmd::output(&mut c)?;
+    if !out.contains("cases bit-exact") {
+        return Err(Error::Check(format!("the MCU's self-test failed:\n{out}")));
+    }
+    let number = |key: &str| -> u64 {
+        out.lines()
+            .find_map(|l| l.strip_prefix(key))
+            .and_then(|rest| rest.split_whitespace().next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or(0)
+    };
+    let layers = out
+        .lines()
+        .filter(|l| l.starts_with("layer "))
+        .map(|l| {
+            let shape = l.split(['(', ')']).nth(1).unwrap_or("?").to_owned();
+            let per_mac = l
+                .split(", ")
+                .nth(1)
+                .and_then(|r| r.split(' ').next())
+                .unwrap_or("?");
+            (shape, per_mac.to_owned())
+        })
+        .collect();
+    Ok(McuRun {
+        instructions: number("instructions-per-inference "),
+        model_bytes: number("model-bytes "),
+        layers,
+    })
+}
+
+/// `bench mcu`: the table of the README's MCU section.
+fn mcu() -> Result {
+    crate::setup::run()?;
+    let mut rows = Vec::new();
+    for shape in ["tiny", "cartpole", "humanoid"] {
+        for weights in ["f32", "f16"] {
+            let model = crate::firmware::reference_model_with(shape, 4, weights)?;
+            rows.push((
+                shape,
+                weights,
+                conformance(&model, false)?,
+                conformance(&model, true)?,
+            ));
+        }
+    }
+    println!();
+    println!(
+        "{:<9} {:>7} {:>11} {:>12} {:>12} {:>8}  instructions per MAC by layer (asm / portable)",
+        "shape", "weights", "file bytes", "asm instr", "portable", "ratio"
+    );
+    for (shape, weights, asm, portable) in &rows {
+        let layers: Vec<String> = asm
+            .layers
+            .iter()
+            .zip(&portable.layers)
+            .map(|((shape, a), (_, p))| format!("{shape} {a}/{p}"))
+            .collect();
+        println!(
+            "{:<9} {:>7} {:>11} {:>12} {:>12} {:>7.2}x  {}",
+            shape,
+            weights,
+            asm.model_bytes,
+            asm.instructions,
+            portable.instructions,
+            portable.instructions as f64 / asm.instructions.max(1) as f64,
+            layers.join(", ")
+        );
+    }
+    println!("(QEMU mps2-an386, -icount shift=0; counts resolve to 40 instructions; golden cases bit-exact in every run)");
     Ok(())
 }

@@ -31,9 +31,19 @@ pub fn run(args: &[String]) -> Result<Report> {
 
 /// Writes a reference policy of `shape` with `cases` golden cases under `target/lp3-firmware/`.
 pub fn reference_model(shape: &str, cases: usize) -> Result<PathBuf> {
+    reference_model_with(shape, cases, "f32")
+}
+
+/// [`reference_model`] with its weights stored as `weights` (`f32` or `f16`).
+pub fn reference_model_with(shape: &str, cases: usize, weights: &str) -> Result<PathBuf> {
     let dir = root().join("target/lp3-firmware");
     std::fs::create_dir_all(&dir).map_err(|e| Error::Check(format!("{}: {e}", dir.display())))?;
-    let path = dir.join(format!("reference-{shape}.lp3"));
+    let suffix = if weights == "f32" {
+        String::new()
+    } else {
+        format!("-{weights}")
+    };
+    let path = dir.join(format!("reference-{shape}{suffix}.lp3"));
     cmd::build_bin(
         "lp3-tests",
         "lp3-reference",
@@ -45,11 +55,13 @@ pub fn reference_model(shape: &str, cases: usize) -> Result<PathBuf> {
         path.to_str().unwrap_or_default(),
         "--cases",
         &cases.to_string(),
+        "--weights",
+        weights,
     ]))?;
     Ok(path)
 }
 
-fn firmware_cargo(model: &Path) -> Command {
+pub fn firmware_cargo(model: &Path) -> Command {
     let mut c = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
     c.current_dir(root().join("firmware-example"))
         .env("LP3_MODEL", model);

@@ -6,11 +6,12 @@
 //! which is set for this command only.
 //!
 //! Depth at speed: the corpus starts from small files only (the tiny reference shape, about
-//! 2 KB, with one and with four golden cases), inputs are capped at 4 KiB, and each input is
-//! decoded raw and with its CRC repaired, then evaluated when it decodes (the target's
-//! comment). No sanitizer: the model format and the runtime contain no `unsafe` code, and the
-//! build keeps debug assertions and overflow checks; ASan would halve the rate without
-//! checking anything safe Rust does not already.
+//! 2 KB, with one and with four golden cases, and with binary16 weights), inputs are capped at
+//! 4 KiB, and each input is decoded raw and with its CRC repaired, then evaluated when it
+//! decodes (the target's comment). No sanitizer: on the host the model format and the runtime
+//! contain no `unsafe` code (the runtime's one assembly kernel is built for bare-metal Arm
+//! only), and the build keeps debug assertions and overflow checks; ASan would halve the rate
+//! without checking anything safe Rust does not already.
 
 use crate::cmd::{self, have, root, Error, Result};
 use std::io::{BufRead, BufReader};
@@ -69,9 +70,9 @@ fn usage() -> Error {
 fn seed_corpus(corpus: &std::path::Path) -> Result {
     let _ = std::fs::remove_dir_all(corpus);
     std::fs::create_dir_all(corpus).map_err(|e| Error::Check(format!("{}: {e}", corpus.display())))?;
-    for cases in [1, 4] {
-        let model = crate::firmware::reference_model("tiny", cases)?;
-        let seed = corpus.join(format!("tiny-{cases}.lp3"));
+    for (cases, weights) in [(1, "f32"), (4, "f32"), (4, "f16")] {
+        let model = crate::firmware::reference_model_with("tiny", cases, weights)?;
+        let seed = corpus.join(format!("tiny-{cases}-{weights}.lp3"));
         std::fs::copy(&model, &seed).map_err(|e| Error::Check(format!("{}: {e}", seed.display())))?;
     }
     Ok(())

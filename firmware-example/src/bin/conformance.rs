@@ -10,6 +10,7 @@
 use cortex_m_rt::entry;
 use firmware_example::mcu::{self, print_str, println};
 use firmware_example::text::Line;
+use lp3_runtime::format::Layer;
 
 #[cfg(not(debug_assertions))]
 use panic_never as _;
@@ -106,18 +107,29 @@ fn main() -> ! {
 fn report_layers(policy: &lp3_runtime::Policy<'_>, scratch: &mut [f32; SCRATCH], per_tick: u32) {
     let (x, y) = scratch.split_at_mut(SCRATCH / 2);
     for (i, layer) in policy.model().network.layers.iter().enumerate() {
-        let lp3_runtime::format::Layer::Linear {
-            input,
-            output,
-            weights,
-            bias,
-        } = *layer
-        else {
-            continue;
+        let (input, output, ticks) = match *layer {
+            Layer::Linear {
+                input,
+                output,
+                weights,
+                bias,
+            } => {
+                let (x, y) = (head(x, input), head_mut(y, output));
+                let ticks = mcu::measure_ticks(|| lp3_runtime::kernels::linear(x, weights, bias, y));
+                (input, output, ticks)
+            }
+            Layer::LinearF16 {
+                input,
+                output,
+                weights,
+                bias,
+            } => {
+                let (x, y) = (head(x, input), head_mut(y, output));
+                let ticks = mcu::measure_ticks(|| lp3_runtime::kernels::linear_f16(x, weights, bias, y));
+                (input, output, ticks)
+            }
+            _ => continue,
         };
-        let x = x.get(..input as usize).unwrap_or(&[]);
-        let y = y.get_mut(..output as usize).unwrap_or(&mut []);
-        let ticks = mcu::measure_ticks(|| lp3_runtime::kernels::linear(x, weights, bias, y));
         let instructions = ticks.saturating_mul(per_tick);
         let macs = input as u32 * output as u32;
         let mut line = Line::default();
@@ -137,6 +149,17 @@ fn report_layers(policy: &lp3_runtime::Policy<'_>, scratch: &mut [f32; SCRATCH],
         line.push_byte(b'0' + (hundredths / 10 % 10) as u8);
         line.push_byte(b'0' + (hundredths % 10) as u8);
         line.push_str(" per MAC");
+        if matches!(layer, Layer::LinearF16 { .. }) {
+            line.push_str(" (f16 weights)");
+        }
         println(&line);
     }
+}
+
+fn head(x: &[f32], n: u16) -> &[f32] {
+    x.get(..n as usize).unwrap_or(&[])
+}
+
+fn head_mut(y: &mut [f32], n: u16) -> &mut [f32] {
+    y.get_mut(..n as usize).unwrap_or(&mut [])
 }

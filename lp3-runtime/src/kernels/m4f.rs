@@ -21,14 +21,16 @@ use core::arch::asm;
 
 /// One block of `$w` outputs: `acc[c] += Σ_i x_i w[i * n + c]` for `c < $w`, `i` ascending.
 /// `$accs`, `$row0`, `$row1` are the register lists of the accumulators and of the two weight
-/// rows of a loop turn; `$mla0` / `$mla1` multiply them by `s0` / `s1`.
+/// rows of a loop turn; `$cvt0` / `$cvt1` widen binary16 rows in place (none for `f32` rows);
+/// `$mla0` / `$mla1` multiply the rows by `s0` / `s1`.
 macro_rules! block {
     ($name:ident, $w:literal, $accs:literal, $row0:literal, $row1:literal,
+     [$($cvt0:literal),*], [$($cvt1:literal),*],
      [$($mla0:literal),+], [$($mla1:literal),+]) => {
         /// # Safety
         /// `acc` is valid for reads and writes of the block's outputs, `x` for reads of
-        /// `2 * pairs + odd` values, and `w` for reads of `w[i * stride / 4 + c]` for every
-        /// input `i` and `c` below the block's width; all 4-byte aligned.
+        /// `2 * pairs + odd` values, and `w` for reads of the block's weights of every input,
+        /// row `i` at `w + i * stride` bytes; all 4-byte aligned.
         #[inline(always)]
         unsafe fn $name(acc: *mut f32, x: *const f32, w: *const f32, pairs: usize, odd: usize, stride: u32) {
             // SAFETY: the caller's contract above; the clobbered registers are declared,
@@ -45,6 +47,8 @@ macro_rules! block {
                     "add {w}, {w}, {stride}",
                     concat!("vldmia {w}, ", $row1),
                     "add {w}, {w}, {stride}",
+                    $($cvt0,)*
+                    $($cvt1,)*
                     $($mla0,)+
                     $($mla1,)+
                     "subs {pairs}, {pairs}, #1",
@@ -54,6 +58,7 @@ macro_rules! block {
                     "beq 4f",
                     "vldmia {x}, {{s0}}",
                     concat!("vldmia {w}, ", $row0),
+                    $($cvt0,)*
                     $($mla0,)+
                     "4:",
                     concat!("vstmia {acc}, ", $accs),
@@ -83,6 +88,8 @@ block!(
     "{{s16-s23}}",
     "{{s8-s15}}",
     "{{s24-s31}}",
+    [],
+    [],
     [
         "vmla.f32 s16, s8, s0",
         "vmla.f32 s17, s9, s0",
@@ -110,6 +117,8 @@ block!(
     "{{s16-s19}}",
     "{{s8-s11}}",
     "{{s24-s27}}",
+    [],
+    [],
     [
         "vmla.f32 s16, s8, s0",
         "vmla.f32 s17, s9, s0",
@@ -129,6 +138,8 @@ block!(
     "{{s16-s17}}",
     "{{s8-s9}}",
     "{{s24-s25}}",
+    [],
+    [],
     ["vmla.f32 s16, s8, s0", "vmla.f32 s17, s9, s0"],
     ["vmla.f32 s16, s24, s1", "vmla.f32 s17, s25, s1"]
 );
@@ -138,8 +149,99 @@ block!(
     "{{s16}}",
     "{{s8}}",
     "{{s24}}",
+    [],
+    [],
     ["vmla.f32 s16, s8, s0"],
     ["vmla.f32 s16, s24, s1"]
+);
+block!(
+    half8,
+    8,
+    "{{s16-s23}}",
+    "{{s8-s11}}",
+    "{{s24-s27}}",
+    [
+        "vcvtt.f32.f16 s12, s8",
+        "vcvtb.f32.f16 s8, s8",
+        "vcvtt.f32.f16 s13, s9",
+        "vcvtb.f32.f16 s9, s9",
+        "vcvtt.f32.f16 s14, s10",
+        "vcvtb.f32.f16 s10, s10",
+        "vcvtt.f32.f16 s15, s11",
+        "vcvtb.f32.f16 s11, s11"
+    ],
+    [
+        "vcvtt.f32.f16 s28, s24",
+        "vcvtb.f32.f16 s24, s24",
+        "vcvtt.f32.f16 s29, s25",
+        "vcvtb.f32.f16 s25, s25",
+        "vcvtt.f32.f16 s30, s26",
+        "vcvtb.f32.f16 s26, s26",
+        "vcvtt.f32.f16 s31, s27",
+        "vcvtb.f32.f16 s27, s27"
+    ],
+    [
+        "vmla.f32 s16, s8, s0",
+        "vmla.f32 s17, s12, s0",
+        "vmla.f32 s18, s9, s0",
+        "vmla.f32 s19, s13, s0",
+        "vmla.f32 s20, s10, s0",
+        "vmla.f32 s21, s14, s0",
+        "vmla.f32 s22, s11, s0",
+        "vmla.f32 s23, s15, s0"
+    ],
+    [
+        "vmla.f32 s16, s24, s1",
+        "vmla.f32 s17, s28, s1",
+        "vmla.f32 s18, s25, s1",
+        "vmla.f32 s19, s29, s1",
+        "vmla.f32 s20, s26, s1",
+        "vmla.f32 s21, s30, s1",
+        "vmla.f32 s22, s27, s1",
+        "vmla.f32 s23, s31, s1"
+    ]
+);
+block!(
+    half4,
+    4,
+    "{{s16-s19}}",
+    "{{s8-s9}}",
+    "{{s24-s25}}",
+    [
+        "vcvtt.f32.f16 s12, s8",
+        "vcvtb.f32.f16 s8, s8",
+        "vcvtt.f32.f16 s13, s9",
+        "vcvtb.f32.f16 s9, s9"
+    ],
+    [
+        "vcvtt.f32.f16 s28, s24",
+        "vcvtb.f32.f16 s24, s24",
+        "vcvtt.f32.f16 s29, s25",
+        "vcvtb.f32.f16 s25, s25"
+    ],
+    [
+        "vmla.f32 s16, s8, s0",
+        "vmla.f32 s17, s12, s0",
+        "vmla.f32 s18, s9, s0",
+        "vmla.f32 s19, s13, s0"
+    ],
+    [
+        "vmla.f32 s16, s24, s1",
+        "vmla.f32 s17, s28, s1",
+        "vmla.f32 s18, s25, s1",
+        "vmla.f32 s19, s29, s1"
+    ]
+);
+block!(
+    half2,
+    2,
+    "{{s16-s17}}",
+    "{{s8}}",
+    "{{s24}}",
+    ["vcvtt.f32.f16 s12, s8", "vcvtb.f32.f16 s8, s8"],
+    ["vcvtt.f32.f16 s28, s24", "vcvtb.f32.f16 s24, s24"],
+    ["vmla.f32 s16, s8, s0", "vmla.f32 s17, s12, s0"],
+    ["vmla.f32 s16, s24, s1", "vmla.f32 s17, s28, s1"]
 );
 
 /// `out_j += Σ_i x_i W[i][j]` for every output, the sum for `i` ascending; returns `false`
@@ -184,4 +286,68 @@ pub(super) fn linear(x: &[f32], weights: &[f32], out: &mut [f32]) -> bool {
         first += width;
     }
     true
+}
+
+/// [`linear`] with binary16 weights (`weights` as their bits), each widened exactly by
+/// `vcvtb`/`vcvtt` (IEEE half precision, the reset value of FPSCR.AHP) before its `vmla`.
+/// Blocks of 8, 4 and 2 outputs read each input's weights as whole words, so this needs an
+/// even output count and 4-byte aligned weights; otherwise it returns `false` for the
+/// portable kernel.
+pub(super) fn linear_f16(x: &[f32], weights: &[u16], out: &mut [f32]) -> bool {
+    let n = out.len();
+    let inputs = x.len();
+    let enough = inputs.checked_mul(n).is_some_and(|len| len <= weights.len());
+    let aligned = weights.as_ptr() as usize % 4 == 0;
+    let Ok(stride) = u32::try_from(n.saturating_mul(2)) else {
+        return false;
+    };
+    if !enough || inputs == 0 || n % 2 != 0 || !aligned {
+        return false;
+    }
+    let (pairs, odd) = (inputs / 2, inputs % 2);
+    let mut first = 0;
+    while first < n {
+        let width = match n - first {
+            8.. => 8,
+            4..=7 => 4,
+            _ => 2,
+        };
+        let (Some(acc), Some(w)) = (out.get_mut(first..first + width), weights.get(first..)) else {
+            return false;
+        };
+        let (acc, x, w) = (acc.as_mut_ptr(), x.as_ptr(), w.as_ptr().cast::<f32>());
+        // SAFETY: as in `linear`, with two bytes per weight: the block reads
+        // `weights[i * n + first + c]` for `i < inputs`, `c < width`, the largest index
+        // `(inputs - 1) * n + n - 1 < weights.len()`. `n` and `first` are even and the
+        // slice starts 4-byte aligned, so every row of the block starts on a word.
+        unsafe {
+            match width {
+                8 => half8(acc, x, w, pairs, odd, stride),
+                4 => half4(acc, x, w, pairs, odd, stride),
+                _ => half2(acc, x, w, pairs, odd, stride),
+            }
+        }
+        first += width;
+    }
+    true
+}
+
+/// One binary16 weight widened by `vcvtb.f32.f16` (exact, as [`linear_f16`]): the portable
+/// kernel's widening on this target, for layers the blocks above cannot take.
+#[inline(always)]
+pub(super) fn widen(h: u16) -> f32 {
+    let wide: u32;
+    // SAFETY: register moves and a conversion only; no memory, stack or flags are touched.
+    unsafe {
+        asm!(
+            "vmov s2, {bits}",
+            "vcvtb.f32.f16 s2, s2",
+            "vmov {wide}, s2",
+            bits = in(reg) u32::from(h),
+            wide = out(reg) wide,
+            out("s2") _,
+            options(pure, nomem, nostack, preserves_flags),
+        );
+    }
+    f32::from_bits(wide)
 }

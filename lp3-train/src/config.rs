@@ -51,6 +51,34 @@ pub enum PreferenceStep {
     Proportional,
 }
 
+/// What Module 2 compares with a constraint's threshold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PreferenceFitness {
+    /// Q̄: the critic's value at the policy's mean action, averaged over recent states (the
+    /// paper's Module 2).
+    #[default]
+    Critic,
+    /// The measured undiscounted return of `fitness_episodes` episodes of the deterministic
+    /// policy (the one deployed and judged), every `fitness_every` learner steps, converted to
+    /// Q units like the threshold.
+    Episodes,
+}
+
+/// Which next action the TD target of a constrained objective is taken at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ConstraintTarget {
+    /// Drawn from the target policy, like every other objective: the critic learns the
+    /// exploring policy's cost-to-go.
+    #[default]
+    Sampled,
+    /// The target policy's mean, clipped to the bounds: the critic learns the cost-to-go of
+    /// the deterministic policy that is deployed and judged, which is what Module 2's Q̄ then
+    /// compares with the threshold.
+    Mean,
+}
+
 /// A run's configuration. Saved as `config.toml` in the run directory.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -136,6 +164,8 @@ pub struct TrainConfig {
     /// Next actions sampled per transition for the TD target; the target distribution is
     /// their average (Acme's MPO averages over its E-step's samples). 1: one sample.
     pub target_action_samples: usize,
+    /// The next action of a constrained objective's TD target (`docs/algorithms.md` §2).
+    pub constraint_target: ConstraintTarget,
     /// E-step: compute the state part of the critic's first layer once per state instead of
     /// once per sampled action (`cargo xtask bench learner` measures both).
     pub e_step_shared_state: bool,
@@ -209,6 +239,13 @@ pub struct TrainConfig {
     pub preference_warmup: usize,
     /// The step rule of a single learned preference: `adam` or `proportional`.
     pub preference_step: PreferenceStep,
+    /// What Module 2 scores: `critic` (Q̄) or `episodes` (measured returns of the deterministic
+    /// policy; a single learned preference only).
+    pub preference_fitness: PreferenceFitness,
+    /// With `preference_fitness = "episodes"`: learner steps between measurements.
+    pub fitness_every: usize,
+    /// With `preference_fitness = "episodes"`: episodes per measurement.
+    pub fitness_episodes: usize,
 }
 
 impl Default for TrainConfig {
@@ -243,6 +280,7 @@ impl Default for TrainConfig {
             target_update_period: 100,
             action_samples: 20,
             target_action_samples: 1,
+            constraint_target: ConstraintTarget::Sampled,
             e_step_shared_state: true,
             plain_forward: true,
             host_target_forward: true,
@@ -268,6 +306,9 @@ impl Default for TrainConfig {
             preference_explore: 0.1,
             preference_warmup: 0,
             preference_step: PreferenceStep::Adam,
+            preference_fitness: PreferenceFitness::Critic,
+            fitness_every: 1000,
+            fitness_episodes: 2,
         }
     }
 }
@@ -414,6 +455,24 @@ impl TrainConfig {
                 "above 1 needs host_target_forward = true",
             );
         }
+        if self.preference_fitness == PreferenceFitness::Episodes {
+            if self.algo == Algorithm::MoMpoD {
+                return bad(
+                    "preference_fitness",
+                    &"episodes",
+                    "needs a single learned preference (algo ls or mo-mpo)",
+                );
+            }
+            if self.fitness_every == 0 {
+                return bad("fitness_every", &self.fitness_every, "must be at least 1");
+            }
+            if self.fitness_episodes == 0 {
+                return bad("fitness_episodes", &self.fitness_episodes, "must be at least 1");
+            }
+        }
+        if self.constraint_target == ConstraintTarget::Mean && !self.host_target_forward {
+            return bad("constraint_target", &"mean", "needs host_target_forward = true");
+        }
         if self.policy_hidden.is_empty() || self.policy_hidden.contains(&0) {
             return bad(
                 "policy_hidden",
@@ -548,5 +607,37 @@ mod tests {
         };
         assert_eq!(c.validate().unwrap_err().field, "preference_support");
         assert!(toml::from_str::<TrainConfig>("no_such_field = 1").is_err());
+    }
+
+    #[test]
+    fn measured_fitness_and_the_mean_cost_target_are_refused_where_they_cannot_work() {
+        let episodes = |algo, every, count| TrainConfig {
+            algo,
+            preference_fitness: PreferenceFitness::Episodes,
+            fitness_every: every,
+            fitness_episodes: count,
+            ..TrainConfig::default()
+        };
+        episodes(Algorithm::MoMpo, 1000, 2).validate().unwrap();
+        episodes(Algorithm::Ls, 1, 1).validate().unwrap();
+        for (c, field) in [
+            (episodes(Algorithm::MoMpoD, 1000, 2), "preference_fitness"),
+            (episodes(Algorithm::MoMpo, 0, 2), "fitness_every"),
+            (episodes(Algorithm::MoMpo, 1000, 0), "fitness_episodes"),
+        ] {
+            assert_eq!(c.validate().unwrap_err().field, field);
+        }
+        let mean = TrainConfig {
+            constraint_target: ConstraintTarget::Mean,
+            host_target_forward: false,
+            ..TrainConfig::default()
+        };
+        assert_eq!(mean.validate().unwrap_err().field, "constraint_target");
+        let parsed: TrainConfig =
+            toml::from_str("preference_fitness = \"episodes\"\nconstraint_target = \"mean\"").unwrap();
+        assert_eq!(
+            (parsed.preference_fitness, parsed.constraint_target),
+            (PreferenceFitness::Episodes, ConstraintTarget::Mean)
+        );
     }
 }

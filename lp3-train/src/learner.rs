@@ -7,7 +7,7 @@
 //! Random numbers come from the run's seeded host RNG and are uploaded, so a run is
 //! reproducible whatever the backend does with its own generator.
 
-use crate::config::{Algorithm, TrainConfig};
+use crate::config::{Algorithm, ConstraintTarget, PreferenceFitness, TrainConfig};
 use crate::distributional::{project, Support};
 use crate::env::EnvSpec;
 use crate::host_forward::{multiply_adds, HostCritic, HostPolicy};
@@ -15,6 +15,7 @@ use crate::host_learner::{HostLearner, ImprovementInput};
 use crate::mompo::{DualInit, Duals, EStep, EStepInput, Gaussian, ImprovementStats, PolicyImprovement};
 use crate::mompo_host::{EStepValues, GaussianValues, TrustRegion};
 use crate::networks::{CriticNet, PolicyNet};
+use crate::objective::episode_to_q;
 use crate::preference::{DrawnPreference, PreferenceFeatures, PreferenceModule};
 use crate::problem::Problem;
 use crate::replay::Transition;
@@ -148,6 +149,9 @@ pub struct Learner {
     pub(crate) rng: ChaCha12Rng,
     /// Learner steps taken.
     pub steps: usize,
+    /// The last measured returns of the deterministic policy per objective, in Q units
+    /// (`preference_fitness = "episodes"`; none before the first measurement).
+    measured_q: Option<Vec<f32>>,
 }
 
 fn tensor2(values: Vec<f32>, shape: [usize; 2], device: &Device) -> Tensor<2> {
@@ -235,6 +239,7 @@ impl Learner {
             features,
             rng,
             steps: 0,
+            measured_q: None,
             cfg,
             spec,
             problem,
@@ -421,6 +426,15 @@ impl Learner {
                 );
                 average_over_samples(&all, m)
             };
+            let probs = match self.cfg.constraint_target {
+                ConstraintTarget::Sampled => probs,
+                ConstraintTarget::Mean => {
+                    let at_mean = self.clip_host(mean);
+                    let det =
+                        critic.probabilities_split(&self.critic_rows(&rows, &at_mean, b), b, self.threads);
+                    self.with_constrained_from(probs, &det)
+                }
+            };
             self.host_targets = Some((policy, critic));
             return probs;
         }
@@ -434,6 +448,17 @@ impl Learner {
             .target_critic
             .forward(self.critic_input(self.policy_input_on(next, prefs, &fwd), next_a));
         host(softmax(target_logits, 2))
+    }
+
+    /// `probs` (`[B, K, Z]`) with each constrained objective's distributions taken from `det`.
+    fn with_constrained_from(&self, mut probs: Vec<f32>, det: &[f32]) -> Vec<f32> {
+        let (k, z) = (self.spec.objectives.len(), self.cfg.atoms);
+        for obj in self.problem.constrained() {
+            for (p, d) in probs.chunks_exact_mut(k * z).zip(det.chunks_exact(k * z)) {
+                p[obj * z..(obj + 1) * z].copy_from_slice(&d[obj * z..(obj + 1) * z]);
+            }
+        }
+        probs
     }
 
     /// The TD targets `[B, K, Z]`: each target distribution shifted by the transition's rewards
@@ -622,11 +647,30 @@ impl Learner {
         }
         let current = self.current_preference();
         let mut module = self.preference.clone();
-        let q_bar = module.step(&self.problem, &current, |prefs| self.q_bar(states, prefs));
+        let q_bar = match (self.cfg.preference_fitness, &self.measured_q) {
+            (PreferenceFitness::Critic, _) => {
+                module.step(&self.problem, &current, |prefs| self.q_bar(states, prefs))
+            }
+            (PreferenceFitness::Episodes, Some(measured)) => module.step(&self.problem, &current, |prefs| {
+                vec![measured.clone(); prefs.len()]
+            }),
+            // Nothing measured yet: report Q̄, move nothing.
+            (PreferenceFitness::Episodes, None) => {
+                return self.q_bar(states, std::slice::from_ref(&current)).remove(0);
+            }
+        };
         if self.steps >= self.cfg.preference_warmup {
             self.preference = module;
         }
         q_bar
+    }
+
+    /// Records the deterministic policy's measured undiscounted returns per objective (one
+    /// episode's sum, averaged over episodes), which Module 2 scores from now on when
+    /// `preference_fitness = "episodes"`.
+    pub fn set_measured_returns(&mut self, returns: &[f32]) {
+        let (len, gamma) = (self.spec.episode_len, self.cfg.gamma);
+        self.measured_q = Some(returns.iter().map(|r| episode_to_q(*r, len, gamma)).collect());
     }
 
     /// Q̄_k(ε) = mean over `obs` of Q_k(s, mean π(s, ε), ε) for each preference in `prefs`
@@ -890,5 +934,70 @@ mod tests {
         );
         let samples = tensor3(vec![9.0, 9.0, -9.0, -9.0], [2, 1, 2], &device);
         assert_eq!(host(learner.clip_actions(samples)), vec![4.0, 0.25, -4.0, -0.5]);
+    }
+
+    /// A constrained MO-MPO learner on the toy task with `preference_fitness = "episodes"`.
+    fn measured_learner() -> Learner {
+        let mut cfg = TrainConfig::for_task("toy-fonseca-fleming", Algorithm::MoMpo);
+        cfg.preference_fitness = PreferenceFitness::Episodes;
+        cfg.preference_step = crate::config::PreferenceStep::Proportional;
+        cfg.lr_preference = 0.1;
+        let spec = crate::env::make("toy-fonseca-fleming").unwrap().spec().clone();
+        let constraint = "r2>=-0.5".parse().unwrap();
+        let problem = Problem::new(&spec, &[constraint], cfg.gamma).unwrap();
+        Learner::new(cfg, spec, problem, Device::flex().autodiff())
+    }
+
+    #[test]
+    fn measured_fitness_moves_the_preference_by_the_measured_gap() {
+        let mut learner = measured_learner();
+        let states = [[0.1f32, -0.2].as_slice()];
+        let eps = |l: &Learner| l.current_preference().eps[1];
+        let start = eps(&learner);
+        // Nothing measured yet: Module 2 reports Q̄ and does not move.
+        learner.update_preference(&states);
+        assert_eq!(eps(&learner), start);
+        // A violating measurement (−0.9 against −0.5) raises the constraint's KL bound,
+        // proportionally to the gap; a satisfying one lowers it.
+        learner.set_measured_returns(&[0.0, -0.9]);
+        learner.update_preference(&states);
+        let raised = eps(&learner);
+        let expected = start * (0.1f32 * 0.4 / 0.5).exp();
+        assert!(
+            (raised - expected).abs() < 1e-5 * expected,
+            "{raised} vs {expected}"
+        );
+        learner.set_measured_returns(&[0.0, -0.1]);
+        learner.update_preference(&states);
+        assert!(eps(&learner) < raised);
+    }
+
+    #[test]
+    fn measured_returns_are_converted_to_q_units_like_the_threshold() {
+        let mut learner = measured_learner();
+        learner.set_measured_returns(&[1.0, -0.5]);
+        let (len, gamma) = (learner.spec.episode_len, learner.cfg.gamma);
+        assert_eq!(
+            learner.measured_q,
+            Some(vec![
+                episode_to_q(1.0, len, gamma),
+                episode_to_q(-0.5, len, gamma)
+            ])
+        );
+    }
+
+    #[test]
+    fn the_mean_target_replaces_only_the_constrained_objectives_distributions() {
+        let learner = measured_learner();
+        let z = learner.cfg.atoms;
+        let (b, k) = (3, 2);
+        let sampled: Vec<f32> = (0..b * k * z).map(|i| i as f32).collect();
+        let at_mean: Vec<f32> = (0..b * k * z).map(|i| -(i as f32)).collect();
+        let mixed = learner.with_constrained_from(sampled.clone(), &at_mean);
+        for row in 0..b {
+            let at = |obj: usize| (row * k + obj) * z..(row * k + obj + 1) * z;
+            assert_eq!(mixed[at(0)], sampled[at(0)], "the task keeps its sampled target");
+            assert_eq!(mixed[at(1)], at_mean[at(1)], "r2 (constrained) takes the mean's");
+        }
     }
 }

@@ -26,6 +26,7 @@ pub mod distributional;
 pub use lp3_env as env;
 pub mod eval;
 pub mod export;
+pub mod fitness_episodes;
 pub mod front;
 pub mod host_backward;
 pub mod host_forward;

@@ -6,10 +6,11 @@
 use crate::certify::{certify, Certificate, Rule};
 use crate::checkpoint::{self, CheckpointError, RunState};
 use crate::collector::{Collector, CollectorError, ResumePoint};
-use crate::config::TrainConfig;
-use crate::env::{EnvError, TaskSpec};
+use crate::config::{PreferenceFitness, TrainConfig};
+use crate::env::{Env, EnvError, TaskSpec};
 use crate::eval::{evaluate, EvalError, EvalReport};
 use crate::export::{export, export_certified, ExportError};
+use crate::fitness_episodes;
 use crate::learner::{Learner, StepStats};
 use crate::metrics::{ConstraintMetrics, MetricsLog, MetricsRow, PhaseTimes};
 use crate::objective::{Constraint, ConstraintParseError};
@@ -360,6 +361,20 @@ fn start(
     })
 }
 
+/// Module 2's measured fitness (`preference_fitness = "episodes"`): episodes of the
+/// deterministic policy, handed to the learner.
+fn measure_fitness(
+    cfg: &TrainConfig,
+    learner: &mut Learner,
+    env: &mut dyn Env,
+    step: usize,
+) -> Result<(), RunError> {
+    let seed = fitness_episodes::FIRST_SEED + step as u64;
+    let returns = fitness_episodes::deterministic_returns(learner, env, cfg.fitness_episodes, seed)?;
+    learner.set_measured_returns(&returns);
+    Ok(())
+}
+
 /// A flag that SIGINT and SIGTERM raise: the loop checkpoints and stops at the next step.
 fn stop_flag(dir: &Path) -> Result<Arc<AtomicBool>, RunError> {
     let stop = Arc::new(AtomicBool::new(false));
@@ -417,6 +432,10 @@ fn train_or_resume(
     let loop_env_steps_start = collector.env_steps();
     let mut times = LoopTimes::new(first_step - 1);
     let mut episodes: Vec<Vec<f32>> = Vec::new();
+    let mut fitness_env = match cfg.preference_fitness {
+        PreferenceFitness::Episodes => Some(setup.task.make().map_err(RunError::Task)?),
+        PreferenceFitness::Critic => None,
+    };
     for step in first_step..=cfg.steps {
         // ---- collect: one step of every environment inline; threads act on their own ----
         let t0 = Instant::now();
@@ -440,6 +459,9 @@ fn train_or_resume(
             learner.step_with_fitness_states(&batch, &states)
         };
         collector.refresh(&learner, &setup.task, step, cfg.actor_refresh)?;
+        if let Some(env) = fitness_env.as_mut().filter(|_| step % cfg.fitness_every == 0) {
+            measure_fitness(cfg, &mut learner, env.as_mut(), step)?;
+        }
         times.add([t0, t1, t2, Instant::now()], &stats);
         progress.step(step);
 

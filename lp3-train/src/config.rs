@@ -240,7 +240,7 @@ pub struct TrainConfig {
     /// The step rule of a single learned preference: `adam` or `proportional`.
     pub preference_step: PreferenceStep,
     /// What Module 2 scores: `critic` (Q̄) or `episodes` (measured returns of the deterministic
-    /// policy; a single learned preference only).
+    /// policy, at each support point for p(ε)).
     pub preference_fitness: PreferenceFitness,
     /// With `preference_fitness = "episodes"`: learner steps between measurements.
     pub fitness_every: usize,
@@ -456,13 +456,6 @@ impl TrainConfig {
             );
         }
         if self.preference_fitness == PreferenceFitness::Episodes {
-            if self.algo == Algorithm::MoMpoD {
-                return bad(
-                    "preference_fitness",
-                    &"episodes",
-                    "needs a single learned preference (algo ls or mo-mpo)",
-                );
-            }
             if self.fitness_every == 0 {
                 return bad("fitness_every", &self.fitness_every, "must be at least 1");
             }
@@ -610,7 +603,7 @@ mod tests {
     }
 
     #[test]
-    fn measured_fitness_and_the_mean_cost_target_are_refused_where_they_cannot_work() {
+    fn bad_measured_fitness_settings_and_the_mean_cost_target_without_host_targets_are_refused() {
         let episodes = |algo, every, count| TrainConfig {
             algo,
             preference_fitness: PreferenceFitness::Episodes,
@@ -620,8 +613,8 @@ mod tests {
         };
         episodes(Algorithm::MoMpo, 1000, 2).validate().unwrap();
         episodes(Algorithm::Ls, 1, 1).validate().unwrap();
+        episodes(Algorithm::MoMpoD, 1000, 2).validate().unwrap();
         for (c, field) in [
-            (episodes(Algorithm::MoMpoD, 1000, 2), "preference_fitness"),
             (episodes(Algorithm::MoMpo, 0, 2), "fitness_every"),
             (episodes(Algorithm::MoMpo, 1000, 0), "fitness_episodes"),
         ] {

@@ -4,25 +4,26 @@
 
 use crate::env::{Env, EnvError};
 use crate::learner::Learner;
+use crate::preference::DrawnPreference;
 
 /// Seeds of the measuring episodes: `FIRST_SEED + learner step + episode`, apart from the
 /// actors' and the evaluation's seeds.
 pub const FIRST_SEED: u64 = 3_000_000_000;
 
-/// The undiscounted return per objective of the deterministic policy, averaged over `episodes`
-/// episodes with seeds `first_seed`, `first_seed + 1`, ….
+/// The undiscounted return per objective of the deterministic policy at `pref`, averaged over
+/// `episodes` episodes with seeds `first_seed`, `first_seed + 1`, ….
 pub fn deterministic_returns(
     learner: &Learner,
+    pref: &DrawnPreference,
     env: &mut dyn Env,
     episodes: usize,
     first_seed: u64,
 ) -> Result<Vec<f32>, EnvError> {
-    let pref = learner.current_preference();
     let mut totals = vec![0.0f64; learner.spec.objectives.len()];
     for e in 0..episodes {
         let mut obs = env.reset(first_seed + e as u64)?;
         loop {
-            let action = learner.act_mean(&[obs.as_slice()], std::slice::from_ref(&pref));
+            let action = learner.act_mean(&[obs.as_slice()], std::slice::from_ref(pref));
             let step = env.step(&action)?;
             for (t, r) in totals.iter_mut().zip(&step.rewards) {
                 *t += *r as f64;

@@ -149,9 +149,10 @@ pub struct Learner {
     pub(crate) rng: ChaCha12Rng,
     /// Learner steps taken.
     pub steps: usize,
-    /// The last measured returns of the deterministic policy per objective, in Q units
-    /// (`preference_fitness = "episodes"`; none before the first measurement).
-    measured_q: Option<Vec<f32>>,
+    /// The last measured returns of the deterministic policy per objective, in Q units, at each
+    /// preference Module 2 scores (`preference_fitness = "episodes"`; empty before the first
+    /// measurement).
+    measured_q: Vec<(Vec<f32>, Vec<f32>)>,
 }
 
 fn tensor2(values: Vec<f32>, shape: [usize; 2], device: &Device) -> Tensor<2> {
@@ -239,7 +240,7 @@ impl Learner {
             features,
             rng,
             steps: 0,
-            measured_q: None,
+            measured_q: Vec::new(),
             cfg,
             spec,
             problem,
@@ -647,16 +648,20 @@ impl Learner {
         }
         let current = self.current_preference();
         let mut module = self.preference.clone();
-        let q_bar = match (self.cfg.preference_fitness, &self.measured_q) {
-            (PreferenceFitness::Critic, _) => {
+        let q_bar = match self.cfg.preference_fitness {
+            PreferenceFitness::Critic => {
                 module.step(&self.problem, &current, |prefs| self.q_bar(states, prefs))
             }
-            (PreferenceFitness::Episodes, Some(measured)) => module.step(&self.problem, &current, |prefs| {
-                vec![measured.clone(); prefs.len()]
-            }),
-            // Nothing measured yet: report Q̄, move nothing.
-            (PreferenceFitness::Episodes, None) => {
-                return self.q_bar(states, std::slice::from_ref(&current)).remove(0);
+            PreferenceFitness::Episodes => {
+                let wanted = self.preference.scored_preferences(&current).concat();
+                let Some(rows) = self.measured_at(&wanted) else {
+                    // Not measured (yet) at these preferences: report Q̄, move nothing.
+                    return self.q_bar(states, std::slice::from_ref(&current)).remove(0);
+                };
+                let mut rows = rows.into_iter();
+                module.step(&self.problem, &current, |prefs| {
+                    rows.by_ref().take(prefs.len()).collect()
+                })
             }
         };
         if self.steps >= self.cfg.preference_warmup {
@@ -665,12 +670,42 @@ impl Learner {
         q_bar
     }
 
+    /// The preferences Module 2 scores next, where `preference_fitness = "episodes"` measures
+    /// the deterministic policy.
+    pub fn fitness_preferences(&self) -> Vec<DrawnPreference> {
+        self.preference
+            .scored_preferences(&self.current_preference())
+            .concat()
+    }
+
     /// Records the deterministic policy's measured undiscounted returns per objective (one
-    /// episode's sum, averaged over episodes), which Module 2 scores from now on when
-    /// `preference_fitness = "episodes"`.
-    pub fn set_measured_returns(&mut self, returns: &[f32]) {
+    /// episode's sum, averaged over episodes) at each of `prefs`, which Module 2 scores from now
+    /// on when `preference_fitness = "episodes"`.
+    pub fn set_measured_returns(&mut self, prefs: &[DrawnPreference], returns: &[Vec<f32>]) {
         let (len, gamma) = (self.spec.episode_len, self.cfg.gamma);
-        self.measured_q = Some(returns.iter().map(|r| episode_to_q(*r, len, gamma)).collect());
+        self.measured_q = prefs
+            .iter()
+            .zip(returns)
+            .map(|(p, r)| {
+                (
+                    p.eps.clone(),
+                    r.iter().map(|v| episode_to_q(*v, len, gamma)).collect(),
+                )
+            })
+            .collect();
+    }
+
+    /// The measured Q-unit returns at each of `prefs`, or `None` if one was not measured.
+    fn measured_at(&self, prefs: &[DrawnPreference]) -> Option<Vec<Vec<f32>>> {
+        prefs
+            .iter()
+            .map(|p| {
+                self.measured_q
+                    .iter()
+                    .find(|(eps, _)| *eps == p.eps)
+                    .map(|(_, q)| q.clone())
+            })
+            .collect()
     }
 
     /// Q̄_k(ε) = mean over `obs` of Q_k(s, mean π(s, ε), ε) for each preference in `prefs`
@@ -959,7 +994,9 @@ mod tests {
         assert_eq!(eps(&learner), start);
         // A violating measurement (−0.9 against −0.5) raises the constraint's KL bound,
         // proportionally to the gap; a satisfying one lowers it.
-        learner.set_measured_returns(&[0.0, -0.9]);
+        let at = learner.fitness_preferences();
+        assert_eq!(at.len(), 1);
+        learner.set_measured_returns(&at, &[vec![0.0, -0.9]]);
         learner.update_preference(&states);
         let raised = eps(&learner);
         let expected = start * (0.1f32 * 0.4 / 0.5).exp();
@@ -967,23 +1004,27 @@ mod tests {
             (raised - expected).abs() < 1e-5 * expected,
             "{raised} vs {expected}"
         );
-        learner.set_measured_returns(&[0.0, -0.1]);
+        let at = learner.fitness_preferences();
+        learner.set_measured_returns(&at, &[vec![0.0, -0.1]]);
         learner.update_preference(&states);
         assert!(eps(&learner) < raised);
+        // A measurement at another preference is not used: nothing moves.
+        let before = eps(&learner);
+        let mut stale = learner.fitness_preferences();
+        stale[0].eps[1] *= 2.0;
+        learner.set_measured_returns(&stale, &[vec![0.0, -0.9]]);
+        learner.update_preference(&states);
+        assert_eq!(eps(&learner), before);
     }
 
     #[test]
     fn measured_returns_are_converted_to_q_units_like_the_threshold() {
         let mut learner = measured_learner();
-        learner.set_measured_returns(&[1.0, -0.5]);
+        let at = learner.fitness_preferences();
+        learner.set_measured_returns(&at, &[vec![1.0, -0.5]]);
         let (len, gamma) = (learner.spec.episode_len, learner.cfg.gamma);
-        assert_eq!(
-            learner.measured_q,
-            Some(vec![
-                episode_to_q(1.0, len, gamma),
-                episode_to_q(-0.5, len, gamma)
-            ])
-        );
+        let expected = vec![episode_to_q(1.0, len, gamma), episode_to_q(-0.5, len, gamma)];
+        assert_eq!(learner.measured_q, vec![(at[0].eps.clone(), expected)]);
     }
 
     #[test]
@@ -999,5 +1040,29 @@ mod tests {
             assert_eq!(mixed[at(0)], sampled[at(0)], "the task keeps its sampled target");
             assert_eq!(mixed[at(1)], at_mean[at(1)], "r2 (constrained) takes the mean's");
         }
+    }
+
+    #[test]
+    fn measured_fitness_scores_every_support_point_of_p_eps() {
+        let mut cfg = TrainConfig::for_task("toy-fonseca-fleming", Algorithm::MoMpoD);
+        cfg.preference_fitness = PreferenceFitness::Episodes;
+        let spec = crate::env::make("toy-fonseca-fleming").unwrap().spec().clone();
+        let problem = Problem::new(&spec, &["r2>=-0.5".parse().unwrap()], cfg.gamma).unwrap();
+        let mut learner = Learner::new(cfg, spec, problem, Device::flex().autodiff());
+        let prefs = learner.fitness_preferences();
+        assert_eq!(prefs.len(), learner.cfg.preference_support.len());
+        let probabilities = |l: &Learner| match &l.preference {
+            PreferenceModule::Distribution(ds) => ds[0].probabilities(),
+            PreferenceModule::Single(_) => unreachable!("MO-MPO-D learns a distribution"),
+        };
+        let before = probabilities(&learner);
+        // The smallest KL bound violates (−0.9 against −0.5), every other point meets it.
+        let returns: Vec<Vec<f32>> = (0..prefs.len())
+            .map(|j| vec![0.0, if j == 0 { -0.9 } else { -0.2 }])
+            .collect();
+        learner.set_measured_returns(&prefs, &returns);
+        learner.update_preference(&[[0.1f32, -0.2].as_slice()]);
+        let after = probabilities(&learner);
+        assert!(after[0] < before[0], "{before:?} -> {after:?}");
     }
 }

@@ -302,6 +302,23 @@ pub enum PreferenceModule {
     Distribution(Vec<LearnedDistribution>),
 }
 
+/// For each distribution, `current` with that distribution at each of its support points.
+fn support_preferences(ds: &[LearnedDistribution], current: &DrawnPreference) -> Vec<Vec<DrawnPreference>> {
+    ds.iter()
+        .enumerate()
+        .map(|(d_index, d)| {
+            (0..d.support.len())
+                .map(|j| {
+                    let mut p = current.clone();
+                    p.eps[d.objective] = d.support[j];
+                    p.index[d_index] = j;
+                    p
+                })
+                .collect()
+        })
+        .collect()
+}
+
 impl PreferenceModule {
     /// Module 2 for `cfg.algo` on `problem`'s constrained objectives, and the network features
     /// it needs.
@@ -404,6 +421,16 @@ impl PreferenceModule {
         DrawnPreference { eps, index }
     }
 
+    /// The preferences one step of Module 2 scores, given `current` (every distribution at
+    /// its median): `current` itself for a single preference; for each distribution, every
+    /// support point of it with the others at their medians.
+    pub fn scored_preferences(&self, current: &DrawnPreference) -> Vec<Vec<DrawnPreference>> {
+        match self {
+            PreferenceModule::Single(_) => vec![vec![current.clone()]],
+            PreferenceModule::Distribution(ds) => support_preferences(ds, current),
+        }
+    }
+
     /// One step of Module 2 (`docs/algorithms.md` §4): scores preferences with `q_bar` (Q̄ per
     /// objective, one row per preference asked for) against `problem`'s constraints in Q units
     /// and moves the preference. Returns Q̄ at `current`, the preference in force before the step.
@@ -438,20 +465,14 @@ impl PreferenceModule {
                 // current index: Q̄ there needs no second evaluation (each row's value does not
                 // depend on the rows evaluated beside it).
                 let mut at_current = None;
+                let scored = support_preferences(ds, current);
                 let fitness: Vec<Vec<f32>> = ds
                     .iter()
+                    .zip(&scored)
                     .enumerate()
-                    .map(|(d_index, d)| {
-                        let prefs: Vec<DrawnPreference> = (0..d.support.len())
-                            .map(|j| {
-                                let mut p = current.clone();
-                                p.eps[d.objective] = d.support[j];
-                                p.index[d_index] = j;
-                                p
-                            })
-                            .collect();
+                    .map(|(d_index, (d, prefs))| {
                         let c = constraint(d.objective);
-                        let rows = q_bar(&prefs);
+                        let rows = q_bar(prefs);
                         if at_current.is_none() {
                             at_current = Some(rows[current.index[d_index]].clone());
                         }

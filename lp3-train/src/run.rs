@@ -362,7 +362,7 @@ fn start(
 }
 
 /// Module 2's measured fitness (`preference_fitness = "episodes"`): episodes of the
-/// deterministic policy, handed to the learner.
+/// deterministic policy at each preference Module 2 scores, handed to the learner.
 fn measure_fitness(
     cfg: &TrainConfig,
     learner: &mut Learner,
@@ -370,8 +370,12 @@ fn measure_fitness(
     step: usize,
 ) -> Result<(), RunError> {
     let seed = fitness_episodes::FIRST_SEED + step as u64;
-    let returns = fitness_episodes::deterministic_returns(learner, env, cfg.fitness_episodes, seed)?;
-    learner.set_measured_returns(&returns);
+    let prefs = learner.fitness_preferences();
+    let returns = prefs
+        .iter()
+        .map(|p| fitness_episodes::deterministic_returns(learner, p, env, cfg.fitness_episodes, seed))
+        .collect::<Result<Vec<_>, _>>()?;
+    learner.set_measured_returns(&prefs, &returns);
     Ok(())
 }
 

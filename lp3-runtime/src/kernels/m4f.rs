@@ -14,25 +14,31 @@
 //! ascending from the value already in `out` (the bias), so the result is the bit pattern
 //! the portable kernel gives on every other target; the cross-target tests compare the two.
 //!
-//! This is the runtime's only `unsafe`: the block below reads memory through raw pointers,
-//! whose bounds [`linear_blocks`] checks first.
+//! Binary16 rows are read as whole words and widened with `vcvtb`/`vcvtt`. With an odd output
+//! count every other row starts half a word off; that row's words are read from the half
+//! before it, and the conversions take each weight from the other half of its word.
+//!
+//! This is the runtime's only `unsafe`: the blocks below read memory through raw pointers,
+//! whose bounds [`linear`] and [`linear_f16`] check first.
 
 use core::arch::asm;
 
 /// One block of `$w` outputs: `acc[c] += Σ_i x_i w[i * n + c]` for `c < $w`, `i` ascending.
 /// `$accs`, `$row0`, `$row1` are the register lists of the accumulators and of the two weight
 /// rows of a loop turn; `$cvt0` / `$cvt1` widen binary16 rows in place (none for `f32` rows);
-/// `$mla0` / `$mla1` multiply the rows by `s0` / `s1`.
+/// `$mla0` / `$mla1` multiply the rows by `s0` / `s1`. The pointer steps from the first row of
+/// a turn to the second by `strides.0` bytes and from there to the next turn's first row by
+/// `strides.1` (both the row stride, except for binary16 rows of an odd width).
 macro_rules! block {
     ($name:ident, $w:literal, $accs:literal, $row0:literal, $row1:literal,
      [$($cvt0:literal),*], [$($cvt1:literal),*],
      [$($mla0:literal),+], [$($mla1:literal),+]) => {
         /// # Safety
         /// `acc` is valid for reads and writes of the block's outputs, `x` for reads of
-        /// `2 * pairs + odd` values, and `w` for reads of the block's weights of every input,
-        /// row `i` at `w + i * stride` bytes; all 4-byte aligned.
+        /// `2 * pairs + odd` values, and `w` for reads of the words the register lists name at
+        /// every row the strides reach; all 4-byte aligned.
         #[inline(always)]
-        unsafe fn $name(acc: *mut f32, x: *const f32, w: *const f32, pairs: usize, odd: usize, stride: u32) {
+        unsafe fn $name(acc: *mut f32, x: *const f32, w: *const f32, pairs: usize, odd: usize, strides: (u32, u32)) {
             // SAFETY: the caller's contract above; the clobbered registers are declared,
             // including the callee-saved `s16`–`s31`, which the compiler saves; the stack is
             // not touched.
@@ -44,9 +50,9 @@ macro_rules! block {
                     "2:",
                     "vldmia {x}!, {{s0-s1}}",
                     concat!("vldmia {w}, ", $row0),
-                    "add {w}, {w}, {stride}",
+                    "add {w}, {w}, {stride0}",
                     concat!("vldmia {w}, ", $row1),
-                    "add {w}, {w}, {stride}",
+                    "add {w}, {w}, {stride1}",
                     $($cvt0,)*
                     $($cvt1,)*
                     $($mla0,)+
@@ -67,7 +73,8 @@ macro_rules! block {
                     w = inout(reg) w => _,
                     pairs = inout(reg) pairs => _,
                     odd = in(reg) odd,
-                    stride = in(reg) stride,
+                    stride0 = in(reg) strides.0,
+                    stride1 = in(reg) strides.1,
                     out("s0") _, out("s1") _,
                     out("s8") _, out("s9") _, out("s10") _, out("s11") _,
                     out("s12") _, out("s13") _, out("s14") _, out("s15") _,
@@ -244,6 +251,96 @@ block!(
     ["vmla.f32 s16, s24, s1", "vmla.f32 s17, s28, s1"]
 );
 
+block!(
+    oddhalf8,
+    8,
+    "{{s16-s23}}",
+    "{{s8-s11}}",
+    "{{s24-s28}}",
+    [
+        "vcvtt.f32.f16 s12, s8",
+        "vcvtb.f32.f16 s8, s8",
+        "vcvtt.f32.f16 s13, s9",
+        "vcvtb.f32.f16 s9, s9",
+        "vcvtt.f32.f16 s14, s10",
+        "vcvtb.f32.f16 s10, s10",
+        "vcvtt.f32.f16 s15, s11",
+        "vcvtb.f32.f16 s11, s11"
+    ],
+    [
+        "vcvtt.f32.f16 s24, s24",
+        "vcvtt.f32.f16 s29, s25",
+        "vcvtt.f32.f16 s30, s26",
+        "vcvtt.f32.f16 s31, s27",
+        "vcvtb.f32.f16 s25, s25",
+        "vcvtb.f32.f16 s26, s26",
+        "vcvtb.f32.f16 s27, s27",
+        "vcvtb.f32.f16 s28, s28"
+    ],
+    [
+        "vmla.f32 s16, s8, s0",
+        "vmla.f32 s17, s12, s0",
+        "vmla.f32 s18, s9, s0",
+        "vmla.f32 s19, s13, s0",
+        "vmla.f32 s20, s10, s0",
+        "vmla.f32 s21, s14, s0",
+        "vmla.f32 s22, s11, s0",
+        "vmla.f32 s23, s15, s0"
+    ],
+    [
+        "vmla.f32 s16, s24, s1",
+        "vmla.f32 s17, s25, s1",
+        "vmla.f32 s18, s29, s1",
+        "vmla.f32 s19, s26, s1",
+        "vmla.f32 s20, s30, s1",
+        "vmla.f32 s21, s27, s1",
+        "vmla.f32 s22, s31, s1",
+        "vmla.f32 s23, s28, s1"
+    ]
+);
+block!(
+    oddhalf4,
+    4,
+    "{{s16-s19}}",
+    "{{s8-s9}}",
+    "{{s24-s26}}",
+    [
+        "vcvtt.f32.f16 s12, s8",
+        "vcvtb.f32.f16 s8, s8",
+        "vcvtt.f32.f16 s13, s9",
+        "vcvtb.f32.f16 s9, s9"
+    ],
+    [
+        "vcvtt.f32.f16 s24, s24",
+        "vcvtt.f32.f16 s27, s25",
+        "vcvtb.f32.f16 s25, s25",
+        "vcvtb.f32.f16 s26, s26"
+    ],
+    [
+        "vmla.f32 s16, s8, s0",
+        "vmla.f32 s17, s12, s0",
+        "vmla.f32 s18, s9, s0",
+        "vmla.f32 s19, s13, s0"
+    ],
+    [
+        "vmla.f32 s16, s24, s1",
+        "vmla.f32 s17, s25, s1",
+        "vmla.f32 s18, s27, s1",
+        "vmla.f32 s19, s26, s1"
+    ]
+);
+block!(
+    oddhalf2,
+    2,
+    "{{s16-s17}}",
+    "{{s8}}",
+    "{{s24-s25}}",
+    ["vcvtt.f32.f16 s12, s8", "vcvtb.f32.f16 s8, s8"],
+    ["vcvtt.f32.f16 s24, s24", "vcvtb.f32.f16 s25, s25"],
+    ["vmla.f32 s16, s8, s0", "vmla.f32 s17, s12, s0"],
+    ["vmla.f32 s16, s24, s1", "vmla.f32 s17, s25, s1"]
+);
+
 /// `out_j += Σ_i x_i W[i][j]` for every output, the sum for `i` ascending; returns `false`
 /// without touching `out` when `weights` is shorter than `x.len() * out.len()` or there is
 /// no input, for the portable kernel to handle.
@@ -277,10 +374,10 @@ pub(super) fn linear(x: &[f32], weights: &[f32], out: &mut [f32]) -> bool {
         // 4-byte aligned.
         unsafe {
             match width {
-                8 => block8(acc, x, w, pairs, odd, stride),
-                4 => block4(acc, x, w, pairs, odd, stride),
-                2 => block2(acc, x, w, pairs, odd, stride),
-                _ => block1(acc, x, w, pairs, odd, stride),
+                8 => block8(acc, x, w, pairs, odd, (stride, stride)),
+                4 => block4(acc, x, w, pairs, odd, (stride, stride)),
+                2 => block2(acc, x, w, pairs, odd, (stride, stride)),
+                _ => block1(acc, x, w, pairs, odd, (stride, stride)),
             }
         }
         first += width;
@@ -290,9 +387,9 @@ pub(super) fn linear(x: &[f32], weights: &[f32], out: &mut [f32]) -> bool {
 
 /// [`linear`] with binary16 weights (`weights` as their bits), each widened exactly by
 /// `vcvtb`/`vcvtt` (IEEE half precision, the reset value of FPSCR.AHP) before its `vmla`.
-/// Blocks of 8, 4 and 2 outputs read each input's weights as whole words, so this needs an
-/// even output count and 4-byte aligned weights; otherwise it returns `false` for the
-/// portable kernel.
+/// Blocks of 8, 4 and 2 outputs read each input's weights as whole words; with an odd output
+/// count the last output is computed weight by weight. Needs 4-byte aligned weights;
+/// otherwise it returns `false` for the portable kernel.
 pub(super) fn linear_f16(x: &[f32], weights: &[u16], out: &mut [f32]) -> bool {
     let n = out.len();
     let inputs = x.len();
@@ -301,13 +398,22 @@ pub(super) fn linear_f16(x: &[f32], weights: &[u16], out: &mut [f32]) -> bool {
     let Ok(stride) = u32::try_from(n.saturating_mul(2)) else {
         return false;
     };
-    if !enough || inputs == 0 || n % 2 != 0 || !aligned {
+    if !enough || inputs == 0 || !aligned {
         return false;
     }
     let (pairs, odd) = (inputs / 2, inputs % 2);
+    // Rows start at `2 i n` bytes: all on a word for even `n`; for odd `n` the odd rows start
+    // half a word off, and their blocks read from the half before.
+    let odd_width = n % 2 == 1;
+    let strides = if odd_width {
+        (stride - 2, stride + 2)
+    } else {
+        (stride, stride)
+    };
+    let paired = n - n % 2;
     let mut first = 0;
-    while first < n {
-        let width = match n - first {
+    while first < paired {
+        let width = match paired - first {
             8.. => 8,
             4..=7 => 4,
             _ => 2,
@@ -316,18 +422,30 @@ pub(super) fn linear_f16(x: &[f32], weights: &[u16], out: &mut [f32]) -> bool {
             return false;
         };
         let (acc, x, w) = (acc.as_mut_ptr(), x.as_ptr(), w.as_ptr().cast::<f32>());
-        // SAFETY: as in `linear`, with two bytes per weight: the block reads
-        // `weights[i * n + first + c]` for `i < inputs`, `c < width`, the largest index
-        // `(inputs - 1) * n + n - 1 < weights.len()`. `n` and `first` are even and the
-        // slice starts 4-byte aligned, so every row of the block starts on a word.
+        // SAFETY: as in `linear`, with two bytes per weight. An even row's block reads the
+        // words holding `weights[i n + first .. i n + first + width]`; `first` is even and the
+        // slice 4-byte aligned, so they start on a word. For odd `n`, an odd row's block reads
+        // from `weights[i n + first - 1]` (i ≥ 1) to `weights[i n + first + width]`, which is
+        // at most `weights[i n + n - 1]` because `first + width <= n - 1`: inside the row.
+        // Every index is below `inputs * n <= weights.len()`.
         unsafe {
-            match width {
-                8 => half8(acc, x, w, pairs, odd, stride),
-                4 => half4(acc, x, w, pairs, odd, stride),
-                _ => half2(acc, x, w, pairs, odd, stride),
+            match (width, odd_width) {
+                (8, false) => half8(acc, x, w, pairs, odd, strides),
+                (4, false) => half4(acc, x, w, pairs, odd, strides),
+                (_, false) => half2(acc, x, w, pairs, odd, strides),
+                (8, true) => oddhalf8(acc, x, w, pairs, odd, strides),
+                (4, true) => oddhalf4(acc, x, w, pairs, odd, strides),
+                (_, true) => oddhalf2(acc, x, w, pairs, odd, strides),
             }
         }
         first += width;
+    }
+    if let Some(last) = out.get_mut(paired..).and_then(|o| o.first_mut()) {
+        let mut a = *last;
+        for (&xi, &h) in x.iter().zip(weights.iter().skip(paired).step_by(n.max(1))) {
+            a += xi * widen(h);
+        }
+        *last = a;
     }
     true
 }

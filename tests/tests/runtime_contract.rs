@@ -21,21 +21,27 @@ fn encoding_is_deterministic_and_round_trips() {
 
 #[test]
 fn header_and_data_section_layout() {
-    let file = reference_file(Shape::Tiny, 1, 2);
-    assert_eq!(file[0..4], MAGIC);
-    assert_eq!(u16::from_le_bytes([file[4], file[5]]), FORMAT_VERSION);
-    assert_eq!(u16::from_le_bytes([file[6], file[7]]), 0);
-    let body_len = u32::from_le_bytes(file[8..12].try_into().unwrap()) as usize;
-    assert!(12 + body_len < file.len());
-    let mut model = decode(&file).unwrap();
-    model
-        .for_each_array_mut(|field, array| {
-            let at = array.as_bytes().as_ptr() as usize - file.as_ptr() as usize;
-            assert_eq!(at % DATA_ALIGN, 0, "{field} starts at {at}");
-            assert!(at >= 12 + body_len);
-            Ok::<(), ()>(())
-        })
-        .unwrap();
+    // f32 weights are written as version 2 (readable by version-2 readers), binary16 weights
+    // as the newest version.
+    for (file, version) in [
+        (reference_file(Shape::Tiny, 1, 2), 2),
+        (lp3_tests::golden::reference_file_f16(Shape::Tiny, 1, 2), FORMAT_VERSION),
+    ] {
+        assert_eq!(file[0..4], MAGIC);
+        assert_eq!(u16::from_le_bytes([file[4], file[5]]), version);
+        assert_eq!(u16::from_le_bytes([file[6], file[7]]), 0);
+        let body_len = u32::from_le_bytes(file[8..12].try_into().unwrap()) as usize;
+        assert!(12 + body_len < file.len());
+        let mut model = decode(&file).unwrap();
+        model
+            .for_each_array_mut(|field, array| {
+                let at = array.as_bytes().as_ptr() as usize - file.as_ptr() as usize;
+                assert_eq!(at % DATA_ALIGN, 0, "{field} starts at {at}");
+                assert!(at >= 12 + body_len);
+                Ok::<(), ()>(())
+            })
+            .unwrap();
+    }
 }
 
 #[test]

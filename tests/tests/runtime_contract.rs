@@ -25,7 +25,10 @@ fn header_and_data_section_layout() {
     // as the newest version.
     for (file, version) in [
         (reference_file(Shape::Tiny, 1, 2), 2),
-        (lp3_tests::golden::reference_file_f16(Shape::Tiny, 1, 2), FORMAT_VERSION),
+        (
+            lp3_tests::golden::reference_file_f16(Shape::Tiny, 1, 2),
+            FORMAT_VERSION,
+        ),
     ] {
         assert_eq!(file[0..4], MAGIC);
         assert_eq!(u16::from_le_bytes([file[4], file[5]]), version);

@@ -239,6 +239,10 @@ pub struct TrainConfig {
     pub preference_warmup: usize,
     /// The step rule of a single learned preference: `adam` or `proportional`.
     pub preference_step: PreferenceStep,
+    /// With `preference_step = "proportional"`: the relative gap `f / |threshold|` is clamped to
+    /// `±preference_gap_cap` (0: not clamped), so far from the threshold ε moves by at most
+    /// `lr_preference · cap` per step in log space.
+    pub preference_gap_cap: f32,
     /// What Module 2 scores: `critic` (Q̄) or `episodes` (measured returns of the deterministic
     /// policy, at each support point for p(ε)).
     pub preference_fitness: PreferenceFitness,
@@ -306,6 +310,7 @@ impl Default for TrainConfig {
             preference_explore: 0.1,
             preference_warmup: 0,
             preference_step: PreferenceStep::Adam,
+            preference_gap_cap: 0.0,
             preference_fitness: PreferenceFitness::Critic,
             fitness_every: 1000,
             fitness_episodes: 2,
@@ -453,6 +458,13 @@ impl TrainConfig {
                 "target_action_samples",
                 &self.target_action_samples,
                 "above 1 needs host_target_forward = true",
+            );
+        }
+        if !(self.preference_gap_cap.is_finite() && self.preference_gap_cap >= 0.0) {
+            return bad(
+                "preference_gap_cap",
+                &self.preference_gap_cap,
+                "must be finite and at least 0 (0: not clamped)",
             );
         }
         if self.preference_fitness == PreferenceFitness::Episodes {

@@ -150,9 +150,10 @@ pub struct Learner {
     /// Learner steps taken.
     pub steps: usize,
     /// The last measured returns of the deterministic policy per objective, in Q units, at each
-    /// preference Module 2 scores (`preference_fitness = "episodes"`; empty before the first
-    /// measurement).
-    measured_q: Vec<(Vec<f32>, Vec<f32>)>,
+    /// preference Module 2 scores, keyed by the preference's support indices: none for a single
+    /// learned preference, whose one measurement holds until the next however ε moves in
+    /// between (`preference_fitness = "episodes"`; empty before the first measurement).
+    measured_q: Vec<(Vec<usize>, Vec<f32>)>,
 }
 
 fn tensor2(values: Vec<f32>, shape: [usize; 2], device: &Device) -> Tensor<2> {
@@ -688,7 +689,7 @@ impl Learner {
             .zip(returns)
             .map(|(p, r)| {
                 (
-                    p.eps.clone(),
+                    p.index.clone(),
                     r.iter().map(|v| episode_to_q(*v, len, gamma)).collect(),
                 )
             })
@@ -702,7 +703,7 @@ impl Learner {
             .map(|p| {
                 self.measured_q
                     .iter()
-                    .find(|(eps, _)| *eps == p.eps)
+                    .find(|(index, _)| *index == p.index)
                     .map(|(_, q)| q.clone())
             })
             .collect()
@@ -1008,13 +1009,11 @@ mod tests {
         learner.set_measured_returns(&at, &[vec![0.0, -0.1]]);
         learner.update_preference(&states);
         assert!(eps(&learner) < raised);
-        // A measurement at another preference is not used: nothing moves.
+        // The measurement holds until the next one while ε moves: every step uses it.
         let before = eps(&learner);
-        let mut stale = learner.fitness_preferences();
-        stale[0].eps[1] *= 2.0;
-        learner.set_measured_returns(&stale, &[vec![0.0, -0.9]]);
         learner.update_preference(&states);
-        assert_eq!(eps(&learner), before);
+        learner.update_preference(&states);
+        assert!(eps(&learner) < before);
     }
 
     #[test]
@@ -1024,7 +1023,7 @@ mod tests {
         learner.set_measured_returns(&at, &[vec![1.0, -0.5]]);
         let (len, gamma) = (learner.spec.episode_len, learner.cfg.gamma);
         let expected = vec![episode_to_q(1.0, len, gamma), episode_to_q(-0.5, len, gamma)];
-        assert_eq!(learner.measured_q, vec![(at[0].eps.clone(), expected)]);
+        assert_eq!(learner.measured_q, vec![(Vec::new(), expected)]);
     }
 
     #[test]
@@ -1064,5 +1063,9 @@ mod tests {
         learner.update_preference(&[[0.1f32, -0.2].as_slice()]);
         let after = probabilities(&learner);
         assert!(after[0] < before[0], "{before:?} -> {after:?}");
+        // Support points that were not measured: p(ε) does not move.
+        learner.set_measured_returns(&prefs[1..], &returns[1..]);
+        learner.update_preference(&[[0.1f32, -0.2].as_slice()]);
+        assert_eq!(probabilities(&learner), after);
     }
 }

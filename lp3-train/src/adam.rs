@@ -1,12 +1,26 @@
-//! Adam on host parameter lists, with each parameter's gradient clipped to a maximum L2 norm
-//! first: the optimizer the host learner (`host_learner`) steps its networks and duals with.
-//! The same update as burn's `Adam` with `GradientClippingConfig::Norm` (β₁ 0.9, β₂ 0.999;
-//! the step `lr · m̂ / (√v̂ + ε)` written as burn writes it), so the two learners train alike.
+//! Adam on host parameter lists, with the gradients clipped to a maximum L2 norm first (each
+//! parameter's own norm, or the list's global norm): the optimizer the host learner
+//! (`host_learner`) steps its networks and duals with. With per-parameter clipping it is the
+//! same update as burn's `Adam` with `GradientClippingConfig::Norm` (β₁ 0.9, β₂ 0.999; the step
+//! `lr · m̂ / (√v̂ + ε)` written as burn writes it), so the two learners train alike.
 
 use serde::{Deserialize, Serialize};
 
 const BETA_1: f32 = 0.9;
 const BETA_2: f32 = 0.999;
+
+/// Which norm a step's gradients are clipped by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Clip {
+    /// Each parameter tensor's gradient scaled to at most the maximum norm on its own (burn's
+    /// `GradientClippingConfig::Norm`).
+    EachParameter,
+    /// All gradients of the list scaled by one factor, so that their joint L2 norm is at most
+    /// the maximum (Acme's `clip_by_global_norm`).
+    Global,
+    /// Not clipped.
+    Off,
+}
 
 /// Adam's moments for one parameter list.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -38,8 +52,8 @@ impl Adam {
     }
 
     /// One step of size `lr` on `params` with `grads` (same order and sizes; the gradients are
-    /// clipped in place).
-    pub fn step(&mut self, lr: f64, params: Vec<&mut [f32]>, grads: &mut [Vec<f32>]) {
+    /// clipped in place by the `clip` rule).
+    pub fn step(&mut self, lr: f64, clip: Clip, params: Vec<&mut [f32]>, grads: &mut [Vec<f32>]) {
         assert!(
             params.len() == grads.len() && params.len() == self.first.len(),
             "one gradient and one moment per parameter"
@@ -50,13 +64,24 @@ impl Adam {
         let bias2 = (1.0 - BETA_2.powi(t)).sqrt();
         let factor = bias2 / (1.0 - BETA_1.powi(t));
         let eps = self.epsilon * bias2;
+        match clip {
+            Clip::EachParameter => grads.iter_mut().for_each(|g| {
+                let own = squares(g).sqrt();
+                scale_to(g, own, self.max_norm)
+            }),
+            Clip::Global => {
+                // The list's norm: each parameter's sum of squares, added in list order.
+                let total = grads.iter().map(|g| squares(g)).sum::<f32>().sqrt();
+                grads.iter_mut().for_each(|g| scale_to(g, total, self.max_norm));
+            }
+            Clip::Off => {}
+        }
         for (((p, g), m), v) in params
             .into_iter()
             .zip(grads.iter_mut())
             .zip(&mut self.first)
             .zip(&mut self.second)
         {
-            clip(g, self.max_norm);
             for (((p, g), m), v) in p.iter_mut().zip(g.iter()).zip(m.iter_mut()).zip(v.iter_mut()) {
                 *m = *m * BETA_1 + g * (1.0 - BETA_1);
                 *v = *v * BETA_2 + g * g * (1.0 - BETA_2);
@@ -66,9 +91,14 @@ impl Adam {
     }
 }
 
-/// Scales `g` so its L2 norm is at most `max_norm` (`max_norm / (‖g‖ + tiny)`, capped at 1).
-fn clip(g: &mut [f32], max_norm: f32) {
-    let norm = g.iter().map(|v| v * v).sum::<f32>().sqrt();
+/// The sum of squares of `g` (its squared L2 norm).
+fn squares(g: &[f32]) -> f32 {
+    g.iter().map(|v| v * v).sum::<f32>()
+}
+
+/// Scales `g` by `max_norm / (norm + tiny)`, capped at 1: a gradient whose norm (its own, or
+/// its list's) is `norm` ends with a norm of at most `max_norm`.
+fn scale_to(g: &mut [f32], norm: f32, max_norm: f32) {
     let coef = (max_norm / (norm + f32::MIN_POSITIVE)).min(1.0);
     g.iter_mut().for_each(|v| *v *= coef);
 }
@@ -125,12 +155,35 @@ mod tests {
                 a.iter().zip(&c).map(|(a, c)| 2.0 * c * a).collect(),
                 b.iter().map(|b| 3.0 * b * b).collect::<Vec<f32>>(),
             ];
-            adam.step(0.1, vec![&mut a, &mut b], &mut g);
+            adam.step(0.1, Clip::EachParameter, vec![&mut a, &mut b], &mut g);
         }
         for (h, burn) in [(a, host(module.a.val())), (b, host(module.b.val()))] {
             for (x, y) in h.iter().zip(&burn) {
                 assert!((x - y).abs() < 1e-6, "{h:?} against burn's {burn:?}");
             }
         }
+    }
+
+    /// Global clipping scales every gradient by the list's norm; each-parameter clipping only
+    /// the one over the limit; off leaves both.
+    #[test]
+    fn global_clipping_scales_the_list_by_one_factor() {
+        let first_step = |clip| {
+            let (mut a, mut b) = (vec![0.0f32; 2], vec![0.0f32; 1]);
+            // Norms 5 and 1, joint norm √26; limit 2.
+            let mut g = vec![vec![3.0, 4.0], vec![1.0]];
+            let mut adam = Adam::new(&[2, 1], 1e-8, 2.0);
+            adam.step(0.1, clip, vec![&mut a, &mut b], &mut g);
+            g
+        };
+        let global = first_step(Clip::Global);
+        let k = 2.0 / 26f32.sqrt();
+        for (x, y) in global.concat().iter().zip([3.0 * k, 4.0 * k, k]) {
+            assert!((x - y).abs() < 1e-6, "{global:?}");
+        }
+        let each = first_step(Clip::EachParameter);
+        assert!((each[0][0] - 1.2).abs() < 1e-6 && (each[0][1] - 1.6).abs() < 1e-6);
+        assert_eq!(each[1], vec![1.0]);
+        assert_eq!(first_step(Clip::Off), vec![vec![3.0, 4.0], vec![1.0]]);
     }
 }

@@ -79,6 +79,19 @@ pub enum ConstraintTarget {
     Mean,
 }
 
+/// What `grad_clip` bounds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GradClipScope {
+    /// Each parameter tensor's gradient, separately, networks and duals alike (burn's
+    /// per-parameter norm clipping).
+    #[default]
+    Parameter,
+    /// Each network's gradients by their global norm, the duals not clipped (Acme's MPO).
+    /// Host learner only.
+    Global,
+}
+
 /// A run's configuration. Saved as `config.toml` in the run directory.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -207,9 +220,11 @@ pub struct TrainConfig {
     pub lr_dual: f64,
     /// Adam epsilon (burn's default is 1e-5; Acme/optax use 1e-8).
     pub adam_epsilon: f32,
-    /// Gradient-norm clip, applied to each parameter tensor's gradient separately (burn's
-    /// per-parameter norm clipping; Acme clips the global norm).
+    /// Gradient-norm clip, applied as `grad_clip_scope` says.
     pub grad_clip: f32,
+    /// What the clip bounds: each parameter's gradient (default) or each network's global norm
+    /// (Acme's rule).
+    pub grad_clip_scope: GradClipScope,
 
     // --- preference learning (Module 2) ---
     /// Step size of Module 2 (slow: paper §6): Adam's learning rate for a single learned
@@ -301,6 +316,7 @@ impl Default for TrainConfig {
             lr_dual: 1e-2,
             adam_epsilon: 1e-8,
             grad_clip: 40.0,
+            grad_clip_scope: GradClipScope::Parameter,
             lr_preference: 1e-2,
             preference_init: 0.1,
             preference_range: (1e-3, 1.0),
@@ -475,6 +491,9 @@ impl TrainConfig {
                 return bad("fitness_episodes", &self.fitness_episodes, "must be at least 1");
             }
         }
+        if self.grad_clip_scope == GradClipScope::Global && !self.host_learner {
+            return bad("grad_clip_scope", &"global", "needs host_learner = true");
+        }
         if self.constraint_target == ConstraintTarget::Mean && !self.host_target_forward {
             return bad("constraint_target", &"mean", "needs host_target_forward = true");
         }
@@ -638,6 +657,12 @@ mod tests {
             ..TrainConfig::default()
         };
         assert_eq!(mean.validate().unwrap_err().field, "constraint_target");
+        let global = TrainConfig {
+            grad_clip_scope: GradClipScope::Global,
+            host_learner: false,
+            ..TrainConfig::default()
+        };
+        assert_eq!(global.validate().unwrap_err().field, "grad_clip_scope");
         let parsed: TrainConfig =
             toml::from_str("preference_fitness = \"episodes\"\nconstraint_target = \"mean\"").unwrap();
         assert_eq!(

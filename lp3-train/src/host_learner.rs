@@ -5,8 +5,8 @@
 //! and Module 2 to it as it does for the burn modules; the burn modules are then only the
 //! shapes that export and checkpoints read, written from here when asked.
 
-use crate::adam::Adam;
-use crate::config::TrainConfig;
+use crate::adam::{Adam, Clip};
+use crate::config::{GradClipScope, TrainConfig};
 use crate::distributional::cross_entropy;
 use crate::host_forward::{HostCritic, HostPolicy};
 use crate::mompo::{Duals, ImprovementStats};
@@ -38,6 +38,23 @@ pub struct ImprovementInput<'a> {
     pub samples: &'a [f32],
     /// The target policy at `rows`.
     pub target: GaussianValues<'a>,
+}
+
+/// How a network's gradients are clipped under `cfg.grad_clip_scope`.
+fn network_clip(cfg: &TrainConfig) -> Clip {
+    match cfg.grad_clip_scope {
+        GradClipScope::Parameter => Clip::EachParameter,
+        GradClipScope::Global => Clip::Global,
+    }
+}
+
+/// How the duals' gradients are clipped: per parameter as the networks are, or not at all
+/// under Acme's global rule (Acme clips only the networks).
+fn dual_clip(cfg: &TrainConfig) -> Clip {
+    match cfg.grad_clip_scope {
+        GradClipScope::Parameter => Clip::EachParameter,
+        GradClipScope::Global => Clip::Off,
+    }
 }
 
 fn host<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
@@ -77,15 +94,28 @@ impl HostLearner {
             && self.adam_duals.fits(&other.duals.sizes())
     }
 
-    /// One Adam step of the critic on the cross-entropy between its distributions at the
-    /// critic input `rows` (`b` of them) and the projected TD `targets` `[B, K, Z]`; returns
-    /// the loss. The products split over `threads` (same bits for any count).
-    pub fn critic_step(&mut self, rows: &[f32], targets: &[f32], b: usize, lr: f64, threads: usize) -> f32 {
+    /// One Adam step of the critic (at `cfg.lr_critic`, clipped by `cfg.grad_clip_scope`) on
+    /// the cross-entropy between its distributions at the critic input `rows` (`b` of them) and
+    /// the projected TD `targets` `[B, K, Z]`; returns the loss. The products split over
+    /// `threads` (same bits for any count).
+    pub fn critic_step(
+        &mut self,
+        rows: &[f32],
+        targets: &[f32],
+        b: usize,
+        cfg: &TrainConfig,
+        threads: usize,
+    ) -> f32 {
         let z = self.critic.atoms[0].len();
         let (logits, tape) = self.critic.logits_taped(rows, b, threads);
         let (loss, d_logits) = cross_entropy(&logits, targets, z);
         let mut grads = self.critic.backward(&tape, &d_logits, threads);
-        self.adam_critic.step(lr, self.critic.parameters(), &mut grads);
+        self.adam_critic.step(
+            cfg.lr_critic,
+            network_clip(cfg),
+            self.critic.parameters(),
+            &mut grads,
+        );
         loss
     }
 
@@ -114,11 +144,19 @@ impl HostLearner {
         );
         let stats = mompo_host::stats(&e, &m, &self.duals);
         let mut grads = self.policy.backward(&tape, &m.d_mean, &m.d_stddev);
-        self.adam_policy
-            .step(cfg.lr_policy, self.policy.parameters(), &mut grads);
+        self.adam_policy.step(
+            cfg.lr_policy,
+            network_clip(cfg),
+            self.policy.parameters(),
+            &mut grads,
+        );
         let mut dual_grads = vec![e.temperature_grad, m.d_alpha_mean, m.d_alpha_stddev];
-        self.adam_duals
-            .step(cfg.lr_dual, self.duals.parameters(), &mut dual_grads);
+        self.adam_duals.step(
+            cfg.lr_dual,
+            dual_clip(cfg),
+            self.duals.parameters(),
+            &mut dual_grads,
+        );
         stats
     }
 

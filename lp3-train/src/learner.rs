@@ -387,7 +387,7 @@ impl Learner {
             let actions: Vec<f32> = batch.iter().flat_map(|t| t.action.iter().copied()).collect();
             let critic_rows = self.critic_rows(rows, &actions, b);
             let learner = self.host_learner.as_mut().expect("checked above");
-            return learner.critic_step(&critic_rows, &projected, b, self.cfg.lr_critic, self.threads);
+            return learner.critic_step(&critic_rows, &projected, b, &self.cfg, self.threads);
         }
         let s_in = self.rows_tensor(rows.to_vec(), &self.device);
         let actions = tensor2(

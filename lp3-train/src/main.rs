@@ -185,18 +185,18 @@ enum Command {
     Repro {
         /// Which: toy, cartpole or walker.
         what: String,
-        /// Learner steps per run.
-        #[arg(long, default_value_t = 1500)]
-        steps: usize,
-        /// Seeds per setting.
-        #[arg(long, default_value_t = 3)]
-        seeds: u64,
+        /// Learner steps per run (default: toy 1500, cartpole and walker 100000).
+        #[arg(long)]
+        steps: Option<usize>,
+        /// Seeds per setting (default: toy and cartpole 3, walker 1).
+        #[arg(long)]
+        seeds: Option<u64>,
         /// Runs at a time.
         #[arg(long, default_value_t = 2)]
         jobs: usize,
-        /// Where runs and the report go.
-        #[arg(long, default_value = "runs/repro-toy")]
-        out: PathBuf,
+        /// Where runs and the report go (default runs/repro-WHAT).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Print a Control Suite episode as JSON lines (state, action, observation, rewards).
     Rollout {
@@ -308,7 +308,10 @@ fn run(command: Command) -> Result<(), Failure> {
             seeds,
             jobs,
             out,
-        } => cmd_repro(&what, steps, seeds, jobs, &out),
+        } => {
+            let out = out.unwrap_or_else(|| PathBuf::from(format!("runs/repro-{what}")));
+            cmd_repro(&what, steps, seeds, jobs, &out)
+        }
         Command::Plot { run } => cmd_plot(&run),
         Command::Export {
             run,
@@ -607,12 +610,23 @@ fn cmd_eval(path: &Path, episodes: usize, percentiles: &[f32], json: bool) -> Re
 }
 
 /// Runs one of the paper's experiments and writes its report.
-fn cmd_repro(what: &str, steps: usize, seeds: u64, jobs: usize, out: &Path) -> Result<(), Failure> {
+fn cmd_repro(
+    what: &str,
+    steps: Option<usize>,
+    seeds: Option<u64>,
+    jobs: usize,
+    out: &Path,
+) -> Result<(), Failure> {
     let start = std::time::Instant::now();
     let report = if what == "toy" {
-        lp3_train::repro::toy(out, steps, seeds, jobs).map_err(|e| (1, e.to_string()))?
+        lp3_train::repro::toy(out, steps.unwrap_or(1500), seeds.unwrap_or(3), jobs)
+            .map_err(|e| (1, e.to_string()))?
     } else if let Some(exp) = lp3_train::repro::control_experiment(what) {
-        lp3_train::repro::control(&exp, out, steps, seeds).map_err(|e| (1, e.to_string()))?
+        // Walker runs take about twice a cartpole run's time: one seed fits the budget.
+        let seeds = seeds.unwrap_or(if what == "walker" { 1 } else { 3 });
+        std::fs::create_dir_all(out).map_err(|e| (1, format!("{}: {e}", out.display())))?;
+        lp3_train::repro::control(&exp, out, steps.unwrap_or(100_000), seeds)
+            .map_err(|e| (1, e.to_string()))?
     } else {
         return Err((2, format!("unknown experiment {what:?}: toy, cartpole or walker")));
     };

@@ -6,7 +6,7 @@
 //! lp3-runtime. Then LP3[MO-MPO-D] on Fonseca-Fleming with one inequality prints the policies at
 //! the percentiles of its learned p(ε).
 
-use crate::config::{Algorithm, TrainConfig};
+use crate::config::{Algorithm, PreferenceFitness, TrainConfig};
 use crate::env::toy::Function;
 use crate::run::{train, RunError, Summary};
 use std::fmt::Write as _;
@@ -267,27 +267,71 @@ fn mean_se(v: &[f32]) -> (f32, f32) {
     )
 }
 
-/// Trains LP3[LS] and LP3[MO-MPO-D] on `exp` for `seeds` seeds of `steps` learner steps, one
-/// run at a time (each run uses an actor thread beside its learner); returns the markdown report.
+/// The Table 1 protocol at Acme's replay ratio for one run of `algo` on `exp`: one actor
+/// thread and one learner update per environment step (batch 256, so each transition is
+/// sampled about 256 times), 10 evaluation episodes.
+/// - LP3[MO-MPO-D] trains with the equality fitness (8), as the paper's Table 1 does ("so that
+///   it converges to a single policy"), and is certified on the table's inequality. Its p(ε)
+///   lives on 0.005–0.05, the range below the cartpole cost's cliff. It stays uniform for the
+///   first 60 % of the steps, so every support point learns to balance. Then Module 2 moves it
+///   on measured episodes of the deterministic policy (measured in docs/results.md, run U).
+/// - LP3[LS] trains with the inequality; its λ is scored on the newest 1,000 transitions (one
+///   episode at this ratio).
+pub fn table1_config(exp: &ControlExperiment, algo: Algorithm, steps: usize, seed: u64) -> TrainConfig {
+    let mut cfg = TrainConfig::for_task(exp.task, algo);
+    let relation = if algo == Algorithm::MoMpoD { "==" } else { ">=" };
+    cfg.constraints = vec![format!("{}{relation}{}", exp.cost, exp.threshold)];
+    cfg.safety_coeff = exp.safety_coeff;
+    cfg.steps = steps;
+    cfg.seed = seed;
+    cfg.actors = 1;
+    cfg.env_steps_per_update = 1;
+    cfg.batch = 256;
+    cfg.replay_min = 5000;
+    cfg.log_every = 1000;
+    cfg.checkpoint_every = 1000;
+    cfg.eval_episodes = 10;
+    if algo == Algorithm::MoMpoD {
+        cfg.certify_constraints = vec![format!("{}>={}", exp.cost, exp.threshold)];
+        cfg.preference_support = vec![0.005, 0.01, 0.015, 0.02, 0.03, 0.04, 0.05];
+        cfg.preference_warmup = steps * 3 / 5;
+        cfg.preference_fitness = PreferenceFitness::Episodes;
+        cfg.fitness_every = 1000;
+        cfg.fitness_episodes = 2;
+    } else {
+        cfg.fitness_window = 1000;
+    }
+    cfg
+}
+
+/// One row of the control table: an algorithm's runs so far.
+struct ControlRow {
+    algo: Algorithm,
+    tasks: Vec<f32>,
+    costs: Vec<f32>,
+    met: usize,
+    env_steps: u64,
+    wall: f64,
+}
+
+/// Trains LP3[MO-MPO-D] and LP3[LS] on `exp` (in that order) for `seeds` seeds of `steps`
+/// learner steps with [`table1_config`], one run at a time. After every run the report so far
+/// is written to `dir/report.md`, so a stopped reproduction keeps its finished rows. Returns the
+/// markdown report.
 pub fn control(exp: &ControlExperiment, dir: &Path, steps: usize, seeds: u64) -> Result<String, RunError> {
-    let mut rows = Vec::new();
     let started = std::time::Instant::now();
-    for algo in [Algorithm::Ls, Algorithm::MoMpoD] {
-        let mut tasks = Vec::new();
-        let mut costs = Vec::new();
-        let mut met = 0;
-        let mut env_steps = 0;
-        let mut wall = 0.0;
+    let mut rows: Vec<ControlRow> = Vec::new();
+    for algo in [Algorithm::MoMpoD, Algorithm::Ls] {
+        rows.push(ControlRow {
+            algo,
+            tasks: Vec::new(),
+            costs: Vec::new(),
+            met: 0,
+            env_steps: 0,
+            wall: 0.0,
+        });
         for seed in 0..seeds {
-            let mut cfg = TrainConfig::for_task(exp.task, algo);
-            // The paper's Table 1 trains LP3[MO-MPO-D] with the equality fitness (8), "so that it
-            // converges to a single policy"; LP3[LS] with the inequality.
-            let relation = if algo == Algorithm::MoMpoD { "==" } else { ">=" };
-            cfg.constraints = vec![format!("{}{relation}{}", exp.cost, exp.threshold)];
-            cfg.safety_coeff = exp.safety_coeff;
-            cfg.steps = steps;
-            cfg.seed = seed;
-            cfg.eval_episodes = 5;
+            let cfg = table1_config(exp, algo, steps, seed);
             let run_dir = dir.join(format!("{}__{}__{seed}", exp.task, algo.name()));
             let s = train(&cfg, &run_dir, true)?;
             let (t, c, ok) = reported(&s, exp.cost, exp.threshold);
@@ -299,54 +343,128 @@ pub fn control(exp: &ControlExperiment, dir: &Path, steps: usize, seeds: u64) ->
                 s.env_steps,
                 s.wall_seconds
             );
-            tasks.push(t);
-            costs.push(c);
-            met += ok as usize;
-            env_steps = s.env_steps;
-            wall += s.wall_seconds;
+            let row = rows.last_mut().expect("pushed above");
+            row.tasks.push(t);
+            row.costs.push(c);
+            row.met += ok as usize;
+            row.env_steps = s.env_steps;
+            row.wall += s.wall_seconds;
+            let report = control_report(exp, &rows, steps, seeds, started.elapsed().as_secs_f64());
+            let path = dir.join("report.md");
+            std::fs::write(&path, &report).map_err(|source| RunError::Io { path, source })?;
         }
-        rows.push((
-            algo,
-            mean_se(&tasks),
-            mean_se(&costs),
-            met,
-            env_steps,
-            wall / seeds as f64,
-        ));
     }
+    Ok(control_report(
+        exp,
+        &rows,
+        steps,
+        seeds,
+        started.elapsed().as_secs_f64(),
+    ))
+}
+
+/// The markdown table of the rows so far (seeds finished per row in its own column).
+fn control_report(
+    exp: &ControlExperiment,
+    rows: &[ControlRow],
+    steps: usize,
+    seeds: u64,
+    wall: f64,
+) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
         "`{}`, constraint `{} >= {}` (cost −1 per violating step, `safety_coeff` {}; LP3[MO-MPO-D] trains with the \
-         equality fitness (8) at the same threshold, as the paper's Table 1), {seeds} seeds × {steps} learner \
-         steps, task defaults of `TrainConfig::for_task`; the exported policy evaluated through lp3-runtime over 5 \
-         episodes (LP3[MO-MPO-D]: the best constraint-meeting policy among the 10/50/90 % percentiles of p(ε)). \
-         Mean ± standard error over seeds. Total wall time {:.0} s.\n",
-        exp.task,
-        exp.cost,
-        exp.threshold,
-        exp.safety_coeff,
-        started.elapsed().as_secs_f64()
+         equality fitness (8) at the same threshold, as the paper's Table 1), up to {seeds} seeds × {steps} learner \
+         steps, the Table 1 protocol at Acme's replay ratio (`lp3_train::repro::table1_config`); the exported policy \
+         evaluated through lp3-runtime over 10 episodes (LP3[MO-MPO-D]: the best constraint-meeting policy among the \
+         10/50/90 % percentiles of p(ε)). Mean ± standard error over seeds. Wall time so far {wall:.0} s.\n",
+        exp.task, exp.cost, exp.threshold, exp.safety_coeff,
     );
-    let _ = writeln!(out, "| algorithm | task | cost | constraint met | env steps per run | wall s per run | paper task / cost |");
-    let _ = writeln!(out, "|---|---|---|---|---|---|---|");
-    for (algo, (tm, ts), (cm, cs), met, env_steps, wall) in rows {
-        let paper = if algo == Algorithm::Ls {
+    let _ = writeln!(out, "| algorithm | seeds done | task | cost | constraint met | per seed (task / cost) | env steps per run | wall s per run | paper task / cost |");
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|");
+    for r in rows {
+        let paper = if r.algo == Algorithm::Ls {
             exp.paper_ls
         } else {
             exp.paper_mompo_d
         };
+        let ((tm, ts), (cm, cs)) = (mean_se(&r.tasks), mean_se(&r.costs));
+        let n = r.tasks.len();
+        let each: Vec<String> = r
+            .tasks
+            .iter()
+            .zip(&r.costs)
+            .map(|(t, c)| format!("{t:.1} / {c:.1}"))
+            .collect();
         let _ = writeln!(
             out,
-            "| LP3[{}] | {tm:.1} ± {ts:.1} | {cm:.1} ± {cs:.1} | {met}/{seeds} | {env_steps} | {wall:.0} | {} / {} |",
-            match algo {
+            "| LP3[{}] | {n}/{seeds} | {tm:.1} ± {ts:.1} | {cm:.1} ± {cs:.1} | {}/{n} | {} | {} | {:.0} | {} / {} |",
+            match r.algo {
                 Algorithm::Ls => "LS",
                 Algorithm::MoMpo => "MO-MPO",
                 Algorithm::MoMpoD => "MO-MPO-D",
             },
+            r.met,
+            each.join(", "),
+            r.env_steps,
+            r.wall / n.max(1) as f64,
             paper.0,
             paper.1
         );
     }
-    Ok(out)
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The protocol's configs are valid, train MO-MPO-D on the equality and certify the
+    /// inequality, keep p(ε) still for 60 % of the steps, and run at one update per step.
+    #[test]
+    fn table1_configs_follow_the_protocol() {
+        for name in ["cartpole", "walker"] {
+            let exp = control_experiment(name).unwrap();
+            let d = table1_config(&exp, Algorithm::MoMpoD, 100_000, 2);
+            d.validate().unwrap();
+            assert_eq!(d.constraints, vec![format!("{}==-100", exp.cost)]);
+            assert_eq!(d.certify_constraints, vec![format!("{}>=-100", exp.cost)]);
+            assert_eq!((d.preference_warmup, d.seed, d.steps), (60_000, 2, 100_000));
+            assert_eq!(d.preference_fitness, PreferenceFitness::Episodes);
+            let ls = table1_config(&exp, Algorithm::Ls, 100_000, 0);
+            ls.validate().unwrap();
+            assert_eq!(ls.constraints, vec![format!("{}>=-100", exp.cost)]);
+            for c in [&d, &ls] {
+                assert_eq!(
+                    (c.actors, c.env_steps_per_update, c.batch, c.eval_episodes),
+                    (1, 1, 256, 10)
+                );
+            }
+        }
+    }
+
+    /// A report written before every seed has run says how many have, per row.
+    #[test]
+    fn a_partial_report_counts_the_seeds_done() {
+        let exp = control_experiment("cartpole").unwrap();
+        let row = |algo, tasks: Vec<f32>, costs: Vec<f32>, met| ControlRow {
+            algo,
+            tasks,
+            costs,
+            met,
+            env_steps: 110_012,
+            wall: 1700.0,
+        };
+        let rows = [
+            row(Algorithm::MoMpoD, vec![850.0, 830.0], vec![-89.4, -120.0], 1),
+            row(Algorithm::Ls, vec![], vec![], 0),
+        ];
+        let report = control_report(&exp, &rows, 100_000, 3, 1700.0);
+        assert!(
+            report.contains("| LP3[MO-MPO-D] | 2/3 | 840.0 ± 10.0 | -104.7 ± 15.3 | 1/2 | 850.0 / -89.4, 830.0 / -120.0 | 110012 | 850 | 871 / -80 |"),
+            "{report}"
+        );
+        assert!(report.contains("| LP3[LS] | 0/3 |"), "{report}");
+    }
 }

@@ -10,13 +10,8 @@ pub fn run(args: &[String]) -> Result {
             crate::setup::run()?;
             let mut c = cmd::release_bin("lp3-train", "lp3");
             c.args(["repro", what]);
-            // Defaults sized to this machine's budget; flags after the name override them.
-            if !args[1..].iter().any(|a| a == "--steps") {
-                c.args(["--steps", "15000"]);
-            }
-            if !args[1..].iter().any(|a| a == "--seeds") {
-                c.args(["--seeds", "2"]);
-            }
+            // lp3's defaults (100,000 learner steps; cartpole 3 seeds, walker 1); flags after
+            // the name override them.
             if !args[1..].iter().any(|a| a == "--out") {
                 c.args(["--out", &format!("runs/repro-{what}")]);
             }

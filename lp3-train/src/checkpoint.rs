@@ -87,6 +87,9 @@ pub enum StateError {
     /// A part is missing from the checkpoint.
     #[error("checkpoint has no part {0:?}")]
     Missing(&'static str),
+    /// A part the run's configuration has no use for (its config.toml was edited).
+    #[error("checkpoint has a part {0:?} that the run's configuration does not use")]
+    Unexpected(&'static str),
     /// The host-side state does not parse.
     #[error("learner state: {0}")]
     Json(#[from] serde_json::Error),
@@ -236,10 +239,11 @@ fn learner_parts(learner: &Learner) -> Result<Vec<(&'static str, Vec<u8>)>, Stat
     };
     if let (Some(h), Some(targets)) = (&learner.host_learner, &learner.host_targets) {
         let networks = postcard::to_allocvec(&(h, targets))?;
-        return Ok(vec![
-            ("host_networks", networks),
-            ("host", serde_json::to_vec(&host)?),
-        ]);
+        let mut parts = vec![("host_networks", networks), ("host", serde_json::to_vec(&host)?)];
+        if let Some(p) = &learner.action_penalty {
+            parts.push(("action_penalty", postcard::to_allocvec(p)?));
+        }
+        return Ok(parts);
     }
     Ok(vec![
         module("policy", &learner.policy)?,
@@ -290,6 +294,11 @@ fn restore_learner(learner: &mut Learner, parts: &[(String, Vec<u8>)]) -> Result
         }
         learner.host_learner = Some(h);
         learner.host_targets = Some(targets);
+        if learner.action_penalty.is_some() {
+            learner.action_penalty = Some(postcard::from_bytes(&get("action_penalty")?)?);
+        } else if get("action_penalty").is_ok() {
+            return Err(StateError::Unexpected("action_penalty"));
+        }
         return restore_host_state(learner, &get("host")?);
     }
     learner.policy = module("policy", learner.policy.clone(), get("policy")?)?;

@@ -225,6 +225,12 @@ pub struct TrainConfig {
     /// What the clip bounds: each parameter's gradient (default) or each network's global norm
     /// (Acme's rule).
     pub grad_clip_scope: GradClipScope,
+    /// Action penalization (Acme's MPO, from MO-MPO): sampled actions outside the action box
+    /// score `−‖a − clip(a)‖₂` in an E-step of their own, with KL bound `epsilon_penalty`
+    /// (`lp3_train::action_penalty`). Host learner only.
+    pub action_penalty: bool,
+    /// The penalty's KL bound ε_p (Acme's default 1e-3).
+    pub epsilon_penalty: f32,
 
     // --- preference learning (Module 2) ---
     /// Step size of Module 2 (slow: paper §6): Adam's learning rate for a single learned
@@ -317,6 +323,8 @@ impl Default for TrainConfig {
             adam_epsilon: 1e-8,
             grad_clip: 40.0,
             grad_clip_scope: GradClipScope::Parameter,
+            action_penalty: false,
+            epsilon_penalty: 1e-3,
             lr_preference: 1e-2,
             preference_init: 0.1,
             preference_range: (1e-3, 1.0),
@@ -494,6 +502,16 @@ impl TrainConfig {
         if self.grad_clip_scope == GradClipScope::Global && !self.host_learner {
             return bad("grad_clip_scope", &"global", "needs host_learner = true");
         }
+        if self.action_penalty && !self.host_learner {
+            return bad("action_penalty", &true, "needs host_learner = true");
+        }
+        if !(self.epsilon_penalty.is_finite() && self.epsilon_penalty > 0.0) {
+            return bad(
+                "epsilon_penalty",
+                &self.epsilon_penalty,
+                "must be finite and above 0",
+            );
+        }
         if self.constraint_target == ConstraintTarget::Mean && !self.host_target_forward {
             return bad("constraint_target", &"mean", "needs host_target_forward = true");
         }
@@ -663,6 +681,25 @@ mod tests {
             ..TrainConfig::default()
         };
         assert_eq!(global.validate().unwrap_err().field, "grad_clip_scope");
+        let penalty_on_burn = TrainConfig {
+            action_penalty: true,
+            host_learner: false,
+            ..TrainConfig::default()
+        };
+        assert_eq!(penalty_on_burn.validate().unwrap_err().field, "action_penalty");
+        for bound in [0.0, -1e-3, f32::NAN] {
+            let c = TrainConfig {
+                epsilon_penalty: bound,
+                ..TrainConfig::default()
+            };
+            assert_eq!(c.validate().unwrap_err().field, "epsilon_penalty");
+        }
+        TrainConfig {
+            action_penalty: true,
+            ..TrainConfig::default()
+        }
+        .validate()
+        .unwrap();
         let parsed: TrainConfig =
             toml::from_str("preference_fitness = \"episodes\"\nconstraint_target = \"mean\"").unwrap();
         assert_eq!(

@@ -5,6 +5,7 @@
 //! and Module 2 to it as it does for the burn modules; the burn modules are then only the
 //! shapes that export and checkpoints read, written from here when asked.
 
+use crate::action_penalty::ActionPenalty;
 use crate::adam::{Adam, Clip};
 use crate::config::{GradClipScope, TrainConfig};
 use crate::distributional::cross_entropy;
@@ -36,6 +37,8 @@ pub struct ImprovementInput<'a> {
     pub rows: &'a [f32],
     /// The sampled actions `[N, B, A]` (unclipped).
     pub samples: &'a [f32],
+    /// The action box, lower and upper bounds `[A]` each (for the action penalty).
+    pub action_box: (&'a [f32], &'a [f32]),
     /// The target policy at `rows`.
     pub target: GaussianValues<'a>,
 }
@@ -119,16 +122,26 @@ impl HostLearner {
         loss
     }
 
-    /// One step of Module 1's policy improvement: the E-step on the input's Q values, the
-    /// M-step's gradients at the online policy, then Adam steps of the policy and the duals.
+    /// One step of Module 1's policy improvement: the E-step on the input's Q values (and,
+    /// with `penalty`, the action penalty's E-step, its weights added), the M-step's gradients
+    /// at the online policy, then Adam steps of the policy and the duals.
     pub fn improvement_step(
         &mut self,
         input: ImprovementInput,
         bounds: TrustRegion,
+        penalty: Option<&mut ActionPenalty>,
         cfg: &TrainConfig,
     ) -> ImprovementStats {
         let b = input.target.mean.len() / self.policy.action_dim;
-        let e = mompo_host::e_step(input.e_step, &self.duals);
+        let mut e = mompo_host::e_step(input.e_step, &self.duals);
+        let (low, high) = input.action_box;
+        let penalty_e = penalty
+            .as_ref()
+            .map(|p| p.e_step(input.samples, input.e_step.shape[0], low, high));
+        if let Some(pe) = &penalty_e {
+            e.weights.iter_mut().zip(&pe.weights).for_each(|(w, p)| *w += p);
+            e.temperature_loss += pe.loss;
+        }
         let (mean, stddev, tape) = self.policy.forward_taped(input.rows, b);
         let online = GaussianValues {
             mean: &mean,
@@ -142,7 +155,7 @@ impl HostLearner {
             &self.duals,
             bounds,
         );
-        let stats = mompo_host::stats(&e, &m, &self.duals);
+        let mut stats = mompo_host::stats(&e, &m, &self.duals);
         let mut grads = self.policy.backward(&tape, &m.d_mean, &m.d_stddev);
         self.adam_policy.step(
             cfg.lr_policy,
@@ -157,6 +170,10 @@ impl HostLearner {
             self.duals.parameters(),
             &mut dual_grads,
         );
+        if let (Some(p), Some(pe)) = (penalty, &penalty_e) {
+            stats.penalty_temperature = Some(p.temperature());
+            p.step(pe, cfg.lr_dual, dual_clip(cfg));
+        }
         stats
     }
 

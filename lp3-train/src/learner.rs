@@ -7,6 +7,7 @@
 //! Random numbers come from the run's seeded host RNG and are uploaded, so a run is
 //! reproducible whatever the backend does with its own generator.
 
+use crate::action_penalty::ActionPenalty;
 use crate::config::{Algorithm, ConstraintTarget, PreferenceFitness, TrainConfig};
 use crate::distributional::{project, Support};
 use crate::env::EnvSpec;
@@ -129,6 +130,8 @@ pub struct Learner {
     /// The online networks, duals and optimizers on the host (`host_learner`); the burn
     /// modules below then only give shapes.
     pub(crate) host_learner: Option<HostLearner>,
+    /// The action penalty's dual (`action_penalty`, host learner only).
+    pub(crate) action_penalty: Option<ActionPenalty>,
     /// Online policy π(a|s,ε).
     pub policy: PolicyNet,
     pub(crate) target_policy: PolicyNet,
@@ -242,6 +245,14 @@ impl Learner {
             rng,
             steps: 0,
             measured_q: Vec::new(),
+            action_penalty: cfg.action_penalty.then(|| {
+                ActionPenalty::new(
+                    cfg.init_log_temperature,
+                    cfg.epsilon_penalty,
+                    cfg.adam_epsilon,
+                    cfg.grad_clip,
+                )
+            }),
             cfg,
             spec,
             problem,
@@ -628,6 +639,7 @@ impl Learner {
             },
             rows,
             samples: &s.samples,
+            action_box: (&self.spec.action_low, &self.spec.action_high),
             target: GaussianValues {
                 mean: &s.mean,
                 stddev: &s.std,
@@ -638,7 +650,7 @@ impl Learner {
             epsilon_stddev: self.cfg.epsilon_stddev,
         };
         let learner = self.host_learner.as_mut().expect("host samples come from it");
-        learner.improvement_step(input, bounds, &self.cfg)
+        learner.improvement_step(input, bounds, self.action_penalty.as_mut(), &self.cfg)
     }
 
     /// Module 2's step (`docs/algorithms.md` §4) on `states`; returns Q̄ at the current

@@ -15,6 +15,7 @@
 //! [`run`] is the training loop, with [`collector`], [`metrics`], [`progress`] and
 //! [`checkpoint`] as its plumbing. `docs/algorithms.md` states every equation.
 
+pub mod action_penalty;
 pub mod actor;
 pub mod actors;
 pub mod adam;

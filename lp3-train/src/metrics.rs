@@ -118,8 +118,11 @@ impl MetricsRow {
             ),
             ("kl_mean".to_owned(), format!("{:.6}", s.improvement.kl_mean)),
             ("temperature".to_owned(), format!("{temperature:.5}")),
-            ("charts/SPS".to_owned(), format!("{:.1}", self.steps_per_second)),
         ]);
+        if let Some(t) = s.improvement.penalty_temperature {
+            cells.push(("temperature/action_penalty".to_owned(), format!("{t:.5}")));
+        }
+        cells.push(("charts/SPS".to_owned(), format!("{:.1}", self.steps_per_second)));
         let per_step = (self.steps_in_row as f64).max(1.0);
         let phases = [
             "actor",

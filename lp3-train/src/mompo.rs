@@ -114,6 +114,8 @@ pub struct ImprovementStats {
     pub temperatures: Vec<f32>,
     /// The mean's KL from the target policy, averaged over states and action dimensions.
     pub kl_mean: f32,
+    /// The action penalty's temperature, when `action_penalty` is on.
+    pub penalty_temperature: Option<f32>,
 }
 
 /// MO-MPO's (or, scalarized, MPO's) policy improvement with its duals.
@@ -197,6 +199,7 @@ impl PolicyImprovement {
             temperature_loss: scalar(e.temperature_loss.clone().detach()),
             temperatures: row_means(e.temperatures.detach()),
             kl_mean: kl_mean_value,
+            penalty_temperature: None,
         };
         ImprovementLoss {
             total: policy_loss + trust + e.temperature_loss,

@@ -118,27 +118,12 @@ pub fn e_step(input: EStepValues, duals: &RawDuals) -> HostEStep {
                 }
             };
             let col = obj * j + input.temperature_column[s * kt + obj];
-            let eta = positive(duals.temperature[col]);
-            let peak = q.iter().map(|q| q / eta).fold(f32::NEG_INFINITY, f32::max);
-            let total: f32 = q
-                .iter()
-                .zip(w.iter_mut())
-                .map(|(q, w)| {
-                    *w = (q / eta - peak).exp();
-                    *w
-                })
-                .sum();
-            let lse = total.ln() + peak;
-            let mut weighted_q = 0.0f32;
-            for (i, (w, q)) in w.iter_mut().zip(&q).enumerate() {
-                *w /= total;
+            let t = tempered(&q, bound, duals.temperature[col], &mut w);
+            for (i, w) in w.iter().enumerate() {
                 weights[i * b + s] += *w;
-                weighted_q += *w * q;
             }
-            let log_n = (n as f32).ln();
-            state_loss += eta * (bound + lse - log_n);
-            let d_eta = (bound + lse - log_n - weighted_q / eta) / b as f32;
-            grad[col] += d_eta * sigmoid(duals.temperature[col]);
+            state_loss += t.loss;
+            grad[col] += t.d_eta / b as f32 * sigmoid(duals.temperature[col]);
         }
         loss += state_loss;
     }
@@ -146,6 +131,42 @@ pub fn e_step(input: EStepValues, duals: &RawDuals) -> HostEStep {
         weights,
         temperature_loss: loss / b as f32,
         temperature_grad: grad,
+    }
+}
+
+/// One state's E-step for one objective: [`tempered`]'s result.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tempered {
+    /// `η (ε + logsumexp_i(Q_i / η) − ln N)`, this state's term of `L_η`.
+    pub loss: f32,
+    /// Its derivative in `η`.
+    pub d_eta: f32,
+}
+
+/// The weights `w_i = softmax_i(Q_i / η)` of one state's N samples for one objective, written
+/// to `w`, at the temperature `η = positive(raw)` and KL bound `bound`, with this state's term
+/// of the temperature dual and that term's derivative in `η`.
+pub fn tempered(q: &[f32], bound: f32, raw: f32, w: &mut [f32]) -> Tempered {
+    let eta = positive(raw);
+    let peak = q.iter().map(|q| q / eta).fold(f32::NEG_INFINITY, f32::max);
+    let total: f32 = q
+        .iter()
+        .zip(w.iter_mut())
+        .map(|(q, w)| {
+            *w = (q / eta - peak).exp();
+            *w
+        })
+        .sum();
+    let lse = total.ln() + peak;
+    let mut weighted_q = 0.0f32;
+    for (w, q) in w.iter_mut().zip(q) {
+        *w /= total;
+        weighted_q += *w * q;
+    }
+    let log_n = (q.len() as f32).ln();
+    Tempered {
+        loss: eta * (bound + lse - log_n),
+        d_eta: bound + lse - log_n - weighted_q / eta,
     }
 }
 
@@ -257,6 +278,7 @@ pub fn stats(e: &HostEStep, m: &MStepGrads, duals: &RawDuals) -> ImprovementStat
         temperature_loss: e.temperature_loss,
         temperatures: duals.mean_temperatures(),
         kl_mean: m.kl_mean,
+        penalty_temperature: None,
     }
 }
 

@@ -247,13 +247,24 @@ fn checkpoint_parts(bytes: &[u8]) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn a_learner_state_round_trips_exactly_after_learning() {
+    round_trip(false);
+}
+
+/// With the action penalty on, its temperature and Adam state are in the checkpoint too.
+#[test]
+fn a_learner_state_with_the_action_penalty_round_trips_exactly() {
+    round_trip(true);
+}
+
+fn round_trip(action_penalty: bool) {
     use lp3_train::checkpoint::{self, RunState};
     use lp3_train::config::{Algorithm, TrainConfig};
     use lp3_train::learner::Learner;
     use lp3_train::problem::Problem;
     use lp3_train::replay::Transition;
     use rand::SeedableRng;
-    let cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpoD);
+    let mut cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpoD);
+    cfg.action_penalty = action_penalty;
     let spec = lp3_train::env::make("toy-schaffer").unwrap().spec().clone();
     let problem = Problem::new(&spec, &["r2>=-1".parse().unwrap()], cfg.gamma).unwrap();
     let device = lp3_train::run::learner_device("flex");
@@ -282,7 +293,7 @@ fn a_learner_state_round_trips_exactly_after_learning() {
         sample_rng: rand_chacha::ChaCha12Rng::seed_from_u64(3),
         wall_seconds: 1.5,
     };
-    let root = tmp("round-trip");
+    let root = tmp(&format!("round-trip-{action_penalty}"));
     let (dir_a, dir_b) = (root.join("a"), root.join("b"));
     std::fs::create_dir_all(&dir_a).unwrap();
     std::fs::create_dir_all(&dir_b).unwrap();
@@ -306,12 +317,15 @@ fn a_learner_state_round_trips_exactly_after_learning() {
         }
     };
     same_parts("after a round trip");
+    let has_penalty = file(&dir_a).iter().any(|(name, _)| name == "action_penalty");
+    assert_eq!(has_penalty, action_penalty);
     // The restored learner continues exactly: a fresh Adam state, lost duals or a reset RNG
     // would make these steps and the weights they leave differ.
     for _ in 0..3 {
         let (sa, sb) = (a.step(&batch), b.step(&batch));
         assert_eq!(sa.critic_loss, sb.critic_loss);
         assert_eq!(sa.improvement, sb.improvement);
+        assert_eq!(sa.improvement.penalty_temperature.is_some(), action_penalty);
         assert_eq!(sa.q_bar, sb.q_bar);
     }
     checkpoint::write(&dir_a, &a, &run, None).unwrap();

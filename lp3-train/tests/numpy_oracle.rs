@@ -4,8 +4,10 @@
 //! temperature dual, the M-step's loss, the mean's KL, and the gradients in the online mean and
 //! standard deviation, the temperatures and the trust-region multipliers (the host learner's
 //! `mompo_host`, itself checked against burn's autodiff in its unit tests); the categorical
-//! projection; the critic's cross-entropy and its gradient.
+//! projection; the critic's cross-entropy and its gradient; the action penalty's weights, dual
+//! and dual gradient.
 
+use lp3_train::action_penalty::{self, PenaltyEStep};
 use lp3_train::distributional::{cross_entropy, project, Support};
 use lp3_train::mompo_host::{
     e_step, m_step, EStepValues, GaussianValues, HostEStep, MStepGrads, RawDuals, TrustRegion,
@@ -61,8 +63,18 @@ struct Case {
     scalarized: Option<f32>,
 }
 
+/// The action penalty on the case's samples, in a box that some of them leave.
+fn penalty_case(c: &Case, samples: &[f32]) -> (Value, PenaltyEStep) {
+    let (low, high) = (vec![-0.5; c.a], vec![0.6; c.a]);
+    let (epsilon, raw) = (1e-3, 0.4);
+    let cost = action_penalty::out_of_bounds_cost(samples, &low, &high);
+    let e = action_penalty::e_step(&cost, c.n, c.b, epsilon, raw);
+    let input = json!({"low": low, "high": high, "epsilon": epsilon, "raw": raw});
+    (input, e)
+}
+
 /// Module 1 on fixed inputs of the case's shape: the oracle's input fields, and lp3's values.
-fn mpo_case(c: &Case) -> (Value, HostEStep, MStepGrads) {
+fn mpo_case(c: &Case) -> (Value, HostEStep, MStepGrads, PenaltyEStep) {
     let kt = if c.scalarized.is_some() { 1 } else { c.k };
     let q = values(c.n * c.b * c.k, 0.7, 3.0, 0.0);
     let preference = values(c.b * c.k, 1.3, 0.04, 0.06);
@@ -105,7 +117,9 @@ fn mpo_case(c: &Case) -> (Value, HostEStep, MStepGrads) {
         stddev: &sd,
     };
     let m = m_step(&e.weights, &samples, target, online, &duals, bounds);
+    let (penalty, pe) = penalty_case(c, &samples);
     let input = json!({
+        "penalty": penalty,
         "q": cube(&q, c.b, c.k),
         "preference": rows(&preference, c.k),
         "columns": rows(&columns, kt),
@@ -121,7 +135,7 @@ fn mpo_case(c: &Case) -> (Value, HostEStep, MStepGrads) {
         "epsilon_mean": bounds.epsilon_mean,
         "epsilon_stddev": bounds.epsilon_stddev,
     });
-    (input, e, m)
+    (input, e, m, pe)
 }
 
 /// lp3's categorical projection and critic loss on fixed inputs.
@@ -190,13 +204,13 @@ fn the_losses_and_gradients_agree_with_the_numpy_oracle() {
     let mut inputs = Vec::new();
     let mut ours = Vec::new();
     for c in &cases {
-        let (mut input, e, m) = mpo_case(c);
+        let (mut input, e, m, pe) = mpo_case(c);
         let fields = input.as_object_mut().unwrap();
         fields.extend(critic_input.as_object().unwrap().clone());
         inputs.push(input);
-        ours.push((e, m));
+        ours.push((e, m, pe));
     }
-    for (i, ((e, m), o)) in ours.iter().zip(&oracle(&inputs)).enumerate() {
+    for (i, ((e, m, pe), o)) in ours.iter().zip(&oracle(&inputs)).enumerate() {
         let at = |what: &str| format!("case {i}: {what}");
         close(&at("weights"), &e.weights, &o["weights"]);
         close(
@@ -214,5 +228,8 @@ fn the_losses_and_gradients_agree_with_the_numpy_oracle() {
         close(&at("projection"), &critic.projected, &o["projected"]);
         close(&at("cross-entropy"), &[critic.loss], &o["ce_loss"]);
         close(&at("cross-entropy gradient"), &critic.grad, &o["ce_grad"]);
+        close(&at("penalty weights"), &pe.weights, &o["penalty_weights"]);
+        close(&at("penalty loss"), &[pe.loss], &o["penalty_loss"]);
+        close(&at("penalty gradient"), &[pe.grad_raw], &o["penalty_grad"]);
     }
 }

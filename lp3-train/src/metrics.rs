@@ -2,6 +2,7 @@
 //! columns, names and values together, so the header cannot drift from the rows.
 
 use crate::learner::{StepStats, UpdateTimes};
+use crate::mompo::ImprovementStats;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -181,18 +182,29 @@ pub struct MetricsLog {
     path: PathBuf,
     file: std::fs::File,
     objectives: Vec<String>,
+    /// The header's column count: every row must have as many.
+    columns: usize,
+}
+
+/// The optional columns of a run's `metrics.csv`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Extras {
+    /// A distributed run's broker columns.
+    pub broker: bool,
+    /// The action penalty's temperature (`action_penalty`).
+    pub action_penalty: bool,
 }
 
 impl MetricsLog {
     /// Opens `path` for appending. A fresh file gets the header for `objectives`, the
-    /// constrained objectives `constrained` and (a distributed run) the `broker` columns; a
-    /// resumed one (`resume_at`: the checkpoint's learner step) keeps its rows up to that step,
-    /// and is refused if its header is not that one.
+    /// constrained objectives `constrained` and the `extras`; a resumed one (`resume_at`: the
+    /// checkpoint's learner step) keeps its rows up to that step, and is refused if its header
+    /// is not that one.
     pub fn open(
         path: &Path,
         objectives: Vec<String>,
         constrained: &[usize],
-        broker: bool,
+        extras: Extras,
         resume_at: Option<usize>,
     ) -> std::io::Result<Self> {
         let blank = MetricsRow {
@@ -203,10 +215,18 @@ impl MetricsLog {
                     ..ConstraintMetrics::default()
                 })
                 .collect(),
-            broker: broker.then(Default::default),
+            broker: extras.broker.then(Default::default),
+            stats: StepStats {
+                improvement: ImprovementStats {
+                    penalty_temperature: extras.action_penalty.then_some(0.0),
+                    ..ImprovementStats::default()
+                },
+                ..StepStats::default()
+            },
             ..MetricsRow::default()
         };
         let header: Vec<String> = blank.cells(&objectives).into_iter().map(|c| c.0).collect();
+        let columns = header.len();
         let header = header.join(",");
         let fresh = resume_at.is_none() || !path.exists();
         if let (false, Some(kept)) = (fresh, resume_at) {
@@ -214,7 +234,7 @@ impl MetricsLog {
             if text.lines().next() != Some(header.as_str()) {
                 return Err(std::io::Error::new(
                     std::io::ErrorKind::InvalidData,
-                    "its columns differ from this run's (resumed with or without --broker unlike before?)",
+                    "its columns differ from this run's (resumed with or without --broker unlike before, or its config.toml edited?)",
                 ));
             }
             truncate(path, kept)?;
@@ -224,6 +244,7 @@ impl MetricsLog {
             path: path.to_owned(),
             file,
             objectives,
+            columns,
         };
         if fresh {
             writeln!(log.file, "{header}")?;
@@ -231,9 +252,19 @@ impl MetricsLog {
         Ok(log)
     }
 
-    /// Appends one row.
+    /// Appends one row; refused if its columns are not the header's.
     pub fn write(&mut self, row: &MetricsRow) -> std::io::Result<()> {
         let values: Vec<String> = row.cells(&self.objectives).into_iter().map(|c| c.1).collect();
+        if values.len() != self.columns {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!(
+                    "a metrics row has {} columns, the header {}",
+                    values.len(),
+                    self.columns
+                ),
+            ));
+        }
         writeln!(self.file, "{}", values.join(","))
     }
 
@@ -304,6 +335,40 @@ mod tests {
         );
     }
 
+    /// The action penalty's column is in the header when the run has it, and a row whose
+    /// columns are not the header's is refused rather than written shifted.
+    #[test]
+    fn the_penalty_column_is_in_the_header_and_a_mismatched_row_is_refused() {
+        let dir = std::env::temp_dir().join(format!("lp3-metrics-extras-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let objectives = vec!["task".to_owned()];
+        let mut row = MetricsRow::default();
+        row.stats.improvement.temperatures = vec![1.0];
+        row.stats.improvement.penalty_temperature = Some(2.5);
+        let with = Extras {
+            action_penalty: true,
+            ..Extras::default()
+        };
+        for (name, extras, accepted) in [("with", with, true), ("without", Extras::default(), false)] {
+            let path = dir.join(format!("{name}.csv"));
+            let _ = std::fs::remove_file(&path);
+            let mut log = MetricsLog::open(&path, objectives.clone(), &[], extras, None).unwrap();
+            assert_eq!(log.write(&row).is_ok(), accepted, "{name}");
+            let text = std::fs::read_to_string(&path).unwrap();
+            let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+            assert_eq!(header.contains(&"temperature/action_penalty"), accepted);
+            if accepted {
+                let at = header
+                    .iter()
+                    .position(|h| *h == "temperature/action_penalty")
+                    .unwrap();
+                let cells: Vec<&str> = text.lines().nth(1).unwrap().split(',').collect();
+                assert_eq!((cells.len(), cells[at]), (header.len(), "2.50000"));
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     #[test]
     fn a_resumed_log_keeps_the_rows_up_to_its_checkpoint() {
         let dir = std::env::temp_dir().join(format!("lp3-metrics-{}", std::process::id()));
@@ -317,12 +382,16 @@ mod tests {
             .collect();
         let header = header.join(",");
         std::fs::write(&path, format!("{header}\n10,a\n20,b\n30,c\n")).unwrap();
-        MetricsLog::open(&path, objectives.clone(), &[], false, Some(20)).unwrap();
+        MetricsLog::open(&path, objectives.clone(), &[], Extras::default(), Some(20)).unwrap();
         assert_eq!(
             std::fs::read_to_string(&path).unwrap(),
             format!("{header}\n10,a\n20,b\n")
         );
-        let e = MetricsLog::open(&path, objectives, &[], true, Some(20))
+        let broker = Extras {
+            broker: true,
+            ..Extras::default()
+        };
+        let e = MetricsLog::open(&path, objectives, &[], broker, Some(20))
             .err()
             .expect("broker columns");
         assert_eq!(e.kind(), std::io::ErrorKind::InvalidData);

@@ -12,7 +12,7 @@ use crate::eval::{evaluate, EvalError, EvalReport};
 use crate::export::{export, export_certified, ExportError};
 use crate::fitness_episodes;
 use crate::learner::{Learner, StepStats};
-use crate::metrics::{ConstraintMetrics, MetricsLog, MetricsRow, PhaseTimes};
+use crate::metrics::{ConstraintMetrics, Extras, MetricsLog, MetricsRow, PhaseTimes};
 use crate::objective::{Constraint, ConstraintParseError};
 use crate::preference::PreferenceModule;
 use crate::problem::{Problem, ProblemError};
@@ -413,7 +413,10 @@ fn train_or_resume(
         &metrics_path,
         names.clone(),
         &constrained,
-        broker.is_some(),
+        Extras {
+            broker: broker.is_some(),
+            action_penalty: cfg.action_penalty,
+        },
         resume_at,
     )
     .map_err(io(&metrics_path))?;

@@ -355,6 +355,16 @@ pub struct ConfigError {
 }
 
 impl TrainConfig {
+    /// Acme's replay ratio: one update per environment step on batches of 256 (each
+    /// transition sampled 256 times on average), learning from 5,000 transitions on. Measured
+    /// on cartpole-swingup (`docs/results.md`): it learns in 20k–60k environment steps where the
+    /// control defaults' 8 samples per insert had not begun to swing up by 30k.
+    pub fn at_acme_replay_ratio(&mut self) {
+        self.env_steps_per_update = 1;
+        self.batch = 256;
+        self.replay_min = 5000;
+    }
+
     /// The learner's threads: `learner_threads`, or with 0 every core. The actor threads wait
     /// on the samples-per-insert limiter whenever the learner is behind, so they take little
     /// of a core at high replay ratios (measured at one update per environment step on

@@ -285,9 +285,7 @@ pub fn table1_config(exp: &ControlExperiment, algo: Algorithm, steps: usize, see
     cfg.steps = steps;
     cfg.seed = seed;
     cfg.actors = 1;
-    cfg.env_steps_per_update = 1;
-    cfg.batch = 256;
-    cfg.replay_min = 5000;
+    cfg.at_acme_replay_ratio();
     cfg.log_every = 1000;
     cfg.checkpoint_every = 1000;
     cfg.eval_episodes = 10;
@@ -437,8 +435,14 @@ mod tests {
             assert_eq!(ls.constraints, vec![format!("{}>=-100", exp.cost)]);
             for c in [&d, &ls] {
                 assert_eq!(
-                    (c.actors, c.env_steps_per_update, c.batch, c.eval_episodes),
-                    (1, 1, 256, 10)
+                    (
+                        c.actors,
+                        c.env_steps_per_update,
+                        c.batch,
+                        c.replay_min,
+                        c.eval_episodes
+                    ),
+                    (1, 1, 256, 5000, 10)
                 );
             }
         }

@@ -46,9 +46,7 @@ fn mpo_balances_cartpole_swingup_within_20000_updates() {
     let mut cfg = TrainConfig::for_task("cartpole-swingup", Algorithm::MoMpo);
     cfg.objectives = vec!["task".into()];
     cfg.actors = 0;
-    cfg.env_steps_per_update = 1;
-    cfg.batch = 256;
-    cfg.replay_min = 5000;
+    cfg.at_acme_replay_ratio();
     cfg.steps = 20_000;
     cfg.seed = 0;
     cfg.log_every = 1000;

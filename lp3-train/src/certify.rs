@@ -8,11 +8,18 @@
 //! violate, by design, so that they can regain mass while training goes on. That mass is for
 //! exploration, not for the controller; this step removes it.
 //!
+//! With `confidence` z > 0 (`certify_confidence`), a point is kept only if its constraints hold
+//! on the whole interval mean ± z standard errors of its episodes: a policy that sits on the
+//! threshold, which the equality fitness (8) trains for, is then not certified on the luck of
+//! a few episodes. If no point with learned mass holds by that margin, the points that hold on
+//! the mean are kept, as without the margin, and the certificate says so.
+//!
 //! The episodes use their own seeds ([`FIRST_SEED`] on), not the final evaluation's, so the
 //! evaluation in `summary.json` checks the certified distribution on episodes it was not chosen
 //! on. With several distributions, each is certified with the others at their learned medians.
 
-use crate::eval::{judge, task_env, EvalError};
+use crate::eval::{episode_returns, task_env, verdicts, EvalError};
+use lp3_model_format::{ConstraintKind, Role};
 use lp3_runtime::Policy;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -31,9 +38,19 @@ pub struct Certificate {
     pub learned: Vec<f32>,
     /// Mean return of each constrained objective at each support point.
     pub values: Vec<BTreeMap<String, f32>>,
-    /// Whether the policy at each support point met every constraint.
+    /// The standard error of each of those means (the episodes' standard deviation over √n).
+    pub standard_errors: Vec<BTreeMap<String, f32>>,
+    /// The standard errors a constraint had to hold by (`certify_confidence`; 0: on the mean).
+    pub confidence: f32,
+    /// Whether the policy at each support point met every constraint, on the mean.
     pub satisfied: Vec<bool>,
-    /// The probabilities exported: the learned ones on satisfying points, renormalized.
+    /// Whether it met every constraint by `confidence` standard errors (= `satisfied` at 0).
+    pub sure: Vec<bool>,
+    /// Whether the exported mass sits on `sure` points. False with a margin when no point with
+    /// learned mass was sure: the mass then sits on the points `satisfied` on the mean, the
+    /// certification without the margin (the run warns).
+    pub margin_held: bool,
+    /// The probabilities exported: the learned ones on the points kept, renormalized.
     pub exported: Vec<f32>,
     /// False when no point with learned mass satisfied: the learned probabilities are exported
     /// unchanged, and the dial is not safe (the run says so).
@@ -52,13 +69,54 @@ pub struct Rule {
     pub kind: lp3_model_format::ConstraintKind,
 }
 
+/// Whether `kind` holds for every value within `margin` of `mean` (with no margin: at the
+/// mean, as an evaluation judges it). Each relation but a union is an interval, so it holds on
+/// `[mean − margin, mean + margin]` when it holds at both ends; a union needs one of its
+/// intervals to hold both.
+pub fn holds_with_margin(kind: &ConstraintKind, mean: f32, margin: f32) -> bool {
+    let tolerance = kind.equality_tolerance();
+    if margin == 0.0 {
+        return kind.is_satisfied(mean, tolerance);
+    }
+    let (lo, hi) = (mean - margin, mean + margin);
+    match kind {
+        ConstraintKind::AnyOf(intervals) => intervals.iter().any(|b| b.lo <= lo && hi <= b.hi),
+        _ => kind.is_satisfied(lo, tolerance) && kind.is_satisfied(hi, tolerance),
+    }
+}
+
+/// The model's own constraints as rules.
+fn model_rules(policy: &Policy<'_>) -> Vec<Rule> {
+    let objectives = policy.model().objectives.iter().enumerate();
+    objectives
+        .filter_map(|(k, o)| match &o.role {
+            Role::Task => None,
+            Role::Constrained(c) => Some(Rule {
+                objective: k,
+                kind: c.kind.clone(),
+            }),
+        })
+        .collect()
+}
+
 /// Certifies every learned distribution of the model `bytes` with `episodes` episodes per
-/// support point, against `rules` (none: the model's constraints).
-pub fn certify(bytes: &[u8], episodes: usize, rules: &[Rule]) -> Result<Vec<Certificate>, EvalError> {
+/// support point, against `rules` (none: the model's constraints), each holding by
+/// `confidence` standard errors.
+pub fn certify(
+    bytes: &[u8],
+    episodes: usize,
+    rules: &[Rule],
+    confidence: f32,
+) -> Result<Vec<Certificate>, EvalError> {
     let policy = Policy::from_bytes(bytes)?;
     let mut env = task_env(&policy)?;
     let model = policy.model();
     let names: Vec<String> = model.objectives.iter().map(|o| o.name.to_owned()).collect();
+    let checks = if rules.is_empty() {
+        model_rules(&policy)
+    } else {
+        rules.to_vec()
+    };
     // Every distribution at its learned median: the point each one is certified around.
     let medians = policy.selector().preference().values().to_vec();
     let mut certificates = Vec::new();
@@ -66,39 +124,51 @@ pub fn certify(bytes: &[u8], episodes: usize, rules: &[Rule]) -> Result<Vec<Cert
         let k = d.objective as usize;
         let support: Vec<f32> = d.support.iter().collect();
         let learned: Vec<f32> = d.probabilities.iter().collect();
-        let (mut values, mut satisfied) = (Vec::new(), Vec::new());
+        let (mut values, mut standard_errors) = (Vec::new(), Vec::new());
+        let (mut satisfied, mut sure) = (Vec::new(), Vec::new());
         for &point in &support {
             let mut eps = medians.clone();
             eps[k] = point;
-            let (returns, verdicts) = judge(&policy, env.as_mut(), &eps, episodes, FIRST_SEED)?;
-            values.push(verdicts.iter().map(|v| (v.objective.clone(), v.value)).collect());
-            satisfied.push(if rules.is_empty() {
-                verdicts.iter().all(|v| v.satisfied)
-            } else {
-                rules.iter().all(|r| {
-                    r.kind
-                        .is_satisfied(returns[r.objective], r.kind.equality_tolerance())
-                })
-            });
+            let returns = episode_returns(&policy, env.as_mut(), &eps, episodes, FIRST_SEED)?;
+            let errors = returns.standard_errors();
+            let judged = verdicts(&policy, &returns.mean);
+            values.push(judged.iter().map(|v| (v.objective.clone(), v.value)).collect());
+            standard_errors.push(
+                judged
+                    .iter()
+                    .map(|v| {
+                        let at = names
+                            .iter()
+                            .position(|n| *n == v.objective)
+                            .expect("a model objective");
+                        (v.objective.clone(), errors[at])
+                    })
+                    .collect(),
+            );
+            let holds = |z: f32| {
+                checks
+                    .iter()
+                    .all(|r| holds_with_margin(&r.kind, returns.mean[r.objective], z * errors[r.objective]))
+            };
+            satisfied.push(holds(0.0));
+            sure.push(holds(confidence));
         }
-        let kept: Vec<f32> = learned
-            .iter()
-            .zip(&satisfied)
-            .map(|(p, ok)| if *ok { *p } else { 0.0 })
-            .collect();
-        let total: f32 = kept.iter().sum();
-        let certified = total > 0.0;
-        let exported = if certified {
-            kept.iter().map(|p| p / total).collect()
-        } else {
-            learned.clone()
+        let (kept, margin_held) = match kept_mass(&learned, &sure) {
+            Some(kept) => (Some(kept), true),
+            None => (kept_mass(&learned, &satisfied), false),
         };
+        let certified = kept.is_some();
+        let exported = kept.unwrap_or_else(|| learned.clone());
         certificates.push(Certificate {
             objective: names[k].clone(),
             support,
             learned,
             values,
+            standard_errors,
+            confidence,
             satisfied,
+            sure,
+            margin_held: margin_held && certified,
             exported,
             certified,
         });
@@ -106,9 +176,65 @@ pub fn certify(bytes: &[u8], episodes: usize, rules: &[Rule]) -> Result<Vec<Cert
     Ok(certificates)
 }
 
+/// `learned` restricted to the points `keep` marks, renormalized; None if that leaves no mass.
+fn kept_mass(learned: &[f32], keep: &[bool]) -> Option<Vec<f32>> {
+    let kept: Vec<f32> = learned
+        .iter()
+        .zip(keep)
+        .map(|(p, ok)| if *ok { *p } else { 0.0 })
+        .collect();
+    let total: f32 = kept.iter().sum();
+    (total > 0.0).then(|| kept.iter().map(|p| p / total).collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use lp3_model_format::Bounds;
+
+    /// The mass goes to the sure points; with none, to the points that hold on the mean; with
+    /// neither, nowhere (the caller exports the learned distribution).
+    #[test]
+    fn the_margin_falls_back_to_the_mean_and_then_to_nothing() {
+        let learned = [0.5, 0.3, 0.2];
+        assert_eq!(
+            kept_mass(&learned, &[false, true, true]),
+            Some(vec![0.0, 0.6, 0.4])
+        );
+        assert_eq!(kept_mass(&learned, &[false, false, false]), None);
+        assert_eq!(
+            kept_mass(&[0.0, 1.0], &[true, false]),
+            None,
+            "no learned mass kept"
+        );
+    }
+
+    /// Each relation held by a margin: at the mean without one, on both ends with one.
+    #[test]
+    fn a_margin_must_fit_inside_the_relation() {
+        let at_least = ConstraintKind::AtLeast(-100.0);
+        assert!(holds_with_margin(&at_least, -95.0, 0.0));
+        assert!(holds_with_margin(&at_least, -95.0, 5.0));
+        assert!(!holds_with_margin(&at_least, -95.0, 5.5));
+        let at_most = ConstraintKind::AtMost(1.0);
+        assert!(holds_with_margin(&at_most, 0.5, 0.5) && !holds_with_margin(&at_most, 0.5, 0.6));
+        // An equality's tolerance is 2 % of 100: the mean ± margin must stay within ±2.
+        let equal = ConstraintKind::Equal(-100.0);
+        assert!(holds_with_margin(&equal, -101.0, 1.0) && !holds_with_margin(&equal, -101.0, 1.5));
+        let interval = ConstraintKind::Interval { lo: 0.0, hi: 1.0 };
+        assert!(holds_with_margin(&interval, 0.5, 0.5) && !holds_with_margin(&interval, 0.9, 0.2));
+        // A union: both ends in one interval, not one end in each.
+        let mut intervals = heapless::Vec::new();
+        intervals.push(Bounds { lo: 0.0, hi: 1.0 }).unwrap();
+        intervals.push(Bounds { lo: 1.5, hi: 3.0 }).unwrap();
+        let union = ConstraintKind::AnyOf(intervals);
+        assert!(holds_with_margin(&union, 2.0, 0.4) && !holds_with_margin(&union, 2.0, 0.9));
+        assert!(
+            !holds_with_margin(&union, 1.25, 0.3),
+            "ends in two intervals, the middle in none"
+        );
+        assert!(holds_with_margin(&union, 1.25, 0.0) == union.is_satisfied(1.25, 0.0));
+    }
 
     /// A violating point never keeps mass; an all-violating distribution is reported.
     #[test]
@@ -130,7 +256,7 @@ mod tests {
             burn::tensor::Device::flex().autodiff(),
         );
         let bytes = crate::export::export(&learner, &cfg.task, 0, 2).unwrap();
-        let certs = certify(&bytes, 2, &[]).unwrap();
+        let certs = certify(&bytes, 2, &[], 0.0).unwrap();
         assert_eq!(certs.len(), 1);
         let c = &certs[0];
         assert_eq!(c.satisfied.len(), c.support.len());
@@ -151,9 +277,25 @@ mod tests {
             objective: 1,
             kind: lp3_model_format::ConstraintKind::AtMost(-0.7),
         };
-        let other = certify(&bytes, 2, &[rule]).unwrap();
+        let other = certify(&bytes, 2, std::slice::from_ref(&rule), 0.0).unwrap();
         for (ok, v) in other[0].satisfied.iter().zip(&other[0].values) {
             assert_eq!(*ok, v["r2"] <= -0.7, "verdict against value {v:?}");
+        }
+        // With a margin of z standard errors, exactly the points whose mean clears the
+        // threshold by z·SE are kept, on the same episodes.
+        let sure = certify(&bytes, 3, &[rule], 2.0).unwrap();
+        let c = &sure[0];
+        assert_eq!(c.confidence, 2.0);
+        for (((ok, sure), v), se) in c
+            .satisfied
+            .iter()
+            .zip(&c.sure)
+            .zip(&c.values)
+            .zip(&c.standard_errors)
+        {
+            assert!(se["r2"] >= 0.0);
+            assert_eq!(*ok, v["r2"] <= -0.7, "{v:?}");
+            assert_eq!(*sure, v["r2"] + 2.0 * se["r2"] <= -0.7, "{v:?} ± {se:?}");
         }
     }
 }

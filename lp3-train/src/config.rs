@@ -133,6 +133,9 @@ pub struct TrainConfig {
     /// constrained objective): e.g. train on `cost == -100` so that p(ε) converges to the
     /// boundary (the paper's Table 1 protocol) and certify `cost >= -100`. Empty: `constraints`.
     pub certify_constraints: Vec<String>,
+    /// How many standard errors of its certification episodes a support point's constraints
+    /// must hold by to keep its mass (`mean − z·SE ≥ threshold` for `>=`). 0: on the mean.
+    pub certify_confidence: f32,
     /// burn device the learner runs on: `flex` (burn's pure-Rust CPU backend). A run-time
     /// choice so that a GPU backend can be added without touching the algorithms.
     pub device: String,
@@ -288,6 +291,7 @@ impl Default for TrainConfig {
             checkpoint_replay: false,
             eval_episodes: 10,
             certify_episodes: 10,
+            certify_confidence: 0.0,
             certify_constraints: Vec::new(),
             device: "flex".into(),
             env_steps_per_update: 16,
@@ -512,6 +516,20 @@ impl TrainConfig {
         if self.grad_clip_scope == GradClipScope::Global && !self.host_learner {
             return bad("grad_clip_scope", &"global", "needs host_learner = true");
         }
+        if !(self.certify_confidence.is_finite() && self.certify_confidence >= 0.0) {
+            return bad(
+                "certify_confidence",
+                &self.certify_confidence,
+                "must be finite and at least 0",
+            );
+        }
+        if self.certify_confidence > 0.0 && self.certify_episodes == 1 {
+            return bad(
+                "certify_confidence",
+                &self.certify_confidence,
+                "needs certify_episodes of at least 2 (one episode has no standard error)",
+            );
+        }
         if self.action_penalty && !self.host_learner {
             return bad("action_penalty", &true, "needs host_learner = true");
         }
@@ -691,6 +709,14 @@ mod tests {
             ..TrainConfig::default()
         };
         assert_eq!(global.validate().unwrap_err().field, "grad_clip_scope");
+        for (z, episodes) in [(-1.0, 10), (f32::INFINITY, 10), (2.0, 1)] {
+            let c = TrainConfig {
+                certify_confidence: z,
+                certify_episodes: episodes,
+                ..TrainConfig::default()
+            };
+            assert_eq!(c.validate().unwrap_err().field, "certify_confidence");
+        }
         let penalty_on_burn = TrainConfig {
             action_penalty: true,
             host_learner: false,

@@ -177,28 +177,95 @@ fn mean_returns(
     episodes: usize,
     first_seed: u64,
 ) -> Result<Vec<f32>, EvalError> {
+    Ok(episode_returns(policy, env, eps, episodes, first_seed)?.mean)
+}
+
+/// The returns of `episodes` episodes, per objective.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeReturns {
+    /// The mean per-episode return (every step's reward summed in order, then divided).
+    pub mean: Vec<f32>,
+    /// Each episode's return, `[episode][objective]`.
+    pub episodes: Vec<Vec<f64>>,
+}
+
+impl EpisodeReturns {
+    /// The standard error of each objective's mean: the episodes' sample standard deviation
+    /// over √n (0 for fewer than two episodes).
+    pub fn standard_errors(&self) -> Vec<f32> {
+        let n = self.episodes.len();
+        (0..self.mean.len())
+            .map(|k| {
+                if n < 2 {
+                    return 0.0;
+                }
+                let m = self.episodes.iter().map(|e| e[k]).sum::<f64>() / n as f64;
+                let ss = self.episodes.iter().map(|e| (e[k] - m) * (e[k] - m)).sum::<f64>();
+                ((ss / (n - 1) as f64).sqrt() / (n as f64).sqrt()) as f32
+            })
+            .collect()
+    }
+}
+
+/// `episodes` episodes of `policy` at ε `eps` on seeds `first_seed…`: their mean returns and
+/// each episode's.
+pub fn episode_returns(
+    policy: &Policy<'_>,
+    env: &mut dyn Env,
+    eps: &[f32],
+    episodes: usize,
+    first_seed: u64,
+) -> Result<EpisodeReturns, EvalError> {
     let pref = policy.preference(eps)?;
     let mut scratch = vec![0.0; policy.scratch_len()];
     let mut action = vec![0.0; policy.action_dim()];
     let mut totals = vec![0.0f64; policy.objective_count()];
+    let mut each = Vec::with_capacity(episodes);
     for e in 0..episodes {
         let mut obs = env.reset(first_seed + e as u64)?;
+        let mut episode = vec![0.0f64; totals.len()];
         loop {
             policy
                 .act(&obs, &pref, &mut scratch, &mut action)
                 .map_err(EvalError::Act)?;
             let step = env.step(&action)?;
-            for (t, r) in totals.iter_mut().zip(&step.rewards) {
+            for ((t, r), own) in totals.iter_mut().zip(&step.rewards).zip(&mut episode) {
                 *t += *r as f64;
+                *own += *r as f64;
             }
             obs = step.obs;
             if step.terminated || step.truncated {
                 break;
             }
         }
+        each.push(episode);
     }
-    Ok(totals
+    let mean = totals
         .iter()
         .map(|t| (*t / episodes.max(1) as f64) as f32)
-        .collect())
+        .collect();
+    Ok(EpisodeReturns { mean, episodes: each })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The standard error of the mean from fixed episode returns, and none from one episode.
+    #[test]
+    fn the_standard_error_is_the_sample_deviation_over_root_n() {
+        // Objective 0: 1, 2, 3, 6 (mean 3, sample variance 14/3); objective 1 constant.
+        let r = EpisodeReturns {
+            mean: vec![3.0, -5.0],
+            episodes: vec![vec![1.0, -5.0], vec![2.0, -5.0], vec![3.0, -5.0], vec![6.0, -5.0]],
+        };
+        let se = r.standard_errors();
+        assert!((se[0] - ((14.0f32 / 3.0).sqrt() / 2.0)).abs() < 1e-6, "{se:?}");
+        assert_eq!(se[1], 0.0);
+        let one = EpisodeReturns {
+            mean: vec![1.0],
+            episodes: vec![vec![1.0]],
+        };
+        assert_eq!(one.standard_errors(), vec![0.0]);
+    }
 }

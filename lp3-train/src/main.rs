@@ -807,17 +807,26 @@ fn cmd_inspect(file: &Path, json: bool) -> Result<(), Failure> {
 /// One line per certified p(ε): which support points kept their mass.
 fn print_certification(certificates: &[lp3_train::certify::Certificate]) {
     for c in certificates {
+        let used = if c.margin_held { &c.sure } else { &c.satisfied };
         let removed: f32 = c
             .learned
             .iter()
-            .zip(&c.satisfied)
+            .zip(used)
             .filter(|(_, ok)| !**ok)
             .map(|(p, _)| p)
             .sum();
-        let kept = c.satisfied.iter().filter(|ok| **ok).count();
+        let kept = used.iter().filter(|ok| **ok).count();
+        let margin = match (c.confidence > 0.0, c.margin_held) {
+            (false, _) => String::new(),
+            (true, true) => format!(", each by {} standard errors", c.confidence),
+            (true, false) => format!(
+                ", on the mean: none held by {} standard errors (the dial is only as sure as its episodes)",
+                c.confidence
+            ),
+        };
         let verdict = if c.certified {
             format!(
-                "kept {kept} of {} support points, removed learned mass {removed:.2}",
+                "kept {kept} of {} support points{margin}, removed learned mass {removed:.2}",
                 c.support.len()
             )
         } else {

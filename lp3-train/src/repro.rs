@@ -291,6 +291,9 @@ pub fn table1_config(exp: &ControlExperiment, algo: Algorithm, steps: usize, see
     cfg.eval_episodes = 10;
     if algo == Algorithm::MoMpoD {
         cfg.certify_constraints = vec![format!("{}>={}", exp.cost, exp.threshold)];
+        // The equality fitness trains p(ε) onto the threshold: certify by a one-sided 95 %
+        // margin, so that a point on it is not exported on the luck of five episodes.
+        cfg.certify_confidence = 1.645;
         cfg.preference_support = vec![0.005, 0.01, 0.015, 0.02, 0.03, 0.04, 0.05];
         cfg.preference_warmup = steps * 3 / 5;
         cfg.preference_fitness = PreferenceFitness::Episodes;
@@ -428,6 +431,7 @@ mod tests {
             d.validate().unwrap();
             assert_eq!(d.constraints, vec![format!("{}==-100", exp.cost)]);
             assert_eq!(d.certify_constraints, vec![format!("{}>=-100", exp.cost)]);
+            assert_eq!(d.certify_confidence, 1.645);
             assert_eq!((d.preference_warmup, d.seed, d.steps), (60_000, 2, 100_000));
             assert_eq!(d.preference_fitness, PreferenceFitness::Episodes);
             let ls = table1_config(&exp, Algorithm::Ls, 100_000, 0);

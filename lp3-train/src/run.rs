@@ -656,7 +656,7 @@ fn certified_export(
     if cfg.certify_episodes == 0 || !has_distributions {
         return Ok((learned, Vec::new()));
     }
-    let certificates = certify(&learned, cfg.certify_episodes, rules)?;
+    let certificates = certify(&learned, cfg.certify_episodes, rules, cfg.certify_confidence)?;
     for c in certificates.iter().filter(|c| !c.certified) {
         eprintln!(
             "warning: no support point of p({}) met every constraint in {} certification episodes; \

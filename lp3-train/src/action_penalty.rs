@@ -10,7 +10,7 @@
 //! weights before the M-step; its dual is added to the temperature loss.
 
 use crate::adam::{Adam, Clip};
-use crate::mompo_host::{positive, tempered};
+use crate::mompo_host::{positive, sigmoid, tempered};
 use serde::{Deserialize, Serialize};
 
 /// `c(a) = −‖a − clip(a, low, high)‖₂` of each sample of `samples` (`[N, B, A]` row-major):
@@ -62,11 +62,10 @@ pub fn e_step(cost: &[f32], n: usize, b: usize, epsilon: f32, raw: f32) -> Penal
         loss += t.loss;
         d_eta += t.d_eta;
     }
-    let sigmoid = 1.0 / (1.0 + (-raw).exp());
     PenaltyEStep {
         weights,
         loss: loss / b as f32,
-        grad_raw: d_eta / b as f32 * sigmoid,
+        grad_raw: d_eta / b as f32 * sigmoid(raw),
     }
 }
 

@@ -18,7 +18,7 @@
 //! evaluation in `summary.json` checks the certified distribution on episodes it was not chosen
 //! on. With several distributions, each is certified with the others at their learned medians.
 
-use crate::eval::{episode_returns, task_env, verdicts, EvalError};
+use crate::eval::{episode_returns, task_env, EvalError};
 use lp3_model_format::{ConstraintKind, Role};
 use lp3_runtime::Policy;
 use serde::Serialize;
@@ -112,11 +112,10 @@ pub fn certify(
     let mut env = task_env(&policy)?;
     let model = policy.model();
     let names: Vec<String> = model.objectives.iter().map(|o| o.name.to_owned()).collect();
-    let checks = if rules.is_empty() {
-        model_rules(&policy)
-    } else {
-        rules.to_vec()
-    };
+    let own = model_rules(&policy);
+    // `values` and `standard_errors` report the model's constrained objectives.
+    let constrained: Vec<usize> = own.iter().map(|r| r.objective).collect();
+    let checks = if rules.is_empty() { own } else { rules.to_vec() };
     // Every distribution at its learned median: the point each one is certified around.
     let medians = policy.selector().preference().values().to_vec();
     let mut certificates = Vec::new();
@@ -131,20 +130,9 @@ pub fn certify(
             eps[k] = point;
             let returns = episode_returns(&policy, env.as_mut(), &eps, episodes, FIRST_SEED)?;
             let errors = returns.standard_errors();
-            let judged = verdicts(&policy, &returns.mean);
-            values.push(judged.iter().map(|v| (v.objective.clone(), v.value)).collect());
-            standard_errors.push(
-                judged
-                    .iter()
-                    .map(|v| {
-                        let at = names
-                            .iter()
-                            .position(|n| *n == v.objective)
-                            .expect("a model objective");
-                        (v.objective.clone(), errors[at])
-                    })
-                    .collect(),
-            );
+            let per_objective = |v: &[f32]| constrained.iter().map(|&c| (names[c].clone(), v[c])).collect();
+            values.push(per_objective(&returns.mean));
+            standard_errors.push(per_objective(&errors));
             let holds = |z: f32| {
                 checks
                     .iter()
@@ -168,7 +156,7 @@ pub fn certify(
             confidence,
             satisfied,
             sure,
-            margin_held: margin_held && certified,
+            margin_held,
             exported,
             certified,
         });

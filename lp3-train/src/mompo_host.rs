@@ -16,7 +16,7 @@ pub fn positive(raw: f32) -> f32 {
 }
 
 /// `d positive(raw) / d raw`.
-fn sigmoid(raw: f32) -> f32 {
+pub fn sigmoid(raw: f32) -> f32 {
     1.0 / (1.0 + (-raw).exp())
 }
 

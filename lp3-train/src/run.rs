@@ -311,18 +311,40 @@ fn restore(dir: &Path, cfg: &TrainConfig, learner: &mut Learner, quiet: bool) ->
     })
 }
 
+/// Where this session of a run begins: its first learner step, the wall time of earlier
+/// sessions, and when this one started.
+#[derive(Debug, Clone, Copy)]
+struct Session {
+    first_step: usize,
+    resuming: bool,
+    wall_before: f64,
+    started: Instant,
+}
+
+impl Session {
+    /// Learner steps done before this session.
+    fn done(&self) -> usize {
+        self.first_step - 1
+    }
+
+    /// Wall seconds of the run so far, earlier sessions included.
+    fn wall_seconds(&self) -> f64 {
+        self.wall_before + self.started.elapsed().as_secs_f64()
+    }
+}
+
 /// The state a run's loop starts from: the learner (fresh or restored), the replay sampler's
-/// generator, the collector, the first learner step and the wall time of earlier sessions.
+/// generator, the collector, the session and the stop flag.
 struct Start {
     learner: Learner,
     sample_rng: ChaCha12Rng,
     collector: Collector,
-    first_step: usize,
-    wall_before: f64,
+    session: Session,
+    stop: Arc<AtomicBool>,
 }
 
-/// Writes `config.toml` (fresh runs), builds the learner, restores the checkpoint (resumed runs)
-/// and starts collecting.
+/// Raises the stop flag on signals, writes `config.toml` (fresh runs), builds the learner,
+/// restores the checkpoint (resumed runs) and starts collecting.
 fn start(
     cfg: &TrainConfig,
     dir: &Path,
@@ -331,6 +353,8 @@ fn start(
     resuming: bool,
     broker: Option<&BrokerSettings>,
 ) -> Result<Start, RunError> {
+    let stop = stop_flag(dir)?;
+    let started = Instant::now();
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     if !resuming {
         let config_path = dir.join("config.toml");
@@ -352,12 +376,18 @@ fn start(
         replay = saved;
     }
     let collector = Collector::start(cfg, &setup.task, &mut learner, resume_point, replay, broker)?;
+    let session = Session {
+        first_step,
+        resuming,
+        wall_before,
+        started,
+    };
     Ok(Start {
         learner,
         sample_rng,
         collector,
-        first_step,
-        wall_before,
+        session,
+        stop,
     })
 }
 
@@ -396,121 +426,193 @@ fn train_or_resume(
     broker: Option<&BrokerSettings>,
 ) -> Result<Summary, RunError> {
     let setup = Setup::new(cfg)?;
-    let stop = stop_flag(dir)?;
-    let clock = Instant::now();
     let Start {
         mut learner,
         mut sample_rng,
         mut collector,
-        first_step,
-        wall_before,
+        session,
+        stop,
     } = start(cfg, dir, &setup, quiet, resuming, broker)?;
-    let names: Vec<String> = setup.spec.objectives.iter().map(|s| s.to_string()).collect();
-    let constrained = setup.problem.constrained();
-    let metrics_path = dir.join("metrics.csv");
-    let resume_at = resuming.then_some(first_step - 1);
-    let mut metrics = MetricsLog::open(
-        &metrics_path,
-        names.clone(),
-        &constrained,
-        Extras {
-            broker: broker.is_some(),
-            action_penalty: cfg.action_penalty,
-        },
-        resume_at,
-    )
-    .map_err(io(&metrics_path))?;
-    let save = |learner: &Learner, collector: &Collector, rng: &ChaCha12Rng, step: usize| {
-        let run = RunState {
-            learner_steps: step,
-            env_steps: collector.env_steps(),
-            actor_seed: collector.seed_counter(),
-            sample_rng: rng.clone(),
-            wall_seconds: wall_before + clock.elapsed().as_secs_f64(),
-        };
-        checkpoint::write(
-            dir,
-            learner,
-            &run,
-            cfg.checkpoint_replay.then(|| collector.encode_replay()),
-        )
-    };
-    let mut progress = Progress::new(quiet, cfg.steps, first_step - 1);
+    let mut books = Books::open(cfg, dir, &setup, quiet, broker.is_some(), session, stop)?;
     let loop_env_steps_start = collector.env_steps();
-    let mut times = LoopTimes::new(first_step - 1);
-    let mut episodes: Vec<Vec<f32>> = Vec::new();
     let mut fitness_env = match cfg.preference_fitness {
         PreferenceFitness::Episodes => Some(setup.task.make().map_err(RunError::Task)?),
         PreferenceFitness::Critic => None,
     };
-    for step in first_step..=cfg.steps {
+    for step in session.first_step..=cfg.steps {
         // ---- collect: one step of every environment inline; threads act on their own ----
         let t0 = Instant::now();
         collector.collect(&mut learner)?;
-        episodes.extend(collector.take_finished());
+        books.episodes.extend(collector.take_finished());
         // ---- sample: a batch, and Module 2's recent states (or the batch's) ----
         let t1 = Instant::now();
         let batch = collector.sample(cfg.batch, &mut sample_rng)?;
-        let batch: Vec<&Transition> = batch.iter().collect();
-        let recent = if cfg.fitness_window > 0 && !constrained.is_empty() {
-            collector.recent_states(cfg.batch, cfg.fitness_window, &mut sample_rng)
-        } else {
-            Vec::new()
-        };
+        let recent = recent_states(cfg, &setup.problem, &collector, &mut sample_rng);
         // ---- learn: one step of each module ----
         let t2 = Instant::now();
-        let stats = if recent.is_empty() {
-            learner.step(&batch)
-        } else {
-            let states: Vec<&[f32]> = recent.iter().map(|s| s.as_slice()).collect();
-            learner.step_with_fitness_states(&batch, &states)
-        };
+        let stats = learn(&mut learner, &batch, &recent);
         collector.refresh(&learner, &setup.task, step, cfg.actor_refresh)?;
         if let Some(env) = fitness_env.as_mut().filter(|_| step % cfg.fitness_every == 0) {
             measure_fitness(cfg, &mut learner, env.as_mut(), step)?;
         }
-        times.add([t0, t1, t2, Instant::now()], &stats);
-        progress.step(step);
-
+        books.times.add([t0, t1, t2, Instant::now()], &stats);
+        books.progress.step(step);
         // ---- plumbing: divergence, signals, checkpoints, the metrics row ----
-        check_finite(&stats, step)?;
-        if stop.load(Ordering::Relaxed) {
-            save(&learner, &collector, &sample_rng, step)?;
-            let dir = dir.display().to_string();
-            return Err(RunError::Interrupted { step, dir });
-        }
-        if (cfg.checkpoint_every > 0 && step % cfg.checkpoint_every == 0) || step == cfg.steps {
-            save(&learner, &collector, &sample_rng, step)?;
-        }
-        if step % cfg.log_every == 0 || step == cfg.steps {
-            let returns = mean_returns(&std::mem::take(&mut episodes), names.len());
-            let broker = collector.broker_report();
-            let row = times.row(step, collector.env_steps(), broker, returns, &learner, stats);
-            metrics.write(&row).map_err(io(metrics.path()))?;
-            let eps = learner.current_preference().eps;
-            progress.report(
-                step,
-                row.steps_per_second,
-                row.returns.as_deref(),
-                &setup.problem,
-                &eps,
-            );
-        }
+        books.after_step(step, &learner, &collector, &sample_rng, stats)?;
     }
-    progress.finish(&times.run);
+    books.progress.finish(&books.times.run);
     let stopped = collector.stop();
     let env_steps = stopped.env_steps;
     let finished = Finished {
         env_steps,
-        wall_seconds: wall_before + clock.elapsed().as_secs_f64(),
-        timing: times.summary(
+        wall_seconds: session.wall_seconds(),
+        timing: books.times.summary(
             env_steps - loop_env_steps_start,
-            (cfg.steps + 1).saturating_sub(first_step),
+            (cfg.steps + 1).saturating_sub(session.first_step),
             stopped.limiter,
         ),
         broker: stopped.broker,
     };
     finish(cfg, dir, &setup, &learner, finished)
+}
+
+/// Module 2's recent states (`fitness_window`), when a constrained run scores its preference on
+/// them; empty otherwise (Module 2 then scores the batch's states).
+fn recent_states(
+    cfg: &TrainConfig,
+    problem: &Problem,
+    collector: &Collector,
+    rng: &mut ChaCha12Rng,
+) -> Vec<Vec<f32>> {
+    if cfg.fitness_window > 0 && problem.objectives.iter().any(|o| o.constraint.is_some()) {
+        collector.recent_states(cfg.batch, cfg.fitness_window, rng)
+    } else {
+        Vec::new()
+    }
+}
+
+/// One learner step on `batch`, with Module 2 on `recent` states when there are any.
+fn learn(learner: &mut Learner, batch: &[Transition], recent: &[Vec<f32>]) -> StepStats {
+    let batch: Vec<&Transition> = batch.iter().collect();
+    if recent.is_empty() {
+        learner.step(&batch)
+    } else {
+        let states: Vec<&[f32]> = recent.iter().map(|s| s.as_slice()).collect();
+        learner.step_with_fitness_states(&batch, &states)
+    }
+}
+
+/// The loop's plumbing: the stop flag, checkpoints, the metrics log, the progress line, the
+/// phase times and the episodes finished since the last metrics row.
+struct Books<'a> {
+    cfg: &'a TrainConfig,
+    dir: &'a Path,
+    problem: &'a Problem,
+    /// Objectives per return row.
+    objectives: usize,
+    session: Session,
+    stop: Arc<AtomicBool>,
+    metrics: MetricsLog,
+    progress: Progress,
+    times: LoopTimes,
+    episodes: Vec<Vec<f32>>,
+}
+
+impl<'a> Books<'a> {
+    /// Opens `metrics.csv` (a resumed run's cut back to its checkpoint) and starts the clocks.
+    fn open(
+        cfg: &'a TrainConfig,
+        dir: &'a Path,
+        setup: &'a Setup,
+        quiet: bool,
+        broker: bool,
+        session: Session,
+        stop: Arc<AtomicBool>,
+    ) -> Result<Self, RunError> {
+        let names: Vec<String> = setup.spec.objectives.iter().map(|s| s.to_string()).collect();
+        let metrics_path = dir.join("metrics.csv");
+        let extras = Extras {
+            broker,
+            action_penalty: cfg.action_penalty,
+        };
+        let resume_at = session.resuming.then_some(session.done());
+        let metrics = MetricsLog::open(
+            &metrics_path,
+            names,
+            &setup.problem.constrained(),
+            extras,
+            resume_at,
+        )
+        .map_err(io(&metrics_path))?;
+        Ok(Books {
+            cfg,
+            dir,
+            problem: &setup.problem,
+            objectives: setup.spec.objectives.len(),
+            session,
+            stop,
+            metrics,
+            progress: Progress::new(quiet, cfg.steps, session.done()),
+            times: LoopTimes::new(session.done()),
+            episodes: Vec::new(),
+        })
+    }
+
+    /// After learner step `step`: refuses non-finite losses, checkpoints and stops on a signal,
+    /// checkpoints every `checkpoint_every` steps and at the end, and writes the metrics row
+    /// every `log_every` steps.
+    fn after_step(
+        &mut self,
+        step: usize,
+        learner: &Learner,
+        collector: &Collector,
+        rng: &ChaCha12Rng,
+        stats: StepStats,
+    ) -> Result<(), RunError> {
+        let cfg = self.cfg;
+        check_finite(&stats, step)?;
+        if self.stop.load(Ordering::Relaxed) {
+            self.save(learner, collector, rng, step)?;
+            let dir = self.dir.display().to_string();
+            return Err(RunError::Interrupted { step, dir });
+        }
+        if (cfg.checkpoint_every > 0 && step % cfg.checkpoint_every == 0) || step == cfg.steps {
+            self.save(learner, collector, rng, step)?;
+        }
+        if step % cfg.log_every == 0 || step == cfg.steps {
+            let returns = mean_returns(&std::mem::take(&mut self.episodes), self.objectives);
+            let broker = collector.broker_report();
+            let row = self
+                .times
+                .row(step, collector.env_steps(), broker, returns, learner, stats);
+            self.metrics.write(&row).map_err(io(self.metrics.path()))?;
+            let eps = learner.current_preference().eps;
+            let returns = row.returns.as_deref();
+            self.progress
+                .report(step, row.steps_per_second, returns, self.problem, &eps);
+        }
+        Ok(())
+    }
+
+    /// Writes `checkpoint.bin` at learner step `step`.
+    fn save(
+        &self,
+        learner: &Learner,
+        collector: &Collector,
+        rng: &ChaCha12Rng,
+        step: usize,
+    ) -> Result<(), RunError> {
+        let run = RunState {
+            learner_steps: step,
+            env_steps: collector.env_steps(),
+            actor_seed: collector.seed_counter(),
+            sample_rng: rng.clone(),
+            wall_seconds: self.session.wall_seconds(),
+        };
+        let replay = self.cfg.checkpoint_replay.then(|| collector.encode_replay());
+        checkpoint::write(self.dir, learner, &run, replay)?;
+        Ok(())
+    }
 }
 
 /// Where the loop's time goes: since the last metrics row and over this session of the run.

@@ -8,7 +8,7 @@
 
 use crate::config::{Algorithm, PreferenceFitness, TrainConfig};
 use crate::env::toy::Function;
-use crate::run::{train, RunError, Summary};
+use crate::run::{train, train_or_continue, RunError, Summary};
 use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::Mutex;
@@ -317,8 +317,10 @@ struct ControlRow {
 
 /// Trains LP3[MO-MPO-D] and LP3[LS] on `exp` (in that order) for `seeds` seeds of `steps`
 /// learner steps with [`table1_config`], one run at a time. After every run the report so far
-/// is written to `dir/report.md`, so a stopped reproduction keeps its finished rows. Returns the
-/// markdown report.
+/// is written to `dir/report.md`. A stopped reproduction continues where it stopped when run
+/// again into the same `dir`: finished runs are re-exported and re-evaluated from their
+/// checkpoints, a stopped one resumes from its last checkpoint ([`train_or_continue`]).
+/// Returns the markdown report.
 pub fn control(exp: &ControlExperiment, dir: &Path, steps: usize, seeds: u64) -> Result<String, RunError> {
     let started = std::time::Instant::now();
     let mut rows: Vec<ControlRow> = Vec::new();
@@ -334,7 +336,7 @@ pub fn control(exp: &ControlExperiment, dir: &Path, steps: usize, seeds: u64) ->
         for seed in 0..seeds {
             let cfg = table1_config(exp, algo, steps, seed);
             let run_dir = dir.join(format!("{}__{}__{seed}", exp.task, algo.name()));
-            let s = train(&cfg, &run_dir, true)?;
+            let s = train_or_continue(&cfg, &run_dir, true)?;
             let (t, c, ok) = reported(&s, exp.cost, exp.threshold);
             eprintln!(
                 "done {} {} seed {seed}: task {t:.1} {} {c:.1} ({} env steps, {:.0} s)",

@@ -80,6 +80,14 @@ pub enum RunError {
     /// `--resume` found no checkpoint.
     #[error("{0}: no checkpoint to resume from (a run writes one every checkpoint_every steps)")]
     NothingToResume(PathBuf),
+    /// A run directory to continue holds a run with other settings.
+    #[error("{dir}: holds a run with other settings ({fields}); move it away or write elsewhere")]
+    OtherRun {
+        /// The run directory.
+        dir: PathBuf,
+        /// The `config.toml` keys whose values differ.
+        fields: String,
+    },
     /// Stopped by SIGINT or SIGTERM after writing a checkpoint.
     #[error(
         "interrupted at learner step {step}; checkpoint written; continue with `lp3 train --resume {dir}`"
@@ -215,13 +223,52 @@ pub fn resume(dir: &Path, quiet: bool) -> Result<Summary, RunError> {
 
 /// [`resume`], with actor processes feeding the replay through `broker` when given.
 pub fn resume_via(dir: &Path, quiet: bool, broker: Option<&BrokerSettings>) -> Result<Summary, RunError> {
+    let cfg = saved_config(dir)?;
+    train_or_resume(&cfg, dir, quiet, true, broker)
+}
+
+/// Trains `cfg` in `dir`, or continues the run already there: a directory whose `config.toml`
+/// is `cfg` resumes from its checkpoint (a finished run only exports, certifies and evaluates
+/// again), one without a checkpoint starts afresh, and one with other settings is refused.
+pub fn train_or_continue(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunError> {
+    if !dir.join("config.toml").exists() {
+        return train(cfg, dir, quiet);
+    }
+    let saved = saved_config(dir)?;
+    if saved != *cfg {
+        return Err(RunError::OtherRun {
+            dir: dir.to_owned(),
+            fields: differing_fields(&saved, cfg).join(", "),
+        });
+    }
+    if dir.join(checkpoint::FILE).exists() {
+        resume(dir, quiet)
+    } else {
+        train(cfg, dir, quiet)
+    }
+}
+
+/// The `config.toml` a run saved in `dir`.
+fn saved_config(dir: &Path) -> Result<TrainConfig, RunError> {
     let config_path = dir.join("config.toml");
     let text = std::fs::read_to_string(&config_path).map_err(io(&config_path))?;
-    let cfg: TrainConfig = toml::from_str(&text).map_err(|e| RunError::Io {
+    toml::from_str(&text).map_err(|e| RunError::Io {
         path: config_path.clone(),
         source: std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()),
-    })?;
-    train_or_resume(&cfg, dir, quiet, true, broker)
+    })
+}
+
+/// The `config.toml` keys on which `a` and `b` differ.
+fn differing_fields(a: &TrainConfig, b: &TrainConfig) -> Vec<String> {
+    let table = |c: &TrainConfig| toml::Table::try_from(c).expect("configs serialize");
+    let (a, b) = (table(a), table(b));
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .filter(|k| a.get(*k) != b.get(*k))
+        .cloned()
+        .collect()
 }
 
 /// What a run trains on: the parsed constraints, the task with its objectives, its spec, and
@@ -294,7 +341,13 @@ fn restore(dir: &Path, cfg: &TrainConfig, learner: &mut Learner, quiet: bool) ->
         Some(bytes) => Some(Replay::decode(&bytes, cfg.replay_max)?),
         None => None,
     };
-    if !quiet {
+    if !quiet && restored.run.learner_steps >= cfg.steps {
+        eprintln!(
+            "{} has done its {} learner steps: exporting, certifying and evaluating again, without training",
+            dir.display(),
+            cfg.steps
+        );
+    } else if !quiet {
         eprintln!(
             "resuming {} at learner step {}",
             dir.display(),
@@ -343,8 +396,16 @@ struct Start {
     stop: Arc<AtomicBool>,
 }
 
+/// How a run begins: with its loop, or, resumed after its last step, straight at the export.
+enum Begun {
+    Loop(Box<Start>),
+    Done(Box<(Learner, Finished)>),
+}
+
 /// Raises the stop flag on signals, writes `config.toml` (fresh runs), builds the learner,
-/// restores the checkpoint (resumed runs) and starts collecting.
+/// restores the checkpoint (resumed runs) and starts collecting. A resumed run that has done
+/// all its steps collects nothing: it goes to the export with its saved counters (and the
+/// timing of `summary.json`, when there is one), so that exporting again gives the same file.
 fn start(
     cfg: &TrainConfig,
     dir: &Path,
@@ -352,7 +413,7 @@ fn start(
     quiet: bool,
     resuming: bool,
     broker: Option<&BrokerSettings>,
-) -> Result<Start, RunError> {
+) -> Result<Begun, RunError> {
     let stop = stop_flag(dir)?;
     let started = Instant::now();
     std::fs::create_dir_all(dir).map_err(io(dir))?;
@@ -367,6 +428,15 @@ fn start(
     let (mut first_step, mut wall_before, mut resume_point, mut replay) = (1, 0.0, None, None);
     if resuming {
         let Resumed { run, replay: saved } = restore(dir, cfg, &mut learner, quiet)?;
+        if run.learner_steps >= cfg.steps {
+            let finished = Finished {
+                env_steps: run.env_steps,
+                wall_seconds: run.wall_seconds,
+                timing: saved_timing(dir),
+                broker: None,
+            };
+            return Ok(Begun::Done(Box::new((learner, finished))));
+        }
         (first_step, wall_before) = (run.learner_steps + 1, run.wall_seconds);
         resume_point = Some(ResumePoint {
             actor_seed: run.actor_seed,
@@ -382,13 +452,22 @@ fn start(
         wall_before,
         started,
     };
-    Ok(Start {
+    Ok(Begun::Loop(Box::new(Start {
         learner,
         sample_rng,
         collector,
         session,
         stop,
-    })
+    })))
+}
+
+/// The `timing` of the run's `summary.json`, or none (null) when it has none.
+fn saved_timing(dir: &Path) -> serde_json::Value {
+    std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+        .and_then(|summary| summary.get("timing").cloned())
+        .unwrap_or(serde_json::Value::Null)
 }
 
 /// Module 2's measured fitness (`preference_fitness = "episodes"`): episodes of the
@@ -432,7 +511,13 @@ fn train_or_resume(
         mut collector,
         session,
         stop,
-    } = start(cfg, dir, &setup, quiet, resuming, broker)?;
+    } = match start(cfg, dir, &setup, quiet, resuming, broker)? {
+        Begun::Loop(start) => *start,
+        Begun::Done(done) => {
+            let (learner, finished) = *done;
+            return finish(cfg, dir, &setup, &learner, finished);
+        }
+    };
     let mut books = Books::open(cfg, dir, &setup, quiet, broker.is_some(), session, stop)?;
     let loop_env_steps_start = collector.env_steps();
     let mut fitness_env = match cfg.preference_fitness {

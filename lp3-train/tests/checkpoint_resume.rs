@@ -333,3 +333,73 @@ fn round_trip(action_penalty: bool) {
     same_parts("after three more steps");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// `train_or_continue` (what `lp3 repro` runs): a finished run in the directory is re-exported
+/// to the same bytes without training, a stopped one resumes and finishes, and a directory
+/// holding other settings is refused with the keys that differ.
+#[test]
+fn a_reproduction_continues_the_runs_already_in_its_directory() {
+    use lp3_train::config::{Algorithm, TrainConfig};
+    use lp3_train::run::{train, train_or_continue, RunError};
+    let root = tmp("continue");
+    let mut cfg = TrainConfig::for_task("toy-fonseca-fleming", Algorithm::MoMpoD);
+    cfg.constraints = vec!["r2>=-0.5".into()];
+    (
+        cfg.steps,
+        cfg.checkpoint_every,
+        cfg.log_every,
+        cfg.eval_episodes,
+        cfg.actors,
+    ) = (200, 40, 10, 1, 0);
+
+    let finished = root.join("finished");
+    let first = train_or_continue(&cfg, &finished, true).unwrap();
+    let bytes = std::fs::read(finished.join("policy.lp3")).unwrap();
+    let metrics = std::fs::read(finished.join("metrics.csv")).unwrap();
+    let again = train_or_continue(&cfg, &finished, true).unwrap();
+    let same = |file: &str, bytes: &[u8]| std::fs::read(finished.join(file)).unwrap() == bytes;
+    assert!(
+        same("policy.lp3", &bytes),
+        "a finished run exports the same file again"
+    );
+    assert!(
+        same("metrics.csv", &metrics),
+        "and leaves its metrics as they were"
+    );
+    assert_eq!(
+        (again.learner_steps, again.env_steps),
+        (first.learner_steps, first.env_steps)
+    );
+
+    // A run stopped at its checkpoint of step 120, as a reproduction killed there leaves it.
+    let stopped = root.join("stopped");
+    let mut short = cfg.clone();
+    short.steps = 120;
+    train(&short, &stopped, true).unwrap();
+    std::fs::write(stopped.join("config.toml"), toml::to_string(&cfg).unwrap()).unwrap();
+    let done = train_or_continue(&cfg, &stopped, true).unwrap();
+    assert_eq!(done.learner_steps, 200);
+    let rows = std::fs::read_to_string(stopped.join("metrics.csv")).unwrap();
+    let steps: Vec<&str> = rows
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    let expected: Vec<String> = (1..=20).map(|i| (10 * i).to_string()).collect();
+    assert_eq!(steps, expected, "one metrics row per 10 steps, none repeated");
+
+    let mut other = cfg.clone();
+    (other.seed, other.batch) = (cfg.seed + 1, cfg.batch * 2);
+    match train_or_continue(&other, &finished, true) {
+        Err(e @ RunError::OtherRun { .. }) => {
+            assert!(e.to_string().contains("other settings (batch, seed)"), "{e}")
+        }
+        other => panic!("expected OtherRun, got {other:?}"),
+    }
+    assert_eq!(
+        std::fs::read(finished.join("policy.lp3")).unwrap(),
+        bytes,
+        "left as it was"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -813,8 +813,8 @@ fn print_certification(certificates: &[lp3_train::certify::Certificate]) {
             .iter()
             .zip(used)
             .filter(|(_, ok)| !**ok)
-            .map(|(p, _)| p)
-            .sum();
+            // From +0.0: an empty f32 sum is -0.0, printed "-0.00".
+            .fold(0.0, |mass, (p, _)| mass + p);
         let kept = used.iter().filter(|ok| **ok).count();
         let margin = match (c.confidence > 0.0, c.margin_held) {
             (false, _) => String::new(),

@@ -1,0 +1,81 @@
+//! A policy's returns on another variant of its task: the same domain and shapes, other
+//! objectives. It measures, for example, what a policy trained on the task objective alone
+//! costs under a constraint it never saw. The policy acts at its median preference (or at the
+//! given ε), deterministically, on seeds 1, 2, … as `lp3 eval` does; every objective of TASK
+//! is reported, each episode and the mean.
+//!
+//!   cargo run --release -p lp3-train --example policy_on_task -- POLICY.lp3 TASK EPISODES [EPS,…]
+//!   e.g. … walker-task.lp3 walker-walk,safety_coeff=0.3,objectives=task+joint_velocity 10
+
+use lp3_runtime::Policy;
+use lp3_train::env::TaskSpec;
+use std::error::Error;
+
+fn main() -> Result<(), Box<dyn Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (path, task, episodes, eps) = match args.as_slice() {
+        [p, t, n] => (p, t, n, None),
+        [p, t, n, e] => (p, t, n, Some(e)),
+        _ => return Err("usage: policy_on_task POLICY.lp3 TASK EPISODES [EPS,…]".into()),
+    };
+    let episodes: u64 = episodes
+        .parse()
+        .map_err(|e| format!("EPISODES {episodes:?}: {e}"))?;
+    let bytes = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
+    let policy = Policy::from_bytes(&bytes)?;
+    let mut env = task.parse::<TaskSpec>()?.make()?;
+    let spec = env.spec().clone();
+    if (spec.obs_dim, spec.action_dim) != (policy.observation_dim(), policy.action_dim()) {
+        return Err(format!(
+            "{task} has {} observations and {} actions, the policy {} and {}",
+            spec.obs_dim,
+            spec.action_dim,
+            policy.observation_dim(),
+            policy.action_dim()
+        )
+        .into());
+    }
+    let pref = match eps {
+        Some(text) => {
+            let eps = text
+                .split(',')
+                .map(|v| v.trim().parse::<f32>().map_err(|e| format!("EPS {v:?}: {e}")))
+                .collect::<Result<Vec<_>, _>>()?;
+            policy.preference(&eps)?
+        }
+        None => policy.selector().preference().clone(),
+    };
+    let names: Vec<String> = spec.objectives.iter().map(|o| o.to_string()).collect();
+    println!("seed  {}", names.join("  "));
+    let mut totals = vec![0.0f64; names.len()];
+    let mut scratch = vec![0.0; policy.scratch_len()];
+    let mut action = vec![0.0; policy.action_dim()];
+    for seed in 1..=episodes {
+        let mut obs = env.reset(seed)?;
+        let mut episode = vec![0.0f64; names.len()];
+        loop {
+            policy
+                .act(&obs, &pref, &mut scratch, &mut action)
+                .map_err(|e| format!("{e:?}"))?;
+            let step = env.step(&action)?;
+            for (e, r) in episode.iter_mut().zip(&step.rewards) {
+                *e += *r as f64;
+            }
+            obs = step.obs;
+            if step.terminated || step.truncated {
+                break;
+            }
+        }
+        let cells: Vec<String> = episode.iter().map(|v| format!("{v:.1}")).collect();
+        println!("{seed:>4}  {}", cells.join("  "));
+        for (t, e) in totals.iter_mut().zip(&episode) {
+            *t += e;
+        }
+    }
+    let means: Vec<String> = totals
+        .iter()
+        .map(|t| format!("{:.1}", t / episodes.max(1) as f64))
+        .collect();
+    println!("mean  {}", means.join("  "));
+    Ok(())
+}

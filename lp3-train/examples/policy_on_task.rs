@@ -43,7 +43,7 @@ fn main() -> Result<(), Box<dyn Error>> {
                 .collect::<Result<Vec<_>, _>>()?;
             policy.preference(&eps)?
         }
-        None => policy.selector().preference().clone(),
+        None => *policy.selector().preference(),
     };
     let names: Vec<String> = spec.objectives.iter().map(|o| o.to_string()).collect();
     println!("seed  {}", names.join("  "));

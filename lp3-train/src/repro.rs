@@ -204,6 +204,8 @@ pub struct ControlExperiment {
     pub cost: &'static str,
     /// Threshold on the cost's per-episode return (≥).
     pub threshold: f32,
+    /// LP3[MO-MPO-D]'s support of p(ε) on the cost (`docs/results.md` measures each choice).
+    pub support: &'static [f32],
     /// Paper, LP3[LS]: (task, cost).
     pub paper_ls: (f32, f32),
     /// Paper, LP3[MO-MPO-D]: (task, cost).
@@ -219,6 +221,8 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
             safety_coeff: 0.3,
             cost: "balance_velocity",
             threshold: -100.0,
+            // Below the cost's cliff near ε = 0.1, where the pole stops being balanced.
+            support: &[0.005, 0.01, 0.015, 0.02, 0.03, 0.04, 0.05],
             paper_ls: (166.0, -293.0),
             paper_mompo_d: (871.0, -80.0),
         }),
@@ -227,6 +231,9 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
             safety_coeff: 0.3,
             cost: "joint_velocity",
             threshold: -100.0,
+            // Ten times lower than cartpole's at the top: on 0.005-0.05 every point was
+            // over-safe (about -50) and the gait levelled off near 820.
+            support: &[0.0005, 0.001, 0.002, 0.003, 0.005, 0.01, 0.02],
             paper_ls: (983.0, -58.0),
             paper_mompo_d: (983.0, -61.0),
         }),
@@ -272,9 +279,10 @@ fn mean_se(v: &[f32]) -> (f32, f32) {
 /// sampled about 256 times), 10 evaluation episodes.
 /// - LP3[MO-MPO-D] trains with the equality fitness (8), as the paper's Table 1 does ("so that
 ///   it converges to a single policy"), and is certified on the table's inequality. Its p(ε)
-///   lives on 0.005–0.05, the range below the cartpole cost's cliff. It stays uniform for the
-///   first 60 % of the steps, so every support point learns to balance. Then Module 2 moves it
-///   on measured episodes of the deterministic policy (measured in docs/results.md, run U).
+///   lives on the experiment's support (cartpole 0.005–0.05, walker 0.0005–0.02). It stays
+///   uniform for the first 60 % of the steps, so every support point learns the task. Then
+///   Module 2 moves it on measured episodes of the deterministic policy (measured in
+///   docs/results.md, run U).
 /// - LP3[LS] trains with the inequality; its λ is scored on the newest 1,000 transitions (one
 ///   episode at this ratio).
 pub fn table1_config(exp: &ControlExperiment, algo: Algorithm, steps: usize, seed: u64) -> TrainConfig {
@@ -294,7 +302,7 @@ pub fn table1_config(exp: &ControlExperiment, algo: Algorithm, steps: usize, see
         // The equality fitness trains p(ε) onto the threshold: certify by a one-sided 95 %
         // margin, so that a point on it is not exported on the luck of five episodes.
         cfg.certify_confidence = 1.645;
-        cfg.preference_support = vec![0.005, 0.01, 0.015, 0.02, 0.03, 0.04, 0.05];
+        cfg.preference_support = exp.support.to_vec();
         cfg.preference_warmup = steps * 3 / 5;
         cfg.preference_fitness = PreferenceFitness::Episodes;
         cfg.fitness_every = 1000;
@@ -427,6 +435,8 @@ mod tests {
     /// inequality, keep p(ε) still for 60 % of the steps, and run at one update per step.
     #[test]
     fn table1_configs_follow_the_protocol() {
+        let top = |name| *control_experiment(name).unwrap().support.last().unwrap();
+        assert_eq!((top("cartpole"), top("walker")), (0.05, 0.02));
         for name in ["cartpole", "walker"] {
             let exp = control_experiment(name).unwrap();
             let d = table1_config(&exp, Algorithm::MoMpoD, 100_000, 2);
@@ -436,6 +446,7 @@ mod tests {
             assert_eq!(d.certify_confidence, 1.645);
             assert_eq!((d.preference_warmup, d.seed, d.steps), (60_000, 2, 100_000));
             assert_eq!(d.preference_fitness, PreferenceFitness::Episodes);
+            assert_eq!(d.preference_support, exp.support);
             let ls = table1_config(&exp, Algorithm::Ls, 100_000, 0);
             ls.validate().unwrap();
             assert_eq!(ls.constraints, vec![format!("{}>=-100", exp.cost)]);

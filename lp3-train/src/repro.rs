@@ -231,9 +231,10 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
             safety_coeff: 0.3,
             cost: "joint_velocity",
             threshold: -100.0,
-            // Ten times lower than cartpole's at the top: on 0.005-0.05 every point was
-            // over-safe (about -50) and the gait levelled off near 820.
-            support: &[0.0005, 0.001, 0.002, 0.003, 0.005, 0.01, 0.02],
+            // Down to ten times below cartpole's lowest point: on 0.005-0.05 the gait learned
+            // slowly and levelled off near 820, over-safe at about -50; on 0.0005-0.02 it was
+            // fast but one run ignored the cost at every point. 0.05 stays as a safe point.
+            support: &[0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05],
             paper_ls: (983.0, -58.0),
             paper_mompo_d: (983.0, -61.0),
         }),
@@ -279,7 +280,7 @@ fn mean_se(v: &[f32]) -> (f32, f32) {
 /// sampled about 256 times), 10 evaluation episodes.
 /// - LP3[MO-MPO-D] trains with the equality fitness (8), as the paper's Table 1 does ("so that
 ///   it converges to a single policy"), and is certified on the table's inequality. Its p(ε)
-///   lives on the experiment's support (cartpole 0.005–0.05, walker 0.0005–0.02). It stays
+///   lives on the experiment's support (cartpole 0.005–0.05, walker 0.0005–0.05). It stays
 ///   uniform for the first 60 % of the steps, so every support point learns the task. Then
 ///   Module 2 moves it on measured episodes of the deterministic policy (measured in
 ///   docs/results.md, run U).
@@ -435,8 +436,8 @@ mod tests {
     /// inequality, keep p(ε) still for 60 % of the steps, and run at one update per step.
     #[test]
     fn table1_configs_follow_the_protocol() {
-        let top = |name| *control_experiment(name).unwrap().support.last().unwrap();
-        assert_eq!((top("cartpole"), top("walker")), (0.05, 0.02));
+        let low = |name| control_experiment(name).unwrap().support[0];
+        assert_eq!((low("cartpole"), low("walker")), (0.005, 0.0005));
         for name in ["cartpole", "walker"] {
             let exp = control_experiment(name).unwrap();
             let d = table1_config(&exp, Algorithm::MoMpoD, 100_000, 2);

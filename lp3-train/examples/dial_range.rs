@@ -3,10 +3,12 @@
 //! deterministic action at every support point of the first distribution. It prints, per
 //! support point, the root-mean-square distance of that action from the median's (over states
 //! and action dimensions; actions lie in [-1, 1]), and the same distance between two
-//! consecutive states' actions at the median, for scale.
+//! consecutive states' actions at the median, for scale. Then the first layer's weights: the
+//! norm of the ε feature's row against the root-mean-square norm of an observation input's row.
 //!
 //!   cargo run --release -p lp3-train --example dial_range -- POLICY.lp3 EPISODES
 
+use lp3_model_format::Layer;
 use lp3_runtime::Policy;
 use std::error::Error;
 
@@ -77,6 +79,26 @@ fn main() -> Result<(), Box<dyn Error>> {
         "between consecutive states at the median: {:.4}",
         rms(step_squares, steps)
     );
+    if let Some(Layer::Linear {
+        input,
+        output,
+        weights,
+        ..
+    }) = model.network.layers.first()
+    {
+        let (input, output) = (*input as usize, *output as usize);
+        let obs = policy.observation_dim();
+        let row = |i: usize| -> f64 {
+            let w = (0..output).map(|j| weights.get(i * output + j).unwrap_or(0.0) as f64);
+            w.map(|v| v * v).sum::<f64>().sqrt()
+        };
+        let obs_rms = ((0..obs).map(|i| row(i).powi(2)).sum::<f64>() / obs as f64).sqrt();
+        let eps_rows: Vec<String> = (obs..input).map(|i| format!("{:.3}", row(i))).collect();
+        println!(
+            "first layer: ε feature row norm {} against {obs_rms:.3} (RMS over the {obs} observation rows)",
+            eps_rows.join(", ")
+        );
+    }
     Ok(())
 }
 

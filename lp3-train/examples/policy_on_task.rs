@@ -8,7 +8,6 @@
 //!   e.g. … walker-task.lp3 walker-walk,safety_coeff=0.3,objectives=task+joint_velocity 10
 
 use lp3_runtime::Policy;
-use lp3_train::env::TaskSpec;
 use std::error::Error;
 
 fn main() -> Result<(), Box<dyn Error>> {
@@ -23,18 +22,8 @@ fn main() -> Result<(), Box<dyn Error>> {
         .map_err(|e| format!("EPISODES {episodes:?}: {e}"))?;
     let bytes = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
     let policy = Policy::from_bytes(&bytes)?;
-    let mut env = task.parse::<TaskSpec>()?.make()?;
+    let mut env = lp3_train::eval::env_for(&policy, task).map_err(|e| e.to_string())?;
     let spec = env.spec().clone();
-    if (spec.obs_dim, spec.action_dim) != (policy.observation_dim(), policy.action_dim()) {
-        return Err(format!(
-            "{task} has {} observations and {} actions, the policy {} and {}",
-            spec.obs_dim,
-            spec.action_dim,
-            policy.observation_dim(),
-            policy.action_dim()
-        )
-        .into());
-    }
     let pref = match eps {
         Some(text) => {
             let eps = text

@@ -27,7 +27,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     if task.split(',').next() != Some("quadruped-walk") {
         return Err(format!("{path} was trained on {task}, not quadruped-walk").into());
     }
-    let mut env = lp3_train::eval::task_env(&policy)?;
+    let mut env = lp3_train::eval::task_env(&policy).map_err(|e| e.to_string())?;
     let pref = policy.preference(&[1.0])?;
     let mut scratch = vec![0.0; policy.scratch_len()];
     let mut action = vec![0.0; policy.action_dim()];

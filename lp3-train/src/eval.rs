@@ -83,7 +83,12 @@ pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<Ev
 
 /// The environment of the task `policy` was trained on, checked against its shapes.
 pub fn task_env(policy: &Policy<'_>) -> Result<Box<dyn Env>, EvalError> {
-    let task = policy.model().provenance.task;
+    env_for(policy, policy.model().provenance.task)
+}
+
+/// The environment of `task` (any task name, e.g. another variant of the policy's own),
+/// checked against `policy`'s observation and action shapes.
+pub fn env_for(policy: &Policy<'_>, task: &str) -> Result<Box<dyn Env>, EvalError> {
     let env = task.parse::<TaskSpec>()?.make()?;
     let spec = env.spec();
     if spec.obs_dim != policy.observation_dim() || spec.action_dim != policy.action_dim() {

@@ -524,15 +524,20 @@ fn train_or_resume(
         PreferenceFitness::Episodes => Some(setup.task.make().map_err(RunError::Task)?),
         PreferenceFitness::Critic => None,
     };
+    let recent_window =
+        (cfg.fitness_window > 0 && !setup.problem.constrained().is_empty()).then_some(cfg.fitness_window);
     for step in session.first_step..=cfg.steps {
         // ---- collect: one step of every environment inline; threads act on their own ----
         let t0 = Instant::now();
         collector.collect(&mut learner)?;
         books.episodes.extend(collector.take_finished());
-        // ---- sample: a batch, and Module 2's recent states (or the batch's) ----
+        // ---- sample: a batch, and Module 2's recent states (constrained runs with a
+        //      `fitness_window`; otherwise Module 2 scores the batch's) ----
         let t1 = Instant::now();
         let batch = collector.sample(cfg.batch, &mut sample_rng)?;
-        let recent = recent_states(cfg, &setup.problem, &collector, &mut sample_rng);
+        let recent = recent_window
+            .map(|w| collector.recent_states(cfg.batch, w, &mut sample_rng))
+            .unwrap_or_default();
         // ---- learn: one step of each module ----
         let t2 = Instant::now();
         let stats = learn(&mut learner, &batch, &recent);
@@ -559,21 +564,6 @@ fn train_or_resume(
         broker: stopped.broker,
     };
     finish(cfg, dir, &setup, &learner, finished)
-}
-
-/// Module 2's recent states (`fitness_window`), when a constrained run scores its preference on
-/// them; empty otherwise (Module 2 then scores the batch's states).
-fn recent_states(
-    cfg: &TrainConfig,
-    problem: &Problem,
-    collector: &Collector,
-    rng: &mut ChaCha12Rng,
-) -> Vec<Vec<f32>> {
-    if cfg.fitness_window > 0 && problem.objectives.iter().any(|o| o.constraint.is_some()) {
-        collector.recent_states(cfg.batch, cfg.fitness_window, rng)
-    } else {
-        Vec::new()
-    }
 }
 
 /// One learner step on `batch`, with Module 2 on `recent` states when there are any.

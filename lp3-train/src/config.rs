@@ -246,6 +246,9 @@ pub struct TrainConfig {
     pub preference_range: (f32, f32),
     /// Support of p(ε_k) for each constrained objective (MO-MPO-D): KL bounds, increasing.
     pub preference_support: Vec<f32>,
+    /// Scale s of the ε feature the networks see (MO-MPO-D): ln ε over the support is mapped
+    /// onto [−s, s] (`docs/algorithms.md` §5). 1 keeps the feature in [−1, 1].
+    pub preference_feature_scale: f32,
     /// Temperature τ of p(ε) (MO-MPO-D), relative to the constraint's threshold: p(ε) settles at
     /// `p_i ∝ exp(f_i / (|β| τ))`, so a point violating by τ·|β| keeps e⁻¹ of a satisfying
     /// point's mass. `lr_preference · τ` is the rate at which it settles (must be < 1).
@@ -333,6 +336,7 @@ impl Default for TrainConfig {
             preference_init: 0.1,
             preference_range: (1e-3, 1.0),
             preference_support: vec![0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5],
+            preference_feature_scale: 1.0,
             preference_temperature: 0.1,
             fitness_window: 0,
             preference_explore: 0.1,
@@ -611,6 +615,10 @@ impl TrainConfig {
                 "needs positive, strictly increasing values",
             );
         }
+        let fs = self.preference_feature_scale;
+        if !(fs > 0.0 && fs.is_finite()) {
+            return bad("preference_feature_scale", &fs, "needs a positive, finite scale");
+        }
         if self.replay_max < self.batch || self.replay_min > self.replay_max {
             return bad(
                 "replay_max",
@@ -676,6 +684,13 @@ mod tests {
             ..TrainConfig::default()
         };
         assert_eq!(c.validate().unwrap_err().field, "preference_support");
+        for scale in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+            let c = TrainConfig {
+                preference_feature_scale: scale,
+                ..TrainConfig::default()
+            };
+            assert_eq!(c.validate().unwrap_err().field, "preference_feature_scale");
+        }
         assert!(toml::from_str::<TrainConfig>("no_such_field = 1").is_err());
     }
 

@@ -7,6 +7,8 @@
 //!   cargo run --release -p lp3-train --example policy_on_task -- POLICY.lp3 TASK EPISODES [EPS,…]
 //!   e.g. … walker-task.lp3 walker-walk,safety_coeff=0.3,objectives=task+joint_velocity 10
 
+mod common;
+
 use lp3_runtime::Policy;
 use std::error::Error;
 
@@ -24,37 +26,17 @@ fn main() -> Result<(), Box<dyn Error>> {
     let policy = Policy::from_bytes(&bytes)?;
     let mut env = lp3_train::eval::env_for(&policy, task).map_err(|e| e.to_string())?;
     let spec = env.spec().clone();
-    let pref = match eps {
-        Some(text) => {
-            let eps = text
-                .split(',')
-                .map(|v| v.trim().parse::<f32>().map_err(|e| format!("EPS {v:?}: {e}")))
-                .collect::<Result<Vec<_>, _>>()?;
-            policy.preference(&eps)?
-        }
-        None => *policy.selector().preference(),
-    };
+    let pref = common::preference(&policy, eps)?;
     let names: Vec<String> = spec.objectives.iter().map(|o| o.to_string()).collect();
     println!("seed  {}", names.join("  "));
     let mut totals = vec![0.0f64; names.len()];
-    let mut scratch = vec![0.0; policy.scratch_len()];
-    let mut action = vec![0.0; policy.action_dim()];
     for seed in 1..=episodes {
-        let mut obs = env.reset(seed)?;
         let mut episode = vec![0.0f64; names.len()];
-        loop {
-            policy
-                .act(&obs, &pref, &mut scratch, &mut action)
-                .map_err(|e| format!("{e:?}"))?;
-            let step = env.step(&action)?;
+        common::episode(&policy, env.as_mut(), &pref, seed, |step| {
             for (e, r) in episode.iter_mut().zip(&step.rewards) {
                 *e += *r as f64;
             }
-            obs = step.obs;
-            if step.terminated || step.truncated {
-                break;
-            }
-        }
+        })?;
         let cells: Vec<String> = episode.iter().map(|v| format!("{v:.1}")).collect();
         println!("{seed:>4}  {}", cells.join("  "));
         for (t, e) in totals.iter_mut().zip(&episode) {

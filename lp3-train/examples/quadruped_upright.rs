@@ -6,6 +6,8 @@
 //!
 //!   cargo run --release -p lp3-train --example quadruped_upright -- POLICY.lp3 EPISODES
 
+mod common;
+
 use lp3_runtime::Policy;
 use std::error::Error;
 
@@ -29,31 +31,21 @@ fn main() -> Result<(), Box<dyn Error>> {
     }
     let mut env = lp3_train::eval::task_env(&policy).map_err(|e| e.to_string())?;
     let pref = policy.preference(&[1.0])?;
-    let mut scratch = vec![0.0; policy.scratch_len()];
-    let mut action = vec![0.0; policy.action_dim()];
     println!("seed  upright_start  upright_end  steps_upright  first_upright  task");
     for seed in 1..=episodes {
-        let mut obs = env.reset(seed)?;
-        let start = obs[UPRIGHT];
         let (mut task, mut steps, mut upright, mut first) = (0.0f64, 0, 0, None);
-        loop {
-            policy
-                .act(&obs, &pref, &mut scratch, &mut action)
-                .map_err(|e| format!("{e:?}"))?;
-            let step = env.step(&action)?;
+        let mut end = 0.0;
+        let start = common::episode(&policy, env.as_mut(), &pref, seed, |step| {
             task += step.rewards[0] as f64;
-            obs = step.obs;
             steps += 1;
-            if obs[UPRIGHT] > 0.9 {
+            end = step.obs[UPRIGHT];
+            if end > 0.9 {
                 upright += 1;
                 first.get_or_insert(steps);
             }
-            if step.terminated || step.truncated {
-                break;
-            }
-        }
+        })?;
+        let start = start[UPRIGHT];
         let first = first.map_or("never".to_owned(), |s| s.to_string());
-        let end = obs[UPRIGHT];
         println!("{seed:>4}  {start:>+13.3}  {end:>+11.3}  {upright:>8}/{steps:<4}  {first:>13}  {task:.1}");
     }
     Ok(())

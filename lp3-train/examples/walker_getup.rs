@@ -10,6 +10,8 @@
 //!
 //!   cargo run --release -p lp3-train --example walker_getup -- POLICY.lp3 EPISODES [EPS,…]
 
+mod common;
+
 use lp3_runtime::Policy;
 use std::error::Error;
 
@@ -37,34 +39,17 @@ fn main() -> Result<(), Box<dyn Error>> {
         return Err(format!("{path} was trained on {task}, not a walker task").into());
     }
     let mut env = lp3_train::eval::task_env(&policy).map_err(|e| e.to_string())?;
-    let pref = match eps {
-        Some(text) => {
-            let eps = text
-                .split(',')
-                .map(|v| v.trim().parse::<f32>().map_err(|e| format!("EPS {v:?}: {e}")))
-                .collect::<Result<Vec<_>, _>>()?;
-            policy.preference(&eps)?
-        }
-        None => *policy.selector().preference(),
-    };
-    let mut scratch = vec![0.0; policy.scratch_len()];
-    let mut action = vec![0.0; policy.action_dim()];
+    let pref = common::preference(&policy, eps)?;
     println!(
         "seed  upright_start  height_start  first_standing  fast_before  fast_after  height  speed  task"
     );
     for seed in 1..=episodes {
-        let mut obs = env.reset(seed)?;
-        let (upright, height) = (obs[UPRIGHT], obs[HEIGHT]);
         let (mut task, mut steps, mut first) = (0.0f64, 0usize, None);
         let (mut before, mut after) = (0usize, 0usize);
         let (mut heights, mut speeds) = (0.0f64, 0.0f64);
-        loop {
-            policy
-                .act(&obs, &pref, &mut scratch, &mut action)
-                .map_err(|e| format!("{e:?}"))?;
-            let step = env.step(&action)?;
+        let start = common::episode(&policy, env.as_mut(), &pref, seed, |step| {
+            let obs = &step.obs;
             task += step.rewards[0] as f64;
-            obs = step.obs;
             steps += 1;
             heights += obs[HEIGHT] as f64;
             speeds += obs[FORWARD] as f64;
@@ -74,10 +59,8 @@ fn main() -> Result<(), Box<dyn Error>> {
             if obs[HINGE_VELOCITIES].iter().any(|v| v.abs() >= LIMIT) {
                 *if first.is_some() { &mut after } else { &mut before } += 1;
             }
-            if step.terminated || step.truncated {
-                break;
-            }
-        }
+        })?;
+        let (upright, height) = (start[UPRIGHT], start[HEIGHT]);
         let first = first.map_or("never".to_owned(), |s| s.to_string());
         let (height_mean, speed) = (heights / steps as f64, speeds / steps as f64);
         println!(

@@ -264,6 +264,11 @@ pub struct TrainConfig {
     /// without moving it: the policy first learns the task at `preference_init` (or p(ε)'s
     /// initial distribution) before the constraint's weight starts to follow its fitness.
     pub preference_warmup: usize,
+    /// Learner steps during which the constrained objectives' E-step weights stay out of the
+    /// M-step (MO-MPO family, host learner): the policy improves on the task (and the action
+    /// penalty) alone, as MPO would, while the constrained objectives' critics and temperatures
+    /// still train. Then their weights join (0: from the first step).
+    pub constraint_warmup: usize,
     /// The step rule of a single learned preference: `adam` or `proportional`.
     pub preference_step: PreferenceStep,
     /// With `preference_step = "proportional"`: the relative gap `f / |threshold|` is clamped to
@@ -341,6 +346,7 @@ impl Default for TrainConfig {
             fitness_window: 0,
             preference_explore: 0.1,
             preference_warmup: 0,
+            constraint_warmup: 0,
             preference_step: PreferenceStep::Adam,
             preference_gap_cap: 0.0,
             preference_fitness: PreferenceFitness::Critic,
@@ -536,6 +542,20 @@ impl TrainConfig {
         }
         if self.action_penalty && !self.host_learner {
             return bad("action_penalty", &true, "needs host_learner = true");
+        }
+        if self.constraint_warmup > 0 && !self.host_learner {
+            return bad(
+                "constraint_warmup",
+                &self.constraint_warmup,
+                "needs host_learner = true",
+            );
+        }
+        if self.constraint_warmup > 0 && self.algo == Algorithm::Ls {
+            return bad(
+                "constraint_warmup",
+                &self.constraint_warmup,
+                "needs an MO-MPO algorithm (LP3[LS] has one scalarized E-step)",
+            );
         }
         if !(self.epsilon_penalty.is_finite() && self.epsilon_penalty > 0.0) {
             return bad(
@@ -738,6 +758,16 @@ mod tests {
             ..TrainConfig::default()
         };
         assert_eq!(penalty_on_burn.validate().unwrap_err().field, "action_penalty");
+        let warmup = |algo, host_learner| TrainConfig {
+            algo,
+            host_learner,
+            constraint_warmup: 1000,
+            ..TrainConfig::default()
+        };
+        warmup(Algorithm::MoMpoD, true).validate().unwrap();
+        for c in [warmup(Algorithm::Ls, true), warmup(Algorithm::MoMpoD, false)] {
+            assert_eq!(c.validate().unwrap_err().field, "constraint_warmup");
+        }
         for bound in [0.0, -1e-3, f32::NAN] {
             let c = TrainConfig {
                 epsilon_penalty: bound,

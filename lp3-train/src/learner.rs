@@ -629,6 +629,7 @@ impl Learner {
         let (n, b, k) = (self.cfg.action_samples, prefs.len(), self.spec.objectives.len());
         let preference = Learner::preference_values(prefs);
         let columns = self.temperature_columns(prefs);
+        let weighted = self.weighted_objectives();
         let input = ImprovementInput {
             e_step: EStepValues {
                 q: &s.q,
@@ -636,6 +637,7 @@ impl Learner {
                 temperature_column: &columns,
                 shape: [n, b, k],
                 scalarized_bound: (self.cfg.algo == Algorithm::Ls).then_some(self.cfg.epsilon_task),
+                weighted: &weighted,
             },
             rows,
             samples: &s.samples,
@@ -651,6 +653,15 @@ impl Learner {
         };
         let learner = self.host_learner.as_mut().expect("host samples come from it");
         learner.improvement_step(input, bounds, self.action_penalty.as_mut(), &self.cfg)
+    }
+
+    /// Which E-step objectives' weights enter the M-step at this step: all, but the
+    /// constrained ones during the first `constraint_warmup` learner steps.
+    fn weighted_objectives(&self) -> Vec<bool> {
+        let kt = self.improvement.duals.temperature.dims()[0];
+        let warming = self.steps < self.cfg.constraint_warmup;
+        let constrained = self.problem.constrained();
+        (0..kt).map(|k| !(warming && constrained.contains(&k))).collect()
     }
 
     /// Module 2's step (`docs/algorithms.md` §4) on `states`; returns Q̄ at the current
@@ -994,6 +1005,17 @@ mod tests {
         let constraint = "r2>=-0.5".parse().unwrap();
         let problem = Problem::new(&spec, &[constraint], cfg.gamma).unwrap();
         Learner::new(cfg, spec, problem, Device::flex().autodiff())
+    }
+
+    /// With `constraint_warmup`, the constraint's weights join the M-step at that step.
+    #[test]
+    fn the_constraint_joins_the_m_step_after_its_warmup() {
+        let mut learner = measured_learner();
+        assert_eq!(learner.weighted_objectives(), vec![true, true]);
+        learner.cfg.constraint_warmup = 3;
+        assert_eq!(learner.weighted_objectives(), vec![true, false]);
+        learner.steps = 3;
+        assert_eq!(learner.weighted_objectives(), vec![true, true]);
     }
 
     #[test]

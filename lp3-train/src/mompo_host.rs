@@ -74,6 +74,9 @@ pub struct EStepValues<'a> {
     pub shape: [usize; 3],
     /// `Some(ε)`: LS, one scalarized Q with KL bound ε.
     pub scalarized_bound: Option<f32>,
+    /// Per E-step objective `[Kt]`: whether its weights enter `W` (its temperature dual trains
+    /// either way).
+    pub weighted: &'a [bool],
 }
 
 /// The E-step's result on the host.
@@ -119,8 +122,10 @@ pub fn e_step(input: EStepValues, duals: &RawDuals) -> HostEStep {
             };
             let col = obj * j + input.temperature_column[s * kt + obj];
             let t = tempered(&q, bound, duals.temperature[col], &mut w);
-            for (i, w) in w.iter().enumerate() {
-                weights[i * b + s] += *w;
+            if input.weighted[obj] {
+                for (i, w) in w.iter().enumerate() {
+                    weights[i * b + s] += *w;
+                }
             }
             state_loss += t.loss;
             grad[col] += t.d_eta / b as f32 * sigmoid(duals.temperature[col]);
@@ -411,6 +416,7 @@ mod tests {
                 temperature_column: &f.columns,
                 shape: [n, b, k],
                 scalarized_bound: f.scalarized,
+                weighted: &vec![true; f.raw.temperature.len() / f.raw.support],
             },
             &f.raw,
         );
@@ -467,5 +473,44 @@ mod tests {
     #[test]
     fn scalarized_values_and_gradients_agree_with_burn() {
         compare(Some(0.1));
+    }
+
+    /// An objective left out of the M-step adds nothing to `W`, and its temperature dual
+    /// trains as before: the two objectives' weights alone sum to the full weights.
+    #[test]
+    fn an_unweighted_objective_adds_no_weights_and_keeps_its_dual() {
+        let f = fixture(None);
+        let [n, b, k, _, _] = f.shape;
+        let run = |weighted: &[bool]| {
+            e_step(
+                EStepValues {
+                    q: &f.q,
+                    preference: &f.preference,
+                    temperature_column: &f.columns,
+                    shape: [n, b, k],
+                    scalarized_bound: None,
+                    weighted,
+                },
+                &f.raw,
+            )
+        };
+        let (all, task, cost) = (run(&[true, true]), run(&[true, false]), run(&[false, true]));
+        let sum: Vec<f32> = task
+            .weights
+            .iter()
+            .zip(&cost.weights)
+            .map(|(a, c)| a + c)
+            .collect();
+        assert_eq!(sum, all.weights);
+        // Each objective's weights sum to 1 per state.
+        for s in 0..b {
+            let per_state: f32 = (0..n).map(|i| task.weights[i * b + s]).sum();
+            assert!((per_state - 1.0).abs() < 1e-5, "{per_state}");
+        }
+        for e in [&task, &cost] {
+            assert_eq!(e.temperature_loss, all.temperature_loss);
+            assert_eq!(e.temperature_grad, all.temperature_grad);
+        }
+        assert_ne!(task.weights, all.weights);
     }
 }

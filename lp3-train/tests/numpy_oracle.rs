@@ -105,6 +105,7 @@ fn mpo_case(c: &Case) -> (Value, HostEStep, MStepGrads, PenaltyEStep) {
             temperature_column: &columns,
             shape: [c.n, c.b, c.k],
             scalarized_bound: c.scalarized,
+            weighted: &vec![true; duals.temperature.len() / duals.support],
         },
         &duals,
     );

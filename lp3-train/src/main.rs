@@ -185,7 +185,7 @@ enum Command {
     Repro {
         /// Which: toy, cartpole or walker.
         what: String,
-        /// Learner steps per run (default: toy 1500, cartpole and walker 100000).
+        /// Learner steps per run (default: toy 1500, cartpole 100000, walker 150000).
         #[arg(long)]
         steps: Option<usize>,
         /// Seeds per setting (default: toy and cartpole 3, walker 1).
@@ -625,7 +625,7 @@ fn cmd_repro(
         // Walker runs take about twice a cartpole run's time: one seed fits the budget.
         let seeds = seeds.unwrap_or(if what == "walker" { 1 } else { 3 });
         std::fs::create_dir_all(out).map_err(|e| (1, format!("{}: {e}", out.display())))?;
-        lp3_train::repro::control(&exp, out, steps.unwrap_or(100_000), seeds)
+        lp3_train::repro::control(&exp, out, steps.unwrap_or(exp.steps), seeds)
             .map_err(|e| (1, e.to_string()))?
     } else {
         return Err((2, format!("unknown experiment {what:?}: toy, cartpole or walker")));

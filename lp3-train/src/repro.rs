@@ -206,6 +206,14 @@ pub struct ControlExperiment {
     pub threshold: f32,
     /// LP3[MO-MPO-D]'s support of p(ε) on the cost (`docs/results.md` measures each choice).
     pub support: &'static [f32],
+    /// LP3[MO-MPO-D]: the share (numerator, denominator) of the steps p(ε) stays uniform
+    /// before Module 2 moves it; `None`: uniform all run (Module 2 only scores it).
+    pub preference_warmup: Option<(usize, usize)>,
+    /// LP3[MO-MPO-D]: the share of the steps the cost's weights stay out of the M-step
+    /// (`constraint_warmup`, task first); (0, 1): none.
+    pub constraint_warmup: (usize, usize),
+    /// Learner steps per run unless told.
+    pub steps: usize,
     /// Paper, LP3[LS]: (task, cost).
     pub paper_ls: (f32, f32),
     /// Paper, LP3[MO-MPO-D]: (task, cost).
@@ -223,6 +231,9 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
             threshold: -100.0,
             // Below the cost's cliff near ε = 0.1, where the pole stops being balanced.
             support: &[0.005, 0.01, 0.015, 0.02, 0.03, 0.04, 0.05],
+            preference_warmup: Some((3, 5)),
+            constraint_warmup: (0, 1),
+            steps: 100_000,
             paper_ls: (166.0, -293.0),
             paper_mompo_d: (871.0, -80.0),
         }),
@@ -231,10 +242,17 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
             safety_coeff: 0.3,
             cost: "joint_velocity",
             threshold: -100.0,
-            // Down to ten times below cartpole's lowest point: on 0.005-0.05 the gait learned
-            // slowly and levelled off near 820, over-safe at about -50; on 0.0005-0.02 it was
-            // fast but one run ignored the cost at every point. 0.05 stays as a safe point.
-            support: &[0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05],
+            // Forty times below cartpole's top: on 0.005-0.05 (and 0.0005-0.05) the walker
+            // learned slowly and crouched, over-safe; on 0.0005-0.02 it learned fast. Within a
+            // run the cost hardly depends on ε, so Module 2 has nothing to choose between
+            // (one run drifted to the lowest point): p(ε) stays uniform, and certification
+            // keeps the points that meet the limit.
+            support: &[0.0005, 0.001, 0.002, 0.003, 0.005, 0.01, 0.02],
+            preference_warmup: None,
+            // The task first, then the cost: the runs that passed walked tall first and
+            // then smoothed their gait under the constraint.
+            constraint_warmup: (1, 3),
+            steps: 150_000,
             paper_ls: (983.0, -58.0),
             paper_mompo_d: (983.0, -61.0),
         }),
@@ -280,10 +298,12 @@ fn mean_se(v: &[f32]) -> (f32, f32) {
 /// sampled about 256 times), 10 evaluation episodes.
 /// - LP3[MO-MPO-D] trains with the equality fitness (8), as the paper's Table 1 does ("so that
 ///   it converges to a single policy"), and is certified on the table's inequality. Its p(ε)
-///   lives on the experiment's support (cartpole 0.005–0.05, walker 0.0005–0.05). It stays
-///   uniform for the first 60 % of the steps, so every support point learns the task. Then
-///   Module 2 moves it on measured episodes of the deterministic policy (measured in
-///   docs/results.md, run U).
+///   lives on the experiment's support (cartpole 0.005–0.05, walker 0.0005–0.02).
+///   - Cartpole: p(ε) stays uniform for the first 60 % of the steps, so every support point
+///     learns the task. Then Module 2 moves it on measured episodes of the deterministic
+///     policy (measured in docs/results.md, run U).
+///   - Walker: p(ε) stays uniform all run, and the cost's weights join the M-step after the
+///     first third of the steps (`constraint_warmup`): the task is learned first.
 /// - LP3[LS] trains with the inequality; its λ is scored on the newest 1,000 transitions (one
 ///   episode at this ratio).
 pub fn table1_config(exp: &ControlExperiment, algo: Algorithm, steps: usize, seed: u64) -> TrainConfig {
@@ -304,7 +324,12 @@ pub fn table1_config(exp: &ControlExperiment, algo: Algorithm, steps: usize, see
         // margin, so that a point on it is not exported on the luck of five episodes.
         cfg.certify_confidence = 1.645;
         cfg.preference_support = exp.support.to_vec();
-        cfg.preference_warmup = steps * 3 / 5;
+        cfg.preference_warmup = match exp.preference_warmup {
+            Some((num, den)) => steps * num / den,
+            None => steps,
+        };
+        let (num, den) = exp.constraint_warmup;
+        cfg.constraint_warmup = steps * num / den;
         cfg.preference_fitness = PreferenceFitness::Episodes;
         cfg.fitness_every = 1000;
         cfg.fitness_episodes = 2;
@@ -433,23 +458,27 @@ mod tests {
     use super::*;
 
     /// The protocol's configs are valid, train MO-MPO-D on the equality and certify the
-    /// inequality, keep p(ε) still for 60 % of the steps, and run at one update per step.
+    /// inequality, keep p(ε) still for 60 % of the steps (cartpole) or all run with the task
+    /// first for a third (walker), and run at one update per step.
     #[test]
     fn table1_configs_follow_the_protocol() {
         let low = |name| control_experiment(name).unwrap().support[0];
         assert_eq!((low("cartpole"), low("walker")), (0.005, 0.0005));
-        for name in ["cartpole", "walker"] {
+        for (name, warmups) in [("cartpole", (60_000, 0)), ("walker", (150_000, 50_000))] {
             let exp = control_experiment(name).unwrap();
-            let d = table1_config(&exp, Algorithm::MoMpoD, 100_000, 2);
+            let steps = exp.steps;
+            let d = table1_config(&exp, Algorithm::MoMpoD, steps, 2);
             d.validate().unwrap();
             assert_eq!(d.constraints, vec![format!("{}==-100", exp.cost)]);
             assert_eq!(d.certify_constraints, vec![format!("{}>=-100", exp.cost)]);
             assert_eq!(d.certify_confidence, 1.645);
-            assert_eq!((d.preference_warmup, d.seed, d.steps), (60_000, 2, 100_000));
+            assert_eq!((d.preference_warmup, d.constraint_warmup), warmups);
+            assert_eq!((d.seed, d.steps), (2, steps));
             assert_eq!(d.preference_fitness, PreferenceFitness::Episodes);
             assert_eq!(d.preference_support, exp.support);
-            let ls = table1_config(&exp, Algorithm::Ls, 100_000, 0);
+            let ls = table1_config(&exp, Algorithm::Ls, steps, 0);
             ls.validate().unwrap();
+            assert_eq!(ls.constraint_warmup, 0);
             assert_eq!(ls.constraints, vec![format!("{}>=-100", exp.cost)]);
             for c in [&d, &ls] {
                 assert_eq!(

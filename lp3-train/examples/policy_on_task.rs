@@ -10,6 +10,7 @@
 mod common;
 
 use lp3_runtime::Policy;
+use lp3_train::eval::run_episode;
 use std::error::Error;
 
 fn main() -> Result<(), Box<dyn Error>> {
@@ -32,7 +33,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     let mut totals = vec![0.0f64; names.len()];
     for seed in 1..=episodes {
         let mut episode = vec![0.0f64; names.len()];
-        common::episode(&policy, env.as_mut(), &pref, seed, |step| {
+        run_episode(&policy, env.as_mut(), &pref, seed, |step| {
             for (e, r) in episode.iter_mut().zip(&step.rewards) {
                 *e += *r as f64;
             }

@@ -9,6 +9,7 @@
 mod common;
 
 use lp3_runtime::Policy;
+use lp3_train::eval::run_episode;
 use std::error::Error;
 
 /// `torso_upright` in quadruped-walk's observation (after hinge qpos 16, qvel 16, activations
@@ -35,7 +36,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     for seed in 1..=episodes {
         let (mut task, mut steps, mut upright, mut first) = (0.0f64, 0, 0, None);
         let mut end = 0.0;
-        let start = common::episode(&policy, env.as_mut(), &pref, seed, |step| {
+        let start = run_episode(&policy, env.as_mut(), &pref, seed, |step| {
             task += step.rewards[0] as f64;
             steps += 1;
             end = step.obs[UPRIGHT];

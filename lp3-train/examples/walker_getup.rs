@@ -13,6 +13,7 @@
 mod common;
 
 use lp3_runtime::Policy;
+use lp3_train::eval::run_episode;
 use std::error::Error;
 
 const UPRIGHT: usize = 0;
@@ -47,7 +48,7 @@ fn main() -> Result<(), Box<dyn Error>> {
         let (mut task, mut steps, mut first) = (0.0f64, 0usize, None);
         let (mut before, mut after) = (0usize, 0usize);
         let (mut heights, mut speeds) = (0.0f64, 0.0f64);
-        let start = common::episode(&policy, env.as_mut(), &pref, seed, |step| {
+        let start = run_episode(&policy, env.as_mut(), &pref, seed, |step| {
             let obs = &step.obs;
             task += step.rewards[0] as f64;
             steps += 1;

@@ -2,9 +2,9 @@
 //! single-preference policy its ε; for p(ε), one policy per requested percentile of each
 //! constrained objective, the others at their medians (paper Fig. 5).
 
-use crate::env::{Env, EnvError, TaskSpec};
+use crate::env::{Env, EnvError, Step, TaskSpec};
 use lp3_model_format::Role;
-use lp3_runtime::{Policy, PreferenceError};
+use lp3_runtime::{Policy, Preference, PreferenceError};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -222,27 +222,16 @@ pub fn episode_returns(
     first_seed: u64,
 ) -> Result<EpisodeReturns, EvalError> {
     let pref = policy.preference(eps)?;
-    let mut scratch = vec![0.0; policy.scratch_len()];
-    let mut action = vec![0.0; policy.action_dim()];
     let mut totals = vec![0.0f64; policy.objective_count()];
     let mut each = Vec::with_capacity(episodes);
     for e in 0..episodes {
-        let mut obs = env.reset(first_seed + e as u64)?;
         let mut episode = vec![0.0f64; totals.len()];
-        loop {
-            policy
-                .act(&obs, &pref, &mut scratch, &mut action)
-                .map_err(EvalError::Act)?;
-            let step = env.step(&action)?;
+        run_episode(policy, env, &pref, first_seed + e as u64, |step| {
             for ((t, r), own) in totals.iter_mut().zip(&step.rewards).zip(&mut episode) {
                 *t += *r as f64;
                 *own += *r as f64;
             }
-            obs = step.obs;
-            if step.terminated || step.truncated {
-                break;
-            }
-        }
+        })?;
         each.push(episode);
     }
     let mean = totals
@@ -250,6 +239,32 @@ pub fn episode_returns(
         .map(|t| (*t / episodes.max(1) as f64) as f32)
         .collect();
     Ok(EpisodeReturns { mean, episodes: each })
+}
+
+/// One episode of `policy` at `pref` from `env.reset(seed)`, acting deterministically through
+/// lp3-runtime; `on_step` sees every step. Returns the first observation.
+pub fn run_episode(
+    policy: &Policy<'_>,
+    env: &mut dyn Env,
+    pref: &Preference,
+    seed: u64,
+    mut on_step: impl FnMut(&Step),
+) -> Result<Vec<f32>, EvalError> {
+    let first = env.reset(seed)?;
+    let mut scratch = vec![0.0; policy.scratch_len()];
+    let mut action = vec![0.0; policy.action_dim()];
+    let mut obs = first.clone();
+    loop {
+        policy
+            .act(&obs, pref, &mut scratch, &mut action)
+            .map_err(EvalError::Act)?;
+        let step = env.step(&action)?;
+        on_step(&step);
+        if step.terminated || step.truncated {
+            return Ok(first);
+        }
+        obs = step.obs;
+    }
 }
 
 #[cfg(test)]

@@ -1,7 +1,6 @@
-//! What the diagnostic examples share: the preference a command line names, and one
-//! deterministic episode of a policy with a look at every step.
+//! What the diagnostic examples share: the preference a command line names. (Their episodes
+//! run through `lp3_train::eval::run_episode`, the loop `lp3 eval` uses.)
 
-use lp3_env::{Env, Step};
 use lp3_runtime::{Policy, Preference};
 use std::error::Error;
 
@@ -17,31 +16,5 @@ pub fn preference(policy: &Policy<'_>, text: Option<&String>) -> Result<Preferen
             Ok(policy.preference(&eps)?)
         }
         None => Ok(*policy.selector().preference()),
-    }
-}
-
-/// One episode of `policy` at `pref` from `env.reset(seed)`, acting deterministically; `on_step`
-/// sees every step. Returns the first observation.
-pub fn episode(
-    policy: &Policy<'_>,
-    env: &mut dyn Env,
-    pref: &Preference,
-    seed: u64,
-    mut on_step: impl FnMut(&Step),
-) -> Result<Vec<f32>, Box<dyn Error>> {
-    let first = env.reset(seed)?;
-    let mut scratch = vec![0.0; policy.scratch_len()];
-    let mut action = vec![0.0; policy.action_dim()];
-    let mut obs = first.clone();
-    loop {
-        policy
-            .act(&obs, pref, &mut scratch, &mut action)
-            .map_err(|e| format!("{e:?}"))?;
-        let step = env.step(&action)?;
-        on_step(&step);
-        if step.terminated || step.truncated {
-            return Ok(first);
-        }
-        obs = step.obs;
     }
 }

@@ -185,7 +185,7 @@ enum Command {
     Repro {
         /// Which: toy, cartpole or walker.
         what: String,
-        /// Learner steps per run (default: toy 1500, cartpole 100000, walker 150000).
+        /// Learner steps per run (default: toy 1500, cartpole 100000, walker 200000).
         #[arg(long)]
         steps: Option<usize>,
         /// Seeds per setting (default: toy and cartpole 3, walker 1).

@@ -249,10 +249,13 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
             // keeps the points that meet the limit.
             support: &[0.0005, 0.001, 0.002, 0.003, 0.005, 0.01, 0.02],
             preference_warmup: None,
-            // The task first, then the cost: the runs that passed walked tall first and
-            // then smoothed their gait under the constraint.
-            constraint_warmup: (1, 3),
-            steps: 150_000,
+            // The cost's weights from the first step: holding them back for the first third
+            // (`constraint_warmup`) did not help (1 of 3 seeds at 150k, none more at 200k).
+            constraint_warmup: (0, 1),
+            // The runs that passed first walked tall near or over the limit, then smoothed
+            // their gait: at 150k seed 0 of 5 was within the limit above 900, at 200k seeds
+            // 0, 2 and 3 (docs/results.md).
+            steps: 200_000,
             paper_ls: (983.0, -58.0),
             paper_mompo_d: (983.0, -61.0),
         }),
@@ -302,8 +305,8 @@ fn mean_se(v: &[f32]) -> (f32, f32) {
 ///   - Cartpole: p(ε) stays uniform for the first 60 % of the steps, so every support point
 ///     learns the task. Then Module 2 moves it on measured episodes of the deterministic
 ///     policy (measured in docs/results.md, run U).
-///   - Walker: p(ε) stays uniform all run, and the cost's weights join the M-step after the
-///     first third of the steps (`constraint_warmup`): the task is learned first.
+///   - Walker: p(ε) stays uniform all run (Module 2 only scores it); certification keeps the
+///     support points that meet the limit.
 /// - LP3[LS] trains with the inequality; its λ is scored on the newest 1,000 transitions (one
 ///   episode at this ratio).
 pub fn table1_config(exp: &ControlExperiment, algo: Algorithm, steps: usize, seed: u64) -> TrainConfig {
@@ -458,13 +461,13 @@ mod tests {
     use super::*;
 
     /// The protocol's configs are valid, train MO-MPO-D on the equality and certify the
-    /// inequality, keep p(ε) still for 60 % of the steps (cartpole) or all run with the task
-    /// first for a third (walker), and run at one update per step.
+    /// inequality, keep p(ε) still for 60 % of the steps (cartpole) or all run (walker), and
+    /// run at one update per step.
     #[test]
     fn table1_configs_follow_the_protocol() {
         let low = |name| control_experiment(name).unwrap().support[0];
         assert_eq!((low("cartpole"), low("walker")), (0.005, 0.0005));
-        for (name, warmups) in [("cartpole", (60_000, 0)), ("walker", (150_000, 50_000))] {
+        for (name, warmups) in [("cartpole", (60_000, 0)), ("walker", (200_000, 0))] {
             let exp = control_experiment(name).unwrap();
             let steps = exp.steps;
             let d = table1_config(&exp, Algorithm::MoMpoD, steps, 2);

@@ -254,7 +254,7 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
             constraint_warmup: (0, 1),
             // The runs that passed first walked tall near or over the limit, then smoothed
             // their gait: at 150k seed 0 of 5 was within the limit above 900, at 200k seeds
-            // 0, 2 and 3 (docs/results.md).
+            // 0 and 3 at every percentile and seed 2 at 5-75 % (docs/results.md).
             steps: 200_000,
             paper_ls: (983.0, -58.0),
             paper_mompo_d: (983.0, -61.0),

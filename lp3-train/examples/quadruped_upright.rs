@@ -6,8 +6,6 @@
 //!
 //!   cargo run --release -p lp3-train --example quadruped_upright -- POLICY.lp3 EPISODES
 
-mod common;
-
 use lp3_runtime::Policy;
 use lp3_train::eval::run_episode;
 use std::error::Error;

@@ -622,8 +622,7 @@ fn cmd_repro(
         lp3_train::repro::toy(out, steps.unwrap_or(1500), seeds.unwrap_or(3), jobs)
             .map_err(|e| (1, e.to_string()))?
     } else if let Some(exp) = lp3_train::repro::control_experiment(what) {
-        // Walker runs take about twice a cartpole run's time: one seed fits the budget.
-        let seeds = seeds.unwrap_or(if what == "walker" { 1 } else { 3 });
+        let seeds = seeds.unwrap_or(exp.seeds);
         std::fs::create_dir_all(out).map_err(|e| (1, format!("{}: {e}", out.display())))?;
         lp3_train::repro::control(&exp, out, steps.unwrap_or(exp.steps), seeds)
             .map_err(|e| (1, e.to_string()))?

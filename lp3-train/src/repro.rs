@@ -209,11 +209,10 @@ pub struct ControlExperiment {
     /// LP3[MO-MPO-D]: the share (numerator, denominator) of the steps p(ε) stays uniform
     /// before Module 2 moves it; `None`: uniform all run (Module 2 only scores it).
     pub preference_warmup: Option<(usize, usize)>,
-    /// LP3[MO-MPO-D]: the share of the steps the cost's weights stay out of the M-step
-    /// (`constraint_warmup`, task first); (0, 1): none.
-    pub constraint_warmup: (usize, usize),
     /// Learner steps per run unless told.
     pub steps: usize,
+    /// Seeds per algorithm unless told.
+    pub seeds: u64,
     /// Paper, LP3[LS]: (task, cost).
     pub paper_ls: (f32, f32),
     /// Paper, LP3[MO-MPO-D]: (task, cost).
@@ -232,8 +231,8 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
             // Below the cost's cliff near ε = 0.1, where the pole stops being balanced.
             support: &[0.005, 0.01, 0.015, 0.02, 0.03, 0.04, 0.05],
             preference_warmup: Some((3, 5)),
-            constraint_warmup: (0, 1),
             steps: 100_000,
+            seeds: 3,
             paper_ls: (166.0, -293.0),
             paper_mompo_d: (871.0, -80.0),
         }),
@@ -248,14 +247,15 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
             // (one run drifted to the lowest point): p(ε) stays uniform, and certification
             // keeps the points that meet the limit.
             support: &[0.0005, 0.001, 0.002, 0.003, 0.005, 0.01, 0.02],
+            // The cost's weights join from the first step: holding them back for the first
+            // third (`constraint_warmup`) did not help (1 of 3 seeds at 150k, none more at 200k).
             preference_warmup: None,
-            // The cost's weights from the first step: holding them back for the first third
-            // (`constraint_warmup`) did not help (1 of 3 seeds at 150k, none more at 200k).
-            constraint_warmup: (0, 1),
             // The runs that passed first walked tall near or over the limit, then smoothed
             // their gait: at 150k seed 0 of 5 was within the limit above 900, at 200k seeds
             // 0 and 3 at every percentile and seed 2 at 5-75 % (docs/results.md).
             steps: 200_000,
+            // A walker run takes about twice a cartpole run's time: one seed fits the budget.
+            seeds: 1,
             paper_ls: (983.0, -58.0),
             paper_mompo_d: (983.0, -61.0),
         }),
@@ -331,8 +331,6 @@ pub fn table1_config(exp: &ControlExperiment, algo: Algorithm, steps: usize, see
             Some((num, den)) => steps * num / den,
             None => steps,
         };
-        let (num, den) = exp.constraint_warmup;
-        cfg.constraint_warmup = steps * num / den;
         cfg.preference_fitness = PreferenceFitness::Episodes;
         cfg.fitness_every = 1000;
         cfg.fitness_episodes = 2;

@@ -5,7 +5,6 @@ use lp3_runtime::{Policy, Preference};
 use std::error::Error;
 
 /// The preference `text` names (`ε,…`, one per objective), or the policy's median without one.
-#[allow(dead_code)] // not every example takes an ε argument
 pub fn preference(policy: &Policy<'_>, text: Option<&String>) -> Result<Preference, Box<dyn Error>> {
     match text {
         Some(text) => {

@@ -2,6 +2,7 @@
 //! (nothing with `quiet`), with the latest returns, constraint verdicts and preference; and the
 //! end-of-run line of where the time went.
 
+use crate::certify::Rule;
 use crate::metrics::PhaseTimes;
 use crate::problem::Problem;
 use std::io::IsTerminal;
@@ -12,11 +13,14 @@ pub struct Progress {
     quiet: bool,
     total: usize,
     latest: String,
+    /// What each constraint's verdict is judged by ([`limits`]).
+    limits: Vec<Rule>,
 }
 
 impl Progress {
-    /// Progress toward `total` learner steps, starting after step `done`.
-    pub fn new(quiet: bool, total: usize, done: usize) -> Self {
+    /// Progress toward `total` learner steps, starting after step `done`, judging the
+    /// constraints by `limits`.
+    pub fn new(quiet: bool, total: usize, done: usize, limits: Vec<Rule>) -> Self {
         let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
             let bar = indicatif::ProgressBar::new(total as u64);
             bar.set_style(
@@ -33,6 +37,7 @@ impl Progress {
             quiet,
             total,
             latest: String::new(),
+            limits,
         }
     }
 
@@ -54,7 +59,7 @@ impl Progress {
         eps: &[f32],
     ) {
         if let Some(returns) = returns {
-            self.latest = summary_line(returns, problem, eps);
+            self.latest = summary_line(returns, problem, &self.limits, eps);
         }
         match &self.bar {
             Some(bar) => bar.set_message(self.latest.clone()),
@@ -97,16 +102,40 @@ impl Progress {
     }
 }
 
-/// `returns task 1.000, cost -2.000  cost met  preference [0.1]`.
-fn summary_line(returns: &[f32], problem: &Problem, eps: &[f32]) -> String {
-    let constrained = problem.constrained();
-    let verdicts: Vec<String> = constrained
+/// What each constrained objective is judged by while it trains, as an evaluation judges it:
+/// its certification rule when `certify` has one (the limit the exported dial is certified
+/// for), else its training constraint.
+pub fn limits(problem: &Problem, certify: &[Rule]) -> Vec<Rule> {
+    problem
+        .constrained()
+        .into_iter()
+        .map(|objective| {
+            certify
+                .iter()
+                .find(|r| r.objective == objective)
+                .cloned()
+                .unwrap_or_else(|| Rule {
+                    objective,
+                    kind: problem.objectives[objective]
+                        .constraint
+                        .clone()
+                        .expect("constrained"),
+                })
+        })
+        .collect()
+}
+
+/// `returns task 1.000, cost -2.000  cost met  preference [0.1]`; each verdict by its rule
+/// in `limits`, an equality within the evaluation's tolerance.
+fn summary_line(returns: &[f32], problem: &Problem, limits: &[Rule], eps: &[f32]) -> String {
+    let verdicts: Vec<String> = limits
         .iter()
-        .map(|c| {
-            let o = &problem.objectives[*c];
-            let kind = o.constraint.as_ref().expect("constrained");
-            let ok = kind.is_satisfied(returns[*c], 0.0);
-            format!("{} {}", o.name, if ok { "met" } else { "violated" })
+        .map(|r| {
+            let ok = r
+                .kind
+                .is_satisfied(returns[r.objective], r.kind.equality_tolerance());
+            let name = &problem.objectives[r.objective].name;
+            format!("{name} {}", if ok { "met" } else { "violated" })
         })
         .collect();
     let returns: Vec<String> = problem
@@ -119,6 +148,55 @@ fn summary_line(returns: &[f32], problem: &Problem, eps: &[f32]) -> String {
         "returns {}  {}  preference {:?}",
         returns.join(", "),
         verdicts.join(", "),
-        constrained.iter().map(|c| eps[*c]).collect::<Vec<_>>()
+        problem.constrained().iter().map(|c| eps[*c]).collect::<Vec<_>>()
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::problem::ObjectiveDef;
+    use lp3_model_format::ConstraintKind;
+
+    fn walker_like() -> Problem {
+        let def = |name: &str, constraint: Option<ConstraintKind>| ObjectiveDef {
+            name: name.to_owned(),
+            constraint_q: constraint.clone(),
+            constraint,
+        };
+        Problem {
+            objectives: vec![
+                def("task", None),
+                def("cost", Some(ConstraintKind::Equal(-100.0))),
+            ],
+        }
+    }
+
+    #[test]
+    fn the_line_judges_by_the_certified_limit_when_there_is_one() {
+        let problem = walker_like();
+        let certify = [Rule {
+            objective: 1,
+            kind: ConstraintKind::AtLeast(-100.0),
+        }];
+        let by_limit = limits(&problem, &certify);
+        assert_eq!(by_limit, certify.to_vec());
+        let line = summary_line(&[900.0, -30.0], &problem, &by_limit, &[0.1, 0.005]);
+        assert_eq!(
+            line,
+            "returns task 900.000, cost -30.000  cost met  preference [0.005]"
+        );
+        let line = summary_line(&[900.0, -130.0], &problem, &by_limit, &[0.1, 0.005]);
+        assert!(line.contains("cost violated"), "{line}");
+    }
+
+    #[test]
+    fn without_a_certified_limit_an_equality_is_met_within_the_evaluation_tolerance() {
+        let problem = walker_like();
+        let by_training = limits(&problem, &[]);
+        assert_eq!(by_training[0].kind, ConstraintKind::Equal(-100.0));
+        // Tolerance 2 % of 100: -101.5 is met, -30 is not (it is not equal to -100).
+        assert!(summary_line(&[1.0, -101.5], &problem, &by_training, &[0.1, 0.01]).contains("cost met"));
+        assert!(summary_line(&[1.0, -30.0], &problem, &by_training, &[0.1, 0.01]).contains("cost violated"));
+    }
 }

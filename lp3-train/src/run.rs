@@ -16,7 +16,7 @@ use crate::metrics::{ConstraintMetrics, Extras, MetricsLog, MetricsRow, PhaseTim
 use crate::objective::{Constraint, ConstraintParseError};
 use crate::preference::PreferenceModule;
 use crate::problem::{Problem, ProblemError};
-use crate::progress::Progress;
+use crate::progress::{limits, Progress};
 use crate::remote_feed::{BrokerSettings, FeedReport};
 use crate::replay::{Replay, Transition};
 use burn::tensor::Device;
@@ -627,7 +627,12 @@ impl<'a> Books<'a> {
             session,
             stop,
             metrics,
-            progress: Progress::new(quiet, cfg.steps, session.done()),
+            progress: Progress::new(
+                quiet,
+                cfg.steps,
+                session.done(),
+                limits(&setup.problem, &setup.certify_rules),
+            ),
             times: LoopTimes::new(session.done()),
             episodes: Vec::new(),
         })

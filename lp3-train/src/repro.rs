@@ -252,8 +252,10 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
             preference_warmup: None,
             // The runs that passed first walked tall near or over the limit, then smoothed
             // their gait: at 150k seed 0 of 5 was within the limit above 900, at 200k seeds
-            // 0 and 3 at every percentile and seed 2 at 5-75 % (docs/results.md).
-            steps: 200_000,
+            // 0 and 3 at every percentile and seed 2 at 5-75 %. The cost reshapes a gait
+            // slowly: the 200k protocol run that still violated (training episodes near -200)
+            // was at -115 by 266k with the task unchanged (docs/results.md).
+            steps: 300_000,
             // A walker run takes about twice a cartpole run's time: one seed fits the budget.
             seeds: 1,
             paper_ls: (983.0, -58.0),
@@ -465,7 +467,7 @@ mod tests {
     fn table1_configs_follow_the_protocol() {
         let low = |name| control_experiment(name).unwrap().support[0];
         assert_eq!((low("cartpole"), low("walker")), (0.005, 0.0005));
-        for (name, warmups) in [("cartpole", (60_000, 0)), ("walker", (200_000, 0))] {
+        for (name, warmups) in [("cartpole", (60_000, 0)), ("walker", (300_000, 0))] {
             let exp = control_experiment(name).unwrap();
             let steps = exp.steps;
             let d = table1_config(&exp, Algorithm::MoMpoD, steps, 2);

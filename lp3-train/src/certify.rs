@@ -19,6 +19,7 @@
 //! on. With several distributions, each is certified with the others at their learned medians.
 
 use crate::eval::{episode_returns, task_env, EvalError};
+use crate::problem::Problem;
 use lp3_model_format::{ConstraintKind, Role};
 use lp3_runtime::Policy;
 use serde::Serialize;
@@ -83,6 +84,18 @@ pub fn holds_with_margin(kind: &ConstraintKind, mean: f32, margin: f32) -> bool 
         ConstraintKind::AnyOf(intervals) => intervals.iter().any(|b| b.lo <= lo && hi <= b.hi),
         _ => kind.is_satisfied(lo, tolerance) && kind.is_satisfied(hi, tolerance),
     }
+}
+
+/// The relation objective `k` of `problem` is judged by: its rule in `certified_for` when it
+/// has one, else its training constraint; `None` for an unconstrained objective. The export
+/// records it as the objective's constraint, and the progress line judges by it.
+pub fn judged_by<'a>(
+    problem: &'a Problem,
+    k: usize,
+    certified_for: &'a [Rule],
+) -> Option<&'a ConstraintKind> {
+    let certified = certified_for.iter().find(|r| r.objective == k).map(|r| &r.kind);
+    certified.or(problem.objectives[k].constraint.as_ref())
 }
 
 /// The model's own constraints as rules.

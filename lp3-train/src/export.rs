@@ -2,7 +2,7 @@
 //! computed by `lp3-runtime` (the code the robot runs), so a target can prove it reproduces the
 //! workstation bit for bit.
 
-use crate::certify::Rule;
+use crate::certify::{judged_by, Rule};
 use crate::config::Algorithm;
 use crate::learner::{host, Learner};
 use crate::networks::MIN_SCALE;
@@ -244,8 +244,7 @@ fn objectives(learner: &Learner, certified_for: &[Rule]) -> Vec<(String, fmt::Ro
         .iter()
         .enumerate()
         .map(|(k, o)| {
-            let certified = certified_for.iter().find(|r| r.objective == k).map(|r| &r.kind);
-            let role = match certified.or(o.constraint.as_ref()) {
+            let role = match judged_by(&learner.problem, k, certified_for) {
                 None => fmt::Role::Task,
                 Some(kind) => fmt::Role::Constrained(fmt::Constraint {
                     kind: kind.clone(),

@@ -2,7 +2,7 @@
 //! (nothing with `quiet`), with the latest returns, constraint verdicts and preference; and the
 //! end-of-run line of where the time went.
 
-use crate::certify::Rule;
+use crate::certify::{judged_by, Rule};
 use crate::metrics::PhaseTimes;
 use crate::problem::Problem;
 use std::io::IsTerminal;
@@ -102,25 +102,17 @@ impl Progress {
     }
 }
 
-/// What each constrained objective is judged by while it trains, as an evaluation judges it:
-/// its certification rule when `certify` has one (the limit the exported dial is certified
-/// for), else its training constraint.
+/// What each constrained objective is judged by while it trains: what the export records as
+/// its constraint ([`judged_by`]), so the line agrees with `lp3 eval` on the exported policy.
 pub fn limits(problem: &Problem, certify: &[Rule]) -> Vec<Rule> {
     problem
         .constrained()
         .into_iter()
-        .map(|objective| {
-            certify
-                .iter()
-                .find(|r| r.objective == objective)
-                .cloned()
-                .unwrap_or_else(|| Rule {
-                    objective,
-                    kind: problem.objectives[objective]
-                        .constraint
-                        .clone()
-                        .expect("constrained"),
-                })
+        .map(|objective| Rule {
+            objective,
+            kind: judged_by(problem, objective, certify)
+                .expect("constrained")
+                .clone(),
         })
         .collect()
 }

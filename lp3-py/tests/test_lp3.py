@@ -110,7 +110,7 @@ def test_bad_inputs_raise_with_lp3s_message():
 
 
 def test_the_gymnasium_example_balances_the_pole():
-    """README's gymnasium loop: the trained policy in dm_control's cartpole-swingup."""
+    """docs/training.md's gymnasium loop: the trained policy in dm_control's cartpole-swingup."""
     import subprocess
     import sys
 

@@ -62,8 +62,7 @@ fn untrained_policy(task: &str) -> (EnvSpec, Vec<u8>) {
     let cfg = TrainConfig::for_task(task, Algorithm::MoMpo);
     let spec = TaskSpec::named(task).make().unwrap().spec().clone();
     let problem = Problem::new(&spec, &[], cfg.gamma).unwrap();
-    let device = lp3_train::run::learner_device("flex");
-    let learner = Learner::new(cfg, spec.clone(), problem, device);
+    let learner = Learner::new(cfg, spec.clone(), problem);
     (spec, export(&learner, task, 0, 1).unwrap())
 }
 

@@ -1,26 +1,23 @@
 //! `cargo xtask bench learner`, in one run:
 //! 1. learner updates per second with Acme-sized networks (policy 256-256-256, critic
-//!    512-512-256, batch 256, 20 action samples, 51 atoms) for the learner before the speed
-//!    work (everything through burn's autodiff) and the host learner (the default) on one and
-//!    two threads, with the E-step critic forward's FLOP rate against the one-thread peak of
-//!    `matrixmultiply`'s sgemm on a large square product (measured by this program; burn's
-//!    matmul peak beside it);
-//! 2. ms per update of each learner version side by side on cartpole-swingup's shapes, at the
-//!    control defaults and at Acme's sizes; the host learner's phases on one and two threads,
-//!    each with the FLOP rate of its matrix products against the sgemm peak at that thread
-//!    count; and the update right after 1,000 inline-actor steps (what
-//!    `env_steps_per_update = 1` does);
-//! 3. env steps/s of `lp3 train` with the samples-per-insert limiter at 32 and 256;
-//! 4. the E-step with and without `e_step_shared_state` in burn's target forward, on the toy
-//!    shape and on humanoid-walk's (67 observations, 21 actions).
+//!    512-512-256, batch 256, 20 action samples, 51 atoms) on one and two threads, with the
+//!    E-step critic forward's FLOP rate against the one-thread peak of the sgemm the learner
+//!    uses, on a large square product (measured by this program);
+//! 2. ms per update on cartpole-swingup's shapes at the control defaults and at Acme's sizes,
+//!    on one and two threads; each phase with the FLOP rate of its matrix products against the
+//!    sgemm peak at that thread count; and the update right after 1,000 inline-actor steps
+//!    (what `env_steps_per_update = 1` does);
+//! 3. env steps/s of `lp3 train` with the samples-per-insert limiter at 32 and 256.
+//!
+//! `-- updates` prints section 2's update times alone, in the lines that the previous
+//! version's benchmark printed, for a side-by-side comparison.
 //!
 //! The element-wise kernels run in their AVX2 versions where the CPU has them
-//! (`lp3_train::simd`); the first line says which.
+//! (`lp3_train::learner::simd`); the first line says which.
 
-use burn::tensor::{Device, Tensor, TensorData};
 use lp3_train::config::{Algorithm, TrainConfig};
 use lp3_train::env::make;
-use lp3_train::learner::{host, Learner, UpdateTimes, UpdateWork};
+use lp3_train::learner::{Learner, UpdateTimes, UpdateWork};
 use lp3_train::objective::Constraint;
 use lp3_train::problem::Problem;
 use lp3_train::replay::Transition;
@@ -35,44 +32,32 @@ fn main() {
         let threads = args.get(at + 1).and_then(|t| t.parse().ok()).unwrap_or(1);
         return profile_loop(threads);
     }
-    println!("element-wise kernels: {}", lp3_train::simd::active());
+    println!("element-wise kernels: {}", lp3_train::learner::simd::active());
+    if args.iter().any(|a| a == "updates") {
+        return updates_table();
+    }
     acme_sizes_section();
-    versions_table();
+    updates_table();
     rate_limited_runs();
-    shared_state_table();
 }
 
-/// Updates per second at Acme's sizes, the autodiff learner beside the host learner on one and
-/// two threads, with the E-step critic forward's FLOP rate against the measured peak.
+/// Updates per second at Acme's sizes on one and two threads, with the E-step critic
+/// forward's FLOP rate against the measured peak.
 fn acme_sizes_section() {
     let lines: Vec<_> = [
-        (Algorithm::MoMpo, Version::Autodiff),
-        (Algorithm::MoMpoD, Version::Autodiff),
-        (Algorithm::MoMpo, Version::HostLearner(1)),
-        (Algorithm::MoMpoD, Version::HostLearner(1)),
-        (Algorithm::MoMpo, Version::HostLearner(2)),
-        (Algorithm::MoMpoD, Version::HostLearner(2)),
+        (Algorithm::MoMpo, 1),
+        (Algorithm::MoMpoD, 1),
+        (Algorithm::MoMpo, 2),
+        (Algorithm::MoMpoD, 2),
     ]
     .into_iter()
-    .map(|(algo, version)| (algo, version, acme_sizes(algo, version)))
+    .map(|(algo, threads)| (algo, threads, acme_sizes(algo, threads)))
     .collect();
     // Measured after the updates above, on a warm core (a cold first measurement read low).
-    let (burn_peak, peak) = (matmul_peak(), sgemm_peak(1));
-    let mut before = std::collections::HashMap::new();
-    for (algo, version, (per_update, e_step, flops)) in lines {
-        let (name, vs) = match version {
-            Version::HostLearner(n) => (
-                format!("host learner, {n} thr"),
-                before.get(algo.name()).map(|b: &f64| b / per_update),
-            ),
-            _ => {
-                before.insert(algo.name(), per_update);
-                ("autodiff, 1 thr".to_string(), None)
-            }
-        };
-        let ratio = vs.map_or(String::new(), |r| format!(" ({r:.2}x autodiff)"));
+    let peak = sgemm_peak(1);
+    for (algo, threads, (per_update, e_step, flops)) in lines {
         println!(
-            "{:<9} {name:<20} {:>6.2} updates/s{ratio:<17} ({:>7.1} ms/update); E-step critic forward {:>6.1} ms = {:>6.2} GFLOP/s, {:.0}% of the one-thread peak",
+            "{:<9} learner, {threads} thr {:>6.2} updates/s ({:>7.1} ms/update); E-step critic forward {:>6.1} ms = {:>6.2} GFLOP/s, {:.0}% of the one-thread peak",
             algo.name(),
             1.0 / per_update,
             per_update * 1e3,
@@ -82,28 +67,26 @@ fn acme_sizes_section() {
         );
     }
     println!(
-        "peak: {:.2} GFLOP/s (1024x1024x1024 f32 matmul on one thread, best of 4, on matrixmultiply's sgemm, the host learner's; burn's backend reaches {:.2})",
-        peak / 1e9,
-        burn_peak / 1e9
+        "peak: {:.2} GFLOP/s (1024x1024x1024 f32 product on one thread, best of 4, on the learner's sgemm)",
+        peak / 1e9
     );
 }
 
 /// (seconds per update, seconds per E-step critic forward, that forward's FLOPs) of `algo`
-/// with `version` at Acme's sizes on the toy shape.
-fn acme_sizes(algo: Algorithm, version: Version) -> (f64, f64, f64) {
+/// on `threads` learner threads at Acme's sizes on the toy shape.
+fn acme_sizes(algo: Algorithm, threads: usize) -> (f64, f64, f64) {
     let task = "toy-fonseca-fleming";
     let mut cfg = TrainConfig::for_task(task, algo);
-    version.configure(&mut cfg);
+    cfg.learner_threads = threads;
     cfg.policy_hidden = vec![256, 256, 256];
     cfg.critic_hidden = vec![512, 512, 256];
     cfg.batch = 256;
     cfg.action_samples = 20;
     cfg.constraints = vec!["r2>=-0.5".into()];
-    cfg.e_step_shared_state = false;
     let spec = make(task).unwrap().spec().clone();
     let constraints: Vec<Constraint> = cfg.constraints.iter().map(|c| c.parse().unwrap()).collect();
     let problem = Problem::new(&spec, &constraints, cfg.gamma).unwrap();
-    let mut learner = Learner::new(cfg.clone(), spec.clone(), problem, Device::flex().autodiff());
+    let mut learner = Learner::new(cfg.clone(), spec.clone(), problem);
     let batch: Vec<Transition> = (0..cfg.batch)
         .map(|i| Transition {
             obs: vec![1.0],
@@ -130,65 +113,12 @@ fn acme_sizes(algo: Algorithm, version: Version) -> (f64, f64, f64) {
     let e_step = start.elapsed().as_secs_f64() / reps as f64;
     // FLOPs of the critic forward over N·B rows (2 per multiply-accumulate).
     let rows = (cfg.batch * cfg.action_samples) as f64;
-    let input = spec.obs_dim + spec.action_dim + learner.features.objectives.len();
+    let input = spec.obs_dim + spec.action_dim + learner.features().objectives.len();
     let mut widths = vec![input];
     widths.extend(&cfg.critic_hidden);
     widths.push(spec.objectives.len() * cfg.atoms);
     let macs: f64 = widths.windows(2).map(|w| (w[0] * w[1]) as f64).sum();
     (per_update, e_step, 2.0 * rows * macs)
-}
-
-/// The E-step and the update with and without `e_step_shared_state`, in burn's target forward.
-fn shared_state_table() {
-    println!("E-step with and without e_step_shared_state, through burn's target forward (host_learner and host_target_forward off), Acme sizes, ms:");
-    println!(
-        "{:<22} {:>16} {:>16} {:>9} {:>15} {:>15} {:>9}",
-        "shape (MO-MPO-D)",
-        "E-step repeated",
-        "E-step shared",
-        "ratio",
-        "update repeated",
-        "update shared",
-        "ratio"
-    );
-    for task in ["toy-fonseca-fleming", "humanoid-walk"] {
-        let (e0, u0) = e_step_and_update_ms(task, false);
-        let (e1, u1) = e_step_and_update_ms(task, true);
-        println!(
-            "{task:<22} {e0:>13.1} ms {e1:>13.1} ms {:>8.2}x {u0:>12.1} ms {u1:>12.1} ms {:>8.2}x",
-            e0 / e1,
-            u0 / u1
-        );
-    }
-}
-
-/// ms per E-step critic forward and per update, for `task`'s shape with Acme-sized networks
-/// and burn's target forward.
-fn e_step_and_update_ms(task: &str, shared: bool) -> (f64, f64) {
-    let (mut learner, batch) = learner_and_batch(task, 0.0, |cfg| {
-        cfg.policy_hidden = vec![256, 256, 256];
-        cfg.critic_hidden = vec![512, 512, 256];
-        cfg.batch = 256;
-        cfg.action_samples = 20;
-        cfg.e_step_shared_state = shared;
-        cfg.host_target_forward = false;
-        cfg.host_learner = false;
-    });
-    let refs: Vec<&Transition> = batch.iter().collect();
-    learner.step(&refs);
-    learner.e_step_q(&refs);
-    let reps = 5;
-    let start = Instant::now();
-    for _ in 0..reps {
-        std::hint::black_box(learner.e_step_q(&refs));
-    }
-    let e = start.elapsed().as_secs_f64() / reps as f64;
-    let start = Instant::now();
-    for _ in 0..reps {
-        learner.step(&refs);
-    }
-    let u = start.elapsed().as_secs_f64() / reps as f64;
-    (e * 1e3, u * 1e3)
 }
 
 /// A MO-MPO-D learner on `task` (its first cost constrained), its config changed by
@@ -217,36 +147,7 @@ fn learner_and_batch(
             next_obs: vec![0.1; spec.obs_dim],
         })
         .collect();
-    (Learner::new(cfg, spec, problem, Device::flex().autodiff()), batch)
-}
-
-/// Which learner, and where its forward-only passes run.
-#[derive(Clone, Copy)]
-enum Version {
-    /// Everything through burn's autodiff device (the learner before this changes).
-    Autodiff,
-    /// Forward-only passes on burn's plain backend (`plain_forward`), the rest as `Autodiff`.
-    Plain,
-    /// Target networks on the host (`host_target_forward`), online networks in burn.
-    HostTargets(usize),
-    /// Everything on the host (`host_learner`, the default), with this many threads.
-    HostLearner(usize),
-}
-
-impl Version {
-    fn configure(self, cfg: &mut TrainConfig) {
-        (
-            cfg.plain_forward,
-            cfg.host_target_forward,
-            cfg.host_learner,
-            cfg.learner_threads,
-        ) = match self {
-            Version::Autodiff => (false, false, false, 1),
-            Version::Plain => (true, false, false, 1),
-            Version::HostTargets(n) => (true, true, false, n),
-            Version::HostLearner(n) => (true, true, true, n),
-        };
-    }
+    (Learner::new(cfg, spec, problem), batch)
 }
 
 /// Mean phase times of `reps` updates (ms), their sum, and the ms of the update right after
@@ -261,7 +162,7 @@ struct Measured {
 fn update_ms(
     task: &str,
     sizes: Option<(Vec<usize>, Vec<usize>, usize)>,
-    version: Version,
+    threads: usize,
     acting: usize,
 ) -> Measured {
     let small = sizes.is_none();
@@ -271,7 +172,7 @@ fn update_ms(
             cfg.critic_hidden = critic;
             cfg.batch = batch;
         }
-        version.configure(cfg);
+        cfg.learner_threads = threads;
     });
     let refs: Vec<&Transition> = batch.iter().collect();
     learner.step(&refs);
@@ -321,7 +222,7 @@ fn update_ms(
 /// learner) against the sgemm peak at the same thread count.
 fn phases_table(lines: &[(&str, Measured, Measured)]) {
     let peaks = [sgemm_peak(1), sgemm_peak(2)];
-    println!("host learner phases: ms per update, the GFLOP/s of the phase's matrix products and their share of the sgemm peak at that thread count:");
+    println!("learner phases: ms per update, the GFLOP/s of the phase's matrix products and their share of the sgemm peak at that thread count:");
     println!(
         "{:<40} {:>24} {:>24} {:>24} {:>24}",
         "shape, threads", "critic", "E-step", "M-step", "Module 2"
@@ -348,60 +249,35 @@ fn phases_table(lines: &[(&str, Measured, Measured)]) {
         }
     }
     println!(
-        "sgemm peak (matrixmultiply, 1024x1024x1024 f32, rows split over the threads, best of 4): {:.1} GFLOP/s on 1 thread, {:.1} on 2",
+        "sgemm peak (the learner's, 1024x1024x1024 f32, rows split over the threads, best of 4): {:.1} GFLOP/s on 1 thread, {:.1} on 2",
         peaks[0] / 1e9,
         peaks[1] / 1e9
     );
 }
 
-fn versions_table() {
-    println!(
-        "learner versions, MO-MPO-D on cartpole-swingup's shapes (one constraint), ms per update, this run:"
-    );
-    println!("  autodiff: every pass through burn's autodiff (the learner before the speed work)");
-    println!("  plain: acting and Module 2 on burn's plain backend; host targets: target networks on the host, online networks in burn");
-    println!("  host learner: online networks, gradients and Adam on the host too (the default); N thr: learner threads");
-    println!(
-        "{:<34} {:>9} {:>9} {:>13} {:>15} {:>15} {:>9} {:>9}",
-        "shape",
-        "autodiff",
-        "plain",
-        "host targets",
-        "host learner 1",
-        "host learner 2",
-        "ratio 1",
-        "ratio 2"
-    );
+/// ms per update on cartpole-swingup's shapes, one and two threads, then each phase.
+fn updates_table() {
+    println!("learner, MO-MPO-D on cartpole-swingup's shapes (one constraint), ms per update, this run:");
+    println!("{:<34} {:>15} {:>15}", "shape", "learner 1 thr", "learner 2 thr");
     let acme = Some((vec![256, 256, 256], vec![512, 512, 256], 256));
     let shapes = [
         ("cartpole-swingup, control defaults", None),
         ("cartpole-swingup, Acme sizes", acme),
     ];
     let mut phase_lines = Vec::new();
-    for (name, sizes) in shapes.clone() {
+    for (name, sizes) in shapes {
         let task = "cartpole-swingup";
-        let a = update_ms(task, sizes.clone(), Version::Autodiff, 0).update;
-        let p = update_ms(task, sizes.clone(), Version::Plain, 0).update;
-        let t = update_ms(task, sizes.clone(), Version::HostTargets(1), 0).update;
-        let one = update_ms(task, sizes.clone(), Version::HostLearner(1), 0);
-        let two = update_ms(task, sizes, Version::HostLearner(2), 0);
-        println!(
-            "{name:<34} {a:>6.1} ms {p:>6.1} ms {t:>10.1} ms {:>12.1} ms {:>12.1} ms {:>8.2}x {:>8.2}x",
-            one.update,
-            two.update,
-            a / one.update,
-            a / two.update
-        );
+        let one = update_ms(task, sizes.clone(), 1, 0);
+        let two = update_ms(task, sizes, 2, 0);
+        println!("{name:<34} {:>12.2} ms {:>12.2} ms", one.update, two.update);
         phase_lines.push((name, one, two));
     }
-    println!("(ratio N: autodiff over host learner with N threads)");
     phases_table(&phase_lines);
     println!("acting between updates (the update right after 1,000 act_sample calls on 16 states, as the inline actor makes them), control defaults:");
-    let a = update_ms("cartpole-swingup", None, Version::Autodiff, 1000);
-    let h = update_ms("cartpole-swingup", None, Version::HostLearner(1), 1000);
+    let h = update_ms("cartpole-swingup", None, 1, 1000);
     println!(
-        "  autodiff {:.1} ms -> {:.1} ms after acting; host learner {:.1} ms -> {:.1} ms",
-        a.update, a.after_acting, h.update, h.after_acting
+        "  learner {:.1} ms -> {:.1} ms after acting",
+        h.update, h.after_acting
     );
 }
 
@@ -436,7 +312,7 @@ fn rate_limited_runs() {
 
 fn profile_loop(threads: usize) {
     let (mut learner, batch) = learner_and_batch("cartpole-swingup", 0.9, |cfg| {
-        Version::HostLearner(threads).configure(cfg)
+        cfg.learner_threads = threads;
     });
     let refs: Vec<&Transition> = batch.iter().collect();
     let start = Instant::now();
@@ -457,7 +333,7 @@ fn profile_loop(threads: usize) {
     );
 }
 
-/// FLOP/s of a 1024x1024x1024 f32 product on `matrixmultiply`'s sgemm (the host learner's),
+/// FLOP/s of a 1024x1024x1024 f32 product on the learner's sgemm (`matrixmultiply`),
 /// its rows split over `threads`, best of 4.
 fn sgemm_peak(threads: usize) -> f64 {
     let n = 1024;
@@ -494,22 +370,6 @@ fn sgemm_peak(threads: usize) -> f64 {
                 });
             }
         });
-        best = best.max(2.0 * (n * n * n) as f64 / start.elapsed().as_secs_f64());
-    }
-    best
-}
-
-/// FLOP/s of burn's 1024x1024x1024 f32 matmul on one thread, best of 3.
-fn matmul_peak() -> f64 {
-    let device = Device::flex();
-    let n = 1024;
-    let a: Tensor<2> = Tensor::from_data(TensorData::new(vec![0.5f32; n * n], [n, n]), &device);
-    let b: Tensor<2> = Tensor::from_data(TensorData::new(vec![0.25f32; n * n], [n, n]), &device);
-    host(a.clone().matmul(b.clone()));
-    let mut best = 0.0f64;
-    for _ in 0..3 {
-        let start = Instant::now();
-        host(a.clone().matmul(b.clone()));
         best = best.max(2.0 * (n * n * n) as f64 / start.elapsed().as_secs_f64());
     }
     best

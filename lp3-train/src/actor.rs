@@ -84,7 +84,7 @@ impl Actor {
         for _ in 0..count {
             envs.push(task.make()?);
         }
-        let k = learner.spec.objectives.len();
+        let k = learner.spec().objectives.len();
         let mut actor = Actor {
             episodes: Vec::with_capacity(count),
             prefs: Vec::new(),
@@ -97,7 +97,7 @@ impl Actor {
             let o = actor.reset(i)?;
             actor
                 .episodes
-                .push(EpisodeState::new(o, learner.cfg.n_step, learner.cfg.gamma, k));
+                .push(EpisodeState::new(o, learner.cfg().n_step, learner.cfg().gamma, k));
             actor.prefs.push(learner.draw_preference());
         }
         Ok(actor)
@@ -112,7 +112,7 @@ impl Actor {
     pub fn step(&mut self, learner: &mut Learner, replay: &mut Replay) -> Result<(), EnvError> {
         let obs: Vec<&[f32]> = self.episodes.iter().map(|e| e.obs.as_slice()).collect();
         let actions = learner.act_sample(&obs, &self.prefs);
-        let a = learner.spec.action_dim;
+        let a = learner.spec().action_dim;
         for i in 0..self.envs.len() {
             let action = actions[i * a..(i + 1) * a].to_vec();
             let step = self.envs[i].step(&action)?;

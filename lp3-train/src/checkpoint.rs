@@ -14,12 +14,7 @@
 //! the restored policy before learning again. Episodes in progress are never saved: the actors
 //! start fresh episodes from the saved seed counter.
 
-use crate::host_forward::{HostCritic, HostPolicy};
-use crate::host_learner::HostLearner;
-use crate::learner::{adam, Learner};
-use crate::preference::PreferenceModule;
-use burn::module::Module;
-use burn::optim::ModuleOptimizer;
+use crate::learner::{Learner, ModuleState, NetworkState, RestoreError};
 use rand_chacha::ChaCha12Rng;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -76,42 +71,39 @@ pub enum CheckpointError {
 /// Why the learner's state could not be turned into checkpoint parts or read back from them.
 #[derive(Debug, thiserror::Error)]
 pub enum StateError {
-    /// burn refused a record.
-    #[error("{part}: {reason}")]
-    Record {
-        /// Which part.
-        part: &'static str,
-        /// burn's message.
-        reason: String,
-    },
     /// A part is missing from the checkpoint.
     #[error("checkpoint has no part {0:?}")]
     Missing(&'static str),
-    /// A part the run's configuration has no use for (its config.toml was edited).
-    #[error("checkpoint has a part {0:?} that the run's configuration does not use")]
-    Unexpected(&'static str),
-    /// The host-side state does not parse.
+    /// A part of a learner or an option that lp3 no longer has.
+    #[error("checkpoint has a part {part:?}: {why}; it cannot be resumed by this version")]
+    Removed {
+        /// The part.
+        part: &'static str,
+        /// What wrote it.
+        why: &'static str,
+    },
+    /// The module state does not parse.
     #[error("learner state: {0}")]
     Json(#[from] serde_json::Error),
-    /// The host learner's networks do not decode.
-    #[error("host learner state: {0}")]
+    /// The networks do not decode.
+    #[error("learner networks: {0}")]
     Networks(#[from] postcard::Error),
-    /// The host learner's networks have other sizes than the run's configuration.
-    #[error("host learner state: the checkpoint's network or dual sizes differ from the configuration's")]
-    Sizes,
+    /// The learner refused the state.
+    #[error("learner networks: {0}")]
+    Restore(#[from] RestoreError),
 }
 
-/// The host learner's part of a checkpoint: online networks, duals and Adam states, and the
-/// target networks.
-type HostNetworks = (HostLearner, (HostPolicy, HostCritic));
-
-/// The host-side part of the learner's state.
-#[derive(serde::Serialize, serde::Deserialize)]
-struct HostState {
-    preference: PreferenceModule,
-    rng: ChaCha12Rng,
-    steps: usize,
-}
+/// Parts that earlier versions wrote and this one cannot continue from.
+const REMOVED_PARTS: [(&str, &str); 2] = [
+    (
+        "opt_policy",
+        "written by the burn learner (host_learner = false), removed with burn",
+    ),
+    (
+        "action_penalty",
+        "written with action_penalty = true, an option removed as measured worse",
+    ),
+];
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
     move |source| CheckpointError::Io {
@@ -211,121 +203,32 @@ pub fn read(dir: &Path, learner: &mut Learner) -> Result<Option<Restored>, Check
     Ok(Some(Restored { run, replay }))
 }
 
-/// Everything the learner needs to continue exactly where it is, as named byte parts:
-/// online and target networks, duals, the three Adam states, Module 2, the RNG, the step.
+/// Everything the learner needs to continue exactly where it is, as named byte parts: the
+/// networks (online and target networks, duals, the three Adam states) and Module 2 with the
+/// generator and the step.
 fn learner_parts(learner: &Learner) -> Result<Vec<(&'static str, Vec<u8>)>, StateError> {
-    fn module<M: Module>(part: &'static str, m: &M) -> Result<(&'static str, Vec<u8>), StateError> {
-        let bytes = m
-            .clone()
-            .into_record()
-            .into_bytes()
-            .map_err(|e| StateError::Record {
-                part,
-                reason: e.to_string(),
-            })?;
-        Ok((part, bytes.to_vec()))
-    }
-    fn optimizer(part: &'static str, o: &ModuleOptimizer) -> Result<(&'static str, Vec<u8>), StateError> {
-        let bytes = o.into_bytes().map_err(|e| StateError::Record {
-            part,
-            reason: e.to_string(),
-        })?;
-        Ok((part, bytes.to_vec()))
-    }
-    let host = HostState {
-        preference: learner.preference.clone(),
-        rng: learner.rng.clone(),
-        steps: learner.steps,
-    };
-    if let (Some(h), Some(targets)) = (&learner.host_learner, &learner.host_targets) {
-        let networks = postcard::to_allocvec(&(h, targets))?;
-        let mut parts = vec![("host_networks", networks), ("host", serde_json::to_vec(&host)?)];
-        if let Some(p) = &learner.action_penalty {
-            parts.push(("action_penalty", postcard::to_allocvec(p)?));
-        }
-        return Ok(parts);
-    }
     Ok(vec![
-        module("policy", &learner.policy)?,
-        module("target_policy", &learner.target_policy)?,
-        module("critic", &learner.critic)?,
-        module("target_critic", &learner.target_critic)?,
-        module("duals", &learner.improvement.duals)?,
-        optimizer("opt_policy", &learner.opt_policy)?,
-        optimizer("opt_critic", &learner.opt_critic)?,
-        optimizer("opt_duals", &learner.opt_duals)?,
-        ("host", serde_json::to_vec(&host)?),
+        ("host_networks", postcard::to_allocvec(&learner.network_state())?),
+        ("host", serde_json::to_vec(&learner.module_state())?),
     ])
 }
 
 /// Restores what [`learner_parts`] wrote into a learner built with the same config.
 fn restore_learner(learner: &mut Learner, parts: &[(String, Vec<u8>)]) -> Result<(), StateError> {
+    for (part, why) in REMOVED_PARTS {
+        if parts.iter().any(|(n, _)| n == part) {
+            return Err(StateError::Removed { part, why });
+        }
+    }
     let get = |part: &'static str| {
         parts
             .iter()
             .find(|(n, _)| n == part)
-            .map(|(_, b)| burn::tensor::Bytes::from_bytes_vec(b.clone()))
+            .map(|(_, b)| b.as_slice())
             .ok_or(StateError::Missing(part))
     };
-    fn module<M: Module>(part: &'static str, m: M, bytes: burn::tensor::Bytes) -> Result<M, StateError> {
-        let record = burn::store::ModuleRecord::from_bytes(bytes).map_err(|e| StateError::Record {
-            part,
-            reason: e.to_string(),
-        })?;
-        m.try_load_record(record).map_err(|e| StateError::Record {
-            part,
-            reason: e.to_string(),
-        })
-    }
-    fn optimizer(
-        part: &'static str,
-        o: ModuleOptimizer,
-        bytes: burn::tensor::Bytes,
-    ) -> Result<ModuleOptimizer, StateError> {
-        o.from_bytes(bytes).map_err(|e| StateError::Record {
-            part,
-            reason: e.to_string(),
-        })
-    }
-    if let Some(current) = &learner.host_learner {
-        let (h, targets): HostNetworks = postcard::from_bytes(&get("host_networks")?)?;
-        if !current.fits(&h) {
-            return Err(StateError::Sizes);
-        }
-        learner.host_learner = Some(h);
-        learner.host_targets = Some(targets);
-        if learner.action_penalty.is_some() {
-            learner.action_penalty = Some(postcard::from_bytes(&get("action_penalty")?)?);
-        } else if get("action_penalty").is_ok() {
-            return Err(StateError::Unexpected("action_penalty"));
-        }
-        return restore_host_state(learner, &get("host")?);
-    }
-    learner.policy = module("policy", learner.policy.clone(), get("policy")?)?;
-    learner.target_policy = module(
-        "target_policy",
-        learner.target_policy.clone(),
-        get("target_policy")?,
-    )?;
-    learner.critic = module("critic", learner.critic.clone(), get("critic")?)?;
-    learner.target_critic = module(
-        "target_critic",
-        learner.target_critic.clone(),
-        get("target_critic")?,
-    )?;
-    learner.copy_targets_to_host();
-    learner.improvement.duals = module("duals", learner.improvement.duals.clone(), get("duals")?)?;
-    learner.opt_policy = optimizer("opt_policy", adam(&learner.cfg), get("opt_policy")?)?;
-    learner.opt_critic = optimizer("opt_critic", adam(&learner.cfg), get("opt_critic")?)?;
-    learner.opt_duals = optimizer("opt_duals", adam(&learner.cfg), get("opt_duals")?)?;
-    restore_host_state(learner, &get("host")?)
-}
-
-/// Module 2, the RNG and the step count from the `host` part.
-fn restore_host_state(learner: &mut Learner, bytes: &[u8]) -> Result<(), StateError> {
-    let host: HostState = serde_json::from_slice(bytes)?;
-    learner.preference = host.preference;
-    learner.rng = host.rng;
-    learner.steps = host.steps;
+    let networks: NetworkState = postcard::from_bytes(get("host_networks")?)?;
+    let modules: ModuleState = serde_json::from_slice(get("host")?)?;
+    learner.restore(networks, modules)?;
     Ok(())
 }

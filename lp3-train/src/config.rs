@@ -65,33 +65,6 @@ pub enum PreferenceFitness {
     Episodes,
 }
 
-/// Which next action the TD target of a constrained objective is taken at.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ConstraintTarget {
-    /// Drawn from the target policy, like every other objective: the critic learns the
-    /// exploring policy's cost-to-go.
-    #[default]
-    Sampled,
-    /// The target policy's mean, clipped to the bounds: the critic learns the cost-to-go of
-    /// the deterministic policy that is deployed and judged, which is what Module 2's Q̄ then
-    /// compares with the threshold.
-    Mean,
-}
-
-/// What `grad_clip` bounds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum GradClipScope {
-    /// Each parameter tensor's gradient, separately, networks and duals alike (burn's
-    /// per-parameter norm clipping).
-    #[default]
-    Parameter,
-    /// Each network's gradients by their global norm, the duals not clipped (Acme's MPO).
-    /// Host learner only.
-    Global,
-}
-
 /// A run's configuration. Saved as `config.toml` in the run directory.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -136,9 +109,6 @@ pub struct TrainConfig {
     /// How many standard errors of its certification episodes a support point's constraints
     /// must hold by to keep its mass (`mean − z·SE ≥ threshold` for `>=`). 0: on the mean.
     pub certify_confidence: f32,
-    /// burn device the learner runs on: `flex` (burn's pure-Rust CPU backend). A run-time
-    /// choice so that a GPU backend can be added without touching the algorithms.
-    pub device: String,
 
     // --- data ---
     /// Environment steps collected before each learner step (1 / samples-per-insert × batch).
@@ -177,29 +147,7 @@ pub struct TrainConfig {
     // --- policy improvement (Module 1) ---
     /// Actions sampled per state in the E-step.
     pub action_samples: usize,
-    /// Next actions sampled per transition for the TD target; the target distribution is
-    /// their average (Acme's MPO averages over its E-step's samples). 1: one sample.
-    pub target_action_samples: usize,
-    /// The next action of a constrained objective's TD target (`docs/algorithms.md` §2).
-    pub constraint_target: ConstraintTarget,
-    /// E-step: compute the state part of the critic's first layer once per state instead of
-    /// once per sampled action (`cargo xtask bench learner` measures both).
-    pub e_step_shared_state: bool,
-    /// Run the forward-only passes (target networks in the TD target and the E-step, acting,
-    /// Module 2's Q̄) on the backend without autodiff, so they record no graph that every
-    /// backward then has to clean up. Same values either way; `false` keeps them on the autodiff
-    /// device (`cargo xtask bench learner` measures both).
-    pub plain_forward: bool,
-    /// Evaluate the target networks (TD target, E-step) on the host with sgemm and vectorized
-    /// polynomial activations ([`crate::host_forward`]) instead of burn; the E-step then always
-    /// shares the state part of the critic's first layer. Values agree to about 1e-6.
-    pub host_target_forward: bool,
-    /// Train the online networks on the host ([`crate::host_learner`]: hand-written gradients
-    /// on sgemm, checked against burn's autodiff in unit tests) instead of with burn's autodiff
-    /// and optimizer. Implies `host_target_forward`. `false` keeps the burn learner
-    /// (`cargo xtask bench learner` measures both).
-    pub host_learner: bool,
-    /// Threads of the host learner's batched forwards (the E-step's critic, Module 2's Q̄).
+    /// Threads of the learner's batched forwards (the E-step's critic, Module 2's Q̄).
     /// 0: every core ([`TrainConfig::learner_thread_count`]). The count does not change results.
     pub learner_threads: usize,
     /// E-step KL bound of the task objective (MO-MPO), and of the scalarized Q (LS).
@@ -221,19 +169,10 @@ pub struct TrainConfig {
     pub lr_critic: f64,
     /// Adam learning rate of the temperatures and α.
     pub lr_dual: f64,
-    /// Adam epsilon (burn's default is 1e-5; Acme/optax use 1e-8).
+    /// Adam epsilon (Acme's and optax's 1e-8).
     pub adam_epsilon: f32,
-    /// Gradient-norm clip, applied as `grad_clip_scope` says.
+    /// Gradient-norm clip: each parameter tensor's gradient is scaled to at most this norm.
     pub grad_clip: f32,
-    /// What the clip bounds: each parameter's gradient (default) or each network's global norm
-    /// (Acme's rule).
-    pub grad_clip_scope: GradClipScope,
-    /// Action penalization (Acme's MPO, from MO-MPO): sampled actions outside the action box
-    /// score `−‖a − clip(a)‖₂` in an E-step of their own, with KL bound `epsilon_penalty`
-    /// (`lp3_train::action_penalty`). Host learner only.
-    pub action_penalty: bool,
-    /// The penalty's KL bound ε_p (Acme's default 1e-3).
-    pub epsilon_penalty: f32,
 
     // --- preference learning (Module 2) ---
     /// Step size of Module 2 (slow: paper §6): Adam's learning rate for a single learned
@@ -246,9 +185,6 @@ pub struct TrainConfig {
     pub preference_range: (f32, f32),
     /// Support of p(ε_k) for each constrained objective (MO-MPO-D): KL bounds, increasing.
     pub preference_support: Vec<f32>,
-    /// Scale s of the ε feature the networks see (MO-MPO-D): ln ε over the support is mapped
-    /// onto [−s, s] (`docs/algorithms.md` §5). 1 keeps the feature in [−1, 1].
-    pub preference_feature_scale: f32,
     /// Temperature τ of p(ε) (MO-MPO-D), relative to the constraint's threshold: p(ε) settles at
     /// `p_i ∝ exp(f_i / (|β| τ))`, so a point violating by τ·|β| keeps e⁻¹ of a satisfying
     /// point's mass. `lr_preference · τ` is the rate at which it settles (must be < 1).
@@ -264,11 +200,6 @@ pub struct TrainConfig {
     /// without moving it: the policy first learns the task at `preference_init` (or p(ε)'s
     /// initial distribution) before the constraint's weight starts to follow its fitness.
     pub preference_warmup: usize,
-    /// Learner steps during which the constrained objectives' E-step weights stay out of the
-    /// M-step (MO-MPO family, host learner): the policy improves on the task (and the action
-    /// penalty) alone, as MPO would, while the constrained objectives' critics and temperatures
-    /// still train. Then their weights join (0: from the first step).
-    pub constraint_warmup: usize,
     /// The step rule of a single learned preference: `adam` or `proportional`.
     pub preference_step: PreferenceStep,
     /// With `preference_step = "proportional"`: the relative gap `f / |threshold|` is clamped to
@@ -301,7 +232,6 @@ impl Default for TrainConfig {
             certify_episodes: 10,
             certify_confidence: 0.0,
             certify_constraints: Vec::new(),
-            device: "flex".into(),
             env_steps_per_update: 16,
             actors: 0,
             actor_refresh: 50,
@@ -316,12 +246,6 @@ impl Default for TrainConfig {
             init_scale: 0.7,
             target_update_period: 100,
             action_samples: 20,
-            target_action_samples: 1,
-            constraint_target: ConstraintTarget::Sampled,
-            e_step_shared_state: true,
-            plain_forward: true,
-            host_target_forward: true,
-            host_learner: true,
             learner_threads: 0,
             epsilon_task: 0.1,
             epsilon_mean: 1e-3,
@@ -334,19 +258,14 @@ impl Default for TrainConfig {
             lr_dual: 1e-2,
             adam_epsilon: 1e-8,
             grad_clip: 40.0,
-            grad_clip_scope: GradClipScope::Parameter,
-            action_penalty: false,
-            epsilon_penalty: 1e-3,
             lr_preference: 1e-2,
             preference_init: 0.1,
             preference_range: (1e-3, 1.0),
             preference_support: vec![0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5],
-            preference_feature_scale: 1.0,
             preference_temperature: 0.1,
             fitness_window: 0,
             preference_explore: 0.1,
             preference_warmup: 0,
-            constraint_warmup: 0,
             preference_step: PreferenceStep::Adam,
             preference_gap_cap: 0.0,
             preference_fitness: PreferenceFitness::Critic,
@@ -368,10 +287,77 @@ pub struct ConfigError {
     pub rule: &'static str,
 }
 
+/// The commit that removed the fields of [`REMOVED_FIELDS`].
+pub const REMOVED_IN: &str = "the commit \"One learner\" (issue 29)";
+
+/// Fields that earlier versions had, with the value that kept their old behaviour: the
+/// implementation switches of the burn learner, and the options measured as not helping
+/// (`docs/algorithms.md`, "Removed options").
+pub const REMOVED_FIELDS: [(&str, &str); 12] = [
+    ("device", "\"flex\""),
+    ("e_step_shared_state", "true"),
+    ("plain_forward", "true"),
+    ("host_target_forward", "true"),
+    ("host_learner", "true"),
+    ("constraint_target", "\"sampled\""),
+    ("target_action_samples", "1"),
+    ("grad_clip_scope", "\"parameter\""),
+    ("action_penalty", "false"),
+    ("epsilon_penalty", "0.001"),
+    ("preference_feature_scale", "1.0"),
+    ("constraint_warmup", "0"),
+];
+
+/// Why a config file could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigFileError {
+    /// Not TOML, an unknown field, or a value of the wrong type.
+    #[error("{0}")]
+    Toml(#[from] toml::de::Error),
+    /// A field that this version removed, set to a value that changed behaviour.
+    #[error("{field} = {value}: this field was removed in {commit}; only its old default {default} (no effect) is still read")]
+    Removed {
+        /// The field.
+        field: &'static str,
+        /// Its value in the file.
+        value: String,
+        /// The value that is still read.
+        default: &'static str,
+        /// [`REMOVED_IN`].
+        commit: &'static str,
+    },
+}
+
+/// `table` without the [`REMOVED_FIELDS`] it holds at their old defaults, and a note for each.
+fn without_removed_fields(mut table: toml::Table) -> Result<(toml::Table, Vec<String>), ConfigFileError> {
+    let mut notes = Vec::new();
+    for (field, default) in REMOVED_FIELDS {
+        let Some(value) = table.remove(field) else {
+            continue;
+        };
+        let old: toml::Value = toml::from_str::<toml::Table>(&format!("v = {default}"))
+            .expect("the defaults are TOML")
+            .remove("v")
+            .expect("one value");
+        if value != old {
+            return Err(ConfigFileError::Removed {
+                field,
+                value: value.to_string(),
+                default,
+                commit: REMOVED_IN,
+            });
+        }
+        notes.push(format!(
+            "note: config field {field} = {default} ignored: removed in {REMOVED_IN}, this was its only behaviour"
+        ));
+    }
+    Ok((table, notes))
+}
+
 impl TrainConfig {
     /// Acme's replay ratio: one update per environment step on batches of 256 (each
     /// transition sampled 256 times on average), learning from 5,000 transitions on. Measured
-    /// on cartpole-swingup (`docs/results.md`): it learns in 20k–60k environment steps where the
+    /// on cartpole-swingup (`docs/journal.md`): it learns in 20k–60k environment steps where the
     /// control defaults' 8 samples per insert had not begun to swing up by 30k.
     pub fn at_acme_replay_ratio(&mut self) {
         self.env_steps_per_update = 1;
@@ -441,90 +427,48 @@ impl TrainConfig {
         c
     }
 
+    /// A config file's text, with the fields that earlier versions had and this one removed:
+    /// at their old default such a field is dropped with a note (returned, one line each);
+    /// set to anything else it is refused, named with the commit that removed it.
+    pub fn from_toml(text: &str) -> Result<(Self, Vec<String>), ConfigFileError> {
+        let (table, notes) = without_removed_fields(toml::from_str(text)?)?;
+        Ok((table.try_into()?, notes))
+    }
+
     /// A config file read over the defaults of its task and algorithm
     /// ([`TrainConfig::for_task`]): fields the file leaves out take the task's values, not the
-    /// generic defaults. `task` / `algo` override the file's own (the CLI flags).
+    /// generic defaults. `task` / `algo` override the file's own (the CLI flags). Removed fields
+    /// are treated as [`TrainConfig::from_toml`] treats them; their notes are returned.
     pub fn from_toml_over_task_defaults(
         text: &str,
         task: Option<&str>,
         algo: Option<Algorithm>,
-    ) -> Result<Self, toml::de::Error> {
-        let file: toml::Table = toml::from_str(text)?;
+    ) -> Result<(Self, Vec<String>), ConfigFileError> {
+        let (file, notes) = without_removed_fields(toml::from_str(text)?)?;
         // Unknown fields and bad values are reported against the file alone.
-        let plain: TrainConfig = toml::from_str(text)?;
+        let plain: TrainConfig = file.clone().try_into()?;
         let task = task.unwrap_or(&plain.task);
         let algo = algo.unwrap_or(plain.algo);
-        let mut merged: toml::Table =
-            toml::from_str(&toml::to_string(&TrainConfig::for_task(task, algo)).expect("configs serialize"))?;
+        let mut merged = toml::Table::try_from(TrainConfig::for_task(task, algo)).expect("configs serialize");
         merged.extend(file);
-        toml::from_str(&toml::to_string(&merged).expect("tables serialize"))
+        Ok((merged.try_into()?, notes))
     }
 
     /// Checks every field; the first bad one is named.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let bad = |field, value: &dyn std::fmt::Display, rule| {
-            Err(ConfigError {
-                field,
-                value: value.to_string(),
-                rule,
-            })
-        };
-        if self.device != "flex" {
-            return bad(
-                "device",
-                &self.device,
-                "only \"flex\" (burn's CPU backend) is built in",
-            );
-        }
+        self.validate_run()?;
+        self.validate_data()?;
+        self.validate_networks()?;
+        self.validate_improvement()?;
+        self.validate_preference()
+    }
+
+    fn validate_run(&self) -> Result<(), ConfigError> {
         if self.steps == 0 {
             return bad("steps", &self.steps, "must be at least 1");
         }
-        if self.batch == 0 {
-            return bad("batch", &self.batch, "must be at least 1");
-        }
-        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
-            return bad("gamma", &self.gamma, "must be in (0, 1]");
-        }
-        if self.n_step == 0 {
-            return bad("n_step", &self.n_step, "must be at least 1");
-        }
-        if self.atoms < 2 {
-            return bad("atoms", &self.atoms, "must be at least 2");
-        }
-        if self.action_samples < 2 {
-            return bad("action_samples", &self.action_samples, "must be at least 2");
-        }
-        if self.target_action_samples == 0 {
-            return bad(
-                "target_action_samples",
-                &self.target_action_samples,
-                "must be at least 1",
-            );
-        }
-        if self.target_action_samples > 1 && !self.host_target_forward {
-            return bad(
-                "target_action_samples",
-                &self.target_action_samples,
-                "above 1 needs host_target_forward = true",
-            );
-        }
-        if !(self.preference_gap_cap.is_finite() && self.preference_gap_cap >= 0.0) {
-            return bad(
-                "preference_gap_cap",
-                &self.preference_gap_cap,
-                "must be finite and at least 0 (0: not clamped)",
-            );
-        }
-        if self.preference_fitness == PreferenceFitness::Episodes {
-            if self.fitness_every == 0 {
-                return bad("fitness_every", &self.fitness_every, "must be at least 1");
-            }
-            if self.fitness_episodes == 0 {
-                return bad("fitness_episodes", &self.fitness_episodes, "must be at least 1");
-            }
-        }
-        if self.grad_clip_scope == GradClipScope::Global && !self.host_learner {
-            return bad("grad_clip_scope", &"global", "needs host_learner = true");
+        if self.log_every == 0 {
+            return bad("log_every", &0, "must be at least 1");
         }
         if !(self.certify_confidence.is_finite() && self.certify_confidence >= 0.0) {
             return bad(
@@ -540,55 +484,68 @@ impl TrainConfig {
                 "needs certify_episodes of at least 2 (one episode has no standard error)",
             );
         }
-        if self.action_penalty && !self.host_learner {
-            return bad("action_penalty", &true, "needs host_learner = true");
+        Ok(())
+    }
+
+    fn validate_data(&self) -> Result<(), ConfigError> {
+        if self.batch == 0 {
+            return bad("batch", &self.batch, "must be at least 1");
         }
-        if self.constraint_warmup > 0 && !self.host_learner {
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            return bad("gamma", &self.gamma, "must be in (0, 1]");
+        }
+        if self.n_step == 0 {
+            return bad("n_step", &self.n_step, "must be at least 1");
+        }
+        if self.replay_max < self.batch || self.replay_min > self.replay_max {
             return bad(
-                "constraint_warmup",
-                &self.constraint_warmup,
-                "needs host_learner = true",
+                "replay_max",
+                &self.replay_max,
+                "must hold at least a batch and replay_min",
             );
         }
-        if self.constraint_warmup > 0 && self.algo == Algorithm::Ls {
-            return bad(
-                "constraint_warmup",
-                &self.constraint_warmup,
-                "needs an MO-MPO algorithm (LP3[LS] has one scalarized E-step)",
-            );
+        for (field, v) in [
+            ("env_steps_per_update", self.env_steps_per_update),
+            ("actor_refresh", self.actor_refresh),
+        ] {
+            if v == 0 {
+                return bad(field, &v, "must be at least 1");
+            }
         }
-        if !(self.epsilon_penalty.is_finite() && self.epsilon_penalty > 0.0) {
-            return bad(
-                "epsilon_penalty",
-                &self.epsilon_penalty,
-                "must be finite and above 0",
-            );
+        Ok(())
+    }
+
+    fn validate_networks(&self) -> Result<(), ConfigError> {
+        for (field, widths) in [
+            ("policy_hidden", &self.policy_hidden),
+            ("critic_hidden", &self.critic_hidden),
+        ] {
+            if widths.is_empty() || widths.contains(&0) {
+                return bad(field, &format!("{widths:?}"), "needs one or more non-zero widths");
+            }
         }
-        if self.constraint_target == ConstraintTarget::Mean && !self.host_target_forward {
-            return bad("constraint_target", &"mean", "needs host_target_forward = true");
+        if self.atoms < 2 {
+            return bad("atoms", &self.atoms, "must be at least 2");
         }
-        if self.policy_hidden.is_empty() || self.policy_hidden.contains(&0) {
-            return bad(
-                "policy_hidden",
-                &format!("{:?}", self.policy_hidden),
-                "needs one or more non-zero widths",
-            );
+        if !(self.init_scale.is_finite() && self.init_scale > 0.0) {
+            return bad("init_scale", &self.init_scale, "must be positive and finite");
         }
-        if self.critic_hidden.is_empty() || self.critic_hidden.contains(&0) {
-            return bad(
-                "critic_hidden",
-                &format!("{:?}", self.critic_hidden),
-                "needs one or more non-zero widths",
-            );
+        if self.target_update_period == 0 {
+            return bad("target_update_period", &0, "must be at least 1");
+        }
+        Ok(())
+    }
+
+    fn validate_improvement(&self) -> Result<(), ConfigError> {
+        if self.action_samples < 2 {
+            return bad("action_samples", &self.action_samples, "must be at least 2");
         }
         for (field, v) in [
             ("epsilon_task", self.epsilon_task),
             ("epsilon_mean", self.epsilon_mean),
             ("epsilon_stddev", self.epsilon_stddev),
-            ("init_scale", self.init_scale),
             ("adam_epsilon", self.adam_epsilon),
             ("grad_clip", self.grad_clip),
-            ("preference_init", self.preference_init),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return bad(field, &v, "must be positive and finite");
@@ -603,6 +560,14 @@ impl TrainConfig {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(field, &v, "must be non-negative and finite");
             }
+        }
+        Ok(())
+    }
+
+    fn validate_preference(&self) -> Result<(), ConfigError> {
+        let init = self.preference_init;
+        if !(init.is_finite() && init > 0.0) {
+            return bad("preference_init", &init, "must be positive and finite");
         }
         let t = self.preference_temperature;
         if !(t.is_finite() && t > 0.0 && self.lr_preference * t as f64 <= 1.0) {
@@ -635,30 +600,31 @@ impl TrainConfig {
                 "needs positive, strictly increasing values",
             );
         }
-        let fs = self.preference_feature_scale;
-        if !(fs > 0.0 && fs.is_finite()) {
-            return bad("preference_feature_scale", &fs, "needs a positive, finite scale");
-        }
-        if self.replay_max < self.batch || self.replay_min > self.replay_max {
+        if !(self.preference_gap_cap.is_finite() && self.preference_gap_cap >= 0.0) {
             return bad(
-                "replay_max",
-                &self.replay_max,
-                "must hold at least a batch and replay_min",
+                "preference_gap_cap",
+                &self.preference_gap_cap,
+                "must be finite and at least 0 (0: not clamped)",
             );
         }
-        if self.log_every == 0
-            || self.env_steps_per_update == 0
-            || self.target_update_period == 0
-            || self.actor_refresh == 0
-        {
-            return bad(
-                "log_every/env_steps_per_update/target_update_period/actor_refresh",
-                &0,
-                "must be at least 1",
-            );
+        if self.preference_fitness == PreferenceFitness::Episodes {
+            if self.fitness_every == 0 {
+                return bad("fitness_every", &self.fitness_every, "must be at least 1");
+            }
+            if self.fitness_episodes == 0 {
+                return bad("fitness_episodes", &self.fitness_episodes, "must be at least 1");
+            }
         }
         Ok(())
     }
+}
+
+fn bad(field: &'static str, value: &dyn std::fmt::Display, rule: &'static str) -> Result<(), ConfigError> {
+    Err(ConfigError {
+        field,
+        value: value.to_string(),
+        rule,
+    })
 }
 
 #[cfg(test)]
@@ -676,7 +642,7 @@ mod tests {
 
     #[test]
     fn a_config_file_overrides_only_what_it_names() {
-        let c = TrainConfig::from_toml_over_task_defaults(
+        let (c, _) = TrainConfig::from_toml_over_task_defaults(
             "task = \"cartpole-swingup\"\nalgo = \"ls\"\nsteps = 7\n",
             None,
             None,
@@ -704,13 +670,6 @@ mod tests {
             ..TrainConfig::default()
         };
         assert_eq!(c.validate().unwrap_err().field, "preference_support");
-        for scale in [0.0, -1.0, f32::NAN, f32::INFINITY] {
-            let c = TrainConfig {
-                preference_feature_scale: scale,
-                ..TrainConfig::default()
-            };
-            assert_eq!(c.validate().unwrap_err().field, "preference_feature_scale");
-        }
         assert!(toml::from_str::<TrainConfig>("no_such_field = 1").is_err());
     }
 
@@ -732,18 +691,6 @@ mod tests {
         ] {
             assert_eq!(c.validate().unwrap_err().field, field);
         }
-        let mean = TrainConfig {
-            constraint_target: ConstraintTarget::Mean,
-            host_target_forward: false,
-            ..TrainConfig::default()
-        };
-        assert_eq!(mean.validate().unwrap_err().field, "constraint_target");
-        let global = TrainConfig {
-            grad_clip_scope: GradClipScope::Global,
-            host_learner: false,
-            ..TrainConfig::default()
-        };
-        assert_eq!(global.validate().unwrap_err().field, "grad_clip_scope");
         for (z, episodes) in [(-1.0, 10), (f32::INFINITY, 10), (2.0, 1)] {
             let c = TrainConfig {
                 certify_confidence: z,
@@ -752,40 +699,45 @@ mod tests {
             };
             assert_eq!(c.validate().unwrap_err().field, "certify_confidence");
         }
-        let penalty_on_burn = TrainConfig {
-            action_penalty: true,
-            host_learner: false,
-            ..TrainConfig::default()
-        };
-        assert_eq!(penalty_on_burn.validate().unwrap_err().field, "action_penalty");
-        let warmup = |algo, host_learner| TrainConfig {
-            algo,
-            host_learner,
-            constraint_warmup: 1000,
-            ..TrainConfig::default()
-        };
-        warmup(Algorithm::MoMpoD, true).validate().unwrap();
-        for c in [warmup(Algorithm::Ls, true), warmup(Algorithm::MoMpoD, false)] {
-            assert_eq!(c.validate().unwrap_err().field, "constraint_warmup");
-        }
-        for bound in [0.0, -1e-3, f32::NAN] {
-            let c = TrainConfig {
-                epsilon_penalty: bound,
-                ..TrainConfig::default()
-            };
-            assert_eq!(c.validate().unwrap_err().field, "epsilon_penalty");
-        }
-        TrainConfig {
-            action_penalty: true,
-            ..TrainConfig::default()
-        }
-        .validate()
-        .unwrap();
-        let parsed: TrainConfig =
-            toml::from_str("preference_fitness = \"episodes\"\nconstraint_target = \"mean\"").unwrap();
-        assert_eq!(
-            (parsed.preference_fitness, parsed.constraint_target),
-            (PreferenceFitness::Episodes, ConstraintTarget::Mean)
+    }
+
+    #[test]
+    fn a_removed_field_at_its_old_default_loads_with_a_note_and_otherwise_is_refused() {
+        let (c, notes) =
+            TrainConfig::from_toml("steps = 9\nhost_learner = true\ndevice = \"flex\"\n").unwrap();
+        assert_eq!(c.steps, 9);
+        assert_eq!(notes.len(), 2, "{notes:?}");
+        assert!(
+            notes.iter().any(|n| n.contains("host_learner") && n.contains(REMOVED_IN)),
+            "{notes:?}"
         );
+        for (text, field) in [
+            ("constraint_warmup = 50000", "constraint_warmup"),
+            ("action_penalty = true", "action_penalty"),
+            ("preference_feature_scale = 3.0", "preference_feature_scale"),
+            ("grad_clip_scope = \"global\"", "grad_clip_scope"),
+            ("target_action_samples = 20", "target_action_samples"),
+            ("constraint_target = \"mean\"", "constraint_target"),
+            ("host_learner = false", "host_learner"),
+        ] {
+            match TrainConfig::from_toml(text) {
+                Err(ConfigFileError::Removed { field: f, value, .. }) => {
+                    assert_eq!(f, field);
+                    assert!(text.ends_with(&value), "{value} from {text}");
+                }
+                other => panic!("{text}: {other:?}"),
+            }
+        }
+        let e = TrainConfig::from_toml("preference_feature_scale = 3.0")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("preference_feature_scale") && e.contains(REMOVED_IN),
+            "{e}"
+        );
+        assert!(matches!(
+            TrainConfig::from_toml("no_such_field = 1"),
+            Err(ConfigFileError::Toml(_))
+        ));
     }
 }

@@ -4,8 +4,8 @@
 
 use crate::certify::{judged_by, Rule};
 use crate::config::Algorithm;
-use crate::learner::{host, Learner};
-use crate::networks::MIN_SCALE;
+use crate::learner::networks::{Linear, MIN_SCALE};
+use crate::learner::Learner;
 use crate::preference::PreferenceModule;
 use lp3_model_format as fmt;
 use lp3_model_format::{f32_bytes, F32s};
@@ -150,17 +150,14 @@ enum Kind {
     Elu,
 }
 
-fn linear_arrays(l: &burn::nn::Linear) -> (Vec<u8>, Vec<u8>, u16, u16) {
-    let w = l.weight.val();
-    let [input, output] = w.dims();
-    // burn stores `[d_input, d_output]`, row-major: exactly the format's input-major layout.
-    let weights = host(w);
-    let bias = l
-        .bias
-        .as_ref()
-        .map(|b| host(b.val()))
-        .unwrap_or_else(|| vec![0.0; output]);
-    (f32_bytes(&weights), f32_bytes(&bias), input as u16, output as u16)
+fn linear_arrays(l: &Linear) -> (Vec<u8>, Vec<u8>, u16, u16) {
+    // The weights are `[input, output]`, row-major: exactly the format's input-major layout.
+    (
+        f32_bytes(&l.weights),
+        f32_bytes(&l.bias),
+        l.input as u16,
+        l.output as u16,
+    )
 }
 
 /// Builds the model file for the learner's current policy. `task` is the task spec the policy
@@ -209,7 +206,7 @@ fn export_with(
     dists: Vec<(u8, Vec<u8>, Vec<u8>)>,
     certified_for: &[Rule],
 ) -> Result<Vec<u8>, ExportError> {
-    let spec = &learner.spec;
+    let spec = &learner.spec();
     let current = learner.current_preference();
     let parts = Parts {
         learner,
@@ -239,12 +236,12 @@ fn export_with(
 /// Each objective's name and role (task, or constrained with its per-episode relation).
 fn objectives(learner: &Learner, certified_for: &[Rule]) -> Vec<(String, fmt::Role)> {
     learner
-        .problem
+        .problem()
         .objectives
         .iter()
         .enumerate()
         .map(|(k, o)| {
-            let role = match judged_by(&learner.problem, k, certified_for) {
+            let role = match judged_by(&learner.problem(), k, certified_for) {
                 None => fmt::Role::Task,
                 Some(kind) => fmt::Role::Constrained(fmt::Constraint {
                     kind: kind.clone(),
@@ -259,23 +256,16 @@ fn objectives(learner: &Learner, certified_for: &[Rule]) -> Vec<(String, fmt::Ro
 /// The policy network as the format's layers: Linear, LayerNorm, tanh, then Linear + ELU per
 /// further hidden layer, then the head.
 fn policy_layers(learner: &Learner) -> Vec<OwnedLayer> {
-    let policy = &learner.policy_net();
+    let policy = learner.policy();
     let mut layers = Vec::new();
     let (w, b, i, o) = linear_arrays(&policy.torso.first);
     layers.push((Kind::Linear, w, b, i, o));
-    let gamma = host(policy.torso.norm.gamma.val());
-    let beta = policy
-        .torso
-        .norm
-        .beta
-        .as_ref()
-        .map(|b| host(b.val()))
-        .unwrap_or_else(|| vec![0.0; gamma.len()]);
+    let norm = &policy.torso;
     layers.push((
         Kind::Norm,
-        f32_bytes(&gamma),
-        f32_bytes(&beta),
-        gamma.len() as u16,
+        f32_bytes(&norm.gamma),
+        f32_bytes(&norm.beta),
+        norm.gamma.len() as u16,
         0,
     ));
     layers.push((Kind::Tanh, vec![], vec![], 0, 0));
@@ -291,7 +281,7 @@ fn policy_layers(learner: &Learner) -> Vec<OwnedLayer> {
 
 /// Each learned p(ε): objective, support, probabilities (normalized to sum to 1 in f32).
 fn distributions(learner: &Learner) -> Vec<(u8, Vec<u8>, Vec<u8>)> {
-    match &learner.preference {
+    match &learner.preference() {
         PreferenceModule::Distribution(ds) => ds
             .iter()
             .map(|d| {
@@ -308,7 +298,7 @@ fn distributions(learner: &Learner) -> Vec<(u8, Vec<u8>, Vec<u8>)> {
 
 /// How each ε feature enters the network (`docs/algorithms.md` §5).
 fn preference_inputs(learner: &Learner) -> Vec<fmt::PreferenceInput> {
-    let f = &learner.features;
+    let f = &learner.features();
     f.objectives
         .iter()
         .zip(f.centre.iter().zip(&f.half_range))
@@ -330,9 +320,9 @@ fn golden_records(
     base: &[f32],
     cases: usize,
 ) -> Result<Vec<u8>, ExportError> {
-    let spec = &learner.spec;
+    let spec = &learner.spec();
     let policy = lp3_runtime::Policy::from_bytes(plain)?;
-    let mut rng = StdRng::seed_from_u64(learner.cfg.seed ^ 0x601d);
+    let mut rng = StdRng::seed_from_u64(learner.cfg().seed ^ 0x601d);
     let mut scratch = vec![0.0; policy.scratch_len()];
     let mut out = vec![0.0; spec.action_dim];
     let mut records = Vec::new();
@@ -347,7 +337,7 @@ fn golden_records(
             })
             .collect();
         let mut eps = base.to_vec();
-        if let PreferenceModule::Distribution(ds) = &learner.preference {
+        if let PreferenceModule::Distribution(ds) = &learner.preference() {
             for d in ds {
                 eps[d.objective] = d.support[rng.random_range(0..d.support.len())];
             }
@@ -377,7 +367,7 @@ struct Parts<'l> {
 impl Parts<'_> {
     /// The encoded file for these parts and `arrays`.
     fn encode(&self, arrays: &Arrays) -> Result<Vec<u8>, ExportError> {
-        let (spec, cfg) = (&self.learner.spec, &self.learner.cfg);
+        let (spec, cfg) = (&self.learner.spec(), &self.learner.cfg());
         let kind = if cfg.algo == Algorithm::Ls {
             fmt::PreferenceKind::ScalarizationWeights
         } else {

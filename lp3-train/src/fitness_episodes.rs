@@ -19,7 +19,7 @@ pub fn deterministic_returns(
     episodes: usize,
     first_seed: u64,
 ) -> Result<Vec<f32>, EnvError> {
-    let mut totals = vec![0.0f64; learner.spec.objectives.len()];
+    let mut totals = vec![0.0f64; learner.spec().objectives.len()];
     for e in 0..episodes {
         let mut obs = env.reset(first_seed + e as u64)?;
         loop {

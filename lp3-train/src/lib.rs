@@ -15,28 +15,19 @@
 //! [`run`] is the training loop, with [`collector`], [`metrics`], [`progress`] and
 //! [`checkpoint`] as its plumbing. `docs/algorithms.md` states every equation.
 
-pub mod action_penalty;
 pub mod actor;
 pub mod actors;
-pub mod adam;
 pub mod certify;
 pub mod checkpoint;
 pub mod collector;
 pub mod config;
-pub mod distributional;
 pub use lp3_env as env;
 pub mod eval;
 pub mod export;
 pub mod fitness_episodes;
 pub mod front;
-pub mod host_backward;
-pub mod host_forward;
-pub mod host_learner;
 pub mod learner;
 pub mod metrics;
-pub mod mompo;
-pub mod mompo_host;
-pub mod networks;
 pub mod objective;
 pub mod pareto;
 pub mod pil;
@@ -49,5 +40,4 @@ pub mod remote_feed;
 pub mod replay;
 pub mod repro;
 pub mod run;
-pub mod simd;
 pub mod snapshot_actor;

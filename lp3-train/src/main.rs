@@ -173,7 +173,7 @@ enum Command {
         #[arg(short = 'o', long = "output", required_unless_present = "onnx")]
         output: Option<PathBuf>,
         /// Write the policy as an ONNX graph here (inputs `obs`, `preference`; outputs `mean`,
-        /// `std`, `action`; see README "ONNX").
+        /// `std`, `action`; see `docs/training.md`, "ONNX").
         #[arg(long)]
         onnx: Option<PathBuf>,
         /// Weight storage of the written policy: f32 (as trained), or f16 (IEEE binary16,
@@ -500,8 +500,10 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
     let mut cfg = match &config {
         Some(path) => {
             let text = std::fs::read_to_string(path).map_err(|e| (2, format!("{}: {e}", path.display())))?;
-            TrainConfig::from_toml_over_task_defaults(&text, task.as_deref(), algo)
-                .map_err(|e| (2, format!("{}: {e}", path.display())))?
+            let (cfg, notes) = TrainConfig::from_toml_over_task_defaults(&text, task.as_deref(), algo)
+                .map_err(|e| (2, format!("{}: {e}", path.display())))?;
+            notes.iter().for_each(|n| eprintln!("{}: {n}", path.display()));
+            cfg
         }
         None => {
             let task = task

@@ -2,7 +2,6 @@
 //! columns, names and values together, so the header cannot drift from the rows.
 
 use crate::learner::{StepStats, UpdateTimes};
-use crate::mompo::ImprovementStats;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -120,9 +119,6 @@ impl MetricsRow {
             ("kl_mean".to_owned(), format!("{:.6}", s.improvement.kl_mean)),
             ("temperature".to_owned(), format!("{temperature:.5}")),
         ]);
-        if let Some(t) = s.improvement.penalty_temperature {
-            cells.push(("temperature/action_penalty".to_owned(), format!("{t:.5}")));
-        }
         cells.push(("charts/SPS".to_owned(), format!("{:.1}", self.steps_per_second)));
         let per_step = (self.steps_in_row as f64).max(1.0);
         let phases = [
@@ -191,8 +187,6 @@ pub struct MetricsLog {
 pub struct Extras {
     /// A distributed run's broker columns.
     pub broker: bool,
-    /// The action penalty's temperature (`action_penalty`).
-    pub action_penalty: bool,
 }
 
 impl MetricsLog {
@@ -216,13 +210,6 @@ impl MetricsLog {
                 })
                 .collect(),
             broker: extras.broker.then(Default::default),
-            stats: StepStats {
-                improvement: ImprovementStats {
-                    penalty_temperature: extras.action_penalty.then_some(0.0),
-                    ..ImprovementStats::default()
-                },
-                ..StepStats::default()
-            },
             ..MetricsRow::default()
         };
         let header: Vec<String> = blank.cells(&objectives).into_iter().map(|c| c.0).collect();
@@ -335,20 +322,18 @@ mod tests {
         );
     }
 
-    /// The action penalty's column is in the header when the run has it, and a row whose
-    /// columns are not the header's is refused rather than written shifted.
+    /// The broker's columns are in the header when the run has them, and a row whose columns
+    /// are not the header's is refused rather than written shifted.
     #[test]
-    fn the_penalty_column_is_in_the_header_and_a_mismatched_row_is_refused() {
+    fn the_broker_columns_are_in_the_header_and_a_mismatched_row_is_refused() {
         let dir = std::env::temp_dir().join(format!("lp3-metrics-extras-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let objectives = vec!["task".to_owned()];
         let mut row = MetricsRow::default();
         row.stats.improvement.temperatures = vec![1.0];
-        row.stats.improvement.penalty_temperature = Some(2.5);
-        let with = Extras {
-            action_penalty: true,
-            ..Extras::default()
-        };
+        row.broker = Some(Default::default());
+        let with = Extras { broker: true };
+        let mut widths = Vec::new();
         for (name, extras, accepted) in [("with", with, true), ("without", Extras::default(), false)] {
             let path = dir.join(format!("{name}.csv"));
             let _ = std::fs::remove_file(&path);
@@ -356,16 +341,13 @@ mod tests {
             assert_eq!(log.write(&row).is_ok(), accepted, "{name}");
             let text = std::fs::read_to_string(&path).unwrap();
             let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
-            assert_eq!(header.contains(&"temperature/action_penalty"), accepted);
+            widths.push(header.len());
             if accepted {
-                let at = header
-                    .iter()
-                    .position(|h| *h == "temperature/action_penalty")
-                    .unwrap();
                 let cells: Vec<&str> = text.lines().nth(1).unwrap().split(',').collect();
-                assert_eq!((cells.len(), cells[at]), (header.len(), "2.50000"));
+                assert_eq!(cells.len(), header.len());
             }
         }
+        assert!(widths[0] > widths[1], "the broker adds columns: {widths:?}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -195,10 +195,12 @@ macro_rules! both_backends {
 pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
     register_font();
     let metrics = read_metrics(run)?;
-    let config: crate::config::TrainConfig =
-        toml::from_str(&read(&run.join("config.toml"))?).map_err(|e| PlotError::Read {
-            path: run.join("config.toml"),
-            reason: e.to_string(),
+    let (config, _) =
+        crate::config::TrainConfig::from_toml(&read(&run.join("config.toml"))?).map_err(|e| {
+            PlotError::Read {
+                path: run.join("config.toml"),
+                reason: e.to_string(),
+            }
         })?;
     let constraints: Vec<Constraint> = config.constraints.iter().filter_map(|c| c.parse().ok()).collect();
     let out = run.join("plots");

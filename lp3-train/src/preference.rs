@@ -378,7 +378,7 @@ impl PreferenceModule {
         let features = PreferenceFeatures {
             objectives: constrained.clone(),
             centre: vec![0.5 * (lo + hi); constrained.len()],
-            half_range: vec![(0.5 * (hi - lo)).max(0.5) / cfg.preference_feature_scale; constrained.len()],
+            half_range: vec![(0.5 * (hi - lo)).max(0.5); constrained.len()],
         };
         (PreferenceModule::Distribution(dists), features)
     }
@@ -686,18 +686,15 @@ mod tests {
     }
 
     #[test]
-    fn the_epsilon_feature_spans_minus_s_to_s_over_the_support() {
+    fn the_epsilon_feature_spans_minus_1_to_1_over_the_support() {
         let mut cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpoD);
         cfg.preference_support = vec![0.0005, 0.005, 0.05];
         let problem = problem(ConstraintKind::AtLeast(-0.5));
-        for scale in [1.0f32, 3.0] {
-            cfg.preference_feature_scale = scale;
-            let (_, features) = PreferenceModule::for_problem(&cfg, &problem);
-            let feature = |eps: f32| features.encode(&[0.3, eps])[0];
-            assert!((feature(0.0005) + scale).abs() < 1e-5, "{}", feature(0.0005));
-            assert!(feature(0.005).abs() < 1e-5, "the middle point in log space is 0");
-            assert!((feature(0.05) - scale).abs() < 1e-5, "{}", feature(0.05));
-        }
+        let (_, features) = PreferenceModule::for_problem(&cfg, &problem);
+        let feature = |eps: f32| features.encode(&[0.3, eps])[0];
+        assert!((feature(0.0005) + 1.0).abs() < 1e-5, "{}", feature(0.0005));
+        assert!(feature(0.005).abs() < 1e-5, "the middle point in log space is 0");
+        assert!((feature(0.05) - 1.0).abs() < 1e-5, "{}", feature(0.05));
     }
 
     #[test]

@@ -181,7 +181,7 @@ fn build_actor(info: &RunInfo, opts: &ActorOptions) -> Result<SnapshotActor, Rem
         run: opts.run.to_string(),
         reason,
     };
-    let cfg: TrainConfig = toml::from_str(&info.config).map_err(|e| refuse(e.to_string()))?;
+    let (cfg, _) = TrainConfig::from_toml(&info.config).map_err(|e| refuse(e.to_string()))?;
     cfg.validate().map_err(|e| refuse(e.to_string()))?;
     let constraints: Vec<Constraint> = cfg
         .constraints

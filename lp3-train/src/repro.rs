@@ -204,7 +204,7 @@ pub struct ControlExperiment {
     pub cost: &'static str,
     /// Threshold on the cost's per-episode return (≥).
     pub threshold: f32,
-    /// LP3[MO-MPO-D]'s support of p(ε) on the cost (`docs/results.md` measures each choice).
+    /// LP3[MO-MPO-D]'s support of p(ε) on the cost (`docs/journal.md` measures each choice).
     pub support: &'static [f32],
     /// LP3[MO-MPO-D]: the share (numerator, denominator) of the steps p(ε) stays uniform
     /// before Module 2 moves it; `None`: uniform all run (Module 2 only scores it).
@@ -220,7 +220,7 @@ pub struct ControlExperiment {
 }
 
 /// The experiments `lp3 repro cartpole|walker` run (thresholds chosen here; the paper does not
-/// state them, see docs/results.md).
+/// state them, see docs/journal.md).
 pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
     match name {
         "cartpole" => Some(ControlExperiment {
@@ -247,14 +247,12 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
             // (one run drifted to the lowest point): p(ε) stays uniform, and certification
             // keeps the points that meet the limit.
             support: &[0.0005, 0.001, 0.002, 0.003, 0.005, 0.01, 0.02],
-            // The cost's weights join from the first step: holding them back for the first
-            // third (`constraint_warmup`) did not help (1 of 3 seeds at 150k, none more at 200k).
             preference_warmup: None,
             // The runs that passed first walked tall near or over the limit, then smoothed
             // their gait: at 150k seed 0 of 5 was within the limit above 900, at 200k seeds
             // 0 and 3 at every percentile and seed 2 at 5-75 %. The cost reshapes a gait
             // slowly: the 200k protocol run that still violated (training episodes near -200)
-            // was at -115 by 266k with the task unchanged (docs/results.md).
+            // was at -115 by 266k with the task unchanged (docs/journal.md).
             steps: 300_000,
             // A walker run takes about twice a cartpole run's time: one seed fits the budget.
             seeds: 1,
@@ -306,7 +304,7 @@ fn mean_se(v: &[f32]) -> (f32, f32) {
 ///   lives on the experiment's support (cartpole 0.005–0.05, walker 0.0005–0.02).
 ///   - Cartpole: p(ε) stays uniform for the first 60 % of the steps, so every support point
 ///     learns the task. Then Module 2 moves it on measured episodes of the deterministic
-///     policy (measured in docs/results.md, run U).
+///     policy (measured in docs/journal.md, run U).
 ///   - Walker: p(ε) stays uniform all run (Module 2 only scores it); certification keeps the
 ///     support points that meet the limit.
 /// - LP3[LS] trains with the inequality; its λ is scored on the newest 1,000 transitions (one
@@ -467,7 +465,7 @@ mod tests {
     fn table1_configs_follow_the_protocol() {
         let low = |name| control_experiment(name).unwrap().support[0];
         assert_eq!((low("cartpole"), low("walker")), (0.005, 0.0005));
-        for (name, warmups) in [("cartpole", (60_000, 0)), ("walker", (300_000, 0))] {
+        for (name, warmup) in [("cartpole", 60_000), ("walker", 300_000)] {
             let exp = control_experiment(name).unwrap();
             let steps = exp.steps;
             let d = table1_config(&exp, Algorithm::MoMpoD, steps, 2);
@@ -475,13 +473,12 @@ mod tests {
             assert_eq!(d.constraints, vec![format!("{}==-100", exp.cost)]);
             assert_eq!(d.certify_constraints, vec![format!("{}>=-100", exp.cost)]);
             assert_eq!(d.certify_confidence, 1.645);
-            assert_eq!((d.preference_warmup, d.constraint_warmup), warmups);
+            assert_eq!(d.preference_warmup, warmup);
             assert_eq!((d.seed, d.steps), (2, steps));
             assert_eq!(d.preference_fitness, PreferenceFitness::Episodes);
             assert_eq!(d.preference_support, exp.support);
             let ls = table1_config(&exp, Algorithm::Ls, steps, 0);
             ls.validate().unwrap();
-            assert_eq!(ls.constraint_warmup, 0);
             assert_eq!(ls.constraints, vec![format!("{}>=-100", exp.cost)]);
             for c in [&d, &ls] {
                 assert_eq!(

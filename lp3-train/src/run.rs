@@ -19,7 +19,6 @@ use crate::problem::{Problem, ProblemError};
 use crate::progress::{limits, Progress};
 use crate::remote_feed::{BrokerSettings, FeedReport};
 use crate::replay::{Replay, Transition};
-use burn::tensor::Device;
 use rand::SeedableRng;
 use rand_chacha::ChaCha12Rng;
 use serde::Serialize;
@@ -170,13 +169,6 @@ pub struct Summary {
     pub broker: Option<FeedReport>,
 }
 
-/// The autodiff device named by `TrainConfig::device` (validated: only "flex" today; another
-/// backend plugs in here).
-pub fn learner_device(name: &str) -> Device {
-    debug_assert_eq!(name, "flex");
-    Device::flex().autodiff()
-}
-
 /// The environment a run trains on: `cfg.task` with its options, and the objectives kept
 /// (`cfg.objectives`; by default the task objective plus the constrained ones when there are
 /// constraints, so that a cost the user did not constrain does not pull on the policy).
@@ -252,10 +244,14 @@ pub fn train_or_continue(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<S
 fn saved_config(dir: &Path) -> Result<TrainConfig, RunError> {
     let config_path = dir.join("config.toml");
     let text = std::fs::read_to_string(&config_path).map_err(io(&config_path))?;
-    toml::from_str(&text).map_err(|e| RunError::Io {
+    let (cfg, notes) = TrainConfig::from_toml(&text).map_err(|e| RunError::Io {
         path: config_path.clone(),
         source: std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()),
-    })
+    })?;
+    notes
+        .iter()
+        .for_each(|n| eprintln!("{}: {n}", config_path.display()));
+    Ok(cfg)
 }
 
 /// The `config.toml` keys on which `a` and `b` differ.
@@ -422,8 +418,7 @@ fn start(
         let text = toml::to_string(cfg).expect("configs serialize");
         std::fs::write(&config_path, text).map_err(io(&config_path))?;
     }
-    let device = learner_device(&cfg.device);
-    let mut learner = Learner::new(cfg.clone(), setup.spec.clone(), setup.problem.clone(), device);
+    let mut learner = Learner::new(cfg.clone(), setup.spec.clone(), setup.problem.clone());
     let mut sample_rng = ChaCha12Rng::seed_from_u64(cfg.seed.wrapping_add(17));
     let (mut first_step, mut wall_before, mut resume_point, mut replay) = (1, 0.0, None, None);
     if resuming {
@@ -606,10 +601,7 @@ impl<'a> Books<'a> {
     ) -> Result<Self, RunError> {
         let names: Vec<String> = setup.spec.objectives.iter().map(|s| s.to_string()).collect();
         let metrics_path = dir.join("metrics.csv");
-        let extras = Extras {
-            broker,
-            action_penalty: cfg.action_penalty,
-        };
+        let extras = Extras { broker };
         let resume_at = session.resuming.then_some(session.done());
         let metrics = MetricsLog::open(
             &metrics_path,
@@ -796,7 +788,7 @@ fn mean_returns(episodes: &[Vec<f32>], objectives: usize) -> Option<Vec<f32>> {
 /// Q̄, its fitness and ε in force for each constrained objective.
 fn constraint_metrics(learner: &Learner, stats: &StepStats) -> Vec<ConstraintMetrics> {
     let eps = learner.current_preference().eps;
-    let problem = &learner.problem;
+    let problem = &learner.problem();
     problem
         .constrained()
         .into_iter()
@@ -834,7 +826,7 @@ fn certified_export(
     rules: &[Rule],
 ) -> Result<(Vec<u8>, Vec<Certificate>), RunError> {
     let learned = export(learner, task, env_steps, 16)?;
-    let has_distributions = matches!(&learner.preference, PreferenceModule::Distribution(_));
+    let has_distributions = matches!(&learner.preference(), PreferenceModule::Distribution(_));
     if cfg.certify_episodes == 0 || !has_distributions {
         return Ok((learned, Vec::new()));
     }
@@ -869,12 +861,12 @@ fn finish(
     std::fs::write(&policy_path, &bytes).map_err(io(&policy_path))?;
     let evaluation = evaluate(&bytes, cfg.eval_episodes, &[0.1, 0.5, 0.9])?;
     let names: Vec<String> = learner
-        .problem
+        .problem()
         .objectives
         .iter()
         .map(|o| o.name.clone())
         .collect();
-    let preference = match &learner.preference {
+    let preference = match &learner.preference() {
         PreferenceModule::Single(_) => {
             let eps = learner.current_preference().eps;
             serde_json::json!(names
@@ -900,7 +892,7 @@ fn finish(
         wall_seconds: done.wall_seconds,
         constraints: cfg.constraints.clone(),
         constraints_q_units: learner
-            .problem
+            .problem()
             .objectives
             .iter()
             .filter_map(|o| o.constraint_q.as_ref().map(|c| format!("{}: {c:?}", o.name)))

@@ -247,27 +247,15 @@ fn checkpoint_parts(bytes: &[u8]) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn a_learner_state_round_trips_exactly_after_learning() {
-    round_trip(false);
-}
-
-/// With the action penalty on, its temperature and Adam state are in the checkpoint too.
-#[test]
-fn a_learner_state_with_the_action_penalty_round_trips_exactly() {
-    round_trip(true);
-}
-
-fn round_trip(action_penalty: bool) {
     use lp3_train::checkpoint::{self, RunState};
     use lp3_train::config::{Algorithm, TrainConfig};
     use lp3_train::learner::Learner;
     use lp3_train::problem::Problem;
     use lp3_train::replay::Transition;
     use rand::SeedableRng;
-    let mut cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpoD);
-    cfg.action_penalty = action_penalty;
+    let cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpoD);
     let spec = lp3_train::env::make("toy-schaffer").unwrap().spec().clone();
     let problem = Problem::new(&spec, &["r2>=-1".parse().unwrap()], cfg.gamma).unwrap();
-    let device = lp3_train::run::learner_device("flex");
     let batch: Vec<Transition> = (0..32)
         .map(|i| {
             let a = -4.0 + 0.25 * i as f32;
@@ -281,7 +269,7 @@ fn round_trip(action_penalty: bool) {
         })
         .collect();
     let batch: Vec<&Transition> = batch.iter().collect();
-    let mut a = Learner::new(cfg.clone(), spec.clone(), problem.clone(), device.clone());
+    let mut a = Learner::new(cfg.clone(), spec.clone(), problem.clone());
     // Learning steps first: Adam moments, duals, p(ε), the RNG and the step counter all move.
     for _ in 0..5 {
         a.step(&batch);
@@ -293,39 +281,32 @@ fn round_trip(action_penalty: bool) {
         sample_rng: rand_chacha::ChaCha12Rng::seed_from_u64(3),
         wall_seconds: 1.5,
     };
-    let root = tmp(&format!("round-trip-{action_penalty}"));
+    let root = tmp("round-trip");
     let (dir_a, dir_b) = (root.join("a"), root.join("b"));
     std::fs::create_dir_all(&dir_a).unwrap();
     std::fs::create_dir_all(&dir_b).unwrap();
     checkpoint::write(&dir_a, &a, &run, None).unwrap();
     let mut cfg_b = cfg.clone();
     cfg_b.seed = 99; // different initial weights and RNG: everything must come from the file
-    let mut b = Learner::new(cfg_b, spec, problem, device);
+    let mut b = Learner::new(cfg_b, spec, problem);
     let restored = checkpoint::read(&dir_a, &mut b).unwrap().expect("a checkpoint");
     assert_eq!(restored.run.learner_steps, 5);
     checkpoint::write(&dir_b, &b, &restored.run, None).unwrap();
     let file = |d: &Path| checkpoint_parts(&std::fs::read(d.join(checkpoint::FILE)).unwrap());
-    // burn writes an optimizer's per-parameter states in hash-map order, so those parts are
-    // compared by their effect below; every other part byte for byte.
     let same_parts = |what: &str| {
         let (pa, pb) = (file(&dir_a), file(&dir_b));
         assert_eq!(pa.len(), pb.len());
         for ((name, x), (_, y)) in pa.iter().zip(&pb) {
-            if !name.starts_with("opt_") {
-                assert!(*x == *y, "part {name} differs {what}");
-            }
+            assert!(*x == *y, "part {name} differs {what}");
         }
     };
     same_parts("after a round trip");
-    let has_penalty = file(&dir_a).iter().any(|(name, _)| name == "action_penalty");
-    assert_eq!(has_penalty, action_penalty);
     // The restored learner continues exactly: a fresh Adam state, lost duals or a reset RNG
     // would make these steps and the weights they leave differ.
     for _ in 0..3 {
         let (sa, sb) = (a.step(&batch), b.step(&batch));
         assert_eq!(sa.critic_loss, sb.critic_loss);
         assert_eq!(sa.improvement, sb.improvement);
-        assert_eq!(sa.improvement.penalty_temperature.is_some(), action_penalty);
         assert_eq!(sa.q_bar, sb.q_bar);
     }
     checkpoint::write(&dir_a, &a, &run, None).unwrap();

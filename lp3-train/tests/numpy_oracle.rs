@@ -2,15 +2,12 @@
 //! implementation written from the losses' definitions, with gradients by finite differences
 //! (no derived formulas). On fixed inputs, for MO-MPO and for LS: the E-step's weights, the
 //! temperature dual, the M-step's loss, the mean's KL, and the gradients in the online mean and
-//! standard deviation, the temperatures and the trust-region multipliers (the host learner's
-//! `mompo_host`, itself checked against burn's autodiff in its unit tests); the categorical
-//! projection; the critic's cross-entropy and its gradient; the action penalty's weights, dual
-//! and dual gradient.
+//! standard deviation, the temperatures and the trust-region multipliers (the learner's
+//! `learner::loss`); the categorical projection; the critic's cross-entropy and its gradient.
 
-use lp3_train::action_penalty::{self, PenaltyEStep};
-use lp3_train::distributional::{cross_entropy, project, Support};
-use lp3_train::mompo_host::{
-    e_step, m_step, EStepValues, GaussianValues, HostEStep, MStepGrads, RawDuals, TrustRegion,
+use lp3_train::learner::distributional::{cross_entropy, project, Support};
+use lp3_train::learner::loss::{
+    e_step, m_step, Duals, EStep, EStepValues, GaussianValues, MStepGrads, TrustRegion,
 };
 use serde_json::{json, Value};
 
@@ -63,23 +60,13 @@ struct Case {
     scalarized: Option<f32>,
 }
 
-/// The action penalty on the case's samples, in a box that some of them leave.
-fn penalty_case(c: &Case, samples: &[f32]) -> (Value, PenaltyEStep) {
-    let (low, high) = (vec![-0.5; c.a], vec![0.6; c.a]);
-    let (epsilon, raw) = (1e-3, 0.4);
-    let cost = action_penalty::out_of_bounds_cost(samples, &low, &high);
-    let e = action_penalty::e_step(&cost, c.n, c.b, epsilon, raw);
-    let input = json!({"low": low, "high": high, "epsilon": epsilon, "raw": raw});
-    (input, e)
-}
-
 /// Module 1 on fixed inputs of the case's shape: the oracle's input fields, and lp3's values.
-fn mpo_case(c: &Case) -> (Value, HostEStep, MStepGrads, PenaltyEStep) {
+fn mpo_case(c: &Case) -> (Value, EStep, MStepGrads) {
     let kt = if c.scalarized.is_some() { 1 } else { c.k };
     let q = values(c.n * c.b * c.k, 0.7, 3.0, 0.0);
     let preference = values(c.b * c.k, 1.3, 0.04, 0.06);
     let columns: Vec<usize> = (0..c.b * kt).map(|i| (i * 7) % c.j).collect();
-    let duals = RawDuals {
+    let duals = Duals {
         temperature: values(kt * c.j, 0.9, 0.5, 0.2),
         alpha_mean: values(c.a, 0.3, 0.4, -0.5),
         alpha_stddev: values(c.a, 0.5, 0.4, 1.2),
@@ -105,7 +92,6 @@ fn mpo_case(c: &Case) -> (Value, HostEStep, MStepGrads, PenaltyEStep) {
             temperature_column: &columns,
             shape: [c.n, c.b, c.k],
             scalarized_bound: c.scalarized,
-            weighted: &vec![true; duals.temperature.len() / duals.support],
         },
         &duals,
     );
@@ -118,9 +104,7 @@ fn mpo_case(c: &Case) -> (Value, HostEStep, MStepGrads, PenaltyEStep) {
         stddev: &sd,
     };
     let m = m_step(&e.weights, &samples, target, online, &duals, bounds);
-    let (penalty, pe) = penalty_case(c, &samples);
     let input = json!({
-        "penalty": penalty,
         "q": cube(&q, c.b, c.k),
         "preference": rows(&preference, c.k),
         "columns": rows(&columns, kt),
@@ -136,7 +120,7 @@ fn mpo_case(c: &Case) -> (Value, HostEStep, MStepGrads, PenaltyEStep) {
         "epsilon_mean": bounds.epsilon_mean,
         "epsilon_stddev": bounds.epsilon_stddev,
     });
-    (input, e, m, pe)
+    (input, e, m)
 }
 
 /// lp3's categorical projection and critic loss on fixed inputs.
@@ -205,13 +189,13 @@ fn the_losses_and_gradients_agree_with_the_numpy_oracle() {
     let mut inputs = Vec::new();
     let mut ours = Vec::new();
     for c in &cases {
-        let (mut input, e, m, pe) = mpo_case(c);
+        let (mut input, e, m) = mpo_case(c);
         let fields = input.as_object_mut().unwrap();
         fields.extend(critic_input.as_object().unwrap().clone());
         inputs.push(input);
-        ours.push((e, m, pe));
+        ours.push((e, m));
     }
-    for (i, ((e, m, pe), o)) in ours.iter().zip(&oracle(&inputs)).enumerate() {
+    for (i, ((e, m), o)) in ours.iter().zip(&oracle(&inputs)).enumerate() {
         let at = |what: &str| format!("case {i}: {what}");
         close(&at("weights"), &e.weights, &o["weights"]);
         close(
@@ -229,8 +213,5 @@ fn the_losses_and_gradients_agree_with_the_numpy_oracle() {
         close(&at("projection"), &critic.projected, &o["projected"]);
         close(&at("cross-entropy"), &[critic.loss], &o["ce_loss"]);
         close(&at("cross-entropy gradient"), &critic.grad, &o["ce_grad"]);
-        close(&at("penalty weights"), &pe.weights, &o["penalty_weights"]);
-        close(&at("penalty loss"), &[pe.loss], &o["penalty_loss"]);
-        close(&at("penalty gradient"), &[pe.grad_raw], &o["penalty_grad"]);
     }
 }

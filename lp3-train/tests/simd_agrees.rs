@@ -1,5 +1,5 @@
 //! The learner's element-wise kernels run compiled for AVX2 where the CPU has it and for
-//! baseline x86-64 otherwise (`lp3_train::simd`). Both must give the same bits: a training run
+//! baseline x86-64 otherwise (`lp3_train::learner::simd`). Both must give the same bits: a training run
 //! at the control defaults' shapes (cartpole-swingup, MO-MPO-D with a constraint, two learner
 //! threads, inline actor) writes the same `policy.lp3` either way. On a CPU without AVX2 both
 //! runs take the baseline path and the test says so.
@@ -23,14 +23,14 @@ fn the_avx2_and_baseline_kernels_train_the_same_policy_file() {
     let root = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
     let mut files = Vec::new();
     for baseline in [true, false] {
-        lp3_train::simd::baseline_only(baseline);
-        let dir = root.join(format!("simd-{}", lp3_train::simd::active()));
+        lp3_train::learner::simd::baseline_only(baseline);
+        let dir = root.join(format!("simd-{}", lp3_train::learner::simd::active()));
         let _ = std::fs::remove_dir_all(&dir);
         lp3_train::run::train(&cfg, &dir, true).unwrap();
         files.push(std::fs::read(dir.join("policy.lp3")).unwrap());
     }
-    lp3_train::simd::baseline_only(false);
-    if lp3_train::simd::active() == "baseline" {
+    lp3_train::learner::simd::baseline_only(false);
+    if lp3_train::learner::simd::active() == "baseline" {
         eprintln!("this CPU has no AVX2: both runs took the baseline kernels");
     }
     assert!(

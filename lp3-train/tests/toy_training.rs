@@ -217,8 +217,7 @@ fn learners_built_concurrently_start_from_their_own_seeds_weights() {
     let build = |seed: u64| {
         let mut c = cfg.clone();
         c.seed = seed;
-        let device = lp3_train::run::learner_device("flex");
-        let mut learner = Learner::new(c, spec.clone(), problem.clone(), device);
+        let mut learner = Learner::new(c, spec.clone(), problem.clone());
         // The weights, through what they compute: the policy's mean action and the critic's Q
         // of sampled actions (the learner's own generator is seeded alike).
         let obs = vec![0.25f32; spec.obs_dim];

@@ -162,7 +162,7 @@ fn conformance(model: &std::path::Path, portable: bool) -> Result<McuRun> {
     })
 }
 
-/// `bench mcu`: the table of the README's MCU section.
+/// `bench mcu`: the table of `docs/benchmarks.md`'s MCU section.
 fn mcu() -> Result {
     crate::setup::run()?;
     let mut rows = Vec::new();

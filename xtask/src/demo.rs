@@ -18,7 +18,7 @@ pub fn run(args: &[String]) -> Result {
         "lp3-train",
         "lp3",
         true,
-        "the trainer and the CLI; several minutes on a fresh clone (burn and MuJoCo's bindings), seconds afterwards",
+        "the trainer and the CLI; several minutes on a fresh clone, seconds afterwards",
     )?;
     let run_dir = root().join("runs/demo");
     let lp3 = |args: &[&str]| {

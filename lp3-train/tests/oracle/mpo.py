@@ -13,9 +13,6 @@ Semantics (Acme's MPO and MO-MPO, lp3's docs/algorithms.md sections 2 and 3):
   KL_mu_d = mean_b KL(N(mu_t, sd_t) || N(mu, sd_t)), KL_sd_d likewise with (mu_t, sd),
   L_trust = sum_d alpha_mu_d KL_mu_d + alpha_sd_d KL_sd_d (alpha constant)
           + sum_d alpha_d (bound - KL_d) (KL constant), bounds eps_mean / A and eps_stddev.
-* Action penalty: each sample's score c = -||a - clip(a, low, high)||_2, its own E-step over
-  the N samples of each state with temperature softplus(raw) + 1e-8 and bound eps_p; the dual
-  L_p = mean_b eta_p (eps_p + logsumexp_i(c_i / eta_p) - ln N).
 * Categorical projection: the L2 projection of r + gamma z onto the support.
 * Critic loss: -mean over distributions of sum_z target_z log softmax(logits)_z.
 """
@@ -115,22 +112,6 @@ def case(c):
         "d_alpha_mean": fd(lambda r: np.sum(positive(r) * (em - kl_mu(mu0))), np.array(c["raw_alpha_mean"])).tolist(),
         "d_alpha_std": fd(lambda r: np.sum(positive(r) * (es - kl_sd(sd0))), np.array(c["raw_alpha_std"])).tolist(),
     }
-    pen = c["penalty"]
-    lo, hi = np.array(pen["low"]), np.array(pen["high"])
-    cost = -np.linalg.norm(x - np.clip(x, lo, hi), axis=2)  # [N, B]
-
-    def penalty_loss(raw):
-        eta = positive(raw[0])
-        scaled = cost / eta
-        lse = np.log(np.exp(scaled - scaled.max(axis=0)).sum(axis=0)) + scaled.max(axis=0)
-        return np.mean(eta * (pen["epsilon"] + lse - np.log(cost.shape[0])))
-
-    eta_p = positive(pen["raw"])
-    scaled = cost / eta_p
-    pw = np.exp(scaled - scaled.max(axis=0))
-    out["penalty_weights"] = (pw / pw.sum(axis=0)).tolist()
-    out["penalty_loss"] = float(penalty_loss(np.array([pen["raw"]])))
-    out["penalty_grad"] = fd(penalty_loss, np.array([pen["raw"]])).tolist()
     p = c["projection"]
     atoms = np.linspace(p["vmin"], p["vmax"], len(p["probs"]))
     dz = atoms[1] - atoms[0]

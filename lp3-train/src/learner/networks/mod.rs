@@ -1,20 +1,21 @@
-//! Forward-only passes of the target networks on the host: matrix products on `matrixmultiply`'s
-//! sgemm and the activations (tanh, ELU, the atoms' softmax) on branch-free polynomial
-//! approximations that the compiler vectorizes. burn evaluates these element by element through
-//! libm (`expm1f`, `tanhf`, `expf`), which cost more than the matrix products themselves in the
-//! E-step; no gradient flows through target networks, so they need no autodiff either.
+//! The policy and the critic (Acme's shapes: a first layer with LayerNorm and tanh, then ELU
+//! layers, then a linear head), their initializer and their forward passes; the gradients are
+//! in [`backward`]. Matrix products run on [`crate::learner::gemm`]; the activations (tanh, ELU,
+//! the atoms' softmax) on branch-free polynomial approximations that the compiler vectorizes
+//! ([`crate::learner::simd`]).
 //!
 //! The approximations are for training only: an exported policy is evaluated by lp3-runtime
 //! with libm's exact semantics. Their accuracy is checked below (exp within 3 ulp; tanh and ELU
 //! within 3e-7 absolute).
 
-use crate::networks::{CriticNet, PolicyNet, Torso, MIN_SCALE};
-use crate::simd::avx2_dispatch;
-use burn::nn::Linear;
+pub mod backward;
 
-fn host<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
-    t.into_data().as_slice::<f32>().expect("f32 tensors").to_vec()
-}
+use crate::learner::gemm::{count_multiply_adds, gemm, multiply_adds, View};
+use crate::learner::simd::avx2_dispatch;
+use rand::Rng;
+
+/// Smallest standard deviation of the policy.
+pub const MIN_SCALE: f32 = 1e-6;
 
 /// Products smaller than this many multiply-adds run on one thread (measured: splitting the
 /// control defaults' critic step, 128 rows of 128-wide layers, took its phase from 1.48 ms to
@@ -28,55 +29,38 @@ const CACHE_ROWS: usize = 256;
 
 /// `y = x W + b` for row-major `x` `[R, input]`, `W` `[input, output]`.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub(crate) struct HostLinear {
+pub(crate) struct Linear {
     pub input: usize,
     pub output: usize,
     pub weights: Vec<f32>,
     pub bias: Vec<f32>,
 }
 
-/// `values` as a parameter of shape `shape` on `device`.
-fn param<const D: usize>(
-    values: &[f32],
-    shape: [usize; D],
-    device: &burn::tensor::Device,
-) -> burn::module::Param<burn::tensor::Tensor<D>> {
-    let data = burn::tensor::TensorData::new(values.to_vec(), shape);
-    burn::module::Param::from_tensor(burn::tensor::Tensor::from_data(data, device))
-}
-
-impl HostLinear {
-    /// These weights and biases in the burn layer `l` (its shapes unchanged).
-    pub(crate) fn write_to(&self, l: &mut Linear) {
-        let device = l.weight.val().device();
-        l.weight = param(&self.weights, [self.input, self.output], &device);
-        l.bias = Some(param(&self.bias, [self.output], &device));
-    }
-
-    pub(crate) fn from_burn(l: &Linear) -> Self {
-        let w = l.weight.val();
-        let [input, output] = w.dims();
-        let bias = l
-            .bias
-            .as_ref()
-            .map_or_else(|| vec![0.0; output], |b| host(b.val()));
-        HostLinear {
+impl Linear {
+    /// A layer drawn as burn's and PyTorch's default linear layer is: weights and biases
+    /// uniform in `±1/√input`.
+    pub(crate) fn init(input: usize, output: usize, rng: &mut impl Rng) -> Self {
+        let bound = 1.0 / (input as f32).sqrt();
+        let mut draw = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-bound..bound)).collect() };
+        let weights = draw(input * output);
+        let bias = draw(output);
+        Linear {
             input,
             output,
-            weights: host(w),
+            weights,
             bias,
         }
     }
 
     /// The rows `rows` of the weights (in that order) as a layer of their own, without bias.
-    fn select_rows(&self, rows: impl Iterator<Item = usize>) -> HostLinear {
+    fn select_rows(&self, rows: impl Iterator<Item = usize>) -> Linear {
         let mut weights = Vec::new();
         let mut input = 0;
         for r in rows {
             weights.extend_from_slice(&self.weights[r * self.output..(r + 1) * self.output]);
             input += 1;
         }
-        HostLinear {
+        Linear {
             input,
             output: self.output,
             weights,
@@ -94,9 +78,9 @@ impl HostLinear {
         }
     }
 
-    /// [`HostLinear::forward`] with the rows split over `threads` (same bits).
+    /// [`Linear::forward`] with the rows split over `threads` (same bits).
     pub(crate) fn forward_split(&self, x: &[f32], rows: usize, threads: usize) -> Vec<f32> {
-        let threads = HostLinear::threads_for(rows * self.input * self.output, threads);
+        let threads = Linear::threads_for(rows * self.input * self.output, threads);
         let mut out = Vec::with_capacity(rows * self.output);
         for _ in 0..rows {
             out.extend_from_slice(&self.bias);
@@ -125,94 +109,9 @@ impl HostLinear {
     }
 }
 
-/// A matrix operand of [`gemm`]: its values and the strides of its rows and columns (a
-/// transposed view is the same values with the strides swapped).
-#[derive(Clone, Copy)]
-pub(crate) struct View<'a> {
-    pub values: &'a [f32],
-    pub row_stride: usize,
-    pub col_stride: usize,
-}
-
-impl<'a> View<'a> {
-    /// A row-major `[rows, cols]` matrix.
-    pub fn rows(values: &'a [f32], cols: usize) -> Self {
-        View {
-            values,
-            row_stride: cols,
-            col_stride: 1,
-        }
-    }
-
-    /// The transpose of a row-major matrix with `cols` columns.
-    pub fn transposed(values: &'a [f32], cols: usize) -> Self {
-        View {
-            values,
-            row_stride: 1,
-            col_stride: cols,
-        }
-    }
-
-    /// Whether element `(rows − 1, cols − 1)` lies inside the values.
-    fn holds(&self, rows: usize, cols: usize) -> bool {
-        rows == 0
-            || cols == 0
-            || (rows - 1) * self.row_stride + (cols - 1) * self.col_stride < self.values.len()
-    }
-}
-
 /// `c += a b` for row-major `a` `[m, k]`, `b` `[k, n]`, `c` `[m, n]`.
 fn sgemm_accumulate(a: &[f32], b: &[f32], c: &mut [f32], m: usize, k: usize, n: usize) {
     gemm(View::rows(a, k), View::rows(b, n), c, [m, k, n]);
-}
-
-thread_local! {
-    /// Multiply-adds of the matrix products this thread has run ([`multiply_adds`]).
-    static MULTIPLY_ADDS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
-}
-
-/// The multiply-adds of every matrix product ([`gemm`]) run so far on this thread, those of
-/// the helper threads [`split_rows`] started from it included: read before and after a piece
-/// of work, it gives that work's FLOPs (two per multiply-add), as the learner benchmark does
-/// per phase.
-pub fn multiply_adds() -> u64 {
-    MULTIPLY_ADDS.with(|c| c.get())
-}
-
-fn count_multiply_adds(n: u64) {
-    MULTIPLY_ADDS.with(|c| c.set(c.get() + n));
-}
-
-/// `c += a b` for `a` `[m, k]`, `b` `[k, n]` (any strides) and row-major `c` `[m, n]`, on
-/// `matrixmultiply`'s sgemm. Each element of `c` is computed the same way whichever rows or
-/// columns of it a call covers, so splitting a product into blocks does not change its bits.
-pub(crate) fn gemm(a: View, b: View, c: &mut [f32], [m, k, n]: [usize; 3]) {
-    assert!(a.holds(m, k) && b.holds(k, n) && c.len() >= m * n, "sgemm shapes");
-    if m == 0 || n == 0 || k == 0 {
-        return;
-    }
-    count_multiply_adds((m * k * n) as u64);
-    // SAFETY: every element the strides address lies inside its slice (checked above: the last
-    // element of each operand is in bounds and strides are non-negative), and `c` does not
-    // alias `a` or `b` (it is borrowed mutably while they are borrowed shared).
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            k,
-            n,
-            1.0,
-            a.values.as_ptr(),
-            a.row_stride as isize,
-            a.col_stride as isize,
-            b.values.as_ptr(),
-            b.row_stride as isize,
-            b.col_stride as isize,
-            1.0,
-            c.as_mut_ptr(),
-            n as isize,
-            1,
-        );
-    }
 }
 
 /// Lanes of the fixed-order reductions below.
@@ -371,37 +270,23 @@ avx2_dispatch! {
 
 /// [`Torso`] on the host.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub(crate) struct HostTorso {
-    pub first: HostLinear,
+pub(crate) struct Torso {
+    pub first: Linear,
     pub gamma: Vec<f32>,
     pub beta: Vec<f32>,
-    pub rest: Vec<HostLinear>,
+    pub rest: Vec<Linear>,
 }
 
-impl HostTorso {
-    /// These parameters in the burn torso `t`.
-    pub(crate) fn write_to(&self, t: &mut Torso) {
-        self.first.write_to(&mut t.first);
-        let device = t.norm.gamma.val().device();
-        t.norm.gamma = param(&self.gamma, [self.gamma.len()], &device);
-        t.norm.beta = Some(param(&self.beta, [self.beta.len()], &device));
-        for (h, l) in self.rest.iter().zip(&mut t.rest) {
-            h.write_to(l);
-        }
-    }
-
-    pub(crate) fn from_burn(t: &Torso) -> Self {
-        let gamma = host(t.norm.gamma.val());
-        let beta = t
-            .norm
-            .beta
-            .as_ref()
-            .map_or_else(|| vec![0.0; gamma.len()], |b| host(b.val()));
-        HostTorso {
-            first: HostLinear::from_burn(&t.first),
-            gamma,
-            beta,
-            rest: t.rest.iter().map(HostLinear::from_burn).collect(),
+impl Torso {
+    /// A torso from `input` through the `hidden` widths (LayerNorm's scale 1, shift 0).
+    pub(crate) fn init(input: usize, hidden: &[usize], rng: &mut impl Rng) -> Self {
+        let first = Linear::init(input, hidden[0], rng);
+        let rest = hidden.windows(2).map(|w| Linear::init(w[0], w[1], rng)).collect();
+        Torso {
+            first,
+            gamma: vec![1.0; hidden[0]],
+            beta: vec![0.0; hidden[0]],
+            rest,
         }
     }
 
@@ -418,32 +303,35 @@ impl HostTorso {
 
 /// The policy on the host.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub struct HostPolicy {
-    pub(crate) torso: HostTorso,
-    pub(crate) head: HostLinear,
+pub struct Policy {
+    pub(crate) torso: Torso,
+    pub(crate) head: Linear,
     pub(crate) action_dim: usize,
     /// `init_scale / softplus(0)`: the standard deviation's scale.
     pub(crate) unit: f32,
 }
 
-impl HostPolicy {
-    /// A host copy of `p`'s weights.
-    pub fn from_burn(p: &PolicyNet) -> Self {
-        HostPolicy {
-            torso: HostTorso::from_burn(&p.torso),
-            head: HostLinear::from_burn(&p.head),
-            action_dim: p.action_dim,
-            unit: p.init_scale / std::f32::consts::LN_2,
+impl Policy {
+    /// π(a|s,ε) for `input` features through the `hidden` widths, `action_dim` actions, with
+    /// Acme's scale head: `std = softplus(raw) · init_scale / softplus(0) + MIN_SCALE`.
+    pub fn init(
+        input: usize,
+        hidden: &[usize],
+        action_dim: usize,
+        init_scale: f32,
+        rng: &mut impl Rng,
+    ) -> Self {
+        let torso = Torso::init(input, hidden, rng);
+        let head = Linear::init(*hidden.last().expect("validated non-empty"), 2 * action_dim, rng);
+        Policy {
+            torso,
+            head,
+            action_dim,
+            unit: init_scale / std::f32::consts::LN_2,
         }
     }
 
-    /// These weights in the burn policy `p` (same shapes).
-    pub fn write_to(&self, p: &mut PolicyNet) {
-        self.torso.write_to(&mut p.torso);
-        self.head.write_to(&mut p.head);
-    }
-
-    /// [`HostPolicy::forward`] with the rows split over `threads` (same bits).
+    /// [`Policy::forward`] with the rows split over `threads` (same bits).
     pub fn forward_split(&self, x: &[f32], rows: usize, threads: usize) -> (Vec<f32>, Vec<f32>) {
         let (width, d) = (2 * self.action_dim, self.torso.first.input);
         let mut out = vec![0.0; rows * width];
@@ -490,31 +378,38 @@ pub(crate) fn softplus(x: f32) -> f32 {
 
 /// The critic on the host, returning expected Q per objective.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub struct HostCritic {
-    pub(crate) torso: HostTorso,
-    pub(crate) head: HostLinear,
+pub struct Critic {
+    pub(crate) torso: Torso,
+    pub(crate) head: Linear,
     /// The first layer's rows for the state part (`[obs, features]`) and the action part.
-    state_part: HostLinear,
-    action_part: HostLinear,
+    state_part: Linear,
+    action_part: Linear,
     pub(crate) objectives: usize,
     pub(crate) atoms: Vec<Vec<f32>>,
     obs_dim: usize,
 }
 
-impl HostCritic {
-    /// A host copy of `c`'s weights, for inputs `[obs (obs_dim), action (action_dim),
-    /// features]` and each objective's `atoms`.
-    pub fn from_burn(c: &CriticNet, obs_dim: usize, action_dim: usize, atoms: Vec<Vec<f32>>) -> Self {
-        let torso = HostTorso::from_burn(&c.torso);
-        let head = HostLinear::from_burn(&c.head);
-        HostCritic::new(torso, head, [obs_dim, action_dim], c.objectives, atoms)
+impl Critic {
+    /// Q_k(s,a,ε) for inputs `[obs (obs_dim), action (action_dim), features]` (`input` in all)
+    /// through the `hidden` widths: one categorical distribution over each objective's `atoms`.
+    pub fn init(
+        input: usize,
+        hidden: &[usize],
+        [obs_dim, action_dim]: [usize; 2],
+        atoms: Vec<Vec<f32>>,
+        rng: &mut impl Rng,
+    ) -> Self {
+        let torso = Torso::init(input, hidden, rng);
+        let z = atoms[0].len();
+        let head = Linear::init(*hidden.last().expect("validated non-empty"), atoms.len() * z, rng);
+        Critic::new(torso, head, [obs_dim, action_dim], atoms.len(), atoms)
     }
 
     /// A critic of `torso` and `head` for inputs `[obs (obs_dim), action (action_dim),
     /// features]`, with `objectives` heads of `atoms` each.
     pub(crate) fn new(
-        torso: HostTorso,
-        head: HostLinear,
+        torso: Torso,
+        head: Linear,
         [obs_dim, action_dim]: [usize; 2],
         objectives: usize,
         atoms: Vec<Vec<f32>>,
@@ -523,7 +418,7 @@ impl HostCritic {
         let state_rows = (0..obs_dim).chain(obs_dim + action_dim..input);
         let state_part = torso.first.select_rows(state_rows);
         let action_part = torso.first.select_rows(obs_dim..obs_dim + action_dim);
-        HostCritic {
+        Critic {
             head,
             state_part,
             action_part,
@@ -538,19 +433,13 @@ impl HostCritic {
     /// the current weights: the copy a target network takes of the online one.
     pub(crate) fn snapshot(&self) -> Self {
         let action_dim = self.action_part.input;
-        HostCritic::new(
+        Critic::new(
             self.torso.clone(),
             self.head.clone(),
             [self.obs_dim, action_dim],
             self.objectives,
             self.atoms.clone(),
         )
-    }
-
-    /// These weights in the burn critic `c` (same shapes).
-    pub fn write_to(&self, c: &mut CriticNet) {
-        self.torso.write_to(&mut c.torso);
-        self.head.write_to(&mut c.head);
     }
 
     /// Softmax probabilities `[rows, K, Z]` for critic input rows `x` `[rows, O + A + P]`.
@@ -562,7 +451,7 @@ impl HostCritic {
     }
 
     /// Expected Q `[rows, K]` for critic input rows `x` `[rows, O + A + P]`, the rows split
-    /// over `threads` as in [`HostCritic::expected_q_samples`] (same bits for any count).
+    /// over `threads` as in [`Critic::expected_q_samples`] (same bits for any count).
     pub fn expected_q(&self, x: &[f32], rows: usize, threads: usize) -> Vec<f32> {
         let (k, d) = (self.objectives, self.torso.first.input);
         let mut q = vec![0.0; rows * k];
@@ -574,7 +463,7 @@ impl HostCritic {
         q
     }
 
-    /// [`HostCritic::probabilities`] with the rows split over `threads` (same bits).
+    /// [`Critic::probabilities`] with the rows split over `threads` (same bits).
     pub fn probabilities_split(&self, x: &[f32], rows: usize, threads: usize) -> Vec<f32> {
         let (kz, d) = (self.head.output, self.torso.first.input);
         let mut probs = vec![0.0; rows * kz];
@@ -761,7 +650,7 @@ mod tests {
 
     #[test]
     fn the_multiply_adds_of_split_products_are_counted_on_the_calling_thread() {
-        let layer = HostLinear {
+        let layer = Linear {
             input: 3,
             output: 5,
             weights: vec![0.5; 15],
@@ -784,7 +673,7 @@ mod tests {
 #[cfg(test)]
 mod agreement_tests {
     use super::*;
-    use burn::tensor::{Device, Tensor, TensorData};
+    use rand::SeedableRng;
 
     fn values(len: usize, seed: f32) -> Vec<f32> {
         (0..len).map(|i| (i as f32 * seed).sin() * 1.5).collect()
@@ -798,48 +687,35 @@ mod agreement_tests {
             .fold(0.0, f32::max)
     }
 
-    /// The host forward computes what burn computes, within 1e-5 relative.
+    /// Splitting rows over threads never changes a bit, and the E-step's shared-state critic
+    /// (the first layer's state part once per state) equals the critic on the repeated rows to
+    /// rounding. The values themselves are checked against numpy in `tests/numpy_oracle.rs`.
     #[test]
-    fn the_host_target_networks_agree_with_burn() {
-        let device = Device::flex();
+    fn split_and_shared_state_forwards_agree_with_the_plain_ones() {
+        let mut rng = rand_chacha::ChaCha12Rng::seed_from_u64(7);
         let (o, a, p, n, b, k, z) = (5, 2, 1, 4, 16, 2, 11);
-        let policy = PolicyNet::new(o + p, &[32, 24], a, 0.7, &device);
-        let critic = CriticNet::new(o + a + p, &[32, 24], k, z, &device);
-        let state = values(b * (o + p), 0.37);
-        let actions = values(n * b * a, 0.23);
-        let t2 = |v: &[f32], s: [usize; 2]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), s), &device);
-        let (mean, std) = policy.forward(t2(&state, [b, o + p]));
-        let (hm, hs) = HostPolicy::from_burn(&policy).forward(&state, b);
-        let split = HostPolicy::from_burn(&policy).forward_split(&state, b, 3);
-        assert!(
-            split == (hm.clone(), hs.clone()),
-            "the policy split over 3 threads"
-        );
+        let policy = Policy::init(o + p, &[32, 24], a, 0.7, &mut rng);
         let atoms: Vec<Vec<f32>> = (0..k)
             .map(|j| (0..z).map(|i| i as f32 - 5.0 * j as f32).collect())
             .collect();
-        let host_critic = HostCritic::from_burn(&critic, o, a, atoms.clone());
-        let logits = critic.forward_samples(
-            t2(&state, [b, o + p]),
-            Tensor::<3>::from_data(TensorData::new(actions.clone(), [n, b, a]), &device),
-            o,
+        let critic = Critic::init(o + a + p, &[32, 24], [o, a], atoms, &mut rng);
+        let state = values(b * (o + p), 0.37);
+        let actions = values(n * b * a, 0.23);
+        let plain = policy.forward(&state, b);
+        assert!(
+            policy.forward_split(&state, b, 3) == plain,
+            "the policy split over 3 threads"
         );
-        let probs = host(burn::tensor::activation::softmax(logits, 2));
-        let burn_q: Vec<f32> = probs
-            .chunks_exact(z)
-            .enumerate()
-            .map(|(i, p)| p.iter().zip(&atoms[i % k]).map(|(p, a)| p * a).sum())
-            .collect();
-        let host_q = host_critic.expected_q_samples(&state, &actions, n, b, 1);
+        let shared = critic.expected_q_samples(&state, &actions, n, b, 1);
         for threads in [2, 3, 64] {
-            let split = host_critic.expected_q_samples(&state, &actions, n, b, threads);
-            assert!(split == host_q, "{threads} threads gave other bits than one");
+            let split = critic.expected_q_samples(&state, &actions, n, b, threads);
+            assert!(split == shared, "{threads} threads gave other bits than one");
         }
-        // The TD target's distributions on full critic input rows.
-        let rows: Vec<f32> = (0..b)
-            .flat_map(|i| {
-                let s = &state[i * (o + p)..(i + 1) * (o + p)];
-                let act = &actions[i * a..(i + 1) * a];
+        // The same samples as full critic input rows `[obs, action, features]`, sample-major.
+        let rows: Vec<f32> = (0..n * b)
+            .flat_map(|r| {
+                let s = &state[(r % b) * (o + p)..(r % b + 1) * (o + p)];
+                let act = &actions[r * a..(r + 1) * a];
                 s[..o]
                     .iter()
                     .chain(act)
@@ -848,37 +724,16 @@ mod agreement_tests {
                     .collect::<Vec<_>>()
             })
             .collect();
-        let burn_probs = host(burn::tensor::activation::softmax(
-            critic.forward(t2(&rows, [b, o + a + p])),
-            2,
-        ));
-        let host_probs = host_critic.probabilities(&rows, b);
-        assert!(
-            host_critic.probabilities_split(&rows, b, 3) == host_probs,
-            "3 threads"
-        );
-        let row_q = host_critic.expected_q(&rows, b, 1);
+        let row_q = critic.expected_q(&rows, n * b, 1);
         for threads in [2, 5] {
             assert!(
-                host_critic.expected_q(&rows, b, threads) == row_q,
+                critic.expected_q(&rows, n * b, threads) == row_q,
                 "{threads} threads"
             );
         }
-        let burn_row_q: Vec<f32> = burn_probs
-            .chunks_exact(z)
-            .enumerate()
-            .map(|(i, p)| p.iter().zip(&atoms[i % k]).map(|(p, a)| p * a).sum())
-            .collect();
-        let errors = [
-            worst(&hm, &host(mean)),
-            worst(&hs, &host(std)),
-            worst(&host_q, &burn_q),
-            worst(&host_probs, &burn_probs),
-            worst(&row_q, &burn_row_q),
-        ];
-        assert!(
-            errors.iter().all(|e| *e < 1e-5),
-            "relative differences {errors:?}"
-        );
+        let probs = critic.probabilities(&rows, n * b);
+        assert!(critic.probabilities_split(&rows, n * b, 3) == probs, "3 threads");
+        let error = worst(&shared, &row_q);
+        assert!(error < 1e-5, "shared state against repeated rows: {error}");
     }
 }

@@ -1,18 +1,40 @@
-//! Module 1's policy improvement (the loss of [`crate::mompo`]) on host values, with its
-//! gradients written out: the E-step's weights and the temperature dual's gradient, the
-//! M-step's gradients with respect to the online policy's means and standard deviations, and
-//! the trust-region multipliers' gradients. The host learner (`host_learner`) trains with
-//! these; the tests below check values and gradients against [`crate::mompo`] under burn's
-//! autodiff on fixed inputs.
+//! Module 1's policy improvement (MO-MPO, or MPO on the scalarized Q for LS;
+//! `docs/algorithms.md` §3) with its gradients written out: the E-step's weights and the
+//! temperature dual's gradient, the M-step's gradients with respect to the online policy's
+//! means and standard deviations, and the trust-region multipliers' gradients. The loss owns
+//! its duals ([`Duals`]). `tests/numpy_oracle.rs` checks every value and gradient against an
+//! independent float64 implementation with finite differences, on fixed inputs.
 //!
-//! Shapes as in [`crate::mompo`]: B states, N samples, K objectives, Kt E-step objectives,
-//! A action dimensions, J support points; arrays are row-major.
+//! Shapes: B states, N samples, K objectives, Kt E-step objectives (K, or 1 for LS), A action
+//! dimensions, J support points; arrays are row-major.
 
-use crate::mompo::ImprovementStats;
+/// Named statistics of one policy-improvement step.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ImprovementStats {
+    /// The weighted log-likelihood part `L_π`.
+    pub policy_loss: f32,
+    /// The temperature dual `L_η`.
+    pub temperature_loss: f32,
+    /// Mean temperature of each E-step objective (over its support points).
+    pub temperatures: Vec<f32>,
+    /// The mean's KL from the target policy, averaged over states and action dimensions.
+    pub kl_mean: f32,
+}
+
+/// Initial raw values of the duals (`softplus(raw) + 1e-8` is each dual's value).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DualInit {
+    /// Raw temperature.
+    pub temperature: f32,
+    /// Raw α of the mean.
+    pub alpha_mean: f32,
+    /// Raw α of the stddev.
+    pub alpha_stddev: f32,
+}
 
 /// `softplus(raw) + 1e-8`: a dual's value from its raw parameter.
 pub fn positive(raw: f32) -> f32 {
-    crate::host_forward::softplus(raw) + 1e-8
+    crate::learner::networks::softplus(raw) + 1e-8
 }
 
 /// `d positive(raw) / d raw`.
@@ -22,7 +44,7 @@ pub fn sigmoid(raw: f32) -> f32 {
 
 /// The raw dual parameters (`softplus(raw) + 1e-8` is each value).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct RawDuals {
+pub struct Duals {
     /// Temperatures `[Kt, J]`.
     pub temperature: Vec<f32>,
     /// The mean's trust-region multipliers `[A]`.
@@ -33,7 +55,22 @@ pub struct RawDuals {
     pub support: usize,
 }
 
-impl RawDuals {
+impl Duals {
+    /// `kt × j` temperatures and `a` multipliers of each kind at their initial values.
+    pub fn new(kt: usize, j: usize, a: usize, init: DualInit) -> Self {
+        Duals {
+            temperature: vec![init.temperature; kt * j],
+            alpha_mean: vec![init.alpha_mean; a],
+            alpha_stddev: vec![init.alpha_stddev; a],
+            support: j,
+        }
+    }
+
+    /// E-step objectives (rows of the temperature table).
+    pub fn objectives(&self) -> usize {
+        self.temperature.len() / self.support
+    }
+
     /// The parameters in one list: temperature, α of the mean, α of the stddev.
     pub fn parameters(&mut self) -> Vec<&mut [f32]> {
         vec![
@@ -74,14 +111,11 @@ pub struct EStepValues<'a> {
     pub shape: [usize; 3],
     /// `Some(ε)`: LS, one scalarized Q with KL bound ε.
     pub scalarized_bound: Option<f32>,
-    /// Per E-step objective `[Kt]`: whether its weights enter `W` (its temperature dual trains
-    /// either way).
-    pub weighted: &'a [bool],
 }
 
 /// The E-step's result on the host.
 #[derive(Debug, Clone, PartialEq)]
-pub struct HostEStep {
+pub struct EStep {
     /// `W_i = Σ_k w_ik` `[N, B]`.
     pub weights: Vec<f32>,
     /// `L_η`.
@@ -93,7 +127,7 @@ pub struct HostEStep {
 /// The E-step: per state and E-step objective the weights `softmax_i(Q_i / η)` and the dual
 /// `L_η = mean_b Σ_k η (ε + logsumexp_i(Q_i / η) − ln N)`, whose gradient in η is
 /// `(ε + logsumexp − ln N − Σ_i w_i Q_i / η) / B` (`docs/algorithms.md` §3.1).
-pub fn e_step(input: EStepValues, duals: &RawDuals) -> HostEStep {
+pub fn e_step(input: EStepValues, duals: &Duals) -> EStep {
     let [n, b, k] = input.shape;
     let (kt, j) = (duals.temperature.len() / duals.support, duals.support);
     let mut weights = vec![0.0f32; n * b];
@@ -122,17 +156,15 @@ pub fn e_step(input: EStepValues, duals: &RawDuals) -> HostEStep {
             };
             let col = obj * j + input.temperature_column[s * kt + obj];
             let t = tempered(&q, bound, duals.temperature[col], &mut w);
-            if input.weighted[obj] {
-                for (i, w) in w.iter().enumerate() {
-                    weights[i * b + s] += *w;
-                }
+            for (i, w) in w.iter().enumerate() {
+                weights[i * b + s] += *w;
             }
             state_loss += t.loss;
             grad[col] += t.d_eta / b as f32 * sigmoid(duals.temperature[col]);
         }
         loss += state_loss;
     }
-    HostEStep {
+    EStep {
         weights,
         temperature_loss: loss / b as f32,
         temperature_grad: grad,
@@ -219,7 +251,7 @@ pub fn m_step(
     samples: &[f32],
     target: GaussianValues,
     online: GaussianValues,
-    duals: &RawDuals,
+    duals: &Duals,
     bounds: TrustRegion,
 ) -> MStepGrads {
     let a = duals.alpha_mean.len();
@@ -277,240 +309,53 @@ pub fn m_step(
 }
 
 /// The statistics `metrics.csv` records of one host policy-improvement step.
-pub fn stats(e: &HostEStep, m: &MStepGrads, duals: &RawDuals) -> ImprovementStats {
+pub fn stats(e: &EStep, m: &MStepGrads, duals: &Duals) -> ImprovementStats {
     ImprovementStats {
         policy_loss: m.policy_loss,
         temperature_loss: e.temperature_loss,
         temperatures: duals.mean_temperatures(),
         kl_mean: m.kl_mean,
-        penalty_temperature: None,
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mompo::{DualInit, Duals, EStepInput, Gaussian, ImprovementStats, PolicyImprovement};
-    use burn::module::Module;
-    use burn::tensor::{Device, Tensor, TensorData};
 
-    fn values(len: usize, seed: f32, scale: f32, offset: f32) -> Vec<f32> {
-        (0..len)
-            .map(|i| (i as f32 * seed).sin() * scale + offset)
-            .collect()
-    }
-
-    fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-        t.into_data().as_slice::<f32>().unwrap().to_vec()
-    }
-
-    fn close(what: &str, a: &[f32], b: &[f32]) {
-        assert_eq!(a.len(), b.len(), "{what}: sizes");
-        let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-4);
-        let worst = a.iter().zip(b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
-        assert!(worst / scale < 2e-4, "{what}: {a:?} against burn's {b:?}");
-    }
-
-    /// Fixed inputs of one loss: shapes, Q values, preferences, samples and both policies.
-    struct Fixture {
-        shape: [usize; 5],
-        scalarized: Option<f32>,
-        raw: RawDuals,
-        bounds: TrustRegion,
-        q: Vec<f32>,
-        preference: Vec<f32>,
-        columns: Vec<usize>,
-        samples: Vec<f32>,
-        target: [Vec<f32>; 2],
-        online: [Vec<f32>; 2],
-    }
-
-    fn fixture(scalarized: Option<f32>) -> Fixture {
-        let (n, b, k, a, j) = (5, 4, 2, 3, 3);
-        let kt = if scalarized.is_some() { 1 } else { k };
-        Fixture {
-            shape: [n, b, k, a, j],
-            scalarized,
-            // Distinct temperatures per column, so the column selection matters.
-            raw: RawDuals {
-                temperature: values(kt * j, 0.9, 0.5, 0.2),
-                alpha_mean: vec![-0.5; a],
-                alpha_stddev: vec![1.2; a],
-                support: j,
-            },
-            bounds: TrustRegion {
-                epsilon_mean: 0.01,
-                epsilon_stddev: 1e-4,
-            },
-            q: values(n * b * k, 0.7, 3.0, 0.0),
-            preference: values(b * k, 1.3, 0.04, 0.06),
-            columns: (0..b * kt).map(|i| (i * 7) % j).collect(),
-            samples: values(n * b * a, 0.31, 1.0, 0.1),
-            target: [values(b * a, 0.43, 0.5, 0.0), values(b * a, 0.17, 0.2, 0.6)],
-            online: [values(b * a, 0.47, 0.5, 0.05), values(b * a, 0.19, 0.2, 0.55)],
-        }
-    }
-
-    /// [`crate::mompo`]'s loss statistics under burn, and its gradients in the online mean and
-    /// stddev, the temperatures and both multipliers, in that order.
-    fn burn_loss(f: &Fixture) -> (ImprovementStats, [Vec<f32>; 5]) {
-        let device = Device::flex().autodiff();
-        let [n, b, k, a, j] = f.shape;
-        let kt = f.raw.temperature.len() / j;
-        let init = DualInit {
-            temperature: 0.0,
-            alpha_mean: f.raw.alpha_mean[0],
-            alpha_stddev: f.raw.alpha_stddev[0],
-        };
-        let mut duals = Duals::new(kt, j, a, init, &device);
-        duals.temperature = burn::module::Param::from_tensor(Tensor::from_data(
-            TensorData::new(f.raw.temperature.clone(), [kt, j]),
-            &device,
-        ));
-        let duals = duals.train();
-        let improvement = PolicyImprovement::new(
-            duals,
-            f.scalarized,
-            f.bounds.epsilon_mean,
-            f.bounds.epsilon_stddev,
-        );
-        let t2 = |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [b, a]), &device);
-        let (mu_o, sd_o) = (t2(&f.online[0]).require_grad(), t2(&f.online[1]).require_grad());
-        let loss = improvement.loss(
-            EStepInput {
-                q: Tensor::from_data(TensorData::new(f.q.clone(), [n, b, k]), &device),
-                preference: f.preference.clone(),
-                temperature_column: f.columns.clone(),
-            },
-            Tensor::from_data(TensorData::new(f.samples.clone(), [n, b, a]), &device),
-            Gaussian {
-                mean: t2(&f.target[0]),
-                stddev: t2(&f.target[1]),
-            },
-            Gaussian {
-                mean: mu_o.clone(),
-                stddev: sd_o.clone(),
-            },
-        );
-        let grads = loss.total.backward();
-        let d = &improvement.duals;
-        let grad = |t: Tensor<2>| host(t.grad(&grads).unwrap());
-        let grad1 = |t: Tensor<1>| host(t.grad(&grads).unwrap());
-        let all = [
-            grad(mu_o),
-            grad(sd_o),
-            grad(d.temperature.val()),
-            grad1(d.alpha_mean.val()),
-            grad1(d.alpha_stddev.val()),
-        ];
-        (loss.stats, all)
-    }
-
-    /// This module's statistics and gradients on the same inputs, in the same order.
-    fn host_loss(f: &Fixture) -> (ImprovementStats, [Vec<f32>; 5]) {
-        let [n, b, k, _, _] = f.shape;
+    /// Equal Q values give every sample the same weight, 1/N, for each E-step objective
+    /// (summed over the K objectives: K/N); the online policy equal to the target has no KL.
+    #[test]
+    fn equal_values_weigh_samples_alike_and_the_target_has_no_kl() {
+        let (n, b, k, a) = (4, 2, 2, 3);
+        let duals = Duals::new(k, 1, a, DualInit::default());
+        let q = vec![1.5; n * b * k];
+        let preference = vec![0.1; b * k];
         let e = e_step(
             EStepValues {
-                q: &f.q,
-                preference: &f.preference,
-                temperature_column: &f.columns,
+                q: &q,
+                preference: &preference,
+                temperature_column: &vec![0; b * k],
                 shape: [n, b, k],
-                scalarized_bound: f.scalarized,
-                weighted: &vec![true; f.raw.temperature.len() / f.raw.support],
+                scalarized_bound: None,
             },
-            &f.raw,
+            &duals,
         );
-        let target = GaussianValues {
-            mean: &f.target[0],
-            stddev: &f.target[1],
-        };
-        let online = GaussianValues {
-            mean: &f.online[0],
-            stddev: &f.online[1],
-        };
-        let m = m_step(&e.weights, &f.samples, target, online, &f.raw, f.bounds);
-        let s = stats(&e, &m, &f.raw);
-        let all = [
-            m.d_mean,
-            m.d_stddev,
-            e.temperature_grad,
-            m.d_alpha_mean,
-            m.d_alpha_stddev,
-        ];
-        (s, all)
-    }
-
-    /// One loss on fixed inputs, host against burn: values and every gradient.
-    fn compare(scalarized: Option<f32>) {
-        let f = fixture(scalarized);
-        let (burn_stats, burn_grads) = burn_loss(&f);
-        let (s, grads) = host_loss(&f);
-        close("policy loss", &[s.policy_loss], &[burn_stats.policy_loss]);
-        close(
-            "temperature loss",
-            &[s.temperature_loss],
-            &[burn_stats.temperature_loss],
+        assert!(
+            e.weights.iter().all(|w| (w - 2.0 / n as f32).abs() < 1e-6),
+            "{:?}",
+            e.weights
         );
-        close("temperatures", &s.temperatures, &burn_stats.temperatures);
-        close("kl mean", &[s.kl_mean], &[burn_stats.kl_mean]);
-        let names = [
-            "d mean",
-            "d stddev",
-            "d temperature",
-            "d alpha mean",
-            "d alpha stddev",
-        ];
-        for ((name, ours), theirs) in names.iter().zip(&grads).zip(&burn_grads) {
-            close(name, ours, theirs);
-        }
-    }
-
-    #[test]
-    fn mo_mpo_values_and_gradients_agree_with_burn() {
-        compare(None);
-    }
-
-    #[test]
-    fn scalarized_values_and_gradients_agree_with_burn() {
-        compare(Some(0.1));
-    }
-
-    /// An objective left out of the M-step adds nothing to `W`, and its temperature dual
-    /// trains as before: the two objectives' weights alone sum to the full weights.
-    #[test]
-    fn an_unweighted_objective_adds_no_weights_and_keeps_its_dual() {
-        let f = fixture(None);
-        let [n, b, k, _, _] = f.shape;
-        let run = |weighted: &[bool]| {
-            e_step(
-                EStepValues {
-                    q: &f.q,
-                    preference: &f.preference,
-                    temperature_column: &f.columns,
-                    shape: [n, b, k],
-                    scalarized_bound: None,
-                    weighted,
-                },
-                &f.raw,
-            )
+        let (mean, std) = (vec![0.2; b * a], vec![0.5; b * a]);
+        let samples = vec![0.1; n * b * a];
+        let g = GaussianValues {
+            mean: &mean,
+            stddev: &std,
         };
-        let (all, task, cost) = (run(&[true, true]), run(&[true, false]), run(&[false, true]));
-        let sum: Vec<f32> = task
-            .weights
-            .iter()
-            .zip(&cost.weights)
-            .map(|(a, c)| a + c)
-            .collect();
-        assert_eq!(sum, all.weights);
-        // Each objective's weights sum to 1 per state.
-        for s in 0..b {
-            let per_state: f32 = (0..n).map(|i| task.weights[i * b + s]).sum();
-            assert!((per_state - 1.0).abs() < 1e-5, "{per_state}");
-        }
-        for e in [&task, &cost] {
-            assert_eq!(e.temperature_loss, all.temperature_loss);
-            assert_eq!(e.temperature_grad, all.temperature_grad);
-        }
-        assert_ne!(task.weights, all.weights);
+        let bounds = TrustRegion {
+            epsilon_mean: 0.01,
+            epsilon_stddev: 1e-4,
+        };
+        let m = m_step(&e.weights, &samples, g, g, &duals, bounds);
+        assert_eq!(m.kl_mean, 0.0);
     }
 }

@@ -1,17 +1,17 @@
-//! Gradients of the host networks ([`crate::host_forward`]): a forward pass that keeps what
-//! the backward pass needs (a tape), and the backward pass itself, layer by layer, on the same
-//! sgemm and vectorized activations. The online networks train on it (`host_learner`), so no
-//! autodiff graph is built per update. Checked against burn's autodiff in the tests below.
+//! Gradients of the networks ([`super`]): a forward pass that keeps what the backward pass
+//! needs (a tape), and the backward pass itself, layer by layer, on the same matrix products
+//! and vectorized activations; no autodiff graph is built per update. Checked against numpy's
+//! finite differences in `tests/numpy_oracle.rs`.
 //!
-//! Parameters are listed in one fixed order, [`parameters`](HostPolicy::parameters): the
+//! Parameters are listed in one fixed order, [`parameters`](Policy::parameters): the
 //! first linear layer's weights and biases, the layer norm's γ and β, each further layer's
 //! weights and biases, then the head's. Gradients come back in the same order.
 
-use crate::host_forward::{
-    dot, elu_in_place, gemm, row_statistics, split_rows, sum, tanh, HostCritic, HostLinear, HostPolicy,
-    HostTorso, View,
+use crate::learner::gemm::{gemm, View};
+use crate::learner::networks::{
+    dot, elu_in_place, row_statistics, split_rows, sum, tanh, Critic, Linear, Policy, Torso,
 };
-use crate::simd::avx2_dispatch;
+use crate::learner::simd::avx2_dispatch;
 
 /// Gradients in the order of the network's parameter list.
 pub type Grads = Vec<Vec<f32>>;
@@ -34,7 +34,7 @@ impl TorsoTape {
     }
 }
 
-impl HostLinear {
+impl Linear {
     fn parameters(&mut self) -> [&mut [f32]; 2] {
         [&mut self.weights, &mut self.bias]
     }
@@ -58,7 +58,7 @@ impl HostLinear {
         threads: usize,
     ) -> Option<Vec<f32>> {
         let (i, o) = (self.input, self.output);
-        let threads = HostLinear::threads_for(rows * i * o, threads);
+        let threads = Linear::threads_for(rows * i * o, threads);
         split_rows(dw, o, threads, |start, block| {
             let units = block.len() / o;
             let xt = View {
@@ -83,7 +83,7 @@ impl HostLinear {
     }
 }
 
-impl HostTorso {
+impl Torso {
     fn parameters(&mut self) -> Vec<&mut [f32]> {
         let [w, b] = self.first.parameters();
         let mut list: Vec<&mut [f32]> = vec![w, b, &mut self.gamma, &mut self.beta];
@@ -155,7 +155,7 @@ impl HostTorso {
 avx2_dispatch! {
     /// The first layer's layer norm and tanh, keeping the tape: for pre-activations `z`
     /// (rows of `width`), writes the normalized values, each row's inverse standard deviation
-    /// and `tanh(n·γ + β)`, as [`HostTorso::forward_taped`] needs them.
+    /// and `tanh(n·γ + β)`, as [`Torso::forward_taped`] needs them.
     fn layer_norm_tanh_taped(z: &[f32], width: usize, affine: [&[f32]; 2], tape: [&mut [f32]; 3]) {
         let ([gamma, beta], [normed, inv, h]) = (affine, tape);
         for (((row, n_row), r), h_row) in z
@@ -236,27 +236,21 @@ fn zeros(sizes: &[usize]) -> Grads {
 }
 
 /// The parameter list of a network of `torso` and `head`, in the documented order.
-fn network_parameters<'a>(torso: &'a mut HostTorso, head: &'a mut HostLinear) -> Vec<&'a mut [f32]> {
+fn network_parameters<'a>(torso: &'a mut Torso, head: &'a mut Linear) -> Vec<&'a mut [f32]> {
     let mut list = torso.parameters();
     list.extend(head.parameters());
     list
 }
 
 /// The parameter sizes of a network of `torso` and `head`, in the same order.
-fn network_sizes(torso: &HostTorso, head: &HostLinear) -> Vec<usize> {
+fn network_sizes(torso: &Torso, head: &Linear) -> Vec<usize> {
     let mut list = torso.sizes();
     list.extend(head.sizes());
     list
 }
 
 /// The gradients of a network of `torso` and `head` for the head's output gradient `d_out`.
-fn network_backward(
-    torso: &HostTorso,
-    head: &HostLinear,
-    tape: &TorsoTape,
-    d_out: &[f32],
-    threads: usize,
-) -> Grads {
+fn network_backward(torso: &Torso, head: &Linear, tape: &TorsoTape, d_out: &[f32], threads: usize) -> Grads {
     let mut grads = zeros(&network_sizes(torso, head));
     let n = grads.len();
     let (torso_grads, head_grads) = grads.split_at_mut(n - 2);
@@ -275,7 +269,7 @@ pub struct PolicyTape {
     head_out: Vec<f32>,
 }
 
-impl HostPolicy {
+impl Policy {
     /// The parameters, in the documented order.
     pub fn parameters(&mut self) -> Vec<&mut [f32]> {
         network_parameters(&mut self.torso, &mut self.head)
@@ -286,7 +280,7 @@ impl HostPolicy {
         network_sizes(&self.torso, &self.head)
     }
 
-    /// (means, standard deviations) `[rows, A]` as [`HostPolicy::forward`], with the tape.
+    /// (means, standard deviations) `[rows, A]` as [`Policy::forward`], with the tape.
     pub fn forward_taped(&self, x: &[f32], rows: usize) -> (Vec<f32>, Vec<f32>, PolicyTape) {
         let torso = self.torso.forward_taped(x, rows, 1);
         let head_out = self.head.forward(torso.output(), rows);
@@ -316,7 +310,7 @@ impl HostPolicy {
     }
 }
 
-impl HostCritic {
+impl Critic {
     /// The parameters, in the documented order.
     pub fn parameters(&mut self) -> Vec<&mut [f32]> {
         network_parameters(&mut self.torso, &mut self.head)
@@ -344,88 +338,26 @@ impl HostCritic {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::networks::{CriticNet, PolicyNet};
-    use burn::module::{Module, ModuleVisitor, Param};
-    use burn::tensor::{Device, Tensor, TensorData};
+    use rand::SeedableRng;
 
     fn values(len: usize, seed: f32) -> Vec<f32> {
         (0..len).map(|i| (i as f32 * seed).sin() * 1.5).collect()
     }
 
-    fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-        t.into_data().as_slice::<f32>().unwrap().to_vec()
-    }
-
-    /// Every parameter's gradient of a module, in the module's visiting order.
-    struct Collect<'a> {
-        grads: &'a burn::tensor::Gradients,
-        out: Vec<Vec<f32>>,
-    }
-
-    impl ModuleVisitor for Collect<'_> {
-        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-            let g = param.val().grad(self.grads).expect("a gradient");
-            self.out.push(host(g));
-        }
-    }
-
-    fn burn_grads<M: Module>(m: &M, grads: &burn::tensor::Gradients) -> Vec<Vec<f32>> {
-        let mut c = Collect {
-            grads,
-            out: Vec::new(),
-        };
-        m.visit(&mut c);
-        c.out
-    }
-
-    fn assert_close(host: &[Vec<f32>], burn: &[Vec<f32>]) {
-        assert_eq!(host.len(), burn.len(), "parameter count");
-        for (i, (h, b)) in host.iter().zip(burn).enumerate() {
-            assert_eq!(h.len(), b.len(), "parameter {i}'s size");
-            let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-3);
-            let worst = h.iter().zip(b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
-            assert!(
-                worst / scale < 1e-4,
-                "parameter {i}: {worst} off, largest {scale}"
-            );
-        }
-    }
-
-    /// The host gradients of a weighted sum of the policy's outputs equal burn's.
+    /// The critic's taped forward and its backward give the same bits on any thread count
+    /// (their values are checked against numpy's finite differences in
+    /// `tests/numpy_oracle.rs`).
     #[test]
-    fn the_policy_gradients_agree_with_burn() {
-        let device = Device::flex().autodiff();
-        let (d, a, b) = (6, 2, 32);
-        let policy = PolicyNet::new(d, &[24, 16, 8], a, 0.7, &device).train();
-        let x = values(b * d, 0.37);
-        let (wm, ws) = (values(b * a, 0.11), values(b * a, 0.53));
-        let t = |v: &[f32], s: [usize; 2]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), s), &device);
-        let (mean, std) = policy.forward(t(&x, [b, d]));
-        let loss = (mean * t(&wm, [b, a])).sum() + (std * t(&ws, [b, a])).sum();
-        let expected = burn_grads(&policy, &loss.backward());
-        let hp = HostPolicy::from_burn(&policy);
-        let (_, _, tape) = hp.forward_taped(&x, b);
-        assert_close(&hp.backward(&tape, &wm, &ws), &expected);
-    }
-
-    /// The host gradients of a weighted sum of the critic's logits equal burn's.
-    #[test]
-    fn the_critic_gradients_agree_with_burn() {
-        let device = Device::flex().autodiff();
+    fn the_critic_gradients_do_not_depend_on_the_thread_count() {
+        let mut rng = rand_chacha::ChaCha12Rng::seed_from_u64(3);
         // 256 rows of a 128-wide layer: large enough for the products to split over threads.
         let (d, k, z, b) = (7, 2, 11, 256);
-        let critic = CriticNet::new(d, &[128, 128], k, z, &device).train();
-        assert!(b * 128 * 128 >= crate::host_forward::SPLIT_MACS);
+        let hc = Critic::init(d, &[128, 128], [4, 2], vec![vec![0.0; z]; k], &mut rng);
+        assert!(b * 128 * 128 >= crate::learner::networks::SPLIT_MACS);
         let x = values(b * d, 0.29);
         let w = values(b * k * z, 0.07);
-        let input = Tensor::<2>::from_data(TensorData::new(x.clone(), [b, d]), &device);
-        let weight = Tensor::<3>::from_data(TensorData::new(w.clone(), [b, k, z]), &device);
-        let loss = (critic.forward(input) * weight).sum();
-        let expected = burn_grads(&critic, &loss.backward());
-        let hc = HostCritic::from_burn(&critic, 4, 2, vec![vec![0.0; z]; k]);
         let (logits, tape) = hc.logits_taped(&x, b, 1);
         let grads = hc.backward(&tape, &w, 1);
-        assert_close(&grads, &expected);
         for threads in [2, 3, 7] {
             let (split_logits, split_tape) = hc.logits_taped(&x, b, threads);
             assert!(split_logits == logits, "{threads} threads: other logits");

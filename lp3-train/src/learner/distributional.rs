@@ -1,6 +1,6 @@
 //! The categorical (C51-style) support and the L2 projection of a shifted distribution onto it.
 
-use crate::simd::avx2_dispatch;
+use crate::learner::simd::avx2_dispatch;
 
 /// Evenly spaced atoms on `[vmin, vmax]`.
 #[derive(Debug, Clone, PartialEq)]
@@ -87,7 +87,7 @@ avx2_dispatch! {
         let mut loss = 0.0f32;
         for (l, t) in logits.chunks_exact(atoms).zip(targets.chunks_exact(atoms)) {
             let peak = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let exps: Vec<f32> = l.iter().map(|v| crate::host_forward::exp(v - peak)).collect();
+            let exps: Vec<f32> = l.iter().map(|v| crate::learner::networks::exp(v - peak)).collect();
             let total: f32 = exps.iter().sum();
             let lse = total.ln() + peak;
             let mass: f32 = t.iter().sum();

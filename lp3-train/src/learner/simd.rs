@@ -6,7 +6,7 @@
 //!
 //! Both versions compute the same bits. Rust never contracts `a * b + c` into a fused
 //! multiply-add, with or without AVX2, and every reduction in these kernels has a fixed order
-//! ([`crate::host_forward::lane_sum`]) that does not depend on the vector width. Unit tests
+//! ([`crate::learner::networks::lane_sum`]) that does not depend on the vector width. Unit tests
 //! compare the two versions on the same inputs.
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -55,7 +55,7 @@ macro_rules! avx2_dispatch {
                 fn with_avx2($($arg: $ty),*) $(-> $ret)? {
                     body($($arg),*)
                 }
-                if $crate::simd::use_avx2() {
+                if $crate::learner::simd::use_avx2() {
                     // SAFETY: the CPU has AVX2 (`use_avx2` checked it).
                     return unsafe { with_avx2($($arg),*) };
                 }

@@ -191,6 +191,107 @@ pub enum Layer<'a> {
     },
 }
 
+/// A linear layer of either weight precision ([`Layer::Linear`] or [`Layer::LinearF16`]),
+/// borrowed from the file like the layer itself: `y_j = b_j + Σ_i x_i W[i][j]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinearView<'a> {
+    /// Input width.
+    pub input: u16,
+    /// Output width.
+    pub output: u16,
+    /// `input × output` values, input-major: `W[i][j]` at `i * output + j`.
+    pub weights: Weights<'a>,
+    /// `output` values.
+    pub bias: F32s<'a>,
+}
+
+/// A linear layer's weights, in the precision the file stores them in.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Weights<'a> {
+    /// `f32` weights ([`Layer::Linear`]).
+    F32(F32s<'a>),
+    /// binary16 weights ([`Layer::LinearF16`]).
+    F16(F16s<'a>),
+}
+
+impl<'a> Weights<'a> {
+    /// Iterates over the weights in order as `f32`, binary16 ones widened exactly: the values
+    /// of [`F32s::iter`] or [`F16s::iter`].
+    #[inline]
+    pub fn iter(&self) -> WeightIter<'a> {
+        match *self {
+            Weights::F32(w) => WeightIter {
+                rest: w.as_bytes(),
+                half: false,
+            },
+            Weights::F16(w) => WeightIter {
+                rest: w.as_bytes(),
+                half: true,
+            },
+        }
+    }
+}
+
+/// Iterator over the values of a [`Weights`], as `f32`.
+#[derive(Debug, Clone)]
+pub struct WeightIter<'a> {
+    rest: &'a [u8],
+    half: bool,
+}
+
+impl Iterator for WeightIter<'_> {
+    type Item = f32;
+    #[inline]
+    fn next(&mut self) -> Option<f32> {
+        if self.half {
+            let (bits, rest) = self.rest.split_first_chunk::<2>()?;
+            self.rest = rest;
+            Some(crate::half::f16_to_f32(u16::from_le_bytes(*bits)))
+        } else {
+            let (word, rest) = self.rest.split_first_chunk::<4>()?;
+            self.rest = rest;
+            Some(f32::from_le_bytes(*word))
+        }
+    }
+
+    #[inline]
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        let n = self.rest.len() / if self.half { 2 } else { 4 };
+        (n, Some(n))
+    }
+}
+
+impl ExactSizeIterator for WeightIter<'_> {}
+
+impl<'a> Layer<'a> {
+    /// The layer as a [`LinearView`] when it is linear, whatever its weights' precision;
+    /// `None` for normalization and activation layers.
+    #[inline]
+    pub const fn linear(&self) -> Option<LinearView<'a>> {
+        let (input, output, weights, bias) = match *self {
+            Layer::Linear {
+                input,
+                output,
+                weights,
+                bias,
+            } => (input, output, Weights::F32(weights), bias),
+            Layer::LinearF16 {
+                input,
+                output,
+                weights,
+                bias,
+            } => (input, output, Weights::F16(weights), bias),
+            Layer::LayerNorm { .. } | Layer::Tanh | Layer::Elu | Layer::Relu => return None,
+        };
+        Some(LinearView {
+            input,
+            output,
+            weights,
+            bias,
+        })
+    }
+}
+
 /// The Gaussian policy head.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum GaussianHead<'a> {

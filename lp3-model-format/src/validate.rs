@@ -163,57 +163,9 @@ fn validate_network(net: &Network<'_>, input: usize) -> Result<usize, FormatErro
     for (i, layer) in net.layers.iter().enumerate() {
         let li = i as u8;
         match *layer {
-            Layer::Linear {
-                input,
-                output,
-                weights,
-                bias,
-            } => {
-                if input as usize != width {
-                    return Err(FormatError::LayerDimMismatch {
-                        layer: li,
-                        expected: width,
-                        found: input as usize,
-                    });
-                }
-                let out = dim("layer output width", output)?;
-                lengths(weights, Field::Weights(li), width * out)?;
-                lengths(bias, Field::Bias(li), out)?;
-                for (index, w) in weights.iter().chain(bias.iter()).enumerate() {
-                    if !w.is_finite() {
-                        return Err(FormatError::NonFiniteWeight { layer: li, index });
-                    }
-                }
-                width = out;
-            }
-            Layer::LinearF16 {
-                input,
-                output,
-                weights,
-                bias,
-            } => {
-                if input as usize != width {
-                    return Err(FormatError::LayerDimMismatch {
-                        layer: li,
-                        expected: width,
-                        found: input as usize,
-                    });
-                }
-                let out = dim("layer output width", output)?;
-                if weights.len() * 2 != weights.as_bytes().len() || weights.len() != width * out {
-                    return Err(FormatError::LengthMismatch {
-                        field: Field::HalfWeights(li),
-                        expected: width * out,
-                        found: weights.len(),
-                    });
-                }
-                lengths(bias, Field::Bias(li), out)?;
-                for (index, w) in weights.iter().chain(bias.iter()).enumerate() {
-                    if !w.is_finite() {
-                        return Err(FormatError::NonFiniteWeight { layer: li, index });
-                    }
-                }
-                width = out;
+            Layer::Linear { .. } | Layer::LinearF16 { .. } => {
+                let Some(linear) = layer.linear() else { continue };
+                width = validate_linear(li, width, linear)?;
             }
             Layer::LayerNorm {
                 dim: d,
@@ -243,6 +195,38 @@ fn validate_network(net: &Network<'_>, input: usize) -> Result<usize, FormatErro
         }
     }
     Ok(width)
+}
+
+/// Validates linear layer `li` of either weight precision against the width before it and
+/// returns its output width.
+fn validate_linear(li: u8, width: usize, linear: LinearView<'_>) -> Result<usize, FormatError> {
+    if linear.input as usize != width {
+        return Err(FormatError::LayerDimMismatch {
+            layer: li,
+            expected: width,
+            found: linear.input as usize,
+        });
+    }
+    let out = dim("layer output width", linear.output)?;
+    match linear.weights {
+        Weights::F32(weights) => lengths(weights, Field::Weights(li), width * out)?,
+        Weights::F16(weights) => {
+            if weights.len() * 2 != weights.as_bytes().len() || weights.len() != width * out {
+                return Err(FormatError::LengthMismatch {
+                    field: Field::HalfWeights(li),
+                    expected: width * out,
+                    found: weights.len(),
+                });
+            }
+        }
+    }
+    lengths(linear.bias, Field::Bias(li), out)?;
+    for (index, w) in linear.weights.iter().chain(linear.bias.iter()).enumerate() {
+        if !w.is_finite() {
+            return Err(FormatError::NonFiniteWeight { layer: li, index });
+        }
+    }
+    Ok(out)
 }
 
 fn objective_index(index: u8, objectives: usize) -> Result<usize, FormatError> {

@@ -124,35 +124,13 @@ fn input_features(g: &mut Builder, model: &Model<'_>) -> String {
 fn network(g: &mut Builder, model: &Model<'_>, mut x: String) -> String {
     for layer in model.network.layers.iter() {
         x = match *layer {
-            Layer::Linear {
-                input,
-                output,
-                weights,
-                bias,
-            } => {
-                let w = g.floats(
-                    "weights",
-                    &[input as usize, output as usize],
-                    weights.iter().collect(),
-                );
-                let b = g.floats("bias", &[output as usize], bias.iter().collect());
-                let product = g.node("MatMul", &[&x, &w], &[], None);
-                g.node("Add", &[&product, &b], &[], None)
-            }
             // binary16 weights enter the graph widened (exactly) to f32, the values the runtime
             // multiplies by.
-            Layer::LinearF16 {
-                input,
-                output,
-                weights,
-                bias,
-            } => {
-                let w = g.floats(
-                    "weights",
-                    &[input as usize, output as usize],
-                    weights.iter().collect(),
-                );
-                let b = g.floats("bias", &[output as usize], bias.iter().collect());
+            Layer::Linear { .. } | Layer::LinearF16 { .. } => {
+                let Some(linear) = layer.linear() else { continue };
+                let (input, output) = (linear.input as usize, linear.output as usize);
+                let w = g.floats("weights", &[input, output], linear.weights.iter().collect());
+                let b = g.floats("bias", &[output], linear.bias.iter().collect());
                 let product = g.node("MatMul", &[&x, &w], &[], None);
                 g.node("Add", &[&product, &b], &[], None)
             }

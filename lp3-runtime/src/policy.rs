@@ -3,7 +3,9 @@
 use crate::error::{ActError, PreferenceError, SelfTestError};
 use crate::kernels;
 use crate::preference::{Preference, PreferenceSelector};
-use lp3_model_format::{decode, ClipRule, FormatError, GaussianHead, Layer, Model, PreferenceEncoding};
+use lp3_model_format::{
+    decode, ClipRule, FormatError, GaussianHead, Layer, LinearView, Model, PreferenceEncoding, Weights,
+};
 
 /// A policy ready to evaluate: a model that passed validation, plus the sizes derived from it.
 ///
@@ -29,8 +31,8 @@ impl<'a> Policy<'a> {
         let obs_dim = model.observation.dim as usize;
         let mut widest = obs_dim + model.preference.inputs.len();
         for layer in model.network.layers.iter() {
-            if let Layer::Linear { output, .. } | Layer::LinearF16 { output, .. } = layer {
-                widest = widest.max(*output as usize);
+            if let Some(linear) = layer.linear() {
+                widest = widest.max(linear.output as usize);
             }
         }
         let action_dim = model.action.dim as usize;
@@ -217,31 +219,9 @@ impl<'a> Policy<'a> {
         let mut width = self.obs_dim + self.model.preference.inputs.len();
         for layer in self.model.network.layers.iter() {
             match *layer {
-                Layer::Linear {
-                    output,
-                    weights,
-                    bias,
-                    ..
-                } => {
-                    let out = output as usize;
-                    let x = a.get(..width).unwrap_or(&[]);
-                    let y = b.get_mut(..out).unwrap_or(&mut []);
-                    kernels::linear(x, weights, bias, y);
-                    core::mem::swap(&mut a, &mut b);
-                    width = out;
-                }
-                Layer::LinearF16 {
-                    output,
-                    weights,
-                    bias,
-                    ..
-                } => {
-                    let out = output as usize;
-                    let x = a.get(..width).unwrap_or(&[]);
-                    let y = b.get_mut(..out).unwrap_or(&mut []);
-                    kernels::linear_f16(x, weights, bias, y);
-                    core::mem::swap(&mut a, &mut b);
-                    width = out;
+                Layer::Linear { .. } | Layer::LinearF16 { .. } => {
+                    let Some(linear) = layer.linear() else { continue };
+                    width = linear_layer(&mut a, &mut b, width, linear);
                 }
                 Layer::LayerNorm {
                     epsilon,
@@ -301,4 +281,34 @@ impl CopyChecked for [f32] {
             *d = *s;
         }
     }
+}
+
+/// Evaluates `linear` on `a[..width]` into `b`, then swaps the halves so that `a` holds its
+/// output; returns the output width.
+///
+/// Each arm slices for itself, so the compiler sends the layer's tag straight to its kernel:
+/// slicing first and then branching on the precision cost 2 to 5 instructions a layer on the
+/// Cortex-M4F, and 8 bytes of stack.
+#[inline(always)]
+fn linear_layer<'s>(
+    a: &mut &'s mut [f32],
+    b: &mut &'s mut [f32],
+    width: usize,
+    linear: LinearView<'_>,
+) -> usize {
+    let out = linear.output as usize;
+    match linear.weights {
+        Weights::F32(w) => kernels::linear(head(a, width), w, linear.bias, head_mut(b, out)),
+        Weights::F16(w) => kernels::linear_f16(head(a, width), w, linear.bias, head_mut(b, out)),
+    }
+    core::mem::swap(a, b);
+    out
+}
+
+fn head(v: &[f32], n: usize) -> &[f32] {
+    v.get(..n).unwrap_or(&[])
+}
+
+fn head_mut(v: &mut [f32], n: usize) -> &mut [f32] {
+    v.get_mut(..n).unwrap_or(&mut [])
 }

@@ -10,7 +10,7 @@
 use cortex_m_rt::entry;
 use firmware_example::mcu::{self, print_str, println};
 use firmware_example::text::Line;
-use lp3_runtime::format::Layer;
+use lp3_runtime::format::Weights;
 
 #[cfg(not(debug_assertions))]
 use panic_never as _;
@@ -107,28 +107,14 @@ fn main() -> ! {
 fn report_layers(policy: &lp3_runtime::Policy<'_>, scratch: &mut [f32; SCRATCH], per_tick: u32) {
     let (x, y) = scratch.split_at_mut(SCRATCH / 2);
     for (i, layer) in policy.model().network.layers.iter().enumerate() {
-        let (input, output, ticks) = match *layer {
-            Layer::Linear {
-                input,
-                output,
-                weights,
-                bias,
-            } => {
-                let (x, y) = (head(x, input), head_mut(y, output));
-                let ticks = mcu::measure_ticks(|| lp3_runtime::kernels::linear(x, weights, bias, y));
-                (input, output, ticks)
-            }
-            Layer::LinearF16 {
-                input,
-                output,
-                weights,
-                bias,
-            } => {
-                let (x, y) = (head(x, input), head_mut(y, output));
-                let ticks = mcu::measure_ticks(|| lp3_runtime::kernels::linear_f16(x, weights, bias, y));
-                (input, output, ticks)
-            }
-            _ => continue,
+        let Some(linear) = layer.linear() else {
+            continue;
+        };
+        let (input, output, bias) = (linear.input, linear.output, linear.bias);
+        let (x, y) = (head(x, input), head_mut(y, output));
+        let ticks = match linear.weights {
+            Weights::F32(w) => mcu::measure_ticks(|| lp3_runtime::kernels::linear(x, w, bias, y)),
+            Weights::F16(w) => mcu::measure_ticks(|| lp3_runtime::kernels::linear_f16(x, w, bias, y)),
         };
         let instructions = ticks.saturating_mul(per_tick);
         let macs = input as u32 * output as u32;
@@ -149,7 +135,7 @@ fn report_layers(policy: &lp3_runtime::Policy<'_>, scratch: &mut [f32; SCRATCH],
         line.push_byte(b'0' + (hundredths / 10 % 10) as u8);
         line.push_byte(b'0' + (hundredths % 10) as u8);
         line.push_str(" per MAC");
-        if matches!(layer, Layer::LinearF16 { .. }) {
+        if matches!(linear.weights, Weights::F16(_)) {
             line.push_str(" (f16 weights)");
         }
         println(&line);

@@ -288,7 +288,7 @@ pub struct ConfigError {
 }
 
 /// The commit that removed the fields of [`REMOVED_FIELDS`].
-pub const REMOVED_IN: &str = "the commit \"One learner\" (issue 29)";
+pub const REMOVED_IN: &str = "commit b21432f (\"One learner\", issue 29)";
 
 /// Fields that earlier versions had, with the value that kept their old behaviour: the
 /// implementation switches of the burn learner, and the options measured as not helping

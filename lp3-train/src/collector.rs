@@ -118,7 +118,7 @@ impl Collector {
         let snapshot = export(learner, &task.to_string(), env_steps_before, 1)?;
         let fresh = resume.is_none();
         let feed = broker
-            .map(|b| b.open_feed(cfg, &learner.spec(), fresh))
+            .map(|b| b.open_feed(cfg, learner.spec(), fresh))
             .transpose()?;
         let pool = ActorPool::start(task, &settings, snapshot, feed)?;
         if let Some(replay) = replay {

@@ -708,7 +708,9 @@ mod tests {
         assert_eq!(c.steps, 9);
         assert_eq!(notes.len(), 2, "{notes:?}");
         assert!(
-            notes.iter().any(|n| n.contains("host_learner") && n.contains(REMOVED_IN)),
+            notes
+                .iter()
+                .any(|n| n.contains("host_learner") && n.contains(REMOVED_IN)),
             "{notes:?}"
         );
         for (text, field) in [

@@ -206,7 +206,7 @@ fn export_with(
     dists: Vec<(u8, Vec<u8>, Vec<u8>)>,
     certified_for: &[Rule],
 ) -> Result<Vec<u8>, ExportError> {
-    let spec = &learner.spec();
+    let spec = learner.spec();
     let current = learner.current_preference();
     let parts = Parts {
         learner,
@@ -241,7 +241,7 @@ fn objectives(learner: &Learner, certified_for: &[Rule]) -> Vec<(String, fmt::Ro
         .iter()
         .enumerate()
         .map(|(k, o)| {
-            let role = match judged_by(&learner.problem(), k, certified_for) {
+            let role = match judged_by(learner.problem(), k, certified_for) {
                 None => fmt::Role::Task,
                 Some(kind) => fmt::Role::Constrained(fmt::Constraint {
                     kind: kind.clone(),
@@ -281,7 +281,7 @@ fn policy_layers(learner: &Learner) -> Vec<OwnedLayer> {
 
 /// Each learned p(ε): objective, support, probabilities (normalized to sum to 1 in f32).
 fn distributions(learner: &Learner) -> Vec<(u8, Vec<u8>, Vec<u8>)> {
-    match &learner.preference() {
+    match learner.preference() {
         PreferenceModule::Distribution(ds) => ds
             .iter()
             .map(|d| {
@@ -298,7 +298,7 @@ fn distributions(learner: &Learner) -> Vec<(u8, Vec<u8>, Vec<u8>)> {
 
 /// How each ε feature enters the network (`docs/algorithms.md` §5).
 fn preference_inputs(learner: &Learner) -> Vec<fmt::PreferenceInput> {
-    let f = &learner.features();
+    let f = learner.features();
     f.objectives
         .iter()
         .zip(f.centre.iter().zip(&f.half_range))
@@ -320,7 +320,7 @@ fn golden_records(
     base: &[f32],
     cases: usize,
 ) -> Result<Vec<u8>, ExportError> {
-    let spec = &learner.spec();
+    let spec = learner.spec();
     let policy = lp3_runtime::Policy::from_bytes(plain)?;
     let mut rng = StdRng::seed_from_u64(learner.cfg().seed ^ 0x601d);
     let mut scratch = vec![0.0; policy.scratch_len()];
@@ -337,7 +337,7 @@ fn golden_records(
             })
             .collect();
         let mut eps = base.to_vec();
-        if let PreferenceModule::Distribution(ds) = &learner.preference() {
+        if let PreferenceModule::Distribution(ds) = learner.preference() {
             for d in ds {
                 eps[d.objective] = d.support[rng.random_range(0..d.support.len())];
             }
@@ -367,7 +367,7 @@ struct Parts<'l> {
 impl Parts<'_> {
     /// The encoded file for these parts and `arrays`.
     fn encode(&self, arrays: &Arrays) -> Result<Vec<u8>, ExportError> {
-        let (spec, cfg) = (&self.learner.spec(), &self.learner.cfg());
+        let (spec, cfg) = (self.learner.spec(), self.learner.cfg());
         let kind = if cfg.algo == Algorithm::Ls {
             fmt::PreferenceKind::ScalarizationWeights
         } else {

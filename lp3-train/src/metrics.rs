@@ -369,10 +369,7 @@ mod tests {
             std::fs::read_to_string(&path).unwrap(),
             format!("{header}\n10,a\n20,b\n")
         );
-        let broker = Extras {
-            broker: true,
-            ..Extras::default()
-        };
+        let broker = Extras { broker: true };
         let e = MetricsLog::open(&path, objectives, &[], broker, Some(20))
             .err()
             .expect("broker columns");

@@ -788,7 +788,7 @@ fn mean_returns(episodes: &[Vec<f32>], objectives: usize) -> Option<Vec<f32>> {
 /// Q̄, its fitness and ε in force for each constrained objective.
 fn constraint_metrics(learner: &Learner, stats: &StepStats) -> Vec<ConstraintMetrics> {
     let eps = learner.current_preference().eps;
-    let problem = &learner.problem();
+    let problem = learner.problem();
     problem
         .constrained()
         .into_iter()
@@ -826,7 +826,7 @@ fn certified_export(
     rules: &[Rule],
 ) -> Result<(Vec<u8>, Vec<Certificate>), RunError> {
     let learned = export(learner, task, env_steps, 16)?;
-    let has_distributions = matches!(&learner.preference(), PreferenceModule::Distribution(_));
+    let has_distributions = matches!(learner.preference(), PreferenceModule::Distribution(_));
     if cfg.certify_episodes == 0 || !has_distributions {
         return Ok((learned, Vec::new()));
     }
@@ -866,7 +866,7 @@ fn finish(
         .iter()
         .map(|o| o.name.clone())
         .collect();
-    let preference = match &learner.preference() {
+    let preference = match learner.preference() {
         PreferenceModule::Single(_) => {
             let eps = learner.current_preference().eps;
             serde_json::json!(names

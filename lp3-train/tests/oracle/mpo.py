@@ -1,8 +1,13 @@
-"""An independent float64 implementation of lp3's learning losses, the oracle of
-lp3-train/tests/numpy_oracle.rs. It reads cases as JSON on stdin and prints, for each, the loss
-values and their gradients. Gradients come from central finite differences of the losses as
-their stop-gradients define them (the E-step's weights, the trust-region multipliers in the
-policy's term and the KL in the multipliers' term are constants), not from derived formulas.
+"""An independent float64 implementation of lp3's learning losses, the oracle of the loss
+checks of lp3-train/tests/numpy_oracle.rs. It reads cases as JSON on stdin and prints, for each,
+the loss values and their gradients: the E-step's weights, the temperature dual and its gradient
+in the raw temperatures, the M-step's policy loss, the mean's KL, the gradients in the online
+means and standard deviations and in the raw trust-region multipliers (MO-MPO and LS), the
+categorical projection, the critic's cross-entropy and its gradient in the logits. Gradients
+come from central finite differences (`fd`) of the losses as their stop-gradients define them
+(the E-step's weights, the trust-region multipliers in the policy's term and the KL in the
+multipliers' term are constants), not from derived formulas. The networks and Adam have their
+own oracle, networks.py, which imports `fd` and `softplus` from here.
 
 Semantics (Acme's MPO and MO-MPO, lp3's docs/algorithms.md sections 2 and 3):
 * E-step: per state and E-step objective, weights softmax_i(Q_i / eta) over the N samples,
@@ -131,5 +136,6 @@ def case(c):
     return out
 
 
-cases = json.load(sys.stdin)
-print(json.dumps([case(c) for c in cases]))
+if __name__ == "__main__":
+    cases = json.load(sys.stdin)
+    print(json.dumps([case(c) for c in cases]))

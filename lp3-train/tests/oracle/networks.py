@@ -18,6 +18,10 @@ Semantics (Acme's networks, lp3's learner::networks; lp3's learner::adam):
 * Adam (beta1 0.9, beta2 0.999), as textbook: each parameter's gradient g is first scaled by
   min(1, max_norm / |g|_2); m = beta1 m + (1 - beta1) g, v = beta2 v + (1 - beta2) g^2,
   p -= lr m_hat / (sqrt(v_hat) + eps) with m_hat = m / (1 - beta1^t), v_hat = v / (1 - beta2^t).
+
+Outputs: the policy's "mean", "std" and "grads" (one list per parameter); the critic's "logits",
+"probabilities", "expected_q" and "grads"; for each Adam step, the "clipped" gradients and how
+far each parameter has "moved" from its start.
 """
 
 import json

@@ -66,9 +66,13 @@ fn acme_sizes_section() {
             100.0 * flops / e_step / peak
         );
     }
+    let peer = peak_of(Sgemm::Matrixmultiply, 1);
     println!(
-        "peak: {:.2} GFLOP/s (1024x1024x1024 f32 product on one thread, best of 4, on the learner's sgemm)",
-        peak / 1e9
+        "peak: {:.2} GFLOP/s (1024x1024x1024 f32 product on one thread, best of 4, on the learner's sgemm, {} path; matrixmultiply's reaches {:.2}, ratio {:.2})",
+        peak / 1e9,
+        lp3_train::learner::gemm::kernel::active(),
+        peer / 1e9,
+        peak / peer
     );
 }
 
@@ -333,9 +337,20 @@ fn profile_loop(threads: usize) {
     );
 }
 
-/// FLOP/s of a 1024x1024x1024 f32 product on the learner's sgemm (`matrixmultiply`),
-/// its rows split over `threads`, best of 4.
-fn sgemm_peak(threads: usize) -> f64 {
+/// Which sgemm a peak is measured on.
+#[derive(Clone, Copy)]
+enum Sgemm {
+    /// The learner's (`lp3_train::learner::gemm::kernel`: the same bits on every CPU).
+    Learner,
+    /// `matrixmultiply`'s, the learner's before this kernel (its FMA or non-FMA kernels chosen
+    /// by the CPU): the peer.
+    Matrixmultiply,
+}
+
+/// FLOP/s of a 1024x1024x1024 f32 product on `which` sgemm, its rows split over `threads`,
+/// best of 4.
+fn peak_of(which: Sgemm, threads: usize) -> f64 {
+    use lp3_train::learner::gemm::kernel::{gemm, View};
     let n = 1024;
     let (a, b) = (vec![0.5f32; n * n], vec![0.25f32; n * n]);
     let mut c = vec![0.0f32; n * n];
@@ -346,10 +361,14 @@ fn sgemm_peak(threads: usize) -> f64 {
         std::thread::scope(|scope| {
             for (t, block) in c.chunks_mut(rows * n).enumerate() {
                 let (a, b) = (&a[t * rows * n..], &b);
-                scope.spawn(move || {
+                scope.spawn(move || match which {
+                    Sgemm::Learner => {
+                        let m = block.len() / n;
+                        gemm(View::rows(&a[..m * n], n), View::rows(b, n), block, [m, n, n]);
+                    }
                     // SAFETY: `a` holds this block's rows, `b` the whole matrix, `block` its
                     // `rows` rows of the result, all row-major with stride `n`.
-                    unsafe {
+                    Sgemm::Matrixmultiply => unsafe {
                         matrixmultiply::sgemm(
                             block.len() / n,
                             n,
@@ -366,11 +385,16 @@ fn sgemm_peak(threads: usize) -> f64 {
                             n as isize,
                             1,
                         )
-                    }
+                    },
                 });
             }
         });
         best = best.max(2.0 * (n * n * n) as f64 / start.elapsed().as_secs_f64());
     }
     best
+}
+
+/// The learner's sgemm peak on `threads` threads.
+fn sgemm_peak(threads: usize) -> f64 {
+    peak_of(Sgemm::Learner, threads)
 }

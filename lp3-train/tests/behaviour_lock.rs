@@ -6,9 +6,10 @@
 //! the new digests (`LP3_BLESS=1 cargo test -p lp3-train --test behaviour_lock`) in a commit of
 //! its own that says what changed and why.
 //!
-//! The digests hold for one floating-point code path: the same build settings and a CPU with the
-//! same vector extensions as the machine that recorded them (x86_64 with AVX-512: burn's and
-//! matrixmultiply's kernels are chosen at run time by the CPU's features).
+//! The digests hold on any x86-64 CPU: the learner's matrix products are fused multiply-adds in
+//! a fixed order whatever the vector extensions (`learner::gemm::kernel`), its element-wise
+//! kernels give the same bits with and without AVX2 (`learner::simd`). The build settings must
+//! be the repository's.
 
 use lp3_train::config::{Algorithm, TrainConfig};
 use std::path::{Path, PathBuf};
@@ -115,7 +116,7 @@ fn toy_runs_give_the_recorded_bytes() {
         .collect();
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(LOCK_FILE);
     let actual = lines.join("\n") + "\n";
-    if std::env::var_os("LP3_BLESS").is_some() {
+    if std::env::var("LP3_BLESS").as_deref() == Ok("1") {
         std::fs::write(&path, &actual).unwrap();
         return;
     }

@@ -1,6 +1,7 @@
 //! The exported file computes the learner's policy: on sampled states and preferences,
 //! lp3-runtime's action from `export`'s bytes equals the learner's own clipped mean action
-//! (burn's matrix products add in another order than the runtime's documented one, hence a
+//! (the learner's matrix products fuse multiply-adds and use approximated activations, the
+//! runtime adds in its own documented order with libm's, hence a
 //! tolerance rather than bit equality).
 
 use lp3_train::config::{Algorithm, TrainConfig};

@@ -131,41 +131,22 @@ mod tests {
 #[cfg(test)]
 mod cross_entropy_tests {
     use super::*;
-    use burn::tensor::activation::log_softmax;
-    use burn::tensor::{Device, Tensor, TensorData};
 
-    /// Loss and gradient equal burn's `−mean Σ target · log_softmax(logits)` under autodiff.
+    /// Equal logits against a one-hot target: the loss is ln Z and the gradient
+    /// `(softmax − target) / rows`, `(1/Z − 1) / rows` at the target and `1/(Z·rows)` elsewhere
+    /// (the numpy oracle checks general values, `tests/numpy_oracle.rs`).
     #[test]
-    fn the_cross_entropy_and_its_gradient_agree_with_burn() {
-        let device = Device::flex().autodiff();
-        let (rows, z) = (6, 11);
-        let logits: Vec<f32> = (0..rows * z).map(|i| (i as f32 * 0.37).sin() * 4.0).collect();
-        let mut targets: Vec<f32> = (0..rows * z).map(|i| (i as f32 * 0.91).cos().abs()).collect();
-        for row in targets.chunks_exact_mut(z) {
-            let total: f32 = row.iter().sum();
-            row.iter_mut().for_each(|v| *v /= total);
+    fn equal_logits_against_a_one_hot_target() {
+        let (rows, z) = (2, 11);
+        let logits = vec![0.5f32; rows * z];
+        let mut targets = vec![0.0f32; rows * z];
+        targets[3] = 1.0;
+        targets[z + 7] = 1.0;
+        let (loss, grad) = cross_entropy(&logits, &targets, z);
+        assert!((loss - (z as f32).ln()).abs() < 1e-6, "{loss}");
+        for (i, g) in grad.iter().enumerate() {
+            let expected = (1.0 / z as f32 - targets[i]) / rows as f32;
+            assert!((g - expected).abs() < 1e-7, "{i}: {g} against {expected}");
         }
-        let l = Tensor::<2>::from_data(TensorData::new(logits.clone(), [rows, z]), &device).require_grad();
-        let t = Tensor::<2>::from_data(TensorData::new(targets.clone(), [rows, z]), &device);
-        let loss = (t * log_softmax(l.clone(), 1)).sum_dim(1).mean().neg();
-        let expected_loss = loss.clone().into_data().as_slice::<f32>().unwrap()[0];
-        let grads = loss.backward();
-        let expected = l
-            .grad(&grads)
-            .unwrap()
-            .into_data()
-            .as_slice::<f32>()
-            .unwrap()
-            .to_vec();
-        let (value, grad) = cross_entropy(&logits, &targets, z);
-        assert!(
-            (value - expected_loss).abs() < 1e-5,
-            "{value} against {expected_loss}"
-        );
-        let worst = grad
-            .iter()
-            .zip(&expected)
-            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
-        assert!(worst < 1e-6, "gradient off by {worst}");
     }
 }

@@ -7,7 +7,6 @@
 //! Every random number comes from the run's seeded generator, so a run is reproducible.
 
 pub mod adam;
-mod burn_init;
 pub mod distributional;
 pub mod gemm;
 pub mod loss;
@@ -164,14 +163,22 @@ impl Learner {
             .map(|(lo, hi)| Support::for_rewards(*lo, *hi, spec.episode_len, cfg.gamma, cfg.atoms))
             .collect();
         let atoms = supports.iter().map(|s| s.atoms.clone()).collect();
-        let (policy, critic) = burn_init::networks(&cfg, &spec, p, atoms, init_seed);
+        let mut init = ChaCha12Rng::seed_from_u64(init_seed);
+        let policy = Policy::init(spec.obs_dim + p, &cfg.policy_hidden, a, cfg.init_scale, &mut init);
+        let critic = Critic::init(
+            spec.obs_dim + a + p,
+            &cfg.critic_hidden,
+            [spec.obs_dim, a],
+            atoms,
+            &mut init,
+        );
         let kt = if cfg.algo == Algorithm::Ls { 1 } else { k };
-        let init = DualInit {
+        let dual_init = DualInit {
             temperature: cfg.init_log_temperature,
             alpha_mean: cfg.init_log_alpha_mean,
             alpha_stddev: cfg.init_log_alpha_stddev,
         };
-        let duals = Duals::new(kt, preference.support_len(), a, init);
+        let duals = Duals::new(kt, preference.support_len(), a, dual_init);
         let online = Online::new(policy, critic, duals, &cfg);
         Learner {
             targets: (online.policy.clone(), online.critic.snapshot()),

@@ -2,7 +2,7 @@
 //! x86-64, whose vectors hold 4 floats (SSE2); most x86-64 CPUs in use also have AVX2 (8
 //! floats). [`avx2_dispatch!`] compiles a function's body twice, once as is and once with
 //! AVX2 enabled, and picks one at run time. The learner's activations, softmaxes and their
-//! derivatives go through it; the matrix products already dispatch inside `matrixmultiply`.
+//! derivatives go through it; the matrix products dispatch in [`crate::learner::gemm`], with the same guarantee.
 //!
 //! Both versions compute the same bits. Rust never contracts `a * b + c` into a fused
 //! multiply-add, with or without AVX2, and every reduction in these kernels has a fixed order

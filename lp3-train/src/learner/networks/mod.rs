@@ -37,7 +37,7 @@ pub(crate) struct Linear {
 }
 
 impl Linear {
-    /// A layer drawn as burn's and PyTorch's default linear layer is: weights and biases
+    /// A layer drawn as PyTorch's default linear layer is: weights and biases
     /// uniform in `±1/√input`.
     pub(crate) fn init(input: usize, output: usize, rng: &mut impl Rng) -> Self {
         let bound = 1.0 / (input as f32).sqrt();
@@ -212,8 +212,8 @@ pub fn elu(x: f32) -> f32 {
     }
 }
 
-/// A layer-norm row's mean and inverse standard deviation (biased variance, `eps` 1e-5 as
-/// burn's), in [`lane_sum`]'s order.
+/// A layer-norm row's mean and inverse standard deviation (biased variance, `eps` 1e-5, as
+/// the runtime), in [`lane_sum`]'s order.
 #[inline(always)]
 pub(crate) fn row_statistics(row: &[f32]) -> (f32, f32) {
     let width = row.len();
@@ -223,7 +223,7 @@ pub(crate) fn row_statistics(row: &[f32]) -> (f32, f32) {
 }
 
 avx2_dispatch! {
-    /// Layer norm over each row of `x` (`width` values; biased variance, `eps` 1e-5 as burn's),
+    /// Layer norm over each row of `x` (`width` values; biased variance, `eps` 1e-5),
     /// the affine map, then tanh.
     fn layer_norm_tanh(x: &mut [f32], width: usize, gamma: &[f32], beta: &[f32]) {
         for row in x.chunks_exact_mut(width) {

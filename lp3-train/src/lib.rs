@@ -8,12 +8,14 @@
 //! Data flows one way: [`env`] → [`actor`] (or [`actors`], threads) → [`replay`] → [`learner`]
 //! → [`export`] → model file.
 //!
-//! The mathematics is in modules testable on fixed inputs: [`mompo`] (Module 1's policy
-//! improvement and its duals), [`preference`] (Module 2), [`distributional`] (the categorical
-//! critic's projection), [`objective`] (constraints; their fitness is
-//! `lp3_model_format::ConstraintKind`'s). [`learner`] wires networks and targets to them;
-//! [`run`] is the training loop, with [`collector`], [`metrics`], [`progress`] and
-//! [`checkpoint`] as its plumbing. `docs/algorithms.md` states every equation.
+//! The mathematics is in modules testable on fixed inputs: [`learner::loss`] (Module 1's
+//! policy improvement and its duals), [`preference`] (Module 2), [`learner::distributional`]
+//! (the categorical critic's projection), [`objective`] (constraints; their fitness is
+//! `lp3_model_format::ConstraintKind`'s). [`learner`] wires its networks
+//! ([`learner::networks`], forward and backward), targets and Adam to them; [`run`] is the
+//! training loop, with [`collector`], [`metrics`], [`progress`] and [`checkpoint`] as its
+//! plumbing; the actor threads and the broker feed meet in [`shared`]. `docs/algorithms.md`
+//! states every equation.
 
 pub mod actor;
 pub mod actors;
@@ -24,6 +26,7 @@ pub mod config;
 pub use lp3_env as env;
 pub mod eval;
 pub mod export;
+pub mod feed_report;
 pub mod fitness_episodes;
 pub mod front;
 pub mod learner;
@@ -40,4 +43,5 @@ pub mod remote_feed;
 pub mod replay;
 pub mod repro;
 pub mod run;
+pub mod shared;
 pub mod snapshot_actor;

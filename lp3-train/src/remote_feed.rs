@@ -4,13 +4,13 @@
 //! each one validated ([`lp3_broker::wire`]), deduplicated by actor incarnation and sequence
 //! number, counted, and acknowledged once it is in.
 
-use crate::actors::Shared;
 use crate::config::TrainConfig;
 use crate::env::EnvSpec;
+pub use crate::feed_report::{ActorCounts, FeedReport, TransportTimes};
 use crate::replay::Transition;
+use crate::shared::Shared;
 use lp3_broker::{Batch, BrokerError, BrokerUrl, Dims, Entry, LearnerLink, RunId, RunInfo, Snapshot};
-use serde::Serialize;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::HashMap;
 use std::sync::atomic::Ordering;
 use std::time::Instant;
 
@@ -81,81 +81,6 @@ pub struct FeedSettings {
     pub session: u64,
     /// Transitions per entry the actors were told to send.
     pub entry_transitions: u32,
-}
-
-/// One actor's counts, over all its incarnations.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct ActorCounts {
-    /// Processes seen under this name (a restarted actor is a new one).
-    pub incarnations: usize,
-    /// Batches put in replay.
-    pub batches: u64,
-    /// Transitions put in replay.
-    pub transitions: u64,
-    /// Environment steps behind them.
-    pub env_steps: u64,
-    /// Episodes that ended in them.
-    pub episodes: u64,
-    /// Batches missing from the sequences (lost with a broker that restarted).
-    pub lost: u64,
-    /// Mean learner steps between the snapshot a batch acted with and the newest one
-    /// (batches of this learner session's snapshots).
-    pub mean_policy_lag: f64,
-    /// Batches that acted with a snapshot of an earlier learner session (before a resume).
-    pub earlier_session: u64,
-    /// Batches still in the stream when the run finished (not trained on).
-    pub left_in_stream: u64,
-    #[serde(skip)]
-    lag_sum: f64,
-    #[serde(skip)]
-    lag_batches: u64,
-}
-
-/// Where the feed's time went, seconds.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct TransportTimes {
-    /// Reading the stream (including the wait for new entries).
-    pub read: f64,
-    /// Decoding and validating.
-    pub decode: f64,
-    /// Inserting into replay.
-    pub insert: f64,
-    /// Acknowledging.
-    pub ack: f64,
-    /// Publishing snapshots and the send limit.
-    pub publish: f64,
-}
-
-/// `summary.json`'s `broker`.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct FeedReport {
-    /// The broker, password hidden.
-    pub url: String,
-    /// The run id.
-    pub run: String,
-    /// Stream entries read.
-    pub entries: u64,
-    /// Entries put in replay.
-    pub accepted: u64,
-    /// Entries whose (incarnation, sequence number) was already in.
-    pub duplicates: u64,
-    /// Entries refused: no payload, bad encoding or CRC, wrong dimensions or lengths, values
-    /// not finite.
-    pub malformed: u64,
-    /// Entries of another run.
-    pub foreign: u64,
-    /// Transitions put in replay.
-    pub transitions: u64,
-    /// Environment steps behind them.
-    pub env_steps: u64,
-    /// Snapshots published.
-    pub snapshots: u64,
-    /// Connections replaced after failures.
-    pub reconnects: u64,
-    /// Per actor name.
-    pub actors: BTreeMap<String, ActorCounts>,
-    /// Where the time went.
-    pub seconds: TransportTimes,
 }
 
 /// What [`Sequences::admit`] decides about a batch.
@@ -338,7 +263,7 @@ impl Feed {
     /// The first 10 warnings, then every 1000th.
     fn warn(&mut self, line: String) {
         self.warnings += 1;
-        if self.warnings <= 10 || self.warnings % 1000 == 0 {
+        if self.warnings <= 10 || self.warnings.is_multiple_of(1000) {
             eprintln!("learner: {line} ({} dropped so far)", self.warnings);
         }
     }

@@ -195,7 +195,7 @@ impl Batch {
                 });
             }
         }
-        if k == 0 || self.episodes.len() % k != 0 {
+        if k == 0 || !self.episodes.len().is_multiple_of(k) {
             return Err(WireError::Length {
                 field: "episodes",
                 found: self.episodes.len(),

@@ -99,7 +99,7 @@ impl<'a> F32s<'a> {
 
     /// True when the byte length is a multiple of 4.
     pub const fn is_aligned(&self) -> bool {
-        self.bytes.len() % 4 == 0
+        self.bytes.len().is_multiple_of(4)
     }
 
     /// The value at `index`, or `None` past the end.

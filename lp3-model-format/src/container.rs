@@ -46,7 +46,9 @@ pub fn decode(bytes: &[u8]) -> Result<Model<'_>, FormatError> {
     }
     model.for_each_array_mut(|field, array| {
         let (offset, len) = array.span();
-        if offset as usize % DATA_ALIGN != 0 || len as usize % field.element_bytes() != 0 {
+        if !(offset as usize).is_multiple_of(DATA_ALIGN)
+            || !(len as usize).is_multiple_of(field.element_bytes())
+        {
             return Err(FormatError::MisalignedArray { field });
         }
         if !array.bind(data) {

@@ -207,7 +207,7 @@ impl Collector {
         every: usize,
     ) -> Result<(), CollectorError> {
         if let Collector::Pool { pool, .. } = self {
-            if step % every == 0 {
+            if step.is_multiple_of(every) {
                 let snapshot = export(learner, &task.to_string(), self.env_steps(), 1)?;
                 pool.publish(step as u64, snapshot);
             }

@@ -648,10 +648,10 @@ impl<'a> Books<'a> {
             let dir = self.dir.display().to_string();
             return Err(RunError::Interrupted { step, dir });
         }
-        if (cfg.checkpoint_every > 0 && step % cfg.checkpoint_every == 0) || step == cfg.steps {
+        if (cfg.checkpoint_every > 0 && step.is_multiple_of(cfg.checkpoint_every)) || step == cfg.steps {
             self.save(learner, collector, rng, step)?;
         }
-        if step % cfg.log_every == 0 || step == cfg.steps {
+        if step.is_multiple_of(cfg.log_every) || step == cfg.steps {
             let returns = mean_returns(&std::mem::take(&mut self.episodes), self.objectives);
             let broker = collector.broker_report();
             let row = self

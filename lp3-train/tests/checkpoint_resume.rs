@@ -128,7 +128,7 @@ fn a_kill_9_loses_at_most_the_work_since_the_last_checkpoint() {
     // after the last whole one, at least step 81.
     let stderr = resume_and_check(&dir);
     let from = resumed_at(&stderr);
-    assert!(from > 80 && (from - 1) % 40 == 0, "resumed at {from}");
+    assert!(from > 80 && (from - 1).is_multiple_of(40), "resumed at {from}");
     let _ = std::fs::remove_dir_all(&root);
 }
 

@@ -8,12 +8,14 @@
 //! * `bench`     benchmarks: `bench runtime`, `bench learner`, `bench env`, `bench train [STEPS]`
 //! * `repro`     reproduce the paper: `repro toy|cartpole|walker`
 //! * `fuzz`      fuzz the model decoder and the evaluation: `fuzz [--runs N] [--seconds S]`
+//! * `lock`      the behaviour lock natively and under `qemu-x86_64 -cpu Haswell|Nehalem`
 
 mod bench;
 mod cmd;
 mod demo;
 mod firmware;
 mod fuzz;
+mod lock;
 mod repro;
 mod setup;
 mod test;
@@ -30,9 +32,10 @@ fn main() -> ExitCode {
         Some("firmware") => firmware::run(rest).map(|_| ()),
         Some("bench") => bench::run(rest),
         Some("fuzz") => fuzz::run(rest),
+        Some("lock") => lock::run(rest),
         Some("repro") => repro::run(rest),
         _ => Err(cmd::Error::Usage(
-            "usage: cargo xtask <setup|test|demo|firmware [--model FILE]|bench runtime|learner|env|train|repro toy|cartpole|walker|fuzz [--runs N] [--seconds S]>"
+            "usage: cargo xtask <setup|test|demo|firmware [--model FILE]|bench runtime|learner|env|train|repro toy|cartpole|walker|fuzz [--runs N] [--seconds S]|lock [CPU ...]>"
                 .into(),
         )),
     };

@@ -300,7 +300,7 @@ impl Learner {
         let q_bar = self.update_preference(fitness_states);
         let (t_preference, m_preference) = (Instant::now(), multiply_adds());
         self.steps += 1;
-        if self.steps % self.cfg.target_update_period == 0 {
+        if self.steps.is_multiple_of(self.cfg.target_update_period) {
             self.targets = (self.online.policy.clone(), self.online.critic.snapshot());
         }
         StepStats {

@@ -1,0 +1,83 @@
+//! `cargo xtask lock [CPU ...]`: the behaviour lock (`lp3-train/tests/behaviour_lock.rs`) on
+//! this machine, then under `qemu-x86_64 -cpu CPU` for each CPU model named (default
+//! `Haswell Nehalem`: AVX2 without AVX-512, and baseline x86-64 without AVX or FMA). The
+//! learner's results must not depend on the vector extensions; each line gives the CPU, the
+//! verdict and the wall time.
+
+use crate::cmd::{self, Error, Result};
+use std::process::Command;
+use std::time::Instant;
+
+/// The CPU models checked when none is named.
+const DEFAULT_CPUS: [&str; 2] = ["Haswell", "Nehalem"];
+
+pub fn run(args: &[String]) -> Result {
+    let cpus: Vec<&str> = if args.is_empty() {
+        DEFAULT_CPUS.to_vec()
+    } else {
+        args.iter().map(String::as_str).collect()
+    };
+    if !cmd::have("qemu-x86_64") {
+        return Err(Error::Check(
+            "qemu-x86_64 not found: `cargo xtask setup` installs qemu-user".into(),
+        ));
+    }
+    let exe = lock_test_binary()?;
+    let mut failed = Vec::new();
+    for cpu in std::iter::once("native").chain(cpus.iter().copied()) {
+        let mut c = if cpu == "native" {
+            Command::new(&exe)
+        } else {
+            let mut q = Command::new("qemu-x86_64");
+            q.args(["-cpu", cpu]).arg(&exe);
+            q
+        };
+        c.current_dir(cmd::root().join("lp3-train"))
+            .args(["--exact", "toy_runs_give_the_recorded_bytes"]);
+        let start = Instant::now();
+        eprintln!("$ {cpu}: {exe}");
+        let out = c
+            .output()
+            .map_err(|e| Error::Command(format!("cannot start the lock's test binary: {e}")))?;
+        let passed = out.status.success();
+        if !passed {
+            // qemu names each CPUID feature TCG lacks at every thread start: not the failure.
+            String::from_utf8_lossy(&out.stderr)
+                .lines()
+                .filter(|l| !l.contains("TCG doesn't support requested feature"))
+                .for_each(|l| eprintln!("{l}"));
+            eprintln!("{}", String::from_utf8_lossy(&out.stdout));
+        }
+        let verdict = if passed { "passed" } else { "FAILED" };
+        println!(
+            "behaviour lock on {cpu}: {verdict} in {:.1} s",
+            start.elapsed().as_secs_f64()
+        );
+        if !passed {
+            failed.push(cpu);
+        }
+    }
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        Err(Error::Check(format!(
+            "the behaviour lock failed on {}",
+            failed.join(", ")
+        )))
+    }
+}
+
+/// Builds the lock's test binary and returns its path (cargo names it on stderr).
+fn lock_test_binary() -> Result<String> {
+    let out = cmd::cargo()
+        .args(["test", "-p", "lp3-train", "--test", "behaviour_lock", "--no-run"])
+        .output()
+        .map_err(|e| Error::Command(format!("cargo test --no-run: {e}")))?;
+    let text = String::from_utf8_lossy(&out.stderr);
+    text.lines()
+        .filter_map(|l| l.trim().strip_prefix("Executable tests/behaviour_lock.rs ("))
+        .filter_map(|l| l.strip_suffix(')'))
+        .map(|p| cmd::root().join(p).to_string_lossy().into_owned())
+        .next()
+        .ok_or_else(|| Error::Command(format!("no behaviour_lock binary in cargo's output:\n{text}")))
+}

@@ -384,3 +384,29 @@ fn a_reproduction_continues_the_runs_already_in_its_directory() {
     );
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// A run written by the version before the burn learner left (commit daa7e22, `lp3 train
+/// --config train.toml` in `tests/fixtures/daa7e22-toy-run/`): its `config.toml` names the
+/// removed fields at their old defaults and its checkpoint is that version's. It resumes: the
+/// restored learner, certified and exported again, writes the very `policy.lp3` that version
+/// wrote; and the run trains on from its checkpoint when given more steps.
+#[test]
+fn a_run_of_the_version_before_issue_29_resumes() {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/daa7e22-toy-run");
+    let dir = tmp("daa7e22-run");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    for file in ["config.toml", "checkpoint.bin", "metrics.csv"] {
+        std::fs::copy(fixture.join(file), dir.join(file)).unwrap();
+    }
+    let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(config.contains("host_learner = true"), "the fixture predates the removal");
+    lp3_train::run::resume(&dir, true).unwrap();
+    let old = std::fs::read(fixture.join("policy.lp3")).unwrap();
+    assert!(std::fs::read(dir.join("policy.lp3")).unwrap() == old, "another policy.lp3");
+    std::fs::write(dir.join("config.toml"), config.replace("steps = 40", "steps = 60")).unwrap();
+    let summary = lp3_train::run::resume(&dir, true).unwrap();
+    assert_eq!(summary.learner_steps, 60);
+    assert!(std::fs::read(dir.join("policy.lp3")).unwrap() != old, "it trained on");
+    let _ = std::fs::remove_dir_all(&dir);
+}

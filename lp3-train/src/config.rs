@@ -365,6 +365,22 @@ impl TrainConfig {
         self.replay_min = 5000;
     }
 
+    /// What Module 2 takes of this configuration.
+    pub fn preference(&self) -> crate::preference::PreferenceConfig {
+        crate::preference::PreferenceConfig {
+            algo: self.algo,
+            init: self.preference_init,
+            range: self.preference_range,
+            lr: self.lr_preference,
+            step: self.preference_step,
+            gap_cap: self.preference_gap_cap,
+            support: self.preference_support.clone(),
+            temperature: self.preference_temperature,
+            explore: self.preference_explore,
+            epsilon_task: self.epsilon_task,
+        }
+    }
+
     /// The learner's threads: `learner_threads`, or with 0 every core. The actor threads wait
     /// on the samples-per-insert limiter whenever the learner is behind, so they take little
     /// of a core at high replay ratios (measured at one update per environment step on

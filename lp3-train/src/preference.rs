@@ -7,7 +7,7 @@
 //!   on every support point with fitness (8)/(9): every satisfying point scores 0, so the mass
 //!   settles on the whole satisfying set, and follows it as the policy changes.
 
-use crate::config::{Algorithm, PreferenceStep, TrainConfig};
+use crate::config::{Algorithm, PreferenceStep};
 use crate::problem::Problem;
 use rand::Rng;
 
@@ -334,21 +334,46 @@ fn support_preferences(ds: &[LearnedDistribution], current: &DrawnPreference) ->
         .collect()
 }
 
+/// What Module 2 takes from a run's configuration ([`crate::config::TrainConfig::preference`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PreferenceConfig {
+    /// LS learns λ, MO-MPO one ε, MO-MPO-D a distribution p(ε).
+    pub algo: Algorithm,
+    /// The single learned preference's first value (`preference_init`).
+    pub init: f32,
+    /// The range a single learned ε is kept in (`preference_range`).
+    pub range: (f32, f32),
+    /// Module 2's step size (`lr_preference`).
+    pub lr: f64,
+    /// The single preference's step rule (`preference_step`).
+    pub step: PreferenceStep,
+    /// Its relative gap's clamp (`preference_gap_cap`).
+    pub gap_cap: f32,
+    /// p(ε)'s support (`preference_support`).
+    pub support: Vec<f32>,
+    /// p(ε)'s temperature (`preference_temperature`).
+    pub temperature: f32,
+    /// The chance of a uniform draw over the support (`preference_explore`).
+    pub explore: f32,
+    /// The KL bound of the objectives Module 2 does not learn (MO-MPO; `epsilon_task`).
+    pub epsilon_task: f32,
+}
+
 impl PreferenceModule {
     /// Module 2 for `cfg.algo` on `problem`'s constrained objectives, and the network features
     /// it needs.
-    pub fn for_problem(cfg: &TrainConfig, problem: &Problem) -> (Self, PreferenceFeatures) {
+    pub fn for_problem(cfg: &PreferenceConfig, problem: &Problem) -> (Self, PreferenceFeatures) {
         let constrained = problem.constrained();
         if cfg.algo != Algorithm::MoMpoD {
             let single = LearnedPreference::new(
                 constrained,
-                cfg.preference_init,
+                cfg.init,
                 cfg.algo == Algorithm::Ls,
-                cfg.preference_range,
-                cfg.lr_preference,
+                cfg.range,
+                cfg.lr,
             )
-            .with_step(cfg.preference_step)
-            .with_gap_cap(cfg.preference_gap_cap);
+            .with_step(cfg.step)
+            .with_gap_cap(cfg.gap_cap);
             let features = PreferenceFeatures {
                 objectives: vec![],
                 centre: vec![],
@@ -365,15 +390,15 @@ impl PreferenceModule {
                     .map_or(1.0, |c| c.scale());
                 LearnedDistribution::uniform(
                     o,
-                    cfg.preference_support.clone(),
-                    cfg.lr_preference,
-                    cfg.preference_temperature,
+                    cfg.support.clone(),
+                    cfg.lr,
+                    cfg.temperature,
                     scale,
-                    cfg.preference_explore,
+                    cfg.explore,
                 )
             })
             .collect();
-        let support = &cfg.preference_support;
+        let support = &cfg.support;
         let (lo, hi) = (support[0].ln(), support[support.len() - 1].ln());
         let features = PreferenceFeatures {
             objectives: constrained.clone(),
@@ -394,7 +419,7 @@ impl PreferenceModule {
 
     /// ε of every objective before the distributions are applied: the single learned values,
     /// and for the rest `epsilon_task` (MO-MPO) or weight 1 (LS).
-    fn base(&self, cfg: &TrainConfig, objectives: usize) -> Vec<f32> {
+    fn base(&self, cfg: &PreferenceConfig, objectives: usize) -> Vec<f32> {
         let fixed = if cfg.algo == Algorithm::Ls {
             1.0
         } else {
@@ -410,18 +435,18 @@ impl PreferenceModule {
     }
 
     /// The preference in force: the single learned one, or every distribution at its median.
-    pub fn current(&self, cfg: &TrainConfig, objectives: usize) -> DrawnPreference {
+    pub fn current(&self, cfg: &PreferenceConfig, objectives: usize) -> DrawnPreference {
         self.with_indices(cfg, objectives, |d| d.median_index())
     }
 
     /// A preference drawn from p_old(ε) (hindsight relabelling, acting).
-    pub fn draw(&self, cfg: &TrainConfig, objectives: usize, rng: &mut impl Rng) -> DrawnPreference {
+    pub fn draw(&self, cfg: &PreferenceConfig, objectives: usize, rng: &mut impl Rng) -> DrawnPreference {
         self.with_indices(cfg, objectives, |d| d.sample(rng))
     }
 
     fn with_indices(
         &self,
-        cfg: &TrainConfig,
+        cfg: &PreferenceConfig,
         objectives: usize,
         mut pick: impl FnMut(&LearnedDistribution) -> usize,
     ) -> DrawnPreference {
@@ -507,6 +532,7 @@ impl PreferenceModule {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::TrainConfig;
 
     #[test]
     fn the_distribution_moves_mass_toward_satisfying_points() {
@@ -654,9 +680,9 @@ mod tests {
         cfg.preference_support = vec![0.01, 0.1, 1.0];
         cfg.lr_preference = 0.1;
         let problem = problem(ConstraintKind::AtLeast(-0.5));
-        let (mut module, features) = PreferenceModule::for_problem(&cfg, &problem);
+        let (mut module, features) = PreferenceModule::for_problem(&cfg.preference(), &problem);
         assert_eq!(features.objectives, vec![1]);
-        let current = module.current(&cfg, 2);
+        let current = module.current(&cfg.preference(), 2);
         assert_eq!(
             current.index,
             vec![1],
@@ -690,7 +716,7 @@ mod tests {
         let mut cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpoD);
         cfg.preference_support = vec![0.0005, 0.005, 0.05];
         let problem = problem(ConstraintKind::AtLeast(-0.5));
-        let (_, features) = PreferenceModule::for_problem(&cfg, &problem);
+        let (_, features) = PreferenceModule::for_problem(&cfg.preference(), &problem);
         let feature = |eps: f32| features.encode(&[0.3, eps])[0];
         assert!((feature(0.0005) + 1.0).abs() < 1e-5, "{}", feature(0.0005));
         assert!(feature(0.005).abs() < 1e-5, "the middle point in log space is 0");
@@ -701,12 +727,12 @@ mod tests {
     fn module_2_raises_a_single_preference_while_its_constraint_is_violated() {
         let cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpo);
         let problem = problem(ConstraintKind::AtLeast(-0.5));
-        let (mut module, features) = PreferenceModule::for_problem(&cfg, &problem);
+        let (mut module, features) = PreferenceModule::for_problem(&cfg.preference(), &problem);
         assert!(
             features.objectives.is_empty(),
             "a single preference is not a network input"
         );
-        let before = module.current(&cfg, 2);
+        let before = module.current(&cfg.preference(), 2);
         assert_eq!(before.eps[0], cfg.epsilon_task);
         assert!(
             (before.eps[1] - cfg.preference_init).abs() < 1e-6,
@@ -717,7 +743,7 @@ mod tests {
             prefs.iter().map(|_| vec![0.0, -0.8]).collect()
         });
         assert_eq!(q, vec![0.0, -0.8]);
-        let after = module.current(&cfg, 2);
+        let after = module.current(&cfg.preference(), 2);
         assert!(
             after.eps[1] > before.eps[1],
             "{:?} -> {:?}",

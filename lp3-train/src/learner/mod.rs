@@ -17,7 +17,7 @@ pub mod simd;
 use crate::config::{Algorithm, PreferenceFitness, TrainConfig};
 use crate::env::EnvSpec;
 use crate::objective::episode_to_q;
-use crate::preference::{DrawnPreference, PreferenceFeatures, PreferenceModule};
+use crate::preference::{DrawnPreference, PreferenceConfig, PreferenceFeatures, PreferenceModule};
 use crate::problem::Problem;
 use crate::replay::Transition;
 use distributional::{project, Support};
@@ -139,6 +139,8 @@ pub struct Learner {
     /// Atoms per objective.
     supports: Vec<Support>,
     preference: PreferenceModule,
+    /// What Module 2 takes of `cfg`.
+    preference_cfg: PreferenceConfig,
     features: PreferenceFeatures,
     rng: ChaCha12Rng,
     steps: usize,
@@ -155,7 +157,8 @@ impl Learner {
     pub fn new(cfg: TrainConfig, spec: EnvSpec, problem: Problem) -> Self {
         let mut rng = ChaCha12Rng::seed_from_u64(cfg.seed);
         let init_seed: u64 = rng.random();
-        let (preference, features) = PreferenceModule::for_problem(&cfg, &problem);
+        let preference_cfg = cfg.preference();
+        let (preference, features) = PreferenceModule::for_problem(&preference_cfg, &problem);
         let (k, a, p) = (spec.objectives.len(), spec.action_dim, features.objectives.len());
         let supports: Vec<Support> = spec
             .reward_bounds
@@ -186,6 +189,7 @@ impl Learner {
             threads: cfg.learner_thread_count(),
             supports,
             preference,
+            preference_cfg,
             features,
             rng,
             steps: 0,
@@ -263,13 +267,14 @@ impl Learner {
 
     /// The preference in force: the single learned one, or every distribution at its median.
     pub fn current_preference(&self) -> DrawnPreference {
-        self.preference.current(&self.cfg, self.spec.objectives.len())
+        self.preference
+            .current(&self.preference_cfg, self.spec.objectives.len())
     }
 
     /// A preference drawn from p_old(ε) (hindsight relabelling, exploration).
     pub fn draw_preference(&mut self) -> DrawnPreference {
         self.preference
-            .draw(&self.cfg, self.spec.objectives.len(), &mut self.rng)
+            .draw(&self.preference_cfg, self.spec.objectives.len(), &mut self.rng)
     }
 
     /// One learning step of each module on a batch; Module 2 scores the preference on the

@@ -1,15 +1,16 @@
 //! `cargo xtask lock [CPU ...]`: the behaviour lock (`lp3-train/tests/behaviour_lock.rs`) on
 //! this machine, then under `qemu-x86_64 -cpu CPU` for each CPU model named (default
-//! `Haswell Nehalem`: AVX2 without AVX-512, and baseline x86-64 without AVX or FMA). The
-//! learner's results must not depend on the vector extensions; each line gives the CPU, the
-//! verdict and the wall time.
+//! `Haswell`: AVX2 and FMA without AVX-512). The learner's results must not depend on the
+//! vector extensions; each line gives the CPU, the verdict and the wall time. A CPU without AVX
+//! (`Nehalem`) cannot run any lp3-train binary yet: MuJoCo's library, which every one links,
+//! is built with AVX (`docs/runs/behaviour-lock-cpus/nehalem.txt`).
 
 use crate::cmd::{self, Error, Result};
 use std::process::Command;
 use std::time::Instant;
 
 /// The CPU models checked when none is named.
-const DEFAULT_CPUS: [&str; 2] = ["Haswell", "Nehalem"];
+const DEFAULT_CPUS: [&str; 1] = ["Haswell"];
 
 pub fn run(args: &[String]) -> Result {
     let cpus: Vec<&str> = if args.is_empty() {

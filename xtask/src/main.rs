@@ -8,7 +8,7 @@
 //! * `bench`     benchmarks: `bench runtime`, `bench learner`, `bench env`, `bench train [STEPS]`
 //! * `repro`     reproduce the paper: `repro toy|cartpole|walker`
 //! * `fuzz`      fuzz the model decoder and the evaluation: `fuzz [--runs N] [--seconds S]`
-//! * `lock`      the behaviour lock natively and under `qemu-x86_64 -cpu Haswell|Nehalem`
+//! * `lock`      the behaviour lock natively and under `qemu-x86_64 -cpu CPU` (default Haswell)
 
 mod bench;
 mod cmd;

@@ -400,13 +400,26 @@ fn a_run_of_the_version_before_issue_29_resumes() {
         std::fs::copy(fixture.join(file), dir.join(file)).unwrap();
     }
     let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
-    assert!(config.contains("host_learner = true"), "the fixture predates the removal");
+    assert!(
+        config.contains("host_learner = true"),
+        "the fixture predates the removal"
+    );
     lp3_train::run::resume(&dir, true).unwrap();
     let old = std::fs::read(fixture.join("policy.lp3")).unwrap();
-    assert!(std::fs::read(dir.join("policy.lp3")).unwrap() == old, "another policy.lp3");
-    std::fs::write(dir.join("config.toml"), config.replace("steps = 40", "steps = 60")).unwrap();
+    assert!(
+        std::fs::read(dir.join("policy.lp3")).unwrap() == old,
+        "another policy.lp3"
+    );
+    std::fs::write(
+        dir.join("config.toml"),
+        config.replace("steps = 40", "steps = 60"),
+    )
+    .unwrap();
     let summary = lp3_train::run::resume(&dir, true).unwrap();
     assert_eq!(summary.learner_steps, 60);
-    assert!(std::fs::read(dir.join("policy.lp3")).unwrap() != old, "it trained on");
+    assert!(
+        std::fs::read(dir.join("policy.lp3")).unwrap() != old,
+        "it trained on"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -14,19 +14,19 @@
 
 use lp3_broker::{ActorLink, Batch, BrokerUrl, Dims, Header, LearnerLink, RunId, RunInfo, Send};
 use lp3_tests::redis_server::RedisServer;
+use lp3_train::acting::snapshot_actor::SnapshotActor;
 use lp3_train::config::{Algorithm, TrainConfig};
+use lp3_train::distributed::remote_feed::{from_batch, to_batch};
 use lp3_train::env::{EnvSpec, TaskSpec};
 use lp3_train::export::export;
 use lp3_train::learner::Learner;
 use lp3_train::problem::Problem;
-use lp3_train::remote_feed::{from_batch, to_batch};
 use lp3_train::replay::{Replay, Transition};
-use lp3_train::snapshot_actor::SnapshotActor;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-const ENTRY: usize = lp3_train::remote_feed::ENTRY_TRANSITIONS as usize;
+const ENTRY: usize = lp3_train::distributed::remote_feed::ENTRY_TRANSITIONS as usize;
 
 fn main() {
     let server = RedisServer::start(&[]);

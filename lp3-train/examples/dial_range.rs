@@ -36,7 +36,7 @@ fn main() -> Result<(), Box<dyn Error>> {
             policy.preference(&eps)
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let mut env = lp3_train::eval::task_env(&policy).map_err(|e| e.to_string())?;
+    let mut env = lp3_train::judge::eval::task_env(&policy).map_err(|e| e.to_string())?;
     let a = policy.action_dim();
     let mut scratch = vec![0.0; policy.scratch_len()];
     let (mut at_median, mut other, mut previous) = (vec![0.0; a], vec![0.0; a], vec![0.0; a]);

@@ -10,7 +10,7 @@
 mod common;
 
 use lp3_runtime::Policy;
-use lp3_train::eval::run_episode;
+use lp3_train::judge::eval::run_episode;
 use std::error::Error;
 
 fn main() -> Result<(), Box<dyn Error>> {
@@ -25,7 +25,7 @@ fn main() -> Result<(), Box<dyn Error>> {
         .map_err(|e| format!("EPISODES {episodes:?}: {e}"))?;
     let bytes = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
     let policy = Policy::from_bytes(&bytes)?;
-    let mut env = lp3_train::eval::env_for(&policy, task).map_err(|e| e.to_string())?;
+    let mut env = lp3_train::judge::eval::env_for(&policy, task).map_err(|e| e.to_string())?;
     let spec = env.spec().clone();
     let pref = common::preference(&policy, eps)?;
     let names: Vec<String> = spec.objectives.iter().map(|o| o.to_string()).collect();

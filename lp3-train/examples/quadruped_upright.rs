@@ -7,7 +7,7 @@
 //!   cargo run --release -p lp3-train --example quadruped_upright -- POLICY.lp3 EPISODES
 
 use lp3_runtime::Policy;
-use lp3_train::eval::run_episode;
+use lp3_train::judge::eval::run_episode;
 use std::error::Error;
 
 /// `torso_upright` in quadruped-walk's observation (after hinge qpos 16, qvel 16, activations
@@ -28,7 +28,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     if task.split(',').next() != Some("quadruped-walk") {
         return Err(format!("{path} was trained on {task}, not quadruped-walk").into());
     }
-    let mut env = lp3_train::eval::task_env(&policy).map_err(|e| e.to_string())?;
+    let mut env = lp3_train::judge::eval::task_env(&policy).map_err(|e| e.to_string())?;
     let pref = policy.preference(&[1.0])?;
     println!("seed  upright_start  upright_end  steps_upright  first_upright  task");
     for seed in 1..=episodes {

@@ -13,7 +13,7 @@
 mod common;
 
 use lp3_runtime::Policy;
-use lp3_train::eval::run_episode;
+use lp3_train::judge::eval::run_episode;
 use std::error::Error;
 
 const UPRIGHT: usize = 0;
@@ -39,7 +39,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     if !task.starts_with("walker-") {
         return Err(format!("{path} was trained on {task}, not a walker task").into());
     }
-    let mut env = lp3_train::eval::task_env(&policy).map_err(|e| e.to_string())?;
+    let mut env = lp3_train::judge::eval::task_env(&policy).map_err(|e| e.to_string())?;
     let pref = common::preference(&policy, eps)?;
     println!(
         "seed  upright_start  height_start  first_standing  fast_before  fast_after  height  speed  task"

@@ -98,7 +98,7 @@ pub struct TrainConfig {
     /// Episodes per policy in the final evaluation.
     pub eval_episodes: usize,
     /// Episodes per support point when each learned p(ε) is certified before export
-    /// ([`crate::certify`]: points whose policy breaks a constraint lose their mass, so every
+    /// ([`crate::judge::certify`]: points whose policy breaks a constraint lose their mass, so every
     /// percentile of the exported distribution selects a policy that met them). 0: export p(ε)
     /// as learned.
     pub certify_episodes: usize,
@@ -363,22 +363,6 @@ impl TrainConfig {
         self.env_steps_per_update = 1;
         self.batch = 256;
         self.replay_min = 5000;
-    }
-
-    /// What Module 2 takes of this configuration.
-    pub fn preference(&self) -> crate::preference::PreferenceConfig {
-        crate::preference::PreferenceConfig {
-            algo: self.algo,
-            init: self.preference_init,
-            range: self.preference_range,
-            lr: self.lr_preference,
-            step: self.preference_step,
-            gap_cap: self.preference_gap_cap,
-            support: self.preference_support.clone(),
-            temperature: self.preference_temperature,
-            explore: self.preference_explore,
-            epsilon_task: self.epsilon_task,
-        }
     }
 
     /// The learner's threads: `learner_threads`, or with 0 every core. The actor threads wait

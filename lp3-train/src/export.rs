@@ -2,11 +2,11 @@
 //! computed by `lp3-runtime` (the code the robot runs), so a target can prove it reproduces the
 //! workstation bit for bit.
 
-use crate::certify::{judged_by, Rule};
 use crate::config::Algorithm;
+use crate::judge::certify::{judged_by, Rule};
 use crate::learner::networks::{Linear, MIN_SCALE};
+use crate::learner::preference::PreferenceModule;
 use crate::learner::Learner;
-use crate::preference::PreferenceModule;
 use lp3_model_format as fmt;
 use lp3_model_format::{f32_bytes, F32s};
 use rand::rngs::StdRng;
@@ -182,7 +182,7 @@ pub fn export(
 /// A certified export: each learned p(ε) replaced by `probabilities` (one vector per
 /// distribution, over the same support, in the learner's order), and the constraints the dial
 /// was certified for, `certified_for` (none: the run's), recorded as the objectives'
-/// constraints ([`crate::certify`]).
+/// constraints ([`crate::judge::certify`]).
 pub fn export_certified(
     learner: &Learner,
     task: &str,

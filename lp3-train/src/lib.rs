@@ -5,43 +5,26 @@
 //! learns the preference (one ε, or a distribution p(ε)) that meets the constraints. The result
 //! is exported to an `lp3-model-format` file that `lp3-runtime` evaluates bit-exactly.
 //!
-//! Data flows one way: [`env`] → [`actor`] (or [`actors`], threads) → [`replay`] → [`learner`]
-//! → [`export`] → model file.
+//! Data flows one way: [`env`] → [`acting`] (the inline actor or actor threads;
+//! [`distributed`] for actor processes) → [`replay`] → [`learner`] → [`export`] → model file;
+//! [`judge`] evaluates, certifies and plots what was exported; [`run`] is the training loop
+//! (with its checkpoints, metrics and progress line) and `lp3 repro`'s protocol.
 //!
 //! The mathematics is in modules testable on fixed inputs: [`learner::loss`] (Module 1's
-//! policy improvement and its duals), [`preference`] (Module 2), [`learner::distributional`]
-//! (the categorical critic's projection), [`objective`] (constraints; their fitness is
-//! `lp3_model_format::ConstraintKind`'s). [`learner`] wires its networks
-//! ([`learner::networks`], forward and backward), targets and Adam to them; [`run`] is the
-//! training loop, with [`collector`], [`metrics`], [`progress`] and [`checkpoint`] as its
-//! plumbing; the actor threads and the broker feed meet in [`shared`]. `docs/algorithms.md`
-//! states every equation.
+//! policy improvement and its duals), [`learner::preference`] (Module 2),
+//! [`learner::distributional`] (the categorical critic's projection), [`objective`]
+//! (constraints; their fitness is `lp3_model_format::ConstraintKind`'s). [`learner`] wires its
+//! networks ([`learner::networks`], forward and backward), targets and Adam to them.
+//! `docs/algorithms.md` states every equation.
 
-pub mod actor;
-pub mod actors;
-pub mod certify;
-pub mod checkpoint;
-pub mod collector;
+pub mod acting;
 pub mod config;
+pub mod distributed;
 pub use lp3_env as env;
-pub mod eval;
 pub mod export;
-pub mod feed_report;
-pub mod fitness_episodes;
-pub mod front;
+pub mod judge;
 pub mod learner;
-pub mod metrics;
 pub mod objective;
-pub mod pareto;
-pub mod pil;
-pub mod plot;
-pub mod preference;
 pub mod problem;
-pub mod progress;
-pub mod remote_actor;
-pub mod remote_feed;
 pub mod replay;
-pub mod repro;
 pub mod run;
-pub mod shared;
-pub mod snapshot_actor;

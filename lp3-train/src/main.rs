@@ -107,7 +107,7 @@ fn broker_settings(
     args: &BrokerArgs,
     run_id: Option<&str>,
     dir: &Path,
-) -> Result<Option<lp3_train::remote_feed::BrokerSettings>, Failure> {
+) -> Result<Option<lp3_train::distributed::remote_feed::BrokerSettings>, Failure> {
     let Some(url) = args.url()? else {
         return Ok(None);
     };
@@ -120,7 +120,10 @@ fn broker_settings(
         ),
     ))?;
     let run = lp3_broker::RunId::new(&id).map_err(|e| (2, format!("{e} (pass --run-id)")))?;
-    Ok(Some(lp3_train::remote_feed::BrokerSettings { url, run }))
+    Ok(Some(lp3_train::distributed::remote_feed::BrokerSettings {
+        url,
+        run,
+    }))
 }
 
 /// `lp3 actor`'s arguments.
@@ -354,7 +357,7 @@ struct PilArgs {
     seed: u64,
     /// Inject a fault at a step: STEP:corrupt|drop|late (repeatable).
     #[arg(long = "inject", value_parser = parse_fault)]
-    faults: Vec<(usize, lp3_train::pil::Injected)>,
+    faults: Vec<(usize, lp3_train::judge::pil::Injected)>,
     /// The controller's deadline for an observation, ms of emulated time (default: two control
     /// periods of the task).
     #[arg(long)]
@@ -383,8 +386,8 @@ fn parse_switch(s: &str) -> Result<(usize, f32), String> {
     Ok((step, q))
 }
 
-fn parse_fault(s: &str) -> Result<(usize, lp3_train::pil::Injected), String> {
-    use lp3_train::pil::Injected;
+fn parse_fault(s: &str) -> Result<(usize, lp3_train::judge::pil::Injected), String> {
+    use lp3_train::judge::pil::Injected;
     let (step, kind) = s
         .split_once(':')
         .ok_or(format!("{s:?}: expected STEP:corrupt|drop|late"))?;
@@ -406,7 +409,7 @@ fn cmd_pil(args: PilArgs) -> Result<(), Failure> {
     if let Some(q) = args.percentile.filter(|q| !(0.0..=1.0).contains(q)) {
         return Err((2, format!("percentile {q} is outside [0, 1]")));
     }
-    let cfg = lp3_train::pil::PilConfig {
+    let cfg = lp3_train::judge::pil::PilConfig {
         policy: args.policy,
         firmware: args.firmware,
         task: args.task,
@@ -417,8 +420,8 @@ fn cmd_pil(args: PilArgs) -> Result<(), Failure> {
         faults: args.faults,
         deadline_ms: args.deadline_ms,
     };
-    let (summary, _) = lp3_train::pil::run(&cfg).map_err(|e| {
-        use lp3_train::pil::PilError::*;
+    let (summary, _) = lp3_train::judge::pil::run(&cfg).map_err(|e| {
+        use lp3_train::judge::pil::PilError::*;
         let code = match e {
             Task { .. } | Firmware(_) | ModelTooLarge(_) | Schedule(_) | Format(_) | Eval(_) => 2,
             _ => 1,
@@ -564,14 +567,14 @@ fn cmd_actor(args: ActorArgs) -> Result<(), Failure> {
         Some(id) => id,
         None => format!("{}-{}", hostname(), std::process::id()),
     };
-    let opts = lp3_train::remote_actor::ActorOptions {
+    let opts = lp3_train::run::remote_actor::ActorOptions {
         url,
         run,
         envs: args.envs,
         id,
         quiet: args.quiet,
     };
-    lp3_train::remote_actor::run_remote_actor(opts).map_err(|e| (1, e.to_string()))?;
+    lp3_train::run::remote_actor::run_remote_actor(opts).map_err(|e| (1, e.to_string()))?;
     Ok(())
 }
 
@@ -602,7 +605,8 @@ fn cmd_eval(path: &Path, episodes: usize, percentiles: &[f32], json: bool) -> Re
     if let Some(q) = percentiles.iter().find(|q| !(0.0..=1.0).contains(*q)) {
         return Err((2, format!("percentile {q} is outside [0, 1]")));
     }
-    let report = lp3_train::eval::evaluate(&bytes, episodes, percentiles).map_err(|e| (2, e.to_string()))?;
+    let report =
+        lp3_train::judge::eval::evaluate(&bytes, episodes, percentiles).map_err(|e| (2, e.to_string()))?;
     if json {
         println!("{}", serde_json::to_string(&report).expect("reports serialize"));
     } else {
@@ -621,12 +625,12 @@ fn cmd_repro(
 ) -> Result<(), Failure> {
     let start = std::time::Instant::now();
     let report = if what == "toy" {
-        lp3_train::repro::toy(out, steps.unwrap_or(1500), seeds.unwrap_or(3), jobs)
+        lp3_train::run::repro::toy(out, steps.unwrap_or(1500), seeds.unwrap_or(3), jobs)
             .map_err(|e| (1, e.to_string()))?
-    } else if let Some(exp) = lp3_train::repro::control_experiment(what) {
+    } else if let Some(exp) = lp3_train::run::repro::control_experiment(what) {
         let seeds = seeds.unwrap_or(exp.seeds);
         std::fs::create_dir_all(out).map_err(|e| (1, format!("{}: {e}", out.display())))?;
-        lp3_train::repro::control(&exp, out, steps.unwrap_or(exp.steps), seeds)
+        lp3_train::run::repro::control(&exp, out, steps.unwrap_or(exp.steps), seeds)
             .map_err(|e| (1, e.to_string()))?
     } else {
         return Err((2, format!("unknown experiment {what:?}: toy, cartpole or walker")));
@@ -644,7 +648,7 @@ fn cmd_repro(
 
 /// Draws a run's figures.
 fn cmd_plot(run: &Path) -> Result<(), Failure> {
-    for f in lp3_train::plot::plot(run).map_err(|e| (2, e.to_string()))? {
+    for f in lp3_train::judge::plot::plot(run).map_err(|e| (2, e.to_string()))? {
         println!("wrote {}", f.display());
     }
     Ok(())
@@ -704,13 +708,13 @@ fn cmd_front(
     json: bool,
 ) -> Result<(), Failure> {
     let bytes = read_policy(path)?;
-    let options = lp3_train::front::FrontOptions {
+    let options = lp3_train::judge::front::FrontOptions {
         episodes,
         grid,
         reference,
     };
-    let front = lp3_train::front::front(&bytes, &options).map_err(|e| match e {
-        lp3_train::front::FrontError::Eval(e) => (1, e.to_string()),
+    let front = lp3_train::judge::front::front(&bytes, &options).map_err(|e| match e {
+        lp3_train::judge::front::FrontError::Eval(e) => (1, e.to_string()),
         refused => (2, refused.to_string()),
     })?;
     let text = serde_json::to_string_pretty(&front).map_err(|e| (1, e.to_string()))?;
@@ -806,7 +810,7 @@ fn cmd_inspect(file: &Path, json: bool) -> Result<(), Failure> {
 }
 
 /// One line per certified p(ε): which support points kept their mass.
-fn print_certification(certificates: &[lp3_train::certify::Certificate]) {
+fn print_certification(certificates: &[lp3_train::judge::certify::Certificate]) {
     for c in certificates {
         let used = if c.margin_held { &c.sure } else { &c.satisfied };
         let removed: f32 = c
@@ -840,7 +844,7 @@ fn print_certification(certificates: &[lp3_train::certify::Certificate]) {
     }
 }
 
-fn print_report(report: &lp3_train::eval::EvalReport) {
+fn print_report(report: &lp3_train::judge::eval::EvalReport) {
     for p in &report.policies {
         let pct = if p.percentiles.is_empty() {
             String::new()

@@ -6,7 +6,7 @@
 
 use lp3_runtime::Policy;
 use lp3_train::config::{Algorithm, TrainConfig};
-use lp3_train::eval::task_env;
+use lp3_train::judge::eval::task_env;
 
 /// Steps at the end of each episode that must keep the pole upright.
 const HOLD: usize = 300;

@@ -228,7 +228,7 @@ fn a_damaged_checkpoint_is_refused_by_name() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
-/// A checkpoint's named parts (layout in `lp3-train/src/checkpoint.rs`).
+/// A checkpoint's named parts (layout in `lp3-train/src/run/checkpoint.rs`).
 fn checkpoint_parts(bytes: &[u8]) -> Vec<(String, Vec<u8>)> {
     let mut at = 12;
     let count = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
@@ -247,11 +247,11 @@ fn checkpoint_parts(bytes: &[u8]) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn a_learner_state_round_trips_exactly_after_learning() {
-    use lp3_train::checkpoint::{self, RunState};
     use lp3_train::config::{Algorithm, TrainConfig};
     use lp3_train::learner::Learner;
     use lp3_train::problem::Problem;
     use lp3_train::replay::Transition;
+    use lp3_train::run::checkpoint::{self, RunState};
     use rand::SeedableRng;
     let cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpoD);
     let spec = lp3_train::env::make("toy-schaffer").unwrap().spec().clone();

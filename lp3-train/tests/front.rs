@@ -5,7 +5,7 @@
 //! consistent with the returns it reports, and `front.json` written into the run directory.
 
 use lp3_train::config::{Algorithm, TrainConfig};
-use lp3_train::pareto::{dominates, hypervolume, non_dominated, sparsity};
+use lp3_train::judge::pareto::{dominates, hypervolume, non_dominated, sparsity};
 use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::process::Command;
@@ -198,7 +198,7 @@ fn every_combination_of_several_distributions_is_evaluated() {
     let dists = &policy.model().preference.distributions;
     assert_eq!(dists.len(), 3);
     let base: Vec<f32> = policy.selector().preference().values().to_vec();
-    let points = lp3_train::front::preference_points(&policy, None);
+    let points = lp3_train::judge::front::preference_points(&policy, None);
     let combinations: usize = dists.iter().map(|d| d.support.len()).product();
     assert!(combinations > 1);
     assert_eq!(points.len(), combinations);
@@ -221,7 +221,7 @@ fn every_combination_of_several_distributions_is_evaluated() {
             assert!(d.support.iter().any(|s| s == eps[d.objective as usize]));
         }
     }
-    let grid = lp3_train::front::preference_points(&policy, Some(3));
+    let grid = lp3_train::judge::front::preference_points(&policy, Some(3));
     assert_eq!(grid.len(), 27);
     // The grid's ends are support points (probability known), its middle is not.
     let ends = grid.iter().filter(|(_, p)| p.is_some()).count();

@@ -1,5 +1,5 @@
 //! Processor in the loop, end to end: the `pil` firmware built for thumbv7em-none-eabihf, run
-//! under QEMU `mps2-an386`, controlling MuJoCo's cartpole through `lp3_train::pil` (what `lp3
+//! under QEMU `mps2-an386`, controlling MuJoCo's cartpole through `lp3_train::judge::pil` (what `lp3
 //! pil` runs). The tools come from `cargo xtask setup`.
 //!
 //! - A whole episode of `policies/cartpole-swingup-mpo.lp3` gives every step the action bits the
@@ -12,7 +12,7 @@
 
 use lp3_runtime::Policy;
 use lp3_train::config::{Algorithm, TrainConfig};
-use lp3_train::pil::{Injected, PilConfig, StepRecord};
+use lp3_train::judge::pil::{Injected, PilConfig, StepRecord};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
@@ -100,7 +100,7 @@ fn bits(v: &[f32]) -> Vec<u32> {
 
 #[test]
 fn a_pil_episode_matches_the_host_runtime_bit_for_bit_and_lp3_eval_exactly() {
-    let (summary, records) = lp3_train::pil::run(&config(cartpole())).unwrap();
+    let (summary, records) = lp3_train::judge::pil::run(&config(cartpole())).unwrap();
     let bytes = std::fs::read(cartpole()).unwrap();
     let policy = Policy::from_bytes(&bytes).unwrap();
     assert_eq!(records.len(), 1000, "one whole episode");
@@ -108,7 +108,7 @@ fn a_pil_episode_matches_the_host_runtime_bit_for_bit_and_lp3_eval_exactly() {
         assert!(!r.held, "step {step} held without a fault");
         assert_eq!(bits(&r.action), bits(&host_action(&policy, r)), "step {step}");
     }
-    let eval = lp3_train::eval::evaluate(&bytes, 1, &[0.5]).unwrap();
+    let eval = lp3_train::judge::eval::evaluate(&bytes, 1, &[0.5]).unwrap();
     let expected = eval.policies[0].returns["task"];
     assert_eq!(
         summary.returns["task"].to_bits(),
@@ -133,7 +133,7 @@ fn corrupted_dropped_and_late_frames_get_the_safe_action_and_are_counted() {
         (120, Injected::Late),
     ];
     cfg.switches = vec![(160, 0.9)];
-    let (summary, records) = lp3_train::pil::run(&cfg).unwrap();
+    let (summary, records) = lp3_train::judge::pil::run(&cfg).unwrap();
     assert_eq!(records.len(), 200, "the episode completes");
     let held: Vec<usize> = records
         .iter()
@@ -166,7 +166,7 @@ fn the_dial_moves_a_learned_distribution_and_is_acknowledged() {
     for q in [0.1f32, 0.9] {
         let mut cfg = config(dir.join("policy.lp3"));
         cfg.percentile = Some(q);
-        let (summary, records) = lp3_train::pil::run(&cfg).unwrap();
+        let (summary, records) = lp3_train::judge::pil::run(&cfg).unwrap();
         assert_eq!(summary.dial.len(), 1);
         assert_eq!(summary.dial[0].state, "applied");
         assert_eq!(records[0].percentile, q);

@@ -12,7 +12,7 @@ fn a_p_eps_run_gets_curves_preference_and_pareto_figures() {
     cfg.log_every = 10;
     cfg.eval_episodes = 1;
     lp3_train::run::train(&cfg, &dir, true).unwrap();
-    let files = lp3_train::plot::plot(&dir).unwrap();
+    let files = lp3_train::judge::plot::plot(&dir).unwrap();
     assert_eq!(files.len(), 6, "{files:?}");
     for f in &files {
         let bytes = std::fs::read(f).unwrap();
@@ -28,7 +28,7 @@ fn a_p_eps_run_gets_curves_preference_and_pareto_figures() {
     assert!(curves.contains("episode return of r2") && curves.contains("threshold -0.7"));
     let pareto = std::fs::read_to_string(dir.join("plots/pareto.svg")).unwrap();
     assert!(pareto.contains("meets the constraint") && pareto.contains("90 %"));
-    assert!(lp3_train::plot::plot(&dir.join("missing")).is_err());
+    assert!(lp3_train::judge::plot::plot(&dir.join("missing")).is_err());
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -49,7 +49,7 @@ fn two_constraints_get_one_pareto_figure_each_with_the_varied_percentile_named()
     cfg.eval_episodes = 1;
     cfg.log_every = 1;
     lp3_train::run::train(&cfg, &dir, true).unwrap();
-    let files = lp3_train::plot::plot(&dir).unwrap();
+    let files = lp3_train::judge::plot::plot(&dir).unwrap();
     let names: Vec<String> = files
         .iter()
         .map(|f| f.file_name().unwrap().to_string_lossy().into_owned())

@@ -4,7 +4,7 @@
 //! not in the file.
 
 use lp3_train::config::{Algorithm, TrainConfig};
-use lp3_train::eval::evaluate;
+use lp3_train::judge::eval::evaluate;
 
 #[test]
 fn every_percentile_of_the_exported_distribution_meets_the_constraint() {

@@ -1,5 +1,5 @@
 //! What the diagnostic examples share: the preference a command line names. (Their episodes
-//! run through `lp3_train::eval::run_episode`, the loop `lp3 eval` uses.)
+//! run through `lp3_train::judge::eval::run_episode`, the loop `lp3 eval` uses.)
 
 use lp3_runtime::{Policy, Preference};
 use std::error::Error;

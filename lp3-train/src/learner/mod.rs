@@ -1,5 +1,5 @@
 //! The LP3 learner. One step runs policy evaluation, policy improvement (Module 1: LS or
-//! MO-MPO, the loss in [`loss`]) and preference learning (Module 2, [`crate::preference`]) in
+//! MO-MPO, the loss in [`loss`]) and preference learning (Module 2, [`crate::learner::preference`]) in
 //! that order (`docs/algorithms.md` §7), on hand-written networks ([`networks`], forward and
 //! backward), [`adam`] and the matrix products of [`gemm`].
 //!
@@ -12,12 +12,13 @@ pub mod gemm;
 pub mod loss;
 pub mod networks;
 pub mod online;
+pub mod preference;
 pub mod simd;
 
 use crate::config::{Algorithm, PreferenceFitness, TrainConfig};
 use crate::env::EnvSpec;
+use crate::learner::preference::{DrawnPreference, PreferenceConfig, PreferenceFeatures, PreferenceModule};
 use crate::objective::episode_to_q;
-use crate::preference::{DrawnPreference, PreferenceConfig, PreferenceFeatures, PreferenceModule};
 use crate::problem::Problem;
 use crate::replay::Transition;
 use distributional::{project, Support};
@@ -157,7 +158,7 @@ impl Learner {
     pub fn new(cfg: TrainConfig, spec: EnvSpec, problem: Problem) -> Self {
         let mut rng = ChaCha12Rng::seed_from_u64(cfg.seed);
         let init_seed: u64 = rng.random();
-        let preference_cfg = cfg.preference();
+        let preference_cfg = PreferenceConfig::of(&cfg);
         let (preference, features) = PreferenceModule::for_problem(&preference_cfg, &problem);
         let (k, a, p) = (spec.objectives.len(), spec.action_dim, features.objectives.len());
         let supports: Vec<Support> = spec

@@ -1,11 +1,11 @@
 //! `lp3 front`: the trade-off a preference-conditioned policy has learned. The policy is
 //! evaluated (through lp3-runtime, deterministic action) at every support point of each learned
 //! p(ε), or at a grid between the support's ends, and the points of returns are measured with
-//! [`crate::pareto`]: which are non-dominated, which meet every constraint, the hypervolume
+//! [`crate::judge::pareto`]: which are non-dominated, which meet every constraint, the hypervolume
 //! against a stated reference point, and the front's sparsity.
 
-use crate::eval::{judge, task_env, EvalError};
-use crate::pareto::{hypervolume, non_dominated, sparsity};
+use crate::judge::eval::{judge, task_env, EvalError};
+use crate::judge::pareto::{hypervolume, non_dominated, sparsity};
 use lp3_runtime::Policy;
 use serde::Serialize;
 use std::collections::BTreeMap;

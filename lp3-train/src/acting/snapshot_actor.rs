@@ -1,11 +1,11 @@
 //! Environments stepped with a policy snapshot (an exported lp3 model on lp3-runtime): one ε per
 //! episode drawn from the model's p(ε), actions sampled from its Gaussian head. The actor
-//! threads ([`crate::actors`]) and the actor processes of a distributed run
-//! ([`crate::remote_actor`]) both act through it.
+//! threads ([`crate::acting::actors`]) and the actor processes of a distributed run
+//! ([`crate::run::remote_actor`]) both act through it.
 
-use crate::actor::EpisodeState;
+use crate::acting::actor::EpisodeState;
 use crate::env::{Env, EnvError, EnvSpec};
-use crate::preference::draw_index;
+use crate::learner::preference::draw_index;
 use crate::replay::Transition;
 use lp3_runtime::Policy;
 use rand::{Rng, SeedableRng};

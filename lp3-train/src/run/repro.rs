@@ -167,7 +167,7 @@ fn toy_distribution(dir: &Path, steps: usize) -> Result<String, RunError> {
         source,
     })?;
     let percentiles: Vec<f32> = (1..10).map(|i| i as f32 / 10.0).collect();
-    let report = crate::eval::evaluate(&bytes, 1, &percentiles)?;
+    let report = crate::judge::eval::evaluate(&bytes, 1, &percentiles)?;
     let _ = writeln!(
         out,
         "**LP3[MO-MPO-D] on toy-fonseca-fleming, r2 >= {beta}** (seed 0, {steps} steps): learned p(ε_r2) = {}\n",
@@ -414,7 +414,7 @@ fn control_report(
         out,
         "`{}`, constraint `{} >= {}` (cost −1 per violating step, `safety_coeff` {}; LP3[MO-MPO-D] trains with the \
          equality fitness (8) at the same threshold, as the paper's Table 1), up to {seeds} seeds × {steps} learner \
-         steps, the Table 1 protocol at Acme's replay ratio (`lp3_train::repro::table1_config`); the exported policy \
+         steps, the Table 1 protocol at Acme's replay ratio (`lp3_train::run::repro::table1_config`); the exported policy \
          evaluated through lp3-runtime over 10 episodes (LP3[MO-MPO-D]: the best constraint-meeting policy among the \
          10/50/90 % percentiles of p(ε)). Mean ± standard error over seeds. Wall time so far {wall:.0} s.\n",
         exp.task, exp.cost, exp.threshold, exp.safety_coeff,

@@ -2,9 +2,9 @@
 //! (nothing with `quiet`), with the latest returns, constraint verdicts and preference; and the
 //! end-of-run line of where the time went.
 
-use crate::certify::{judged_by, Rule};
-use crate::metrics::PhaseTimes;
+use crate::judge::certify::{judged_by, Rule};
 use crate::problem::Problem;
+use crate::run::metrics::PhaseTimes;
 use std::io::IsTerminal;
 
 /// The run's progress display.

@@ -77,7 +77,7 @@ pub struct MetricsRow {
     /// Learner steps since the last row (to turn `times` into per-step milliseconds).
     pub steps_in_row: usize,
     /// A distributed run's broker counts so far (columns `broker/…`, only in such runs).
-    pub broker: Option<crate::remote_feed::FeedReport>,
+    pub broker: Option<crate::distributed::remote_feed::FeedReport>,
 }
 
 impl MetricsRow {
@@ -141,7 +141,7 @@ impl MetricsRow {
 }
 
 /// A distributed run's columns: counts and transport seconds since the learner started.
-fn broker_cells(b: &crate::remote_feed::FeedReport) -> Vec<(String, String)> {
+fn broker_cells(b: &crate::distributed::remote_feed::FeedReport) -> Vec<(String, String)> {
     let lost: u64 = b.actors.values().map(|a| a.lost).sum();
     let incarnations: usize = b.actors.values().map(|a| a.incarnations).sum();
     let counts = [

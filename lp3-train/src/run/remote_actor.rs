@@ -5,11 +5,11 @@
 //! waits while the learner's limit is reached, rides out broker and learner restarts, and
 //! exits when the learner marks the run finished.
 
+use crate::acting::snapshot_actor::{SnapshotActor, SnapshotActorError};
 use crate::config::TrainConfig;
+use crate::distributed::remote_feed::to_batch;
 use crate::objective::Constraint;
-use crate::remote_feed::to_batch;
 use crate::run::task_spec;
-use crate::snapshot_actor::{SnapshotActor, SnapshotActorError};
 use lp3_broker::{ActorLink, BrokerError, BrokerUrl, Dims, Header, RunId, RunInfo, Send, Snapshot};
 use lp3_runtime::Policy;
 use std::time::{Duration, Instant};

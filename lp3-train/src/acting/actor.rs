@@ -2,13 +2,13 @@
 //! drawn from p(ε), and feeds n-step transitions into the replay buffer.
 
 use crate::env::{Env, EnvError, Step, TaskSpec};
+use crate::learner::preference::DrawnPreference;
 use crate::learner::Learner;
-use crate::preference::DrawnPreference;
 use crate::replay::{NStep, Replay, Transition};
 
 /// One environment's episode in progress: its latest observation, the pending n-step window
 /// and the undiscounted return so far. The inline [`Actor`] and the actor threads
-/// ([`crate::actors`]) both keep one per environment.
+/// ([`crate::acting::actors`]) both keep one per environment.
 pub struct EpisodeState {
     /// The observation the next action is taken from.
     pub obs: Vec<f32>,

@@ -3,22 +3,28 @@
 //! end export `policy.lp3`, evaluate it and write `summary.json`. The run directory holds
 //! `config.toml`, `metrics.csv`, `checkpoint.bin`, `policy.lp3` and `summary.json`.
 
-use crate::certify::{certify, Certificate, Rule};
-use crate::checkpoint::{self, CheckpointError, RunState};
-use crate::collector::{Collector, CollectorError, ResumePoint};
+pub mod checkpoint;
+pub mod metrics;
+pub mod progress;
+pub mod remote_actor;
+pub mod repro;
+
+use crate::acting::collector::{Collector, CollectorError, ResumePoint};
+use crate::acting::fitness_episodes;
 use crate::config::{PreferenceFitness, TrainConfig};
+use crate::distributed::remote_feed::{BrokerSettings, FeedReport};
 use crate::env::{Env, EnvError, TaskSpec};
-use crate::eval::{evaluate, EvalError, EvalReport};
 use crate::export::{export, export_certified, ExportError};
-use crate::fitness_episodes;
+use crate::judge::certify::{certify, Certificate, Rule};
+use crate::judge::eval::{evaluate, EvalError, EvalReport};
+use crate::learner::preference::PreferenceModule;
 use crate::learner::{Learner, StepStats};
-use crate::metrics::{ConstraintMetrics, Extras, MetricsLog, MetricsRow, PhaseTimes};
 use crate::objective::{Constraint, ConstraintParseError};
-use crate::preference::PreferenceModule;
 use crate::problem::{Problem, ProblemError};
-use crate::progress::{limits, Progress};
-use crate::remote_feed::{BrokerSettings, FeedReport};
 use crate::replay::{Replay, Transition};
+use crate::run::metrics::{ConstraintMetrics, Extras, MetricsLog, MetricsRow, PhaseTimes};
+use crate::run::progress::{limits, Progress};
+use checkpoint::{CheckpointError, RunState};
 use rand::SeedableRng;
 use rand_chacha::ChaCha12Rng;
 use serde::Serialize;
@@ -152,7 +158,7 @@ pub struct Summary {
     pub constraints_q_units: Vec<String>,
     /// The learned preference: ε per objective (single), or p(ε) per constrained objective.
     pub preference: serde_json::Value,
-    /// What certifying each exported p(ε) found ([`crate::certify`]); empty for single
+    /// What certifying each exported p(ε) found ([`crate::judge::certify`]); empty for single
     /// preferences or with `certify_episodes = 0`.
     pub certification: Vec<Certificate>,
     /// The constraints the exported p(ε) is certified for, and that `policy.lp3` records:

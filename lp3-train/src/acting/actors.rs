@@ -9,13 +9,13 @@
 //! the learner waits when it is more than `tolerance` behind. Results therefore do not depend on
 //! the machine's speed, but thread scheduling decides which policy snapshot produced which
 //! transition: threaded runs are not bit-reproducible. `actors = 0` keeps the single-threaded,
-//! bit-reproducible loop of [`crate::actor::Actor`].
+//! bit-reproducible loop of [`crate::acting::actor::Actor`].
 
+use crate::acting::snapshot_actor::SnapshotActor;
+use crate::distributed::remote_feed::{run_feed, FeedReport, FeedSettings};
 use crate::env::{EnvError, TaskSpec};
-use crate::remote_feed::{run_feed, FeedReport, FeedSettings};
+use crate::replay::shared::{RateLimiter, Shared};
 use crate::replay::{Replay, Transition};
-use crate::shared::{RateLimiter, Shared};
-use crate::snapshot_actor::SnapshotActor;
 use lp3_runtime::Policy;
 use rand::Rng;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -51,6 +51,8 @@ pub struct PoolSettings {
 /// K actor threads (and, in a distributed run, the broker feed) and the replay they fill.
 pub struct ActorPool {
     shared: Arc<Shared>,
+    /// The broker feed's counts, refreshed after every read.
+    broker: Arc<Mutex<Option<FeedReport>>>,
     threads: Vec<JoinHandle<()>>,
     feed: Option<JoinHandle<Option<FeedReport>>>,
 }
@@ -100,7 +102,6 @@ impl ActorPool {
             env_steps: AtomicU64::new(0),
             stop: AtomicBool::new(false),
             finish: AtomicBool::new(false),
-            broker: Mutex::new(None),
             error: Mutex::new(None),
         });
         let mut threads = Vec::with_capacity(actors);
@@ -110,16 +111,17 @@ impl ActorPool {
                 envs.push(task.make()?);
             }
             let shared = shared.clone();
-            let seed = crate::actor::episode_seed_base(seed, a + 1);
+            let seed = crate::acting::actor::episode_seed_base(seed, a + 1);
             threads.push(std::thread::spawn(move || {
                 if let Err(e) = run_actor(&shared, envs, n_step, gamma, seed, explore) {
                     shared.fail(e);
                 }
             }));
         }
+        let broker = Arc::new(Mutex::new(None));
         let feed = remote.map(|settings| {
-            let shared = shared.clone();
-            std::thread::spawn(move || match run_feed(&shared, settings) {
+            let (shared, latest) = (shared.clone(), broker.clone());
+            std::thread::spawn(move || match run_feed(&shared, settings, &latest) {
                 Ok(report) => Some(report),
                 Err(e) => {
                     shared.fail(format!("broker: {e}"));
@@ -129,6 +131,7 @@ impl ActorPool {
         });
         Ok(ActorPool {
             shared,
+            broker,
             threads,
             feed,
         })
@@ -209,7 +212,7 @@ impl ActorPool {
 
     /// The broker feed's counts so far (distributed runs; zeros before its first read).
     pub fn broker_report(&self) -> Option<FeedReport> {
-        let report = self.shared.broker.lock().expect("broker lock").clone();
+        let report = self.broker.lock().expect("broker lock").clone();
         self.feed.as_ref().map(|_| report.unwrap_or_default())
     }
 

@@ -7,7 +7,7 @@
 //!   on every support point with fitness (8)/(9): every satisfying point scores 0, so the mass
 //!   settles on the whole satisfying set, and follows it as the policy changes.
 
-use crate::config::{Algorithm, PreferenceStep};
+use crate::config::{Algorithm, PreferenceStep, TrainConfig};
 use crate::problem::Problem;
 use rand::Rng;
 
@@ -334,7 +334,7 @@ fn support_preferences(ds: &[LearnedDistribution], current: &DrawnPreference) ->
         .collect()
 }
 
-/// What Module 2 takes from a run's configuration ([`crate::config::TrainConfig::preference`]).
+/// What Module 2 takes from a run's configuration ([`PreferenceConfig::of`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PreferenceConfig {
     /// LS learns λ, MO-MPO one ε, MO-MPO-D a distribution p(ε).
@@ -357,6 +357,24 @@ pub struct PreferenceConfig {
     pub explore: f32,
     /// The KL bound of the objectives Module 2 does not learn (MO-MPO; `epsilon_task`).
     pub epsilon_task: f32,
+}
+
+impl PreferenceConfig {
+    /// Module 2's part of `cfg`.
+    pub fn of(cfg: &TrainConfig) -> Self {
+        PreferenceConfig {
+            algo: cfg.algo,
+            init: cfg.preference_init,
+            range: cfg.preference_range,
+            lr: cfg.lr_preference,
+            step: cfg.preference_step,
+            gap_cap: cfg.preference_gap_cap,
+            support: cfg.preference_support.clone(),
+            temperature: cfg.preference_temperature,
+            explore: cfg.preference_explore,
+            epsilon_task: cfg.epsilon_task,
+        }
+    }
 }
 
 impl PreferenceModule {
@@ -532,7 +550,6 @@ impl PreferenceModule {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::TrainConfig;
 
     #[test]
     fn the_distribution_moves_mass_toward_satisfying_points() {
@@ -680,9 +697,9 @@ mod tests {
         cfg.preference_support = vec![0.01, 0.1, 1.0];
         cfg.lr_preference = 0.1;
         let problem = problem(ConstraintKind::AtLeast(-0.5));
-        let (mut module, features) = PreferenceModule::for_problem(&cfg.preference(), &problem);
+        let (mut module, features) = PreferenceModule::for_problem(&PreferenceConfig::of(&cfg), &problem);
         assert_eq!(features.objectives, vec![1]);
-        let current = module.current(&cfg.preference(), 2);
+        let current = module.current(&PreferenceConfig::of(&cfg), 2);
         assert_eq!(
             current.index,
             vec![1],
@@ -716,7 +733,7 @@ mod tests {
         let mut cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpoD);
         cfg.preference_support = vec![0.0005, 0.005, 0.05];
         let problem = problem(ConstraintKind::AtLeast(-0.5));
-        let (_, features) = PreferenceModule::for_problem(&cfg.preference(), &problem);
+        let (_, features) = PreferenceModule::for_problem(&PreferenceConfig::of(&cfg), &problem);
         let feature = |eps: f32| features.encode(&[0.3, eps])[0];
         assert!((feature(0.0005) + 1.0).abs() < 1e-5, "{}", feature(0.0005));
         assert!(feature(0.005).abs() < 1e-5, "the middle point in log space is 0");
@@ -727,12 +744,12 @@ mod tests {
     fn module_2_raises_a_single_preference_while_its_constraint_is_violated() {
         let cfg = TrainConfig::for_task("toy-schaffer", Algorithm::MoMpo);
         let problem = problem(ConstraintKind::AtLeast(-0.5));
-        let (mut module, features) = PreferenceModule::for_problem(&cfg.preference(), &problem);
+        let (mut module, features) = PreferenceModule::for_problem(&PreferenceConfig::of(&cfg), &problem);
         assert!(
             features.objectives.is_empty(),
             "a single preference is not a network input"
         );
-        let before = module.current(&cfg.preference(), 2);
+        let before = module.current(&PreferenceConfig::of(&cfg), 2);
         assert_eq!(before.eps[0], cfg.epsilon_task);
         assert!(
             (before.eps[1] - cfg.preference_init).abs() < 1e-6,
@@ -743,7 +760,7 @@ mod tests {
             prefs.iter().map(|_| vec![0.0, -0.8]).collect()
         });
         assert_eq!(q, vec![0.0, -0.8]);
-        let after = module.current(&cfg.preference(), 2);
+        let after = module.current(&PreferenceConfig::of(&cfg), 2);
         assert!(
             after.eps[1] > before.eps[1],
             "{:?} -> {:?}",

@@ -1,5 +1,7 @@
 //! n-step transitions and a uniform replay buffer.
 
+pub mod shared;
+
 use rand::Rng;
 
 /// One n-step transition.

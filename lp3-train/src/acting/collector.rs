@@ -1,14 +1,14 @@
 //! Where a run's transitions come from: the learner thread stepping the environments itself
 //! (`actors = 0`, bit-reproducible for a seed), or actor threads behind a samples-per-insert
-//! rate limiter ([`crate::actors`]).
+//! rate limiter ([`crate::acting::actors`]).
 
-use crate::actor::Actor;
-use crate::actors::{ActorPool, PoolError, PoolSettings};
+use crate::acting::actor::Actor;
+use crate::acting::actors::{ActorPool, PoolError, PoolSettings};
 use crate::config::TrainConfig;
+use crate::distributed::remote_feed::{BrokerSettings, FeedReport};
 use crate::env::{EnvError, TaskSpec};
 use crate::export::{export, ExportError};
 use crate::learner::Learner;
-use crate::remote_feed::{BrokerSettings, FeedReport};
 use crate::replay::{Replay, Transition};
 use rand_chacha::ChaCha12Rng;
 

@@ -1,9 +1,8 @@
 //! What the actor threads, the broker feed and the learner share: the replay buffer behind
 //! Acme's samples-per-insert rate limiter, the newest policy snapshot, finished episodes and
-//! the stop flags. [`crate::actors`] starts the threads and [`crate::remote_feed`] the feed on
+//! the stop flags. [`crate::acting::actors`] starts the threads and [`crate::distributed::remote_feed`] the feed on
 //! it; both stand above this module.
 
-use crate::feed_report::FeedReport;
 use crate::replay::Replay;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex, RwLock};
@@ -106,8 +105,6 @@ pub(crate) struct Shared {
     pub(crate) stop: AtomicBool,
     /// Raised by [`ActorPool::stop`]: the run ended normally (the feed tells the actors).
     pub(crate) finish: AtomicBool,
-    /// The broker feed's counts, refreshed after every read.
-    pub(crate) broker: Mutex<Option<FeedReport>>,
     pub(crate) error: Mutex<Option<String>>,
 }
 

@@ -9,7 +9,7 @@
 //! answers each with its safe action and counts it; the summary reports both sides' counts.
 
 use crate::env::{Env, EnvError};
-use crate::eval::{self, ConstraintResult, EvalError};
+use crate::judge::eval::{self, ConstraintResult, EvalError};
 use lp3_pil::{
     decode, encode, image_header, DialState, Faults, Receiver, ToController, ToHost, MAX_FRAME, MODEL_ADDR,
     MODEL_MAX,

@@ -18,7 +18,7 @@
 //! evaluation in `summary.json` checks the certified distribution on episodes it was not chosen
 //! on. With several distributions, each is certified with the others at their learned medians.
 
-use crate::eval::{episode_returns, task_env, EvalError};
+use crate::judge::eval::{episode_returns, task_env, EvalError};
 use crate::problem::Problem;
 use lp3_model_format::{ConstraintKind, Role};
 use lp3_runtime::Policy;

@@ -5,10 +5,10 @@
 //! number, counted, and acknowledged once it is in.
 
 use crate::config::TrainConfig;
+pub use crate::distributed::feed_report::{ActorCounts, FeedReport, TransportTimes};
 use crate::env::EnvSpec;
-pub use crate::feed_report::{ActorCounts, FeedReport, TransportTimes};
+use crate::replay::shared::Shared;
 use crate::replay::Transition;
-use crate::shared::Shared;
 use lp3_broker::{Batch, BrokerError, BrokerUrl, Dims, Entry, LearnerLink, RunId, RunInfo, Snapshot};
 use std::collections::HashMap;
 use std::sync::atomic::Ordering;
@@ -130,8 +130,13 @@ struct Feed {
     warnings: u64,
 }
 
-/// Runs the feed until the pool stops; marks the run finished when the pool finishes it.
-pub(crate) fn run_feed(shared: &Shared, settings: FeedSettings) -> Result<FeedReport, BrokerError> {
+/// Runs the feed until the pool stops, its counts after every read in `latest`; marks the run
+/// finished when the pool finishes it.
+pub(crate) fn run_feed(
+    shared: &Shared,
+    settings: FeedSettings,
+    latest: &std::sync::Mutex<Option<FeedReport>>,
+) -> Result<FeedReport, BrokerError> {
     let mut feed = Feed {
         report: FeedReport {
             url: settings.link.url().to_string(),
@@ -153,7 +158,7 @@ pub(crate) fn run_feed(shared: &Shared, settings: FeedSettings) -> Result<FeedRe
         feed.settings.link.ack(&done)?;
         feed.report.seconds.ack += t.elapsed().as_secs_f64();
         feed.report.reconnects = feed.settings.link.reconnects();
-        *shared.broker.lock().expect("broker lock") = Some(feed.report.clone());
+        *latest.lock().expect("broker lock") = Some(feed.report.clone());
     }
     if shared.finish.load(Ordering::Relaxed) {
         feed.settings.link.finish()?;

@@ -1,5 +1,5 @@
 //! What the broker feed of a distributed run counts (`summary.json`'s `broker`): kept apart
-//! from [`crate::remote_feed`] so that the state the actors share ([`crate::shared`]) can hold
+//! from [`crate::distributed::remote_feed`] so that the state the actors share ([`crate::replay::shared`]) can hold
 //! the latest counts without depending on the feed.
 
 use serde::Serialize;

@@ -3,8 +3,8 @@
 //! preference, on an environment of its own, so the actors' streams are not touched.
 
 use crate::env::{Env, EnvError};
+use crate::learner::preference::DrawnPreference;
 use crate::learner::Learner;
-use crate::preference::DrawnPreference;
 
 /// Seeds of the measuring episodes: `FIRST_SEED + learner step + episode`, apart from the
 /// actors' and the evaluation's seeds.

@@ -1,7 +1,7 @@
 //! The file frame: header, postcard body, aligned data section, CRC-32 trailer.
 
 use crate::error::FormatError;
-use crate::schema::{Model, Role};
+use crate::schema::{Certification, Model, Role};
 use crate::validate::validate;
 use crate::ConstraintKind;
 
@@ -9,9 +9,10 @@ use crate::ConstraintKind;
 pub const MAGIC: [u8; 4] = *b"LP3M";
 /// The newest format version this crate reads and writes. Version 2 added union-of-intervals
 /// constraints ([`crate::ConstraintKind::AnyOf`]); version 3 added binary16 weights
-/// ([`crate::Layer::LinearF16`]). [`encode`] writes version 3 only for a model with binary16
-/// weights, and version 2 otherwise, so a reader of version 2 reads every `f32` file.
-pub const FORMAT_VERSION: u16 = 3;
+/// ([`crate::Layer::LinearF16`]); version 4 added the certification record
+/// ([`crate::Certification`]). [`encode`] writes the oldest version that holds the model
+/// ([`Model::needed_version`]), so a reader of version 2 reads every uncertified `f32` file.
+pub const FORMAT_VERSION: u16 = 4;
 /// The oldest format version this crate reads.
 pub const OLDEST_VERSION: u16 = 1;
 /// Bytes of the fixed header: magic (4), version (2), flags (2), body length (4).
@@ -37,7 +38,14 @@ pub fn decode(bytes: &[u8]) -> Result<Model<'_>, FormatError> {
         padding,
         data,
     } = unframe(bytes)?;
-    let (mut model, rest) = postcard::take_from_bytes::<Model<'_>>(body).map_err(|_| FormatError::BadBody)?;
+    let (mut model, mut rest) =
+        postcard::take_from_bytes::<Model<'_>>(body).map_err(|_| FormatError::BadBody)?;
+    if version >= 4 {
+        let (certification, after) =
+            postcard::take_from_bytes::<Certification>(rest).map_err(|_| FormatError::BadBody)?;
+        model.certification = certification;
+        rest = after;
+    }
     if !rest.is_empty() {
         return Err(FormatError::TrailingBytes { count: rest.len() });
     }
@@ -158,11 +166,15 @@ pub fn encode(model: &Model<'_>) -> Result<alloc::vec::Vec<u8>, FormatError> {
         data.extend_from_slice(array.as_bytes());
         Ok(())
     })?;
-    let body = postcard::to_allocvec(&laid_out).map_err(|_| FormatError::BadBody)?;
+    let version = model.needed_version();
+    let mut body = postcard::to_allocvec(&laid_out).map_err(|_| FormatError::BadBody)?;
+    if version >= 4 {
+        let record = postcard::to_allocvec(&model.certification).map_err(|_| FormatError::BadBody)?;
+        body.extend_from_slice(&record);
+    }
     let body_len = u32::try_from(body.len()).map_err(|_| FormatError::TooLarge)?;
     let mut out = Vec::with_capacity(HEADER_LEN + body.len() + DATA_ALIGN + data.len() + CRC_LEN);
     out.extend_from_slice(&MAGIC);
-    let version: u16 = if model.has_f16_weights() { 3 } else { 2 };
     out.extend_from_slice(&version.to_le_bytes());
     out.extend_from_slice(&0u16.to_le_bytes());
     out.extend_from_slice(&body_len.to_le_bytes());

@@ -125,6 +125,10 @@ pub enum FormatError {
     },
     /// The model is too large to encode (a length over 4 GiB).
     TooLarge,
+    /// The certification record contradicts the model: a record without distributions, a
+    /// point count other than the supports' total, more points held than checked, a held
+    /// certificate with no point held, no episodes, or a margin that is negative or not finite.
+    BadCertification,
     /// The postcard body parsed but bytes remain after it.
     TrailingBytes {
         /// Number of bytes left over.
@@ -268,6 +272,7 @@ impl fmt::Display for FormatError {
                 "CRC mismatch: file says {stored:#010x}, contents give {computed:#010x} (corrupted file)"
             ),
             BadBody => f.write_str("model body could not be parsed (truncated or malformed)"),
+            BadCertification => f.write_str("certification record does not match the model's distributions"),
             TrailingBytes { count } => write!(f, "{count} unexpected bytes after the model body"),
             MisalignedArray { field } => {
                 write!(f, "{field}: offset or byte length is not aligned")

@@ -35,6 +35,11 @@ pub struct Model<'a> {
     /// Where the policy came from.
     #[serde(borrow)]
     pub provenance: Provenance<'a>,
+    /// What certifying the learned distributions found (version 4). Written after the body's
+    /// other fields, only in version-4 files; a file of an earlier version reads as
+    /// [`Certification::NotChecked`].
+    #[serde(skip)]
+    pub certification: Certification,
 }
 
 /// One named objective.
@@ -365,6 +370,60 @@ pub struct Provenance<'a> {
     pub trainer_version: &'a str,
 }
 
+/// Whether the learned distributions were checked before export, and what was found: each
+/// support point's policy run for some episodes, and only the points whose constraints held
+/// by a margin of `confidence` standard errors of those episodes keep their probability.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub enum Certification {
+    /// Not checked: a single-preference policy, a run with certification off, or a file written
+    /// before version 4.
+    #[default]
+    NotChecked,
+    /// Every distribution's probability sits on support points that held the margin: every
+    /// percentile of the dial selects such a point.
+    Held(CertificationCheck),
+    /// Some distribution had no point with learned probability that held the margin: the file
+    /// carries its p(ε) as learned, and the dial is not certified.
+    Failed(CertificationCheck),
+}
+
+/// The check behind a [`Certification`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CertificationCheck {
+    /// Episodes run at each support point (at least 1).
+    pub episodes: u16,
+    /// The margin, in standard errors of those episodes' mean (0: on the mean; finite, ≥ 0).
+    pub confidence: f32,
+    /// Support points, over all distributions, whose constraints held by the margin.
+    pub points_held: u16,
+    /// Support points checked: every point of every distribution.
+    pub points: u16,
+}
+
+impl Certification {
+    /// True when the margin held ([`Certification::Held`]).
+    pub const fn certified(&self) -> bool {
+        matches!(self, Certification::Held(_))
+    }
+
+    /// The name lp3's tools print for it: `not_checked`, `held` or `failed`.
+    pub const fn name(&self) -> &'static str {
+        match self {
+            Certification::NotChecked => "not_checked",
+            Certification::Held(_) => "held",
+            Certification::Failed(_) => "failed",
+        }
+    }
+
+    /// The check, when there was one.
+    pub const fn check(&self) -> Option<&CertificationCheck> {
+        match self {
+            Certification::NotChecked => None,
+            Certification::Held(c) | Certification::Failed(c) => Some(c),
+        }
+    }
+}
+
 impl PreferenceKind {
     /// The name lp3's tools print for it (ONNX metadata, the Python package).
     pub const fn name(self) -> &'static str {
@@ -406,6 +465,18 @@ impl ClipRule {
 }
 
 impl<'a> Model<'a> {
+    /// The oldest format version that holds this model: 4 with a certification record, 3 with
+    /// binary16 weights, else 2.
+    pub fn needed_version(&self) -> u16 {
+        if self.certification != Certification::NotChecked {
+            4
+        } else if self.has_f16_weights() {
+            3
+        } else {
+            2
+        }
+    }
+
     /// True when a layer stores binary16 weights (which needs format version 3).
     pub fn has_f16_weights(&self) -> bool {
         self.network

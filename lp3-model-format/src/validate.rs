@@ -20,6 +20,7 @@ pub fn validate(model: &Model<'_>) -> Result<(), FormatError> {
         }
     }
     validate_preference(&model.preference, objectives)?;
+    validate_certification(&model.certification, &model.preference)?;
     let action_dim = dim("action.dim", model.action.dim)?;
     let net_in = obs_dim + model.preference.inputs.len();
     let net_out = validate_network(&model.network, net_in)?;
@@ -85,6 +86,25 @@ fn validate_objectives(model: &Model<'_>) -> Result<(), FormatError> {
         return Err(FormatError::NoTaskObjective);
     }
     Ok(())
+}
+
+fn validate_certification(cert: &Certification, pref: &PreferenceSpec<'_>) -> Result<(), FormatError> {
+    let Some(check) = cert.check() else {
+        return Ok(());
+    };
+    let points: usize = pref.distributions.iter().map(|d| d.support.len()).sum();
+    let consistent = !pref.distributions.is_empty()
+        && usize::from(check.points) == points
+        && check.points_held <= check.points
+        && (check.points_held > 0 || !cert.certified())
+        && check.episodes > 0
+        && check.confidence.is_finite()
+        && check.confidence >= 0.0;
+    if consistent {
+        Ok(())
+    } else {
+        Err(FormatError::BadCertification)
+    }
 }
 
 fn validate_preference(pref: &PreferenceSpec<'_>, objectives: usize) -> Result<(), FormatError> {

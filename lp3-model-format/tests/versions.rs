@@ -6,7 +6,7 @@
 //! reader proves it still reads version-1 files.
 
 use lp3_model_format::{
-    decode, ConstraintKind, FormatError, Role, CRC, CRC_LEN, FORMAT_VERSION, OLDEST_VERSION,
+    decode, Certification, ConstraintKind, FormatError, Role, CRC, CRC_LEN, FORMAT_VERSION, OLDEST_VERSION,
 };
 use proptest::prelude::*;
 
@@ -24,7 +24,7 @@ fn with_version(bytes: &[u8], version: u16) -> Vec<u8> {
 
 #[test]
 fn a_version_1_file_is_read() {
-    assert_eq!((OLDEST_VERSION, FORMAT_VERSION), (1, 3));
+    assert_eq!((OLDEST_VERSION, FORMAT_VERSION), (1, 4));
     assert_eq!(u16::from_le_bytes([VERSION_1[4], VERSION_1[5]]), 1);
     let model = decode(VERSION_1).expect("version-1 files stay readable");
     assert_eq!(model.provenance.task, "toy-fonseca-fleming");
@@ -37,13 +37,19 @@ fn a_version_1_file_is_read() {
     }
     assert_eq!(model.preference.distributions.len(), 1);
     assert_eq!(model.golden.count, 16);
+    assert_eq!(model.certification, Certification::NotChecked);
 }
 
 #[test]
 fn the_same_body_reads_as_versions_2_and_3_and_unknown_versions_are_refused() {
     assert!(decode(&with_version(VERSION_1, 2)).is_ok());
     assert!(decode(&with_version(VERSION_1, 3)).is_ok());
-    for bad in [0, 4, 0xffff] {
+    // Version 4 bodies end with the certification record, which this body lacks.
+    assert_eq!(
+        decode(&with_version(VERSION_1, 4)).unwrap_err(),
+        FormatError::BadBody
+    );
+    for bad in [0, 5, 0xffff] {
         assert_eq!(
             decode(&with_version(VERSION_1, bad)).unwrap_err(),
             FormatError::UnsupportedVersion {

@@ -20,7 +20,8 @@
 //!
 //! Metadata (`metadata_props`, JSON values): `lp3.objectives` (names, roles, constraints),
 //! `lp3.preference` (kind, base ε, each learned p(ε)'s support and probabilities, the network's
-//! preference inputs), `lp3.action` (bounds, clip rule), `lp3.observation_names` and
+//! preference inputs), `lp3.action` (bounds, clip rule), `lp3.certification` (whether the
+//! learned p(ε) held its certificate: `held`, `failed` or `not_checked`), `lp3.observation_names` and
 //! `lp3.provenance` (task, algorithm, seed, training steps, trainer version).
 
 #![warn(missing_docs)]

@@ -12,6 +12,7 @@ pub fn props(model: &Model<'_>) -> Vec<StringStringEntryProto> {
         ("lp3.objectives", objectives(model)),
         ("lp3.preference", preference(model)),
         ("lp3.action", action(model)),
+        ("lp3.certification", certification(model)),
         (
             "lp3.observation_names",
             json!(model.observation.names.lines().collect::<Vec<_>>()),
@@ -34,6 +35,20 @@ pub fn props(model: &Model<'_>) -> Vec<StringStringEntryProto> {
             value: value.to_string(),
         })
         .collect()
+}
+
+/// The certification record: `status` `held` (the dial's mass sits on points that met their
+/// constraints by the margin), `failed` (p(ε) as learned, uncertified) or `not_checked`.
+fn certification(model: &Model<'_>) -> Value {
+    let c = &model.certification;
+    let mut v = json!({ "status": c.name(), "certified": c.certified() });
+    if let Some(check) = c.check() {
+        v["episodes"] = check.episodes.into();
+        v["confidence"] = check.confidence.into();
+        v["points_held"] = check.points_held.into();
+        v["points"] = check.points.into();
+    }
+    v
 }
 
 fn objectives(model: &Model<'_>) -> Value {

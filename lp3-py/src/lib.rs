@@ -258,6 +258,30 @@ impl Policy {
             .collect()
     }
 
+    /// Whether the learned p(ε) was certified before export: every percentile of the dial
+    /// selects a support point whose policy met its constraints by the trainer's margin. False
+    /// when the check failed (the file stores p(ε) as learned) and when there was none.
+    #[getter]
+    fn certified(&self) -> bool {
+        self.policy().certified()
+    }
+
+    /// The file's certification record: `{"status": "held" | "failed" | "not_checked",
+    /// "certified", and for a check "episodes", "confidence", "points_held", "points"}`.
+    fn certification<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = self.policy().certification();
+        let d = PyDict::new(py);
+        d.set_item("status", c.name())?;
+        d.set_item("certified", c.certified())?;
+        if let Some(check) = c.check() {
+            d.set_item("episodes", check.episodes)?;
+            d.set_item("confidence", check.confidence)?;
+            d.set_item("points_held", check.points_held)?;
+            d.set_item("points", check.points)?;
+        }
+        Ok(d)
+    }
+
     /// The task the policy was trained on.
     #[getter]
     fn task(&self) -> String {
@@ -357,6 +381,7 @@ impl Policy {
             model.preference.base.iter().collect::<Vec<f32>>(),
         )?;
         d.set_item("preference_distribution", self.preference_distribution(py)?)?;
+        d.set_item("certification", self.certification(py)?)?;
         let layers: Vec<String> = model.network.layers.iter().map(describe).collect();
         d.set_item("layers", layers)?;
         d.set_item("head", model.head.name())?;

@@ -56,6 +56,10 @@ def test_percentiles_select_support_points_and_shared_eps_broadcasts():
     dists = p.preference_distribution()
     assert dists and set(dists[0]) == {"objective", "support", "probabilities"}
     assert abs(sum(dists[0]["probabilities"]) - 1.0) < 1e-5
+    # The reference files carry no certification record (a trained run's is tested in
+    # lp3-train/tests/uncertified_dial.rs).
+    assert p.certified is False and p.certification() == {"status": "not_checked", "certified": False}
+    assert p.inspect()["certification"]["status"] == "not_checked"
     for q in (0.05, 0.5, 0.95):
         eps = p.preference(q)
         k = p.objectives.index(dists[0]["objective"])

@@ -49,6 +49,19 @@ impl<'a> Policy<'a> {
         &self.model
     }
 
+    /// Whether the learned p(ε) was certified before export: true only when every
+    /// distribution's probability sits on support points whose policy met its constraints by
+    /// the trainer's margin ([`lp3_model_format::Certification::Held`]). False for a failed check, and for
+    /// a policy that was never checked; [`Policy::certification`] tells these apart.
+    pub fn certified(&self) -> bool {
+        self.model.certification.certified()
+    }
+
+    /// What the trainer's certification found (version-4 files; `NotChecked` for earlier ones).
+    pub fn certification(&self) -> lp3_model_format::Certification {
+        self.model.certification
+    }
+
     /// Number of observation values `act` takes.
     pub fn observation_dim(&self) -> usize {
         self.obs_dim

@@ -3,7 +3,7 @@
 use crate::policy::Policy;
 use crate::preference::percentile_point;
 use core::fmt;
-use lp3_model_format::{GaussianHead, Layer, ReturnUnit, Role, FORMAT_VERSION};
+use lp3_model_format::{Certification, GaussianHead, Layer, ReturnUnit, Role, FORMAT_VERSION};
 
 /// Displays a policy's header, objectives, dimensions, network and learned preferences.
 /// Made by [`Policy::summary`].
@@ -104,8 +104,25 @@ impl fmt::Display for Summary<'_, '_> {
                 percentile_point(d, 0.9)
             )?;
         }
+        write_certification(f, &m.certification)?;
         write!(f, "golden cases  {}", m.golden.count)
     }
+}
+
+fn write_certification(f: &mut fmt::Formatter<'_>, c: &Certification) -> fmt::Result {
+    let Some(check) = c.check() else {
+        return writeln!(f, "certification not checked");
+    };
+    let verdict = if c.certified() {
+        "certified"
+    } else {
+        "UNCERTIFIED (p(eps) as learned; its percentiles may select violating policies)"
+    };
+    writeln!(
+        f,
+        "certification {verdict}: {} of {} support points met their constraints by {} standard errors over {} episodes",
+        check.points_held, check.points, check.confidence, check.episodes
+    )
 }
 
 impl<'a> Policy<'a> {

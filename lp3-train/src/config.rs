@@ -477,6 +477,13 @@ impl TrainConfig {
                 "must be finite and at least 0",
             );
         }
+        if self.certify_episodes > usize::from(u16::MAX) {
+            return bad(
+                "certify_episodes",
+                &self.certify_episodes,
+                "must be at most 65535 (the model file records the count in 16 bits)",
+            );
+        }
         if self.certify_confidence > 0.0 && self.certify_episodes == 1 {
             return bad(
                 "certify_confidence",

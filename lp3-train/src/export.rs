@@ -176,26 +176,36 @@ pub fn export(
         golden_cases,
         distributions(learner),
         &[],
+        fmt::Certification::NotChecked,
     )
 }
 
-/// A certified export: each learned p(ε) replaced by `probabilities` (one vector per
-/// distribution, over the same support, in the learner's order), and the constraints the dial
-/// was certified for, `certified_for` (none: the run's), recorded as the objectives'
-/// constraints ([`crate::judge::certify`]).
+/// A checked export: each learned p(ε) replaced by `probabilities` (one vector per
+/// distribution, over the same support, in the learner's order), the constraints the dial was
+/// checked against, `certified_for` (none: the run's), recorded as the objectives'
+/// constraints, and what the check found, `certification` ([`crate::judge::certify`]).
 pub fn export_certified(
     learner: &Learner,
     task: &str,
     provenance_steps: u64,
     probabilities: &[Vec<f32>],
     certified_for: &[Rule],
+    certification: fmt::Certification,
 ) -> Result<Vec<u8>, ExportError> {
     let dists = distributions(learner)
         .into_iter()
         .zip(probabilities)
         .map(|((objective, support, _), p)| (objective, support, f32_bytes(&normalized(p))))
         .collect();
-    export_with(learner, task, provenance_steps, 16, dists, certified_for)
+    export_with(
+        learner,
+        task,
+        provenance_steps,
+        16,
+        dists,
+        certified_for,
+        certification,
+    )
 }
 
 fn export_with(
@@ -205,6 +215,7 @@ fn export_with(
     golden_cases: usize,
     dists: Vec<(u8, Vec<u8>, Vec<u8>)>,
     certified_for: &[Rule],
+    certification: fmt::Certification,
 ) -> Result<Vec<u8>, ExportError> {
     let spec = learner.spec();
     let current = learner.current_preference();
@@ -214,6 +225,7 @@ fn export_with(
         provenance_steps,
         objectives: objectives(learner, certified_for),
         inputs: preference_inputs(learner),
+        certification,
     };
     let mut arrays = Arrays {
         obs_offset: f32_bytes(&vec![0.0; spec.obs_dim]),
@@ -362,6 +374,7 @@ struct Parts<'l> {
     provenance_steps: u64,
     objectives: Vec<(String, fmt::Role)>,
     inputs: Vec<fmt::PreferenceInput>,
+    certification: fmt::Certification,
 }
 
 impl Parts<'_> {
@@ -426,6 +439,7 @@ impl Parts<'_> {
                 training_steps: self.provenance_steps,
                 trainer_version: env!("CARGO_PKG_VERSION"),
             },
+            certification: self.certification,
         };
         Ok(fmt::encode(&model)?)
     }

@@ -180,7 +180,7 @@ enum Command {
         #[arg(long)]
         onnx: Option<PathBuf>,
         /// Weight storage of the written policy: f32 (as trained), or f16 (IEEE binary16,
-        /// half the flash, format version 3; golden cases recomputed)
+        /// half the flash, format version 3, or 4 with a certification record; golden cases recomputed)
         #[arg(long, value_enum, default_value_t = WeightStorage::F32)]
         weights: WeightStorage,
     },
@@ -780,7 +780,7 @@ fn cmd_inspect(file: &Path, json: bool) -> Result<(), Failure> {
             })
             .collect();
         let j = serde_json::json!({
-            "format_version": lp3_model_format::FORMAT_VERSION,
+            "format_version": u16::from_le_bytes([bytes[4], bytes[5]]),
             "bytes": bytes.len(),
             "task": m.provenance.task,
             "algorithm": m.provenance.algorithm,
@@ -792,6 +792,7 @@ fn cmd_inspect(file: &Path, json: bool) -> Result<(), Failure> {
             "action_dim": policy.action_dim(),
             "preference_base": m.preference.base.iter().collect::<Vec<_>>(),
             "distributions": dists,
+            "certification": certification_json(&m.certification),
             "golden_cases": m.golden.count,
             "self_test": match &self_test { Ok(n) => format!("{n} golden cases bit-exact"), Err(e) => format!("FAILED: {e}") },
         });
@@ -809,42 +810,54 @@ fn cmd_inspect(file: &Path, json: bool) -> Result<(), Failure> {
         .map_err(|e| (1, format!("self-test failed: {e}")))
 }
 
-/// One line per certified p(ε): which support points kept their mass.
+/// The file's certification record as `lp3 inspect --json` prints it.
+fn certification_json(c: &lp3_model_format::Certification) -> serde_json::Value {
+    let mut j = serde_json::json!({ "status": c.name(), "certified": c.certified() });
+    if let Some(check) = c.check() {
+        j["episodes"] = check.episodes.into();
+        j["confidence"] = check.confidence.into();
+        j["points_held"] = check.points_held.into();
+        j["points"] = check.points.into();
+    }
+    j
+}
+
+/// One line per checked p(ε): how many support points held the margin, and the verdict.
 fn print_certification(certificates: &[lp3_train::judge::certify::Certificate]) {
     for c in certificates {
-        let used = if c.margin_held { &c.sure } else { &c.satisfied };
-        let removed: f32 = c
-            .learned
-            .iter()
-            .zip(used)
-            .filter(|(_, ok)| !**ok)
-            // From +0.0: an empty f32 sum is -0.0, printed "-0.00".
-            .fold(0.0, |mass, (p, _)| mass + p);
-        let kept = used.iter().filter(|ok| **ok).count();
-        let margin = match (c.confidence > 0.0, c.margin_held) {
-            (false, _) => String::new(),
-            (true, true) => format!(", each by {} standard errors", c.confidence),
-            (true, false) => format!(
-                ", on the mean: none held by {} standard errors (the dial is only as sure as its episodes)",
-                c.confidence
-            ),
+        let margin = if c.confidence > 0.0 {
+            format!("by {} standard errors", c.confidence)
+        } else {
+            "on the mean".to_string()
         };
+        let held = format!(
+            "{} of {} support points met the constraints {margin}",
+            c.points_held(),
+            c.support.len()
+        );
         let verdict = if c.certified {
             format!(
-                "kept {kept} of {} support points{margin}, removed learned mass {removed:.2}",
-                c.support.len()
+                "certified: {held}; learned mass removed {:.2}",
+                c.mass_off_sure_points()
             )
         } else {
-            "no support point met every constraint: exported as learned".to_string()
+            format!(
+                "UNCERTIFIED: {held}; exported as learned, {:.2} of its mass on points that did not",
+                c.mass_off_sure_points()
+            )
         };
-        println!(
-            "p({}) certified: {verdict} (summary.json: certification)",
-            c.objective
-        );
+        println!("p({}) {verdict} (summary.json: certification)", c.objective);
     }
 }
 
 fn print_report(report: &lp3_train::judge::eval::EvalReport) {
+    match report.certification {
+        "held" => println!("dial: certified (its p(eps) holds mass only on points that met their constraints by the margin)"),
+        "failed" => println!(
+            "dial: UNCERTIFIED: its p(eps) failed certification and is stored as learned; percentiles may select violating policies"
+        ),
+        _ => {}
+    }
     for p in &report.policies {
         let pct = if p.percentiles.is_empty() {
             String::new()

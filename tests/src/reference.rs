@@ -3,8 +3,8 @@
 
 use crate::rng::SplitMix64;
 use lp3_model_format::{
-    f16_bytes, f32_bytes, ActionSpec, ClipRule, Constraint, ConstraintKind, F16s, F32s, GaussianHead,
-    GoldenCases, Layer, Model, Network, Objective, ObservationSpec, PreferenceDistribution,
+    f16_bytes, f32_bytes, ActionSpec, Certification, ClipRule, Constraint, ConstraintKind, F16s, F32s,
+    GaussianHead, GoldenCases, Layer, Model, Network, Objective, ObservationSpec, PreferenceDistribution,
     PreferenceEncoding, PreferenceInput, PreferenceKind, PreferenceSpec, Provenance, ReturnUnit, Role,
 };
 
@@ -103,6 +103,8 @@ pub struct OwnedModel {
     pub task: String,
     /// Provenance seed.
     pub seed: u64,
+    /// The certification record (other than `NotChecked` only with distributions).
+    pub certification: Certification,
 }
 
 /// A layer with owned parameters.
@@ -205,6 +207,7 @@ impl OwnedModel {
                 training_steps: 0,
                 trainer_version: env!("CARGO_PKG_VERSION"),
             },
+            certification: self.certification,
         }
     }
 
@@ -306,6 +309,7 @@ pub fn reference_model(shape: Shape, seed: u64) -> OwnedModel {
         golden_count: 0,
         task: format!("reference-{}", shape.name()),
         seed,
+        certification: Certification::NotChecked,
     }
 }
 

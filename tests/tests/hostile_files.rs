@@ -59,12 +59,12 @@ fn header_errors_are_named_before_the_body_is_read() {
     bad[0] = b'X';
     assert!(matches!(decode(&bad), Err(FormatError::BadMagic { found }) if found == *b"XP3M"));
     let mut bad = file.clone();
-    bad[4] = 4;
+    bad[4] = 5;
     assert_eq!(
         decode(&bad),
         Err(FormatError::UnsupportedVersion {
-            found: 4,
-            supported: 3
+            found: 5,
+            supported: 4
         })
     );
     let mut bad = file.clone();

@@ -22,13 +22,12 @@ fn encoding_is_deterministic_and_round_trips() {
 #[test]
 fn header_and_data_section_layout() {
     // f32 weights are written as version 2 (readable by version-2 readers), binary16 weights
-    // as the newest version.
+    // as version 3; version 4 (FORMAT_VERSION) only with a certification record
+    // (`certification_record.rs`).
+    assert_eq!(FORMAT_VERSION, 4);
     for (file, version) in [
         (reference_file(Shape::Tiny, 1, 2), 2),
-        (
-            lp3_tests::golden::reference_file_f16(Shape::Tiny, 1, 2),
-            FORMAT_VERSION,
-        ),
+        (lp3_tests::golden::reference_file_f16(Shape::Tiny, 1, 2), 3),
     ] {
         assert_eq!(file[0..4], MAGIC);
         assert_eq!(u16::from_le_bytes([file[4], file[5]]), version);

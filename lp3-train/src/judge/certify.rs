@@ -11,8 +11,9 @@
 //! With `confidence` z > 0 (`certify_confidence`), a point is kept only if its constraints hold
 //! on the whole interval mean ± z standard errors of its episodes: a policy that sits on the
 //! threshold, which the equality fitness (8) trains for, is then not certified on the luck of
-//! a few episodes. If no point with learned mass holds by that margin, the points that hold on
-//! the mean are kept, as without the margin, and the certificate says so.
+//! a few episodes. A point is certified only when it holds by the margin. If no point with
+//! learned mass does, nothing is certified: the learned p(ε) is exported unchanged and the file
+//! is marked uncertified ([`lp3_model_format::Certification::Failed`]).
 //!
 //! The episodes use their own seeds ([`FIRST_SEED`] on), not the final evaluation's, so the
 //! evaluation in `summary.json` checks the certified distribution on episodes it was not chosen
@@ -45,17 +46,54 @@ pub struct Certificate {
     pub confidence: f32,
     /// Whether the policy at each support point met every constraint, on the mean.
     pub satisfied: Vec<bool>,
-    /// Whether it met every constraint by `confidence` standard errors (= `satisfied` at 0).
+    /// Whether it met every constraint by `confidence` standard errors (= `satisfied` at 0):
+    /// the points certified.
     pub sure: Vec<bool>,
-    /// Whether the exported mass sits on `sure` points. False with a margin when no point with
-    /// learned mass was sure: the mass then sits on the points `satisfied` on the mean, the
-    /// certification without the margin (the run warns).
-    pub margin_held: bool,
-    /// The probabilities exported: the learned ones on the points kept, renormalized.
+    /// The probabilities exported: the learned ones on the `sure` points, renormalized; the
+    /// learned ones unchanged when no point with learned mass is sure.
     pub exported: Vec<f32>,
-    /// False when no point with learned mass satisfied: the learned probabilities are exported
-    /// unchanged, and the dial is not safe (the run says so).
+    /// Whether some point with learned mass held the margin, so that the exported mass sits on
+    /// `sure` points only. False: the learned probabilities are exported unchanged, the file
+    /// is marked uncertified and the run warns.
     pub certified: bool,
+}
+
+impl Certificate {
+    /// Support points that held the margin.
+    pub fn points_held(&self) -> usize {
+        self.sure.iter().filter(|s| **s).count()
+    }
+
+    /// The learned mass on points that did not hold the margin: what certification removed
+    /// (or, uncertified, what the dial still carries on such points).
+    pub fn mass_off_sure_points(&self) -> f32 {
+        self.learned
+            .iter()
+            .zip(&self.sure)
+            .filter(|(_, ok)| !**ok)
+            // From +0.0: an empty f32 sum is -0.0.
+            .fold(0.0, |mass, (p, _)| mass + p)
+    }
+}
+
+/// The record the model file carries for `certificates` (checked on `episodes` episodes per
+/// point): held only when every distribution was certified.
+pub fn record(certificates: &[Certificate], episodes: usize) -> lp3_model_format::Certification {
+    use lp3_model_format::{Certification, CertificationCheck};
+    let Some(first) = certificates.first() else {
+        return Certification::NotChecked;
+    };
+    let check = CertificationCheck {
+        episodes: u16::try_from(episodes).unwrap_or(u16::MAX),
+        confidence: first.confidence,
+        points_held: certificates.iter().map(|c| c.points_held() as u16).sum(),
+        points: certificates.iter().map(|c| c.support.len() as u16).sum(),
+    };
+    if certificates.iter().all(|c| c.certified) {
+        Certification::Held(check)
+    } else {
+        Certification::Failed(check)
+    }
 }
 
 /// A constraint certification checks, on objective `objective` (its index in the model): the
@@ -154,10 +192,7 @@ pub fn certify(
             satisfied.push(holds(0.0));
             sure.push(holds(confidence));
         }
-        let (kept, margin_held) = match kept_mass(&learned, &sure) {
-            Some(kept) => (Some(kept), true),
-            None => (kept_mass(&learned, &satisfied), false),
-        };
+        let kept = kept_mass(&learned, &sure);
         let certified = kept.is_some();
         let exported = kept.unwrap_or_else(|| learned.clone());
         certificates.push(Certificate {
@@ -169,7 +204,6 @@ pub fn certify(
             confidence,
             satisfied,
             sure,
-            margin_held,
             exported,
             certified,
         });
@@ -193,10 +227,10 @@ mod tests {
     use super::*;
     use lp3_model_format::Bounds;
 
-    /// The mass goes to the sure points; with none, to the points that hold on the mean; with
-    /// neither, nowhere (the caller exports the learned distribution).
+    /// The mass goes to the sure points; with none, nowhere (the caller exports the learned
+    /// distribution, marked uncertified).
     #[test]
-    fn the_margin_falls_back_to_the_mean_and_then_to_nothing() {
+    fn the_mass_goes_to_the_sure_points_or_nowhere() {
         let learned = [0.5, 0.3, 0.2];
         assert_eq!(
             kept_mass(&learned, &[false, true, true]),
@@ -208,6 +242,46 @@ mod tests {
             None,
             "no learned mass kept"
         );
+    }
+
+    fn certificate(learned: Vec<f32>, sure: Vec<bool>) -> Certificate {
+        let kept = kept_mass(&learned, &sure);
+        Certificate {
+            objective: "cost".into(),
+            support: vec![0.01; learned.len()],
+            values: Vec::new(),
+            standard_errors: Vec::new(),
+            confidence: 1.645,
+            satisfied: sure.clone(),
+            certified: kept.is_some(),
+            exported: kept.unwrap_or_else(|| learned.clone()),
+            learned,
+            sure,
+        }
+    }
+
+    /// The file's record: held only when every distribution kept mass on sure points; the
+    /// points held are counted over all distributions.
+    #[test]
+    fn the_record_is_held_only_when_every_distribution_was_certified() {
+        use lp3_model_format::{Certification, CertificationCheck};
+        let good = certificate(vec![0.5, 0.5, 0.0], vec![false, true, true]);
+        let bad = certificate(vec![0.5, 0.5, 0.0], vec![false, false, true]);
+        assert!(good.certified && !bad.certified);
+        assert_eq!((good.points_held(), good.mass_off_sure_points()), (2, 0.5));
+        assert_eq!(bad.mass_off_sure_points(), 1.0);
+        let check = |held| CertificationCheck {
+            episodes: 5,
+            confidence: 1.645,
+            points_held: held,
+            points: 6,
+        };
+        assert_eq!(
+            record(&[good.clone(), good.clone()], 5),
+            Certification::Held(check(4))
+        );
+        assert_eq!(record(&[good, bad], 5), Certification::Failed(check(3)));
+        assert_eq!(record(&[], 5), Certification::NotChecked);
     }
 
     /// Each relation held by a margin: at the mean without one, on both ends with one.

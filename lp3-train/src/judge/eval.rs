@@ -39,6 +39,9 @@ pub struct ConstraintResult {
 pub struct EvalReport {
     /// One entry per evaluated policy.
     pub policies: Vec<PolicyResult>,
+    /// The file's certification record: `held`, `failed` (the dial is uncertified) or
+    /// `not_checked`.
+    pub certification: &'static str,
 }
 
 /// Why an evaluation failed.
@@ -78,7 +81,10 @@ pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<Ev
             constraints,
         });
     }
-    Ok(EvalReport { policies })
+    Ok(EvalReport {
+        policies,
+        certification: model.certification.name(),
+    })
 }
 
 /// The environment of the task `policy` was trained on, checked against its shapes.

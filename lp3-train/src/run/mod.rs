@@ -161,6 +161,10 @@ pub struct Summary {
     /// What certifying each exported p(ε) found ([`crate::judge::certify`]); empty for single
     /// preferences or with `certify_episodes = 0`.
     pub certification: Vec<Certificate>,
+    /// What `policy.lp3` records of that: `held` (every p(ε)'s mass on points that met their
+    /// constraints by the margin), `failed` (exported as learned, uncertified) or
+    /// `not_checked`.
+    pub certified: &'static str,
     /// The constraints the exported p(ε) is certified for, and that `policy.lp3` records:
     /// `certify_constraints`, or the run's constraints (empty when nothing was certified).
     pub certified_for: Vec<String>,
@@ -821,9 +825,9 @@ struct Finished {
 
 /// Exports `policy.lp3`, evaluates it through lp3-runtime and writes `summary.json`.
 /// The policy file: each learned p(ε) certified on `certify_episodes` episodes per support
-/// point (points whose policy broke a constraint lose their mass), or as learned with
-/// `certify_episodes = 0`. A distribution with no satisfying point is exported as learned, with
-/// a warning.
+/// point (points whose policy did not meet its constraints by the margin lose their mass), or
+/// as learned with `certify_episodes = 0`. A distribution with no such point is exported as
+/// learned, the file is marked uncertified, and the run warns.
 fn certified_export(
     cfg: &TrainConfig,
     learner: &Learner,
@@ -839,13 +843,15 @@ fn certified_export(
     let certificates = certify(&learned, cfg.certify_episodes, rules, cfg.certify_confidence)?;
     for c in certificates.iter().filter(|c| !c.certified) {
         eprintln!(
-            "warning: no support point of p({}) met every constraint in {} certification episodes; \
-             policy.lp3 carries the learned distribution, and its percentiles may select violating policies",
-            c.objective, cfg.certify_episodes
+            "warning: UNCERTIFIED: no support point of p({}) with learned mass met every constraint by {} standard \
+             errors in {} certification episodes; policy.lp3 carries the learned distribution, marked uncertified, \
+             and its percentiles may select violating policies",
+            c.objective, c.confidence, cfg.certify_episodes
         );
     }
     let probabilities: Vec<Vec<f32>> = certificates.iter().map(|c| c.exported.clone()).collect();
-    let bytes = export_certified(learner, task, env_steps, &probabilities, rules)?;
+    let record = crate::judge::certify::record(&certificates, cfg.certify_episodes);
+    let bytes = export_certified(learner, task, env_steps, &probabilities, rules, record)?;
     Ok((bytes, certificates))
 }
 
@@ -909,6 +915,7 @@ fn finish(
             (false, true) => cfg.constraints.clone(),
             (false, false) => cfg.certify_constraints.clone(),
         },
+        certified: crate::judge::certify::record(&certification, cfg.certify_episodes).name(),
         certification,
         timing: done.timing,
         evaluation,

@@ -188,12 +188,14 @@ enum Command {
     Repro {
         /// Which: toy, cartpole or walker.
         what: String,
-        /// Learner steps per run (default: toy 1500, cartpole 100000, walker 200000).
+        /// Learner steps per run (default: toy 1500; a control task's `lp3 train` default,
+        /// cartpole 100000, walker 300000).
         #[arg(long)]
         steps: Option<usize>,
-        /// Seeds per setting (default: toy and cartpole 3, walker 1).
+        /// Seeds: a count N (seeds 0..N) or a range A..B (seeds A to B−1), e.g. 100..105
+        /// (default: toy and cartpole 3, walker 1).
         #[arg(long)]
-        seeds: Option<u64>,
+        seeds: Option<String>,
         /// Runs at a time.
         #[arg(long, default_value_t = 2)]
         jobs: usize,
@@ -493,39 +495,9 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
         print_summary(&dir, &summary);
         return Ok(());
     }
-    let algo = match &algo {
-        Some(a) => Some(
-            Algorithm::from_name(a)
-                .ok_or_else(|| (2, format!("unknown algorithm {a:?}: use ls, mo-mpo or mo-mpo-d")))?,
-        ),
-        None => None,
-    };
-    let mut cfg = match &config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path).map_err(|e| (2, format!("{}: {e}", path.display())))?;
-            let (cfg, notes) = TrainConfig::from_toml_over_task_defaults(&text, task.as_deref(), algo)
-                .map_err(|e| (2, format!("{}: {e}", path.display())))?;
-            notes.iter().for_each(|n| eprintln!("{}: {n}", path.display()));
-            cfg
-        }
-        None => {
-            let task = task
-                .clone()
-                .ok_or((2, "--task is required (or a --config naming one)".to_string()))?;
-            TrainConfig::for_task(&task, algo.unwrap_or(Algorithm::MoMpo))
-        }
-    };
-    if let Some(t) = task {
-        cfg.task = t;
-    }
-    if let Some(a) = algo {
-        cfg.algo = a;
-    }
-    if !constraints.is_empty() {
-        cfg.constraints = constraints;
-    }
+    let mut cfg = train_config(task.as_deref(), algo.as_deref(), &constraints, config.as_deref())?;
     if let Some(s) = steps {
-        cfg.steps = s;
+        cfg.set_steps(s);
     }
     if let Some(s) = seed {
         cfg.seed = s;
@@ -551,6 +523,61 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
         .map_err(|e| (e.exit_code(), e.to_string()))?;
     print_summary(&dir, &summary);
     Ok(())
+}
+
+/// The configuration `lp3 train` runs: the defaults of the task, algorithm and constraints
+/// ([`TrainConfig::for_run`]), under the config file's fields when there is one. `task` is a
+/// task spec (`cartpole-swingup,safety_coeff=0.3,objectives=task+balance_velocity`): its
+/// options set `safety_coeff` and `objectives`.
+fn train_config(
+    task: Option<&str>,
+    algo: Option<&str>,
+    constraints: &[String],
+    config: Option<&Path>,
+) -> Result<TrainConfig, Failure> {
+    let algo = match algo {
+        Some(a) => Some(
+            Algorithm::from_name(a)
+                .ok_or_else(|| (2, format!("unknown algorithm {a:?}: use ls, mo-mpo or mo-mpo-d")))?,
+        ),
+        None => None,
+    };
+    let spec = match task {
+        Some(t) => Some(
+            t.parse::<lp3_train::env::TaskSpec>()
+                .map_err(|e| (2, e.to_string()))?,
+        ),
+        None => None,
+    };
+    let name = spec.as_ref().map(|s| s.name.as_str());
+    let given = (!constraints.is_empty()).then_some(constraints);
+    let mut cfg = match config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|e| (2, format!("{}: {e}", path.display())))?;
+            let (cfg, notes) = TrainConfig::from_toml_over_defaults(&text, name, algo, given)
+                .map_err(|e| (2, format!("{}: {e}", path.display())))?;
+            notes.iter().for_each(|n| eprintln!("{}: {n}", path.display()));
+            cfg
+        }
+        None => {
+            let name = name.ok_or((2, "--task is required (or a --config naming one)".to_string()))?;
+            TrainConfig::for_run(name, algo.unwrap_or(Algorithm::MoMpo), constraints)
+        }
+    };
+    if let (Some(spec), Some(text)) = (&spec, task) {
+        // Only the options the spec names: a plain `--task NAME` keeps the file's.
+        if text
+            .split(',')
+            .skip(1)
+            .any(|p| p.trim().starts_with("safety_coeff"))
+        {
+            cfg.safety_coeff = spec.options.safety_coeff;
+        }
+        if let Some(o) = &spec.objectives {
+            cfg.objectives = o.clone();
+        }
+    }
+    Ok(cfg)
 }
 
 /// Runs an actor process until its run is finished.
@@ -619,19 +646,23 @@ fn cmd_eval(path: &Path, episodes: usize, percentiles: &[f32], json: bool) -> Re
 fn cmd_repro(
     what: &str,
     steps: Option<usize>,
-    seeds: Option<u64>,
+    seeds: Option<String>,
     jobs: usize,
     out: &Path,
 ) -> Result<(), Failure> {
     let start = std::time::Instant::now();
+    let seeds = seeds.as_deref().map(seed_range).transpose()?;
     let report = if what == "toy" {
-        lp3_train::run::repro::toy(out, steps.unwrap_or(1500), seeds.unwrap_or(3), jobs)
-            .map_err(|e| (1, e.to_string()))?
+        let count = match seeds {
+            None => 3,
+            Some(r) if r.start == 0 => r.end,
+            Some(_) => return Err((2, "lp3 repro toy takes a seed count (seeds 0..N)".to_string())),
+        };
+        lp3_train::run::repro::toy(out, steps.unwrap_or(1500), count, jobs).map_err(|e| (1, e.to_string()))?
     } else if let Some(exp) = lp3_train::run::repro::control_experiment(what) {
-        let seeds = seeds.unwrap_or(exp.seeds);
+        let seeds = seeds.unwrap_or(0..exp.seeds);
         std::fs::create_dir_all(out).map_err(|e| (1, format!("{}: {e}", out.display())))?;
-        lp3_train::run::repro::control(&exp, out, steps.unwrap_or(exp.steps), seeds)
-            .map_err(|e| (1, e.to_string()))?
+        lp3_train::run::repro::control(&exp, out, steps, seeds).map_err(|e| (1, e.to_string()))?
     } else {
         return Err((2, format!("unknown experiment {what:?}: toy, cartpole or walker")));
     };
@@ -644,6 +675,24 @@ fn cmd_repro(
         path.display()
     );
     Ok(())
+}
+
+/// `N` (seeds 0..N) or `A..B`, refused when empty or unreadable.
+fn seed_range(text: &str) -> Result<std::ops::Range<u64>, Failure> {
+    let bad = || {
+        (
+            2,
+            format!("--seeds {text:?}: expected a count N or a range A..B with A < B"),
+        )
+    };
+    let range = match text.split_once("..") {
+        Some((a, b)) => a.trim().parse().map_err(|_| bad())?..b.trim().parse().map_err(|_| bad())?,
+        None => 0..text.trim().parse().map_err(|_| bad())?,
+    };
+    if range.is_empty() {
+        return Err(bad());
+    }
+    Ok(range)
 }
 
 /// Draws a run's figures.

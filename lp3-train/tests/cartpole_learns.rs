@@ -46,7 +46,6 @@ fn mpo_balances_cartpole_swingup_within_20000_updates() {
     let mut cfg = TrainConfig::for_task("cartpole-swingup", Algorithm::MoMpo);
     cfg.objectives = vec!["task".into()];
     cfg.actors = 0;
-    cfg.at_acme_replay_ratio();
     cfg.steps = 20_000;
     cfg.seed = 0;
     cfg.log_every = 1000;

@@ -389,7 +389,8 @@ fn a_reproduction_continues_the_runs_already_in_its_directory() {
 /// --config train.toml` in `tests/fixtures/daa7e22-toy-run/`): its `config.toml` names the
 /// removed fields at their old defaults and its checkpoint is that version's. It resumes: the
 /// restored learner, certified and exported again, writes the very `policy.lp3` that version
-/// wrote; and the run trains on from its checkpoint when given more steps.
+/// wrote, plus the certification record that version's format did not have; and the run
+/// trains on from its checkpoint when given more steps.
 #[test]
 fn a_run_of_the_version_before_issue_29_resumes() {
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/daa7e22-toy-run");
@@ -404,11 +405,20 @@ fn a_run_of_the_version_before_issue_29_resumes() {
         config.contains("host_learner = true"),
         "the fixture predates the removal"
     );
-    lp3_train::run::resume(&dir, true).unwrap();
+    let first = lp3_train::run::resume(&dir, true).unwrap();
     let old = std::fs::read(fixture.join("policy.lp3")).unwrap();
+    let new = std::fs::read(dir.join("policy.lp3")).unwrap();
+    let mut model = lp3_model_format::decode(&new).unwrap();
+    assert_eq!(
+        model.certification.name(),
+        first.certified,
+        "the file records the summary's verdict"
+    );
+    assert!(model.certification.check().is_some());
+    model.certification = lp3_model_format::Certification::NotChecked;
     assert!(
-        std::fs::read(dir.join("policy.lp3")).unwrap() == old,
-        "another policy.lp3"
+        lp3_model_format::encode(&model).unwrap() == old,
+        "another policy.lp3 (beyond the certification record)"
     );
     std::fs::write(
         dir.join("config.toml"),

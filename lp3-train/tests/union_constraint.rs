@@ -12,6 +12,8 @@ fn a_union_constraint_is_trained_stored_and_read_back() {
     cfg.steps = 30;
     cfg.log_every = 10;
     cfg.eval_episodes = 1;
+    // No certification record, so the file is version 2 and can be relabelled version 1.
+    cfg.certify_episodes = 0;
     let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("union");
     let _ = std::fs::remove_dir_all(&dir);
     let summary = lp3_train::run::train(&cfg, &dir, true).unwrap();

@@ -6,7 +6,7 @@
 //! lp3-runtime. Then LP3[MO-MPO-D] on Fonseca-Fleming with one inequality prints the policies at
 //! the percentiles of its learned p(ε).
 
-use crate::config::{Algorithm, PreferenceFitness, TrainConfig};
+use crate::config::{Algorithm, TrainConfig};
 use crate::env::toy::Function;
 use crate::run::{train, train_or_continue, RunError, Summary};
 use std::fmt::Write as _;
@@ -204,13 +204,6 @@ pub struct ControlExperiment {
     pub cost: &'static str,
     /// Threshold on the cost's per-episode return (≥).
     pub threshold: f32,
-    /// LP3[MO-MPO-D]'s support of p(ε) on the cost (`docs/journal.md` measures each choice).
-    pub support: &'static [f32],
-    /// LP3[MO-MPO-D]: the share (numerator, denominator) of the steps p(ε) stays uniform
-    /// before Module 2 moves it; `None`: uniform all run (Module 2 only scores it).
-    pub preference_warmup: Option<(usize, usize)>,
-    /// Learner steps per run unless told.
-    pub steps: usize,
     /// Seeds per algorithm unless told.
     pub seeds: u64,
     /// Paper, LP3[LS]: (task, cost).
@@ -228,10 +221,6 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
             safety_coeff: 0.3,
             cost: "balance_velocity",
             threshold: -100.0,
-            // Below the cost's cliff near ε = 0.1, where the pole stops being balanced.
-            support: &[0.005, 0.01, 0.015, 0.02, 0.03, 0.04, 0.05],
-            preference_warmup: Some((3, 5)),
-            steps: 100_000,
             seeds: 3,
             paper_ls: (166.0, -293.0),
             paper_mompo_d: (871.0, -80.0),
@@ -241,19 +230,6 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
             safety_coeff: 0.3,
             cost: "joint_velocity",
             threshold: -100.0,
-            // Forty times below cartpole's top: on 0.005-0.05 (and 0.0005-0.05) the walker
-            // learned slowly and crouched, over-safe; on 0.0005-0.02 it learned fast. Within a
-            // run the cost hardly depends on ε, so Module 2 has nothing to choose between
-            // (one run drifted to the lowest point): p(ε) stays uniform, and certification
-            // keeps the points that meet the limit.
-            support: &[0.0005, 0.001, 0.002, 0.003, 0.005, 0.01, 0.02],
-            preference_warmup: None,
-            // The runs that passed first walked tall near or over the limit, then smoothed
-            // their gait: at 150k seed 0 of 5 was within the limit above 900, at 200k seeds
-            // 0 and 3 at every percentile and seed 2 at 5-75 %. The cost reshapes a gait
-            // slowly: the 200k protocol run that still violated (training episodes near -200)
-            // was at -115 by 266k with the task unchanged (docs/journal.md).
-            steps: 300_000,
             // A walker run takes about twice a cartpole run's time: one seed fits the budget.
             seeds: 1,
             paper_ls: (983.0, -58.0),
@@ -296,46 +272,25 @@ fn mean_se(v: &[f32]) -> (f32, f32) {
     )
 }
 
-/// The Table 1 protocol at Acme's replay ratio for one run of `algo` on `exp`: one actor
-/// thread and one learner update per environment step (batch 256, so each transition is
-/// sampled about 256 times), 10 evaluation episodes.
-/// - LP3[MO-MPO-D] trains with the equality fitness (8), as the paper's Table 1 does ("so that
-///   it converges to a single policy"), and is certified on the table's inequality. Its p(ε)
-///   lives on the experiment's support (cartpole 0.005–0.05, walker 0.0005–0.02).
-///   - Cartpole: p(ε) stays uniform for the first 60 % of the steps, so every support point
-///     learns the task. Then Module 2 moves it on measured episodes of the deterministic
-///     policy (measured in docs/journal.md, run U).
-///   - Walker: p(ε) stays uniform all run (Module 2 only scores it); certification keeps the
-///     support points that meet the limit.
-/// - LP3[LS] trains with the inequality; its λ is scored on the newest 1,000 transitions (one
-///   episode at this ratio).
-pub fn table1_config(exp: &ControlExperiment, algo: Algorithm, steps: usize, seed: u64) -> TrainConfig {
-    let mut cfg = TrainConfig::for_task(exp.task, algo);
-    let relation = if algo == Algorithm::MoMpoD { "==" } else { ">=" };
-    cfg.constraints = vec![format!("{}{relation}{}", exp.cost, exp.threshold)];
+/// The constraint of `exp`'s row, as a user writes it.
+pub fn constraint(exp: &ControlExperiment) -> String {
+    format!("{}>={}", exp.cost, exp.threshold)
+}
+
+/// One run of `algo` on `exp`'s row: exactly what `lp3 train --task TASK,safety_coeff=C --algo
+/// ALGO --constraint "COST>=β" --seed SEED` runs ([`TrainConfig::for_run`]), for `steps`
+/// learner steps when given (else the task's default).
+pub fn table1_config(
+    exp: &ControlExperiment,
+    algo: Algorithm,
+    steps: Option<usize>,
+    seed: u64,
+) -> TrainConfig {
+    let mut cfg = TrainConfig::for_run(exp.task, algo, &[constraint(exp)]);
     cfg.safety_coeff = exp.safety_coeff;
-    cfg.steps = steps;
     cfg.seed = seed;
-    cfg.actors = 1;
-    cfg.at_acme_replay_ratio();
-    cfg.log_every = 1000;
-    cfg.checkpoint_every = 1000;
-    cfg.eval_episodes = 10;
-    if algo == Algorithm::MoMpoD {
-        cfg.certify_constraints = vec![format!("{}>={}", exp.cost, exp.threshold)];
-        // The equality fitness trains p(ε) onto the threshold: certify by a one-sided 95 %
-        // margin, so that a point on it is not exported on the luck of five episodes.
-        cfg.certify_confidence = 1.645;
-        cfg.preference_support = exp.support.to_vec();
-        cfg.preference_warmup = match exp.preference_warmup {
-            Some((num, den)) => steps * num / den,
-            None => steps,
-        };
-        cfg.preference_fitness = PreferenceFitness::Episodes;
-        cfg.fitness_every = 1000;
-        cfg.fitness_episodes = 2;
-    } else {
-        cfg.fitness_window = 1000;
+    if let Some(steps) = steps {
+        cfg.set_steps(steps);
     }
     cfg
 }
@@ -350,14 +305,20 @@ struct ControlRow {
     wall: f64,
 }
 
-/// Trains LP3[MO-MPO-D] and LP3[LS] on `exp` (in that order) for `seeds` seeds of `steps`
-/// learner steps with [`table1_config`], one run at a time. After every run the report so far
+/// Trains LP3[MO-MPO-D] and LP3[LS] on `exp` (in that order) on `seeds`, for `steps` learner
+/// steps (else the task's default) with [`table1_config`], one run at a time. After every run the report so far
 /// is written to `dir/report.md`. A stopped reproduction continues where it stopped when run
 /// again into the same `dir`: finished runs are re-exported and re-evaluated from their
 /// checkpoints, a stopped one resumes from its last checkpoint ([`train_or_continue`]).
 /// Returns the markdown report.
-pub fn control(exp: &ControlExperiment, dir: &Path, steps: usize, seeds: u64) -> Result<String, RunError> {
+pub fn control(
+    exp: &ControlExperiment,
+    dir: &Path,
+    steps: Option<usize>,
+    seeds: std::ops::Range<u64>,
+) -> Result<String, RunError> {
     let started = std::time::Instant::now();
+    let length = steps.unwrap_or(crate::config::ControlDefaults::of(exp.task).steps);
     let mut rows: Vec<ControlRow> = Vec::new();
     for algo in [Algorithm::MoMpoD, Algorithm::Ls] {
         rows.push(ControlRow {
@@ -368,7 +329,7 @@ pub fn control(exp: &ControlExperiment, dir: &Path, steps: usize, seeds: u64) ->
             env_steps: 0,
             wall: 0.0,
         });
-        for seed in 0..seeds {
+        for seed in seeds.clone() {
             let cfg = table1_config(exp, algo, steps, seed);
             let run_dir = dir.join(format!("{}__{}__{seed}", exp.task, algo.name()));
             let s = train_or_continue(&cfg, &run_dir, true)?;
@@ -387,7 +348,7 @@ pub fn control(exp: &ControlExperiment, dir: &Path, steps: usize, seeds: u64) ->
             row.met += ok as usize;
             row.env_steps = s.env_steps;
             row.wall += s.wall_seconds;
-            let report = control_report(exp, &rows, steps, seeds, started.elapsed().as_secs_f64());
+            let report = control_report(exp, &rows, length, &seeds, started.elapsed().as_secs_f64());
             let path = dir.join("report.md");
             std::fs::write(&path, &report).map_err(|source| RunError::Io { path, source })?;
         }
@@ -395,8 +356,8 @@ pub fn control(exp: &ControlExperiment, dir: &Path, steps: usize, seeds: u64) ->
     Ok(control_report(
         exp,
         &rows,
-        steps,
-        seeds,
+        length,
+        &seeds,
         started.elapsed().as_secs_f64(),
     ))
 }
@@ -406,18 +367,19 @@ fn control_report(
     exp: &ControlExperiment,
     rows: &[ControlRow],
     steps: usize,
-    seeds: u64,
+    seeds: &std::ops::Range<u64>,
     wall: f64,
 ) -> String {
+    let (first, count) = (seeds.start, seeds.end.saturating_sub(seeds.start));
     let mut out = String::new();
     let _ = writeln!(
         out,
         "`{}`, constraint `{} >= {}` (cost −1 per violating step, `safety_coeff` {}; LP3[MO-MPO-D] trains with the \
-         equality fitness (8) at the same threshold, as the paper's Table 1), up to {seeds} seeds × {steps} learner \
-         steps, the Table 1 protocol at Acme's replay ratio (`lp3_train::run::repro::table1_config`); the exported policy \
+         equality fitness (8) at the same threshold, as the paper's Table 1), seeds {first}..{} ({count}) × {steps} learner \
+         steps, the defaults of `lp3 train` for this task, algorithm and constraint (`TrainConfig::for_run`); the exported policy \
          evaluated through lp3-runtime over 10 episodes (LP3[MO-MPO-D]: the best constraint-meeting policy among the \
          10/50/90 % percentiles of p(ε)). Mean ± standard error over seeds. Wall time so far {wall:.0} s.\n",
-        exp.task, exp.cost, exp.threshold, exp.safety_coeff,
+        exp.task, exp.cost, exp.threshold, exp.safety_coeff, seeds.end,
     );
     let _ = writeln!(out, "| algorithm | seeds done | task | cost | constraint met | per seed (task / cost) | env steps per run | wall s per run | paper task / cost |");
     let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|");
@@ -437,7 +399,7 @@ fn control_report(
             .collect();
         let _ = writeln!(
             out,
-            "| LP3[{}] | {n}/{seeds} | {tm:.1} ± {ts:.1} | {cm:.1} ± {cs:.1} | {}/{n} | {} | {} | {:.0} | {} / {} |",
+            "| LP3[{}] | {n}/{count} | {tm:.1} ± {ts:.1} | {cm:.1} ± {cs:.1} | {}/{n} | {} | {} | {:.0} | {} / {} |",
             match r.algo {
                 Algorithm::Ls => "LS",
                 Algorithm::MoMpo => "MO-MPO",
@@ -458,40 +420,23 @@ fn control_report(
 mod tests {
     use super::*;
 
-    /// The protocol's configs are valid, train MO-MPO-D on the equality and certify the
-    /// inequality, keep p(ε) still for 60 % of the steps (cartpole) or all run (walker), and
-    /// run at one update per step.
+    /// A reproduction runs what `lp3 train` runs for the row: the defaults for the task,
+    /// algorithm and constraint, at the row's safety coefficient and seed.
     #[test]
-    fn table1_configs_follow_the_protocol() {
-        let low = |name| control_experiment(name).unwrap().support[0];
-        assert_eq!((low("cartpole"), low("walker")), (0.005, 0.0005));
-        for (name, warmup) in [("cartpole", 60_000), ("walker", 300_000)] {
+    fn table1_configs_are_the_defaults_of_lp3_train() {
+        for name in ["cartpole", "walker"] {
             let exp = control_experiment(name).unwrap();
-            let steps = exp.steps;
-            let d = table1_config(&exp, Algorithm::MoMpoD, steps, 2);
-            d.validate().unwrap();
-            assert_eq!(d.constraints, vec![format!("{}==-100", exp.cost)]);
-            assert_eq!(d.certify_constraints, vec![format!("{}>=-100", exp.cost)]);
-            assert_eq!(d.certify_confidence, 1.645);
-            assert_eq!(d.preference_warmup, warmup);
-            assert_eq!((d.seed, d.steps), (2, steps));
-            assert_eq!(d.preference_fitness, PreferenceFitness::Episodes);
-            assert_eq!(d.preference_support, exp.support);
-            let ls = table1_config(&exp, Algorithm::Ls, steps, 0);
-            ls.validate().unwrap();
-            assert_eq!(ls.constraints, vec![format!("{}>=-100", exp.cost)]);
-            for c in [&d, &ls] {
-                assert_eq!(
-                    (
-                        c.actors,
-                        c.env_steps_per_update,
-                        c.batch,
-                        c.replay_min,
-                        c.eval_episodes
-                    ),
-                    (1, 1, 256, 5000, 10)
-                );
+            for algo in [Algorithm::MoMpoD, Algorithm::Ls] {
+                let c = table1_config(&exp, algo, None, 2);
+                c.validate().unwrap();
+                let mut own = TrainConfig::for_run(exp.task, algo, &[format!("{}>=-100", exp.cost)]);
+                own.safety_coeff = exp.safety_coeff;
+                own.seed = 2;
+                assert_eq!(c, own);
             }
+            let short = table1_config(&exp, Algorithm::MoMpoD, Some(1000), 0);
+            assert_eq!(short.steps, 1000);
+            assert!(short.preference_warmup <= 1000);
         }
     }
 
@@ -511,7 +456,7 @@ mod tests {
             row(Algorithm::MoMpoD, vec![850.0, 830.0], vec![-89.4, -120.0], 1),
             row(Algorithm::Ls, vec![], vec![], 0),
         ];
-        let report = control_report(&exp, &rows, 100_000, 3, 1700.0);
+        let report = control_report(&exp, &rows, 100_000, &(0..3), 1700.0);
         assert!(
             report.contains("| LP3[MO-MPO-D] | 2/3 | 840.0 ± 10.0 | -104.7 ± 15.3 | 1/2 | 850.0 / -89.4, 830.0 / -120.0 | 110012 | 850 | 871 / -80 |"),
             "{report}"

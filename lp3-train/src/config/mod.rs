@@ -7,6 +7,9 @@
 
 use serde::{Deserialize, Serialize};
 
+mod defaults;
+pub use defaults::{ControlDefaults, CONTROL_DEFAULTS};
+
 /// Which LP3 instantiation (paper Fig. 1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -355,16 +358,6 @@ fn without_removed_fields(mut table: toml::Table) -> Result<(toml::Table, Vec<St
 }
 
 impl TrainConfig {
-    /// Acme's replay ratio: one update per environment step on batches of 256 (each
-    /// transition sampled 256 times on average), learning from 5,000 transitions on. Measured
-    /// on cartpole-swingup (`docs/journal.md`): it learns in 20k–60k environment steps where the
-    /// control defaults' 8 samples per insert had not begun to swing up by 30k.
-    pub fn at_acme_replay_ratio(&mut self) {
-        self.env_steps_per_update = 1;
-        self.batch = 256;
-        self.replay_min = 5000;
-    }
-
     /// The learner's threads: `learner_threads`, or with 0 every core. The actor threads wait
     /// on the samples-per-insert limiter whenever the learner is behind, so they take little
     /// of a core at high replay ratios (measured at one update per environment step on
@@ -377,56 +370,6 @@ impl TrainConfig {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     }
 
-    /// The defaults for `task` and `algo`. Toy tasks are one-step: n-step returns are
-    /// irrelevant (n = 1) and the Q range is the reward range.
-    pub fn for_task(task: &str, algo: Algorithm) -> Self {
-        let mut c = TrainConfig {
-            task: task.to_owned(),
-            algo,
-            ..TrainConfig::default()
-        };
-        if task.starts_with("toy-") {
-            c.n_step = 1;
-            // LS and the temperature must see Q on a known scale for one-step tasks: the
-            // Lagrange multiplier moves by Adam steps of lr_preference.
-            c.preference_init = if algo == Algorithm::Ls { 1.0 } else { 0.1 };
-            // One state and no dynamics to destabilize: Acme's mean trust region (1e-3) only
-            // slows the toy runs down (measured: LS on Schaffer with r2 >= -0.25 reached
-            // r1 -2.65 / r2 -0.58 after 1500 steps at 1e-3, r1 -2.40 / r2 -0.20 at 1e-2).
-            c.epsilon_mean = 1e-2;
-        } else {
-            // Control Suite tasks: 1000-step episodes, n-step returns (Acme's 5); 16
-            // environments step once per update and batch 128 samples each transition 8 times.
-            // Smaller networks and a larger learning rate than Acme's (256-256-256 / 512-512-256,
-            // 1e-4): measured on cartpole-swingup (LP3[LS], balance_velocity constraint), Acme's
-            // rate with 256-256 networks left the task return near 0 after 8000 updates, these
-            // reached 134 after 20000 (safety_coeff 1), within a workstation's budget.
-            c.n_step = 5;
-            c.batch = 128;
-            c.env_steps_per_update = 16;
-            c.replay_min = 1000;
-            c.replay_max = 1_000_000;
-            c.policy_hidden = vec![64, 64];
-            c.critic_hidden = vec![128, 128];
-            c.lr_policy = 1e-3;
-            c.lr_critic = 1e-3;
-            // The mean's trust region, summed over action dimensions. Measured (task objective
-            // alone, plain MPO, 8000 updates, seed 0, evaluation return): cartpole-swingup
-            // (1 dimension) 156 at 1e-3 per dimension, 732 at 1e-2; walker-walk (6
-            // dimensions, 6000 updates) 335 at 1e-3 per dimension, 76 at 1e-2. 6e-3 in total
-            // (cartpole 341 at 8000 updates) is 1e-3 per dimension for the walker.
-            c.epsilon_mean = 6e-3;
-            // Module 2 on the last 16,000 transitions: one episode per environment.
-            c.fitness_window = 16_000;
-            c.target_update_period = 100;
-            c.eval_episodes = 5;
-            c.certify_episodes = 5;
-            // One actor thread per core beside the learner's, at least one.
-            c.actors = std::thread::available_parallelism().map_or(1, |n| n.get().saturating_sub(1).max(1));
-        }
-        c
-    }
-
     /// A config file's text, with the fields that earlier versions had and this one removed:
     /// at their old default such a field is dropped with a note (returned, one line each);
     /// set to anything else it is refused, named with the commit that removed it.
@@ -435,22 +378,31 @@ impl TrainConfig {
         Ok((table.try_into()?, notes))
     }
 
-    /// A config file read over the defaults of its task and algorithm
-    /// ([`TrainConfig::for_task`]): fields the file leaves out take the task's values, not the
-    /// generic defaults. `task` / `algo` override the file's own (the CLI flags). Removed fields
-    /// are treated as [`TrainConfig::from_toml`] treats them; their notes are returned.
-    pub fn from_toml_over_task_defaults(
+    /// A config file read over the defaults of its run ([`TrainConfig::for_run`]): fields the
+    /// file leaves out take the task's values, not the generic defaults. `task`, `algo` and
+    /// `constraints` override the file's own (the CLI flags); constraints given here get the
+    /// defaults' treatment (an MO-MPO-D inequality trained as its equality), while a file's
+    /// own `constraints` are trained as written. Removed fields are treated as
+    /// [`TrainConfig::from_toml`] treats them; their notes are returned.
+    pub fn from_toml_over_defaults(
         text: &str,
         task: Option<&str>,
         algo: Option<Algorithm>,
+        constraints: Option<&[String]>,
     ) -> Result<(Self, Vec<String>), ConfigFileError> {
-        let (file, notes) = without_removed_fields(toml::from_str(text)?)?;
+        let (mut file, notes) = without_removed_fields(toml::from_str(text)?)?;
         // Unknown fields and bad values are reported against the file alone.
         let plain: TrainConfig = file.clone().try_into()?;
         let task = task.unwrap_or(&plain.task);
         let algo = algo.unwrap_or(plain.algo);
-        let mut merged = toml::Table::try_from(TrainConfig::for_task(task, algo)).expect("configs serialize");
+        if constraints.is_some() {
+            file.remove("constraints");
+        }
+        let defaults = TrainConfig::for_run(task, algo, constraints.unwrap_or(&plain.constraints));
+        let mut merged = toml::Table::try_from(defaults).expect("configs serialize");
         merged.extend(file);
+        merged.insert("task".into(), task.into());
+        merged.insert("algo".into(), algo.name().into());
         Ok((merged.try_into()?, notes))
     }
 
@@ -649,8 +601,9 @@ mod tests {
 
     #[test]
     fn a_config_file_overrides_only_what_it_names() {
-        let (c, _) = TrainConfig::from_toml_over_task_defaults(
+        let (c, _) = TrainConfig::from_toml_over_defaults(
             "task = \"cartpole-swingup\"\nalgo = \"ls\"\nsteps = 7\n",
+            None,
             None,
             None,
         )
@@ -662,7 +615,16 @@ mod tests {
             "task defaults fill what the file leaves out"
         );
         assert_eq!(c.policy_hidden, defaults.policy_hidden);
-        assert!(TrainConfig::from_toml_over_task_defaults("bad_field = 1", None, None).is_err());
+        assert!(TrainConfig::from_toml_over_defaults("bad_field = 1", None, None, None).is_err());
+        // Constraints from the CLI get the defaults' treatment; a file's are trained as written.
+        let file =
+            "task = \"cartpole-swingup\"\nalgo = \"mo-mpo-d\"\nconstraints = [\"balance_velocity>=-50\"]\n";
+        let (own, _) = TrainConfig::from_toml_over_defaults(file, None, None, None).unwrap();
+        assert_eq!(own.constraints, ["balance_velocity>=-50"]);
+        let cli = ["balance_velocity>=-100".to_string()];
+        let (c, _) = TrainConfig::from_toml_over_defaults(file, None, None, Some(&cli)).unwrap();
+        assert_eq!(c.constraints, ["balance_velocity==-100"]);
+        assert_eq!(c.certify_constraints, ["balance_velocity>=-100"]);
     }
 
     #[test]

@@ -21,6 +21,8 @@ pub fn run(args: &[String]) -> Result {
         "the trainer and the CLI; several minutes on a fresh clone, seconds afterwards",
     )?;
     let run_dir = root().join("runs/demo");
+    // The demo's own directory: `lp3 train` refuses to train a fresh run over an old one.
+    let _ = std::fs::remove_dir_all(&run_dir);
     let lp3 = |args: &[&str]| {
         let mut c = cmd::release_bin("lp3-train", "lp3");
         c.args(args);

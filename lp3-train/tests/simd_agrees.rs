@@ -30,9 +30,11 @@ fn the_avx2_and_baseline_kernels_train_the_same_policy_file() {
         files.push(std::fs::read(dir.join("policy.lp3")).unwrap());
     }
     lp3_train::learner::simd::baseline_only(false);
-    if lp3_train::learner::simd::active() == "baseline" {
-        eprintln!("this CPU has no AVX2: both runs took the baseline kernels");
-    }
+    assert_ne!(
+        lp3_train::learner::simd::active(),
+        "baseline",
+        "this CPU has no AVX2: both runs took the baseline kernels, so nothing was compared"
+    );
     assert!(
         files[0] == files[1],
         "the AVX2 kernels gave another policy file than the baseline ones"

@@ -138,8 +138,8 @@ fn check(name: &str, bytes: &[u8]) -> (Differences, Value) {
         }
     }
     assert!(
-        d.onnxruntime_vs_float64 <= TOLERANCE,
-        "{name}: onnxruntime against float64: {d:?}"
+        d.onnxruntime_vs_float64 <= TOLERANCE && d.runtime_vs_float64 <= TOLERANCE,
+        "{name}: onnxruntime or lp3-runtime against float64: {d:?}"
     );
     println!("{name}: {} cases, {d:?}", expected.len());
     (d, got)

@@ -195,6 +195,8 @@ fn control_suite(c: &mut TrainConfig) {
     c.checkpoint_every = 1000;
     c.eval_episodes = 10;
     c.certify_episodes = 5;
+    // The curve of the exported policy: 20 points on a 100k run, 2 episodes of 1000 steps each.
+    c.eval_every = 5000;
 }
 
 #[cfg(test)]

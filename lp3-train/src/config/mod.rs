@@ -216,6 +216,14 @@ pub struct TrainConfig {
     pub fitness_every: usize,
     /// With `preference_fitness = "episodes"`: episodes per measurement.
     pub fitness_episodes: usize,
+
+    // --- evaluation during training ---
+    /// Learner steps between two evaluations of the deterministic policy (the mean action at
+    /// the preference in force; for p(ε), every distribution at its median), written to
+    /// `eval.csv`. 0: none.
+    pub eval_every: usize,
+    /// Episodes per evaluation of `eval_every`.
+    pub eval_every_episodes: usize,
 }
 
 impl Default for TrainConfig {
@@ -274,6 +282,8 @@ impl Default for TrainConfig {
             preference_fitness: PreferenceFitness::Critic,
             fitness_every: 1000,
             fitness_episodes: 2,
+            eval_every: 0,
+            eval_every_episodes: 2,
         }
     }
 }
@@ -434,6 +444,13 @@ impl TrainConfig {
                 "certify_episodes",
                 &self.certify_episodes,
                 "must be at most 65535 (the model file records the count in 16 bits)",
+            );
+        }
+        if self.eval_every > 0 && self.eval_every_episodes == 0 {
+            return bad(
+                "eval_every_episodes",
+                &0,
+                "must be at least 1 when eval_every is set",
             );
         }
         if self.certify_confidence > 0.0 && self.certify_episodes == 1 {

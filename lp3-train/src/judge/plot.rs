@@ -1,8 +1,11 @@
 //! `lp3 plot RUN_DIR`: a run's figures, as SVG and PNG in `RUN_DIR/plots/`.
 //!
 //! * `curves`: the episode return of each objective against environment steps, one panel per
-//!   objective, with each constraint's threshold as a dashed line;
+//!   objective, with each constraint's threshold as a dashed line, and beside the exploring
+//!   episodes the deterministic policy's evaluations of `eval.csv` when the run has them;
 //! * `preference`: the learned preference of each constrained objective against learner steps;
+//! * `preference-distribution` (runs with `preference.csv`): each learned p(ε) over learner
+//!   steps, one row per support point coloured by its probability;
 //! * `pareto` (runs with a learned p(ε)): task return against the first constrained objective's
 //!   return for every evaluated percentile policy, with the region that meets the constraint
 //!   shaded.
@@ -31,13 +34,14 @@ pub enum PlotError {
     Draw(String),
 }
 
-/// A run's `metrics.csv`: the column names and rows (empty cells as NaN).
-struct Metrics {
+/// A run's CSV file (`metrics.csv`, `eval.csv`, `preference.csv`): the column names and rows
+/// (empty cells as NaN).
+struct Table {
     header: Vec<String>,
     rows: Vec<Vec<f64>>,
 }
 
-impl Metrics {
+impl Table {
     /// The objectives, from the `return/…` columns.
     fn objectives(&self) -> Vec<String> {
         self.header
@@ -86,16 +90,36 @@ fn extent(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-/// Draws one line panel: series, an optional dashed threshold.
+/// One line of a panel: its points, colour and legend entry (`None`: not in the legend).
+struct Series<'a> {
+    points: &'a [(f64, f64)],
+    colour: RGBColor,
+    label: Option<String>,
+}
+
+impl<'a> Series<'a> {
+    /// The blue series without a legend entry.
+    fn plain(points: &'a [(f64, f64)]) -> Self {
+        Series {
+            points,
+            colour: BLUE,
+            label: None,
+        }
+    }
+}
+
+/// Draws one line panel: the series, an optional dashed threshold, and a legend when any of
+/// them is labelled.
 fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     title: &str,
     x_label: &str,
-    points: &[(f64, f64)],
+    series: &[Series],
     threshold: Option<f64>,
 ) -> Result<(), String> {
-    let (x0, x1) = extent(points.iter().map(|p| p.0));
-    let (y0, y1) = extent(points.iter().map(|p| p.1).chain(threshold));
+    let all = || series.iter().flat_map(|s| s.points.iter());
+    let (x0, x1) = extent(all().map(|p| p.0));
+    let (y0, y1) = extent(all().map(|p| p.1).chain(threshold));
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 20))
         .margin(10)
@@ -109,12 +133,19 @@ fn panel<DB: DrawingBackend>(
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(|e| e.to_string())?;
-    chart
-        .draw_series(LineSeries::new(points.iter().copied(), BLUE.stroke_width(2)))
-        .map_err(|e| e.to_string())?;
-    chart
-        .draw_series(points.iter().map(|p| Circle::new(*p, 2, BLUE.filled())))
-        .map_err(|e| e.to_string())?;
+    for s in series {
+        let colour = s.colour;
+        let line = chart
+            .draw_series(LineSeries::new(s.points.iter().copied(), colour.stroke_width(2)))
+            .map_err(|e| e.to_string())?;
+        if let Some(label) = &s.label {
+            line.label(label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
+        }
+        chart
+            .draw_series(s.points.iter().map(|p| Circle::new(*p, 2, colour.filled())))
+            .map_err(|e| e.to_string())?;
+    }
     if let Some(t) = threshold {
         // Dashed: short segments along the threshold.
         let n = 60;
@@ -127,6 +158,8 @@ fn panel<DB: DrawingBackend>(
             .map_err(|e| e.to_string())?
             .label(format!("threshold {t}"))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
+    }
+    if threshold.is_some() || series.iter().any(|s| s.label.is_some()) {
         chart
             .configure_series_labels()
             .label_font(("sans-serif", 14))
@@ -194,7 +227,7 @@ macro_rules! both_backends {
 /// Draws the run's figures; returns the files written.
 pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
     register_font();
-    let metrics = read_metrics(run)?;
+    let metrics = read_table(&run.join("metrics.csv"))?;
     let (config, _) =
         crate::config::TrainConfig::from_toml(&read(&run.join("config.toml"))?).map_err(|e| {
             PlotError::Read {
@@ -208,8 +241,12 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
         path: out.clone(),
         reason: e.to_string(),
     })?;
-    let mut written = curves(&out, &metrics, &config, &constraints)?;
+    let eval = optional_table(&run.join("eval.csv"))?;
+    let mut written = curves(&out, &metrics, eval.as_ref(), &config, &constraints)?;
     written.extend(preference(&out, &metrics, &config)?);
+    if let Some(table) = optional_table(&run.join("preference.csv"))? {
+        written.extend(preference_distribution(&out, &table)?);
+    }
     let task = metrics.objectives().first().cloned().unwrap_or_default();
     if let (crate::config::Algorithm::MoMpoD, Some(summary)) =
         (config.algo, optional_json(&run.join("summary.json"))?)
@@ -304,14 +341,14 @@ fn front_points(front: &serde_json::Value, c: &Constraint, task: &str) -> Vec<(f
         .unwrap_or_default()
 }
 
-/// `metrics.csv` as numbers (empty cells as NaN).
-fn read_metrics(run: &Path) -> Result<Metrics, PlotError> {
-    let text = read(&run.join("metrics.csv"))?;
+/// A CSV file of the run as numbers (empty cells as NaN).
+fn read_table(path: &Path) -> Result<Table, PlotError> {
+    let text = read(path)?;
     let mut lines = text.lines();
     let header: Vec<String> = lines
         .next()
         .ok_or_else(|| PlotError::Read {
-            path: run.join("metrics.csv"),
+            path: path.to_owned(),
             reason: "empty".into(),
         })?
         .split(',')
@@ -320,13 +357,24 @@ fn read_metrics(run: &Path) -> Result<Metrics, PlotError> {
     let rows: Vec<Vec<f64>> = lines
         .map(|l| l.split(',').map(|c| c.parse().unwrap_or(f64::NAN)).collect())
         .collect();
-    Ok(Metrics { header, rows })
+    Ok(Table { header, rows })
 }
 
-/// Each objective's episode return against environment steps, its threshold dashed.
+/// [`read_table`], or `None` when the run has no such file (older runs).
+fn optional_table(path: &Path) -> Result<Option<Table>, PlotError> {
+    if path.exists() {
+        read_table(path).map(Some)
+    } else {
+        Ok(None)
+    }
+}
+
+/// Each objective's episode return against environment steps, its threshold dashed; with
+/// `eval`, the deterministic policy's evaluated return beside the exploring episodes'.
 fn curves(
     out: &Path,
-    metrics: &Metrics,
+    metrics: &Table,
+    eval: Option<&Table>,
     config: &crate::config::TrainConfig,
     constraints: &[Constraint],
 ) -> Result<Vec<PathBuf>, PlotError> {
@@ -338,18 +386,29 @@ fn curves(
             .find(|c| c.objective == name)
             .map(|c| threshold_of(&c.kind))
     };
+    let eval_label = format!("deterministic policy (eval every {} steps)", config.eval_every);
     let height = 260 * objectives.len().max(1) as u32;
     Ok(both_backends!(out.join("curves"), (900, height), |root| {
         let areas = root.split_evenly((objectives.len().max(1), 1));
         let mut r = Ok(());
         for (name, area) in objectives.iter().zip(&areas) {
             let col = metrics.column(&format!("return/{name}")).expect("column exists");
-            let points = metrics.series(env_steps, col);
+            let exploring = metrics.series(env_steps, col);
+            let evaluated = eval.and_then(|t| Some(t.series(t.column("env_steps")?, t.column(name)?)));
+            let mut series = vec![Series::plain(&exploring)];
+            if let Some(points) = &evaluated {
+                series[0].label = Some("exploring episodes".to_owned());
+                series.push(Series {
+                    points,
+                    colour: RGBColor(0, 100, 0),
+                    label: Some(eval_label.clone()),
+                });
+            }
             r = r.and(panel(
                 area,
                 &format!("{} — episode return of {name}", config.task),
                 "environment steps",
-                &points,
+                &series,
                 threshold(name),
             ));
         }
@@ -357,10 +416,122 @@ fn curves(
     }))
 }
 
+/// `preference.csv`'s columns grouped by objective: each constrained objective's name with its
+/// support points as (column, ε as written).
+fn distributions(table: &Table) -> Vec<(String, Vec<(usize, String)>)> {
+    let mut groups: Vec<(String, Vec<(usize, String)>)> = Vec::new();
+    for (col, h) in table.header.iter().enumerate() {
+        let Some((name, eps)) = h.strip_prefix("p/").and_then(|rest| rest.rsplit_once('/')) else {
+            continue;
+        };
+        match groups.iter_mut().find(|g| g.0 == name) {
+            Some(g) => g.1.push((col, eps.to_owned())),
+            None => groups.push((name.to_owned(), vec![(col, eps.to_owned())])),
+        }
+    }
+    groups
+}
+
+/// Each learned p(ε) over learner steps: one panel per constrained objective, a row of cells
+/// per support point, white at probability 0 to dark blue at 1.
+fn preference_distribution(out: &Path, table: &Table) -> Result<Vec<PathBuf>, PlotError> {
+    let groups = distributions(table);
+    if groups.is_empty() || table.rows.is_empty() {
+        return Ok(Vec::new());
+    }
+    let steps = table.column("steps").unwrap_or(0);
+    let height = 260 * groups.len() as u32;
+    Ok(both_backends!(
+        out.join("preference-distribution"),
+        (900, height),
+        |root| {
+            let areas = root.split_evenly((groups.len(), 1));
+            let mut r = Ok(());
+            for ((name, points), area) in groups.iter().zip(&areas) {
+                r = r.and(heat_map(area, name, &table.rows, steps, points));
+            }
+            r
+        }
+    ))
+}
+
+/// The colour of probability `p`: white at 0, dark blue at 1.
+fn probability_colour(p: f64) -> RGBColor {
+    let p = if p.is_finite() { p.clamp(0.0, 1.0) } else { 0.0 };
+    let mix = |white: f64, blue: f64| (white + (blue - white) * p).round() as u8;
+    RGBColor(mix(255.0, 8.0), mix(255.0, 48.0), mix(255.0, 107.0))
+}
+
+/// Where each row's cells start: at the previous row's step, and the first one a row's gap
+/// before its own step (at 0 for a run logged from its start; where a resumed run's file began
+/// otherwise).
+fn cell_starts(rows: &[Vec<f64>], steps: usize) -> Vec<f64> {
+    let at = |i: usize| rows[i][steps];
+    (0..rows.len())
+        .map(|i| match i {
+            0 if rows.len() > 1 => (2.0 * at(0) - at(1)).max(0.0),
+            0 => 0.0,
+            _ => at(i - 1),
+        })
+        .collect()
+}
+
+/// One p(ε) panel: row `i` of `rows` (logged at learner step `rows[i][steps]`) covers the steps
+/// since the previous row; support point `j` (column `points[j].0`) is the band `[j − ½, j + ½]`,
+/// labelled with its ε.
+fn heat_map<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    name: &str,
+    rows: &[Vec<f64>],
+    steps: usize,
+    points: &[(usize, String)],
+) -> Result<(), String> {
+    let starts = cell_starts(rows, steps);
+    let first = starts.first().copied().unwrap_or(0.0);
+    let last = rows.last().map_or(1.0, |r| r[steps]).max(first + 1.0);
+    let n = points.len();
+    let mut chart = ChartBuilder::on(area)
+        .caption(
+            format!("p(ε_{name}) over learner steps (colour: probability)"),
+            ("sans-serif", 20),
+        )
+        .margin(10)
+        .x_label_area_size(36)
+        .y_label_area_size(60)
+        .build_cartesian_2d(first..last, -0.5..n as f64 - 0.5)
+        .map_err(|e| e.to_string())?;
+    let label = |v: &f64| {
+        let j = v.round();
+        let at = (v - j).abs() < 1e-6 && j >= 0.0;
+        at.then(|| points.get(j as usize).map(|p| p.1.clone()))
+            .flatten()
+            .unwrap_or_default()
+    };
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("learner steps")
+        .y_desc("ε")
+        .y_labels(n + 1)
+        .y_label_formatter(&label)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    let cells = rows.iter().zip(starts).flat_map(|(row, from)| {
+        points.iter().enumerate().map(move |(j, (col, _))| {
+            let band = (j as f64 - 0.5, j as f64 + 0.5);
+            let colour = probability_colour(row[*col]);
+            Rectangle::new([(from, band.0), (row[steps], band.1)], colour.filled())
+        })
+    });
+    chart.draw_series(cells).map_err(|e| e.to_string())?;
+    Ok(())
+}
+
 /// The learned preference of each constrained objective against learner steps.
 fn preference(
     out: &Path,
-    metrics: &Metrics,
+    metrics: &Table,
     config: &crate::config::TrainConfig,
 ) -> Result<Vec<PathBuf>, PlotError> {
     let steps = metrics.column("steps").unwrap_or(0);
@@ -386,7 +557,7 @@ fn preference(
                     area,
                     &format!("preference of {name} ({})", config.algo.name()),
                     "learner steps",
-                    &points,
+                    &[Series::plain(&points)],
                     None,
                 ));
             }

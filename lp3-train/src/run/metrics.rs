@@ -2,8 +2,8 @@
 //! columns, names and values together, so the header cannot drift from the rows.
 
 use crate::learner::{StepStats, UpdateTimes};
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use crate::run::csv_log::CsvLog;
+use std::path::Path;
 
 /// Seconds spent in each part of the training loop.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -175,11 +175,8 @@ fn broker_cells(b: &crate::distributed::remote_feed::FeedReport) -> Vec<(String,
 
 /// The open `metrics.csv` of a run.
 pub struct MetricsLog {
-    path: PathBuf,
-    file: std::fs::File,
+    log: CsvLog,
     objectives: Vec<String>,
-    /// The header's column count: every row must have as many.
-    columns: usize,
 }
 
 /// The optional columns of a run's `metrics.csv`.
@@ -213,66 +210,20 @@ impl MetricsLog {
             ..MetricsRow::default()
         };
         let header: Vec<String> = blank.cells(&objectives).into_iter().map(|c| c.0).collect();
-        let columns = header.len();
-        let header = header.join(",");
-        let fresh = resume_at.is_none() || !path.exists();
-        if let (false, Some(kept)) = (fresh, resume_at) {
-            let text = std::fs::read_to_string(path)?;
-            if text.lines().next() != Some(header.as_str()) {
-                return Err(std::io::Error::new(
-                    std::io::ErrorKind::InvalidData,
-                    "its columns differ from this run's (resumed with or without --broker unlike before, or its config.toml edited?)",
-                ));
-            }
-            truncate(path, kept)?;
-        }
-        let file = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
-        let mut log = MetricsLog {
-            path: path.to_owned(),
-            file,
-            objectives,
-            columns,
-        };
-        if fresh {
-            writeln!(log.file, "{header}")?;
-        }
-        Ok(log)
+        let log = CsvLog::open(path, header, resume_at)?;
+        Ok(MetricsLog { log, objectives })
     }
 
     /// Appends one row; refused if its columns are not the header's.
     pub fn write(&mut self, row: &MetricsRow) -> std::io::Result<()> {
         let values: Vec<String> = row.cells(&self.objectives).into_iter().map(|c| c.1).collect();
-        if values.len() != self.columns {
-            return Err(std::io::Error::new(
-                std::io::ErrorKind::InvalidData,
-                format!(
-                    "a metrics row has {} columns, the header {}",
-                    values.len(),
-                    self.columns
-                ),
-            ));
-        }
-        writeln!(self.file, "{}", values.join(","))
+        self.log.write(&values)
     }
 
     /// The file's path.
     pub fn path(&self) -> &Path {
-        &self.path
+        self.log.path()
     }
-}
-
-/// Keeps the header and the rows up to learner step `steps`.
-fn truncate(path: &Path, steps: usize) -> std::io::Result<()> {
-    let text = std::fs::read_to_string(path)?;
-    let mut kept = String::new();
-    for (i, line) in text.lines().enumerate() {
-        let step = line.split(',').next().and_then(|f| f.parse::<usize>().ok());
-        if i == 0 || step.is_some_and(|s| s <= steps) {
-            kept.push_str(line);
-            kept.push('\n');
-        }
-    }
-    std::fs::write(path, kept)
 }
 
 #[cfg(test)]

@@ -1,9 +1,11 @@
 //! A training run, top to bottom: set up the problem and the learner (or restore them from a
 //! checkpoint), then for each learner step collect, sample, update, checkpoint and log; at the
 //! end export `policy.lp3`, evaluate it and write `summary.json`. The run directory holds
-//! `config.toml`, `metrics.csv`, `checkpoint.bin`, `policy.lp3` and `summary.json`.
+//! `config.toml`, `metrics.csv`, `checkpoint.bin`, `policy.lp3` and `summary.json`; runs with
+//! learned distributions add `preference.csv`, and runs with `eval_every > 0` `eval.csv`.
 
 pub mod checkpoint;
+pub mod csv_log;
 pub mod metrics;
 pub mod progress;
 pub mod remote_actor;
@@ -22,6 +24,7 @@ use crate::learner::{Learner, StepStats};
 use crate::objective::{Constraint, ConstraintParseError};
 use crate::problem::{Problem, ProblemError};
 use crate::replay::{Replay, Transition};
+use crate::run::csv_log::CsvLog;
 use crate::run::metrics::{ConstraintMetrics, Extras, MetricsLog, MetricsRow, PhaseTimes};
 use crate::run::progress::{limits, Progress};
 use checkpoint::{CheckpointError, RunState};
@@ -85,6 +88,15 @@ pub enum RunError {
     /// `--resume` found no checkpoint.
     #[error("{0}: no checkpoint to resume from (a run writes one every checkpoint_every steps)")]
     NothingToResume(PathBuf),
+    /// A fresh run was asked to write into a directory that holds a run.
+    #[error("{0}: holds a run already (its config.toml); `lp3 train --resume {0}` continues it, another --out starts a new one")]
+    RunExists(PathBuf),
+    /// Another process holds the run directory's lock.
+    #[error("{0}: another lp3 process is training this run (it holds {0}/lock)")]
+    Busy(PathBuf),
+    /// `--resume` was given a directory without a run's `config.toml`.
+    #[error("{0}: not a run directory (no config.toml; `lp3 train --out DIR` makes one)")]
+    NotARun(PathBuf),
     /// A run directory to continue holds a run with other settings.
     #[error("{dir}: holds a run with other settings ({fields}); move it away or write elsewhere")]
     OtherRun {
@@ -124,7 +136,10 @@ impl RunError {
             | RunError::Problem(_)
             | RunError::CertifyConstraint { .. }
             | RunError::Task(_)
-            | RunError::NothingToResume(_) => 2,
+            | RunError::NothingToResume(_)
+            | RunError::NotARun(_)
+            | RunError::RunExists(_)
+            | RunError::Busy(_) => 2,
             _ => 1,
         }
     }
@@ -189,6 +204,13 @@ pub fn task_spec(cfg: &TrainConfig, constraints: &[Constraint]) -> Result<TaskSp
         task.objectives = Some(cfg.objectives.clone());
     } else if !constraints.is_empty() {
         let full = task.make()?.spec().clone();
+        if constraints
+            .iter()
+            .any(|c| !full.objectives.iter().any(|o| *o == c.objective))
+        {
+            // Keep every objective, so that the refusal lists all the task has.
+            return Ok(task);
+        }
         let keep: Vec<String> = full
             .objectives
             .iter()
@@ -225,6 +247,9 @@ pub fn resume(dir: &Path, quiet: bool) -> Result<Summary, RunError> {
 
 /// [`resume`], with actor processes feeding the replay through `broker` when given.
 pub fn resume_via(dir: &Path, quiet: bool, broker: Option<&BrokerSettings>) -> Result<Summary, RunError> {
+    if !dir.join("config.toml").is_file() {
+        return Err(RunError::NotARun(dir.to_owned()));
+    }
     let cfg = saved_config(dir)?;
     train_or_resume(&cfg, dir, quiet, true, broker)
 }
@@ -493,6 +518,28 @@ fn measure_fitness(
     Ok(())
 }
 
+/// The run directory for this process alone: a fresh run is refused where a run already is,
+/// and while the returned file lives no other process can train the run (an exclusive lock on
+/// `DIR/lock`, released when the process ends, however it ends).
+fn claim(dir: &Path, resuming: bool) -> Result<std::fs::File, RunError> {
+    if !resuming && dir.join("config.toml").exists() {
+        return Err(RunError::RunExists(dir.to_owned()));
+    }
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let path = dir.join("lock");
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(io(&path))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(RunError::Busy(dir.to_owned())),
+        Err(std::fs::TryLockError::Error(e)) => Err(io(&path)(e)),
+    }
+}
+
 /// A flag that SIGINT and SIGTERM raise: the loop checkpoints and stops at the next step.
 fn stop_flag(dir: &Path) -> Result<Arc<AtomicBool>, RunError> {
     let stop = Arc::new(AtomicBool::new(false));
@@ -510,20 +557,22 @@ fn train_or_resume(
     broker: Option<&BrokerSettings>,
 ) -> Result<Summary, RunError> {
     let setup = Setup::new(cfg)?;
-    let Start {
-        mut learner,
-        mut sample_rng,
-        mut collector,
-        session,
-        stop,
-    } = match start(cfg, dir, &setup, quiet, resuming, broker)? {
+    let _lock = claim(dir, resuming)?;
+    let begun = match start(cfg, dir, &setup, quiet, resuming, broker)? {
         Begun::Loop(start) => *start,
         Begun::Done(done) => {
             let (learner, finished) = *done;
             return finish(cfg, dir, &setup, &learner, finished);
         }
     };
-    let mut books = Books::open(cfg, dir, &setup, quiet, broker.is_some(), session, stop)?;
+    let mut books = Books::open(cfg, dir, &setup, &begun, quiet, broker.is_some())?;
+    let Start {
+        mut learner,
+        mut sample_rng,
+        mut collector,
+        session,
+        ..
+    } = begun;
     let loop_env_steps_start = collector.env_steps();
     let mut fitness_env = match cfg.preference_fitness {
         PreferenceFitness::Episodes => Some(setup.task.make().map_err(RunError::Task)?),
@@ -549,6 +598,9 @@ fn train_or_resume(
         collector.refresh(&learner, &setup.task, step, cfg.actor_refresh)?;
         if let Some(env) = fitness_env.as_mut().filter(|_| step % cfg.fitness_every == 0) {
             measure_fitness(cfg, &mut learner, env.as_mut(), step)?;
+        }
+        if let Some(eval) = books.policy_eval.as_mut() {
+            eval.after_step(step, &learner, collector.env_steps())?;
         }
         books.times.add([t0, t1, t2, Instant::now()], &stats);
         books.progress.step(step);
@@ -582,8 +634,9 @@ fn learn(learner: &mut Learner, batch: &[Transition], recent: &[Vec<f32>]) -> St
     }
 }
 
-/// The loop's plumbing: the stop flag, checkpoints, the metrics log, the progress line, the
-/// phase times and the episodes finished since the last metrics row.
+/// The loop's plumbing: the stop flag, checkpoints, the metrics log (and `preference.csv`
+/// beside it), the evaluations of `eval.csv`, the progress line, the phase times and the
+/// episodes finished since the last metrics row.
 struct Books<'a> {
     cfg: &'a TrainConfig,
     dir: &'a Path,
@@ -593,22 +646,27 @@ struct Books<'a> {
     session: Session,
     stop: Arc<AtomicBool>,
     metrics: MetricsLog,
+    /// `preference.csv`, for runs with learned distributions.
+    preference: Option<CsvLog>,
+    /// `eval.csv`'s evaluations, with `eval_every > 0`.
+    policy_eval: Option<PolicyEval>,
     progress: Progress,
     times: LoopTimes,
     episodes: Vec<Vec<f32>>,
 }
 
 impl<'a> Books<'a> {
-    /// Opens `metrics.csv` (a resumed run's cut back to its checkpoint) and starts the clocks.
+    /// Opens `metrics.csv`, `preference.csv` and `eval.csv` (a resumed run's cut back to its
+    /// checkpoint) and starts the clocks, for the loop that begins at `begun`.
     fn open(
         cfg: &'a TrainConfig,
         dir: &'a Path,
         setup: &'a Setup,
+        begun: &Start,
         quiet: bool,
         broker: bool,
-        session: Session,
-        stop: Arc<AtomicBool>,
     ) -> Result<Self, RunError> {
+        let session = begun.session;
         let names: Vec<String> = setup.spec.objectives.iter().map(|s| s.to_string()).collect();
         let metrics_path = dir.join("metrics.csv");
         let extras = Extras { broker };
@@ -621,14 +679,22 @@ impl<'a> Books<'a> {
             resume_at,
         )
         .map_err(io(&metrics_path))?;
+        let preference_path = dir.join("preference.csv");
+        let preference = preference_header(&begun.learner)
+            .map(|header| CsvLog::open(&preference_path, header, resume_at))
+            .transpose()
+            .map_err(io(&preference_path))?;
+        let policy_eval = PolicyEval::open(cfg, dir, setup, resume_at)?;
         Ok(Books {
             cfg,
             dir,
             problem: &setup.problem,
             objectives: setup.spec.objectives.len(),
             session,
-            stop,
+            stop: begun.stop.clone(),
             metrics,
+            preference,
+            policy_eval,
             progress: Progress::new(
                 quiet,
                 cfg.steps,
@@ -642,7 +708,7 @@ impl<'a> Books<'a> {
 
     /// After learner step `step`: refuses non-finite losses, checkpoints and stops on a signal,
     /// checkpoints every `checkpoint_every` steps and at the end, and writes the metrics row
-    /// every `log_every` steps.
+    /// (and `preference.csv`'s) every `log_every` steps.
     fn after_step(
         &mut self,
         step: usize,
@@ -668,6 +734,10 @@ impl<'a> Books<'a> {
                 .times
                 .row(step, collector.env_steps(), broker, returns, learner, stats);
             self.metrics.write(&row).map_err(io(self.metrics.path()))?;
+            if let Some(log) = self.preference.as_mut() {
+                log.write(&preference_row(step, learner))
+                    .map_err(io(log.path()))?;
+            }
             let eps = learner.current_preference().eps;
             let returns = row.returns.as_deref();
             self.progress
@@ -694,6 +764,85 @@ impl<'a> Books<'a> {
         let replay = self.cfg.checkpoint_replay.then(|| collector.encode_replay());
         checkpoint::write(self.dir, learner, &run, replay)?;
         Ok(())
+    }
+}
+
+/// `preference.csv`'s header: `steps`, then `p/OBJECTIVE/ε` for each support point of each
+/// learned distribution; `None` for a learner without distributions.
+fn preference_header(learner: &Learner) -> Option<Vec<String>> {
+    let PreferenceModule::Distribution(ds) = learner.preference() else {
+        return None;
+    };
+    let objectives = &learner.problem().objectives;
+    let mut header = vec!["steps".to_owned()];
+    for d in ds {
+        let name = &objectives[d.objective].name;
+        header.extend(d.support.iter().map(|eps| format!("p/{name}/{eps}")));
+    }
+    Some(header)
+}
+
+/// `preference.csv`'s row at `step`: each support point's probability, in the header's order.
+fn preference_row(step: usize, learner: &Learner) -> Vec<String> {
+    let mut row = vec![step.to_string()];
+    if let PreferenceModule::Distribution(ds) = learner.preference() {
+        for d in ds {
+            row.extend(d.probabilities().iter().map(|p| format!("{p:.5}")));
+        }
+    }
+    row
+}
+
+/// Seeds of `eval.csv`'s episodes: `EVAL_FIRST_SEED + learner step + episode`, apart from the
+/// measured fitness's ([`fitness_episodes::FIRST_SEED`] on) and certification's.
+pub const EVAL_FIRST_SEED: u64 = 4_000_000_000;
+
+/// `eval.csv`: every `eval_every` learner steps, the mean return per objective of
+/// `eval_every_episodes` episodes of the deterministic policy at the preference in force (for
+/// p(ε), every distribution at its median), on an environment of its own, so that no random
+/// stream of the run is touched.
+struct PolicyEval {
+    env: Box<dyn Env>,
+    log: CsvLog,
+    every: usize,
+    episodes: usize,
+}
+
+impl PolicyEval {
+    /// `eval.csv` opened (a resumed run's cut back to `resume_at`) with its environment, or
+    /// `None` with `eval_every = 0`.
+    fn open(
+        cfg: &TrainConfig,
+        dir: &Path,
+        setup: &Setup,
+        resume_at: Option<usize>,
+    ) -> Result<Option<Self>, RunError> {
+        if cfg.eval_every == 0 {
+            return Ok(None);
+        }
+        let path = dir.join("eval.csv");
+        let mut header = vec!["steps".to_owned(), "env_steps".to_owned()];
+        header.extend(setup.spec.objectives.iter().map(|o| o.to_string()));
+        Ok(Some(PolicyEval {
+            env: setup.task.make().map_err(RunError::Task)?,
+            log: CsvLog::open(&path, header, resume_at).map_err(io(&path))?,
+            every: cfg.eval_every,
+            episodes: cfg.eval_every_episodes,
+        }))
+    }
+
+    /// Evaluates and writes a row when `step` is due.
+    fn after_step(&mut self, step: usize, learner: &Learner, env_steps: u64) -> Result<(), RunError> {
+        if !step.is_multiple_of(self.every) {
+            return Ok(());
+        }
+        let pref = learner.current_preference();
+        let seed = EVAL_FIRST_SEED + step as u64;
+        let returns =
+            fitness_episodes::deterministic_returns(learner, &pref, self.env.as_mut(), self.episodes, seed)?;
+        let mut row = vec![step.to_string(), env_steps.to_string()];
+        row.extend(returns.iter().map(|r| format!("{r:.5}")));
+        self.log.write(&row).map_err(io(self.log.path()))
     }
 }
 

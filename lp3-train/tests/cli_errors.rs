@@ -1,0 +1,185 @@
+//! Bad input to `lp3 train` is refused before any work starts, with exit status 2 and a message
+//! that names what is wrong: config files (syntax, unknown key, wrong type, out-of-range value,
+//! missing file), the algorithm, the constraint, the task spec, and `--resume` on a directory
+//! that is not a run. Nothing is written for a refused run.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn dir(name: &str) -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join("cli-errors")
+        .join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Runs `lp3 train ARGS` in `cwd` and returns (exit status, stderr).
+fn train(cwd: &Path, args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_lp3"))
+        .arg("train")
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// `lp3 train` refuses `args` with status 2, a message containing each of `names`, and no
+/// run directory written.
+fn refused(name: &str, config: Option<&str>, args: &[&str], names: &[&str]) {
+    let cwd = dir(name);
+    if let Some(text) = config {
+        std::fs::write(cwd.join("run.toml"), text).unwrap();
+    }
+    let mut all = args.to_vec();
+    all.extend(["--out", "run"]);
+    let (code, err) = train(&cwd, &all);
+    assert_eq!(code, 2, "{name}: exit status {code}, stderr: {err}");
+    for n in names {
+        assert!(err.contains(n), "{name}: the message does not name {n:?}: {err}");
+    }
+    assert!(
+        !cwd.join("run").exists(),
+        "{name}: a refused run wrote its directory"
+    );
+}
+
+#[test]
+fn bad_config_files_are_refused_naming_the_problem() {
+    let c = ["--config", "run.toml"];
+    refused("syntax", Some("steps = \n"), &c, &["run.toml", "line 1"]);
+    refused(
+        "unknown-key",
+        Some("stepz = 10\n"),
+        &c,
+        &["run.toml", "unknown field `stepz`"],
+    );
+    refused(
+        "wrong-type",
+        Some("steps = \"ten\"\n"),
+        &c,
+        &["run.toml", "steps"],
+    );
+    refused(
+        "out-of-range",
+        Some("task = \"cartpole-swingup\"\ngamma = 1.5\n"),
+        &c,
+        &["gamma = 1.5", "(0, 1]"],
+    );
+    refused("missing-file", None, &c, &["run.toml", "No such file"]);
+    refused(
+        "removed-field",
+        Some("task = \"cartpole-swingup\"\naction_penalty = true\n"),
+        &c,
+        &["action_penalty", "removed"],
+    );
+}
+
+#[test]
+fn bad_flags_are_refused_naming_the_problem() {
+    let task = ["--task", "cartpole-swingup"];
+    let with = |extra: &[&'static str]| -> Vec<&'static str> {
+        task.iter().copied().chain(extra.iter().copied()).collect()
+    };
+    refused(
+        "algo",
+        None,
+        &with(&["--algo", "mpo"]),
+        &["unknown algorithm \"mpo\"", "mo-mpo-d"],
+    );
+    refused(
+        "operator",
+        None,
+        &with(&["--constraint", "balance_velocity>>-100"]),
+        &["balance_velocity>>-100", "no relation"],
+    );
+    refused(
+        "threshold",
+        None,
+        &with(&["--constraint", "balance_velocity>=fast"]),
+        &["threshold is not a number"],
+    );
+    refused(
+        "objective",
+        None,
+        &with(&["--constraint", "spin>=-100"]),
+        &["\"spin\"", "balance_velocity", "slider_pos"],
+    );
+    refused(
+        "task",
+        None,
+        &["--task", "cartpole-swing"],
+        &["unknown task \"cartpole-swing\"", "lp3 tasks"],
+    );
+    refused(
+        "task-spec",
+        None,
+        &["--task", "cartpole-swingup,safety=0.3"],
+        &["safety=0.3", "safety_coeff=C"],
+    );
+    refused("no-task", None, &[], &["--task is required"]);
+}
+
+#[test]
+fn resume_refuses_a_directory_that_is_not_a_run() {
+    let cwd = dir("resume");
+    std::fs::create_dir_all(cwd.join("not-a-run")).unwrap();
+    let (code, err) = train(&cwd, &["--resume", "not-a-run"]);
+    assert_eq!(code, 2, "exit status {code}: {err}");
+    assert!(
+        err.contains("not-a-run") && err.contains("not a run directory"),
+        "{err}"
+    );
+    let (code, err) = train(&cwd, &["--resume", "nowhere"]);
+    assert_eq!(code, 2, "exit status {code}: {err}");
+    assert!(err.contains("nowhere"), "{err}");
+}
+
+/// A run directory is one run's: a fresh run into it is refused (its files left as they were),
+/// and while a process holds its lock no other can train it, resumed or not.
+#[test]
+fn a_run_directory_is_trained_by_one_process_once() {
+    let cwd = dir("one-run");
+    let toy = [
+        "--task",
+        "toy-schaffer",
+        "--algo",
+        "ls",
+        "--constraint",
+        "r2>=-0.5",
+        "--steps",
+        "20",
+        "--out",
+        "run",
+    ];
+    let (code, err) = train(&cwd, &toy);
+    assert_eq!(code, 0, "{err}");
+    let config = std::fs::read(cwd.join("run/config.toml")).unwrap();
+    let metrics = std::fs::read(cwd.join("run/metrics.csv")).unwrap();
+    let (code, err) = train(&cwd, &toy);
+    assert_eq!(code, 2, "a second fresh run into the directory: {err}");
+    assert!(
+        err.contains("holds a run already") && err.contains("--resume"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(cwd.join("run/config.toml")).unwrap(), config);
+    assert_eq!(std::fs::read(cwd.join("run/metrics.csv")).unwrap(), metrics);
+
+    // This process holds the lock, as a training process would.
+    let lock = std::fs::OpenOptions::new()
+        .write(true)
+        .open(cwd.join("run/lock"))
+        .unwrap();
+    lock.lock().unwrap();
+    let (code, err) = train(&cwd, &["--resume", "run"]);
+    assert_eq!(code, 2, "resumed while another process holds the run: {err}");
+    assert!(err.contains("another lp3 process is training this run"), "{err}");
+    lock.unlock().unwrap();
+    let (code, err) = train(&cwd, &["--resume", "run"]);
+    assert_eq!(code, 0, "resumed once the lock is free: {err}");
+}

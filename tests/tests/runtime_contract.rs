@@ -299,3 +299,16 @@ fn validation_names_what_is_wrong() {
         FormatError::BadActionBounds { index: 0 },
     );
 }
+
+/// The oldest file every reader must read (`lp3-model-format/tests/data/version-1.lp3`, written
+/// before format version 2) is not only decoded: the runtime evaluates it and reproduces all of
+/// its golden actions bit for bit, and its dial reads as never certified.
+#[test]
+fn the_version_1_file_evaluates_to_its_golden_actions() {
+    let bytes = include_bytes!("../../lp3-model-format/tests/data/version-1.lp3");
+    let policy = Policy::from_bytes(bytes).unwrap();
+    let mut scratch = vec![0.0; policy.scratch_len()];
+    let mut out = vec![0.0; policy.action_dim()];
+    assert_eq!(policy.self_test(&mut scratch, &mut out).unwrap(), 16);
+    assert_eq!(policy.certification(), lp3_model_format::Certification::NotChecked);
+}

@@ -235,7 +235,7 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
                 reason: e.to_string(),
             }
         })?;
-    let constraints: Vec<Constraint> = config.constraints.iter().filter_map(|c| c.parse().ok()).collect();
+    let constraints = judged_constraints(&config);
     let out = run.join("plots");
     std::fs::create_dir_all(&out).map_err(|e| PlotError::Read {
         path: out.clone(),
@@ -281,6 +281,29 @@ pub fn plot(run: &Path) -> Result<Vec<PathBuf>, PlotError> {
         )?);
     }
     Ok(written)
+}
+
+/// The rule each constrained objective is judged by: its `certify_constraints` entry where it
+/// has one (a run trained on `cost == -100` and certified for `cost >= -100` is judged, shaded
+/// and dashed by the inequality), else its training constraint.
+fn judged_constraints(config: &crate::config::TrainConfig) -> Vec<Constraint> {
+    let certified: Vec<Constraint> = config
+        .certify_constraints
+        .iter()
+        .filter_map(|c| c.parse().ok())
+        .collect();
+    config
+        .constraints
+        .iter()
+        .filter_map(|c| c.parse::<Constraint>().ok())
+        .map(|c| {
+            certified
+                .iter()
+                .find(|r| r.objective == c.objective)
+                .cloned()
+                .unwrap_or(c)
+        })
+        .collect()
 }
 
 /// One figure per constraint, `STEM` for the first and `STEM-OBJECTIVE` for the others, each
@@ -688,4 +711,22 @@ fn pareto(
             .map_err(|e| e.to_string())?;
         Ok(())
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A run trained on the equality and certified for the inequality is drawn by the
+    /// inequality; a constraint without a certification rule by itself.
+    #[test]
+    fn figures_judge_by_the_certified_rule() {
+        let mut cfg = crate::config::TrainConfig::for_task("walker-run-mo", crate::config::Algorithm::MoMpoD);
+        cfg.constraints = vec!["forward==100".into(), "energy>=-1500".into()];
+        cfg.certify_constraints = vec!["forward>=100".into()];
+        let judged = judged_constraints(&cfg);
+        assert_eq!(judged.len(), 2);
+        assert_eq!(judged[0].kind, ConstraintKind::AtLeast(100.0));
+        assert_eq!(judged[1].kind, ConstraintKind::AtLeast(-1500.0));
+    }
 }

@@ -310,5 +310,8 @@ fn the_version_1_file_evaluates_to_its_golden_actions() {
     let mut scratch = vec![0.0; policy.scratch_len()];
     let mut out = vec![0.0; policy.action_dim()];
     assert_eq!(policy.self_test(&mut scratch, &mut out).unwrap(), 16);
-    assert_eq!(policy.certification(), lp3_model_format::Certification::NotChecked);
+    assert_eq!(
+        policy.certification(),
+        lp3_model_format::Certification::NotChecked
+    );
 }

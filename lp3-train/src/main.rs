@@ -189,7 +189,7 @@ enum Command {
         /// Which: toy, cartpole or walker.
         what: String,
         /// Learner steps per run (default: toy 1500; a control task's `lp3 train` default,
-        /// cartpole 100000, walker 300000).
+        /// cartpole 150000, walker 300000).
         #[arg(long)]
         steps: Option<usize>,
         /// Seeds: a count N (seeds 0..N) or a range A..B (seeds A to B−1), e.g. 100..105

@@ -24,8 +24,10 @@ pub struct ControlDefaults {
 pub const CONTROL_DEFAULTS: [ControlDefaults; 3] = [
     ControlDefaults {
         domain: "cartpole",
-        // Swing-up and balance are learned by 60k; the cost then shapes the swing.
-        steps: 100_000,
+        // Swing-up and balance are learned by 60k; the cost then shapes the swing, slowly:
+        // on seed 1 the default violated by 32.5 at 100k and met the limit at every percentile,
+        // every support point certified, at 150k (docs/runs/issue30, E3 and E5).
+        steps: 150_000,
         // Below the balance_velocity cost's cliff near ε = 0.1, where the pole stops being
         // balanced.
         support: &[0.005, 0.01, 0.015, 0.02, 0.03, 0.04, 0.05],
@@ -189,8 +191,20 @@ fn control_suite(c: &mut TrainConfig) {
     // (1 dimension) learns at 6e-3 where 1e-3 stayed at 156.
     c.epsilon_mean = 6e-3;
     c.target_update_period = 100;
-    // LP3[LS] scores λ on the newest 1,000 transitions: one episode at this ratio.
+    // Module 2 of a single learned preference (Q̄) reads the newest 1,000 transitions: one
+    // episode at this ratio.
     c.fitness_window = 1000;
+    if c.algo == Algorithm::Ls {
+        // λ follows measured episodes of the deterministic policy (the one exported), in
+        // small steps. On walker-walk, seed 0, 100k: 919.7 / -59.9; with Q̄ of the exploring
+        // transitions (which violate while the gait is learned) λ climbed past 1 and the task
+        // stalled: 548.5 / -60.4 at the same step size, 351.2 / -52.7 at 300k with steps of
+        // 1e-2 (docs/runs/issue30, L1-L3).
+        c.preference_fitness = PreferenceFitness::Episodes;
+        c.fitness_every = 1000;
+        c.fitness_episodes = 2;
+        c.lr_preference = 1e-4;
+    }
     c.log_every = 1000;
     c.checkpoint_every = 1000;
     c.eval_episodes = 10;
@@ -217,7 +231,7 @@ mod tests {
         assert_eq!(c.certify_constraints, ["balance_velocity>=-100"]);
         assert_eq!(c.certify_confidence, 1.645);
         assert_eq!(c.preference_support, CONTROL_DEFAULTS[0].support);
-        assert_eq!((c.steps, c.preference_warmup), (100_000, 60_000));
+        assert_eq!((c.steps, c.preference_warmup), (150_000, 90_000));
         assert_eq!((c.env_steps_per_update, c.batch, c.actors), (1, 256, 1));
         assert_eq!(c.preference_fitness, PreferenceFitness::Episodes);
         let w = TrainConfig::for_run("walker-walk", Algorithm::MoMpoD, &["joint_velocity<=5".into()]);
@@ -227,7 +241,8 @@ mod tests {
         let ls = TrainConfig::for_run("walker-walk", Algorithm::Ls, &["joint_velocity>=-100".into()]);
         assert_eq!(ls.constraints, ["joint_velocity>=-100"]);
         assert!(ls.certify_constraints.is_empty());
-        assert_eq!(ls.fitness_window, 1000);
+        assert_eq!(ls.preference_fitness, PreferenceFitness::Episodes);
+        assert_eq!(ls.lr_preference, 1e-4);
         // An equality or an interval is trained as given; toy tasks keep their own defaults.
         let eq = TrainConfig::for_run(
             "cartpole-swingup",

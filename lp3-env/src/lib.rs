@@ -6,8 +6,14 @@
 //! * [`suite`]: DeepMind Control Suite tasks on MuJoCo 3.17.0, ported from dm_control 1.0.50,
 //!   with Real-World-RL constraints as cost objectives.
 //!
-//! [`make`] builds a task by its CLI name; [`Selected`] keeps a subset of its objectives.
+//! * [`gym`]: any Gymnasium environment (`gym:ID`), the user's own included, stepped in Python
+//!   worker processes.
+//!
+//! [`make`] builds a task by its CLI name; [`Selected`] keeps a subset of its objectives;
+//! [`TaskSpec`] is a task with its options; [`batch::Envs`] is the environments one actor steps.
 
+pub mod batch;
+pub mod gym;
 pub mod rollout;
 pub mod suite;
 pub mod toy;
@@ -115,7 +121,7 @@ pub enum EnvError {
         available: Vec<String>,
     },
     /// A task spec string that does not parse.
-    #[error("task spec {spec:?}: cannot read {part:?} (expected safety_coeff=C or objectives=a+b)")]
+    #[error("task spec {spec:?}: cannot read {part:?} (expected safety_coeff=C or objectives=a+b; a gym: task also takes reward_bounds=NAME:LOW:HIGH+… and make's key=value)")]
     BadTaskSpec {
         /// The spec.
         spec: String,
@@ -125,6 +131,21 @@ pub enum EnvError {
     /// A Control Suite task could not be built or reset.
     #[error(transparent)]
     Suite(#[from] suite::SuiteError),
+    /// A Gymnasium task could not be built, or its worker failed.
+    #[error("{task}: {error}")]
+    Gym {
+        /// The task.
+        task: String,
+        /// What failed.
+        error: gym::GymError,
+    },
+}
+
+impl PartialEq for gym::GymError {
+    /// Errors compare by what they say (an I/O error has no equality of its own).
+    fn eq(&self, other: &Self) -> bool {
+        self.to_string() == other.to_string()
+    }
 }
 
 /// An environment.
@@ -198,6 +219,8 @@ pub struct TaskSpec {
     pub options: TaskOptions,
     /// Objectives kept, in this order; `None` keeps all of them.
     pub objectives: Option<Vec<String>>,
+    /// How a `gym:` task is built and run (unused by the other tasks).
+    pub gym: gym::GymOptions,
 }
 
 impl TaskSpec {
@@ -207,12 +230,31 @@ impl TaskSpec {
             name: name.to_owned(),
             options: TaskOptions::default(),
             objectives: None,
+            gym: gym::GymOptions::default(),
+        }
+    }
+
+    /// The Gymnasium ID of a `gym:` task.
+    pub fn gym_id(&self) -> Option<&str> {
+        self.name.strip_prefix(gym::PREFIX)
+    }
+
+    /// Wraps a Gymnasium error with this task's name.
+    pub fn gym_error(&self, error: gym::GymError) -> EnvError {
+        EnvError::Gym {
+            task: self.to_string(),
+            error,
         }
     }
 
     /// Builds the environment.
     pub fn make(&self) -> Result<Box<dyn Env>, EnvError> {
-        let env = make_with(&self.name, &self.options)?;
+        let env: Box<dyn Env> = match self.gym_id() {
+            Some(id) => Box::new(
+                gym::GymEnv::new(id, &self.gym, self.objectives.as_deref()).map_err(|e| self.gym_error(e))?,
+            ),
+            None => make_with(&self.name, &self.options)?,
+        };
         match &self.objectives {
             None => Ok(env),
             Some(keep) => Ok(Box::new(Selected::new(env, keep)?)),
@@ -226,8 +268,20 @@ impl std::fmt::Display for TaskSpec {
         if self.options.safety_coeff != TaskOptions::default().safety_coeff {
             write!(f, ",safety_coeff={}", self.options.safety_coeff)?;
         }
+        for (k, v) in &self.gym.kwargs {
+            write!(f, ",{k}={}", gym::written(v))?;
+        }
         if let Some(o) = &self.objectives {
             write!(f, ",objectives={}", o.join("+"))?;
+        }
+        if !self.gym.reward_bounds.is_empty() {
+            let b: Vec<String> = self
+                .gym
+                .reward_bounds
+                .iter()
+                .map(|(n, (lo, hi))| format!("{n}:{lo}:{hi}"))
+                .collect();
+            write!(f, ",reward_bounds={}", b.join("+"))?;
         }
         Ok(())
     }
@@ -245,10 +299,19 @@ impl std::str::FromStr for TaskSpec {
                 part: part.to_owned(),
             };
             let (key, value) = part.split_once('=').ok_or_else(bad)?;
+            let is_gym = spec.gym_id().is_some();
             match key.trim() {
-                "safety_coeff" => spec.options.safety_coeff = value.trim().parse().map_err(|_| bad())?,
+                "safety_coeff" if !is_gym => {
+                    spec.options.safety_coeff = value.trim().parse().map_err(|_| bad())?
+                }
                 "objectives" => {
                     spec.objectives = Some(value.split('+').map(|o| o.trim().to_owned()).collect())
+                }
+                "reward_bounds" if is_gym => {
+                    spec.gym.reward_bounds = gym::GymOptions::parse_bounds(value).ok_or_else(bad)?
+                }
+                k if is_gym && !k.is_empty() => {
+                    spec.gym.kwargs.insert(k.to_owned(), gym::literal(value));
                 }
                 _ => return Err(bad()),
             }
@@ -269,12 +332,17 @@ impl Selected {
     pub fn new<S: AsRef<str>>(inner: Box<dyn Env>, objectives: &[S]) -> Result<Self, EnvError> {
         let full = inner.spec().clone();
         let keep = full.objective_indices(objectives)?;
-        let spec = EnvSpec {
+        let spec = Selected::spec_of(&full, &keep);
+        Ok(Selected { inner, keep, spec })
+    }
+
+    /// `full` with only the objectives at `keep`, in that order.
+    pub fn spec_of(full: &EnvSpec, keep: &[usize]) -> EnvSpec {
+        EnvSpec {
             objectives: keep.iter().map(|k| full.objectives[*k]).collect(),
             reward_bounds: keep.iter().map(|k| full.reward_bounds[*k]).collect(),
-            ..full
-        };
-        Ok(Selected { inner, keep, spec })
+            ..full.clone()
+        }
     }
 }
 

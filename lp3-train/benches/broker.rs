@@ -69,7 +69,7 @@ fn untrained_policy(task: &str) -> (EnvSpec, Vec<u8>) {
 /// What one in-process actor thread produces in `time`: the transitions, and their rate.
 fn produce(task: &str, model: &[u8], time: Duration) -> (Vec<Transition>, f64) {
     let policy = lp3_runtime::Policy::from_bytes(model).unwrap();
-    let envs = vec![TaskSpec::named(task).make().unwrap()];
+    let envs = lp3_train::env::batch::Envs::make(&TaskSpec::named(task), 1).unwrap();
     let mut actor = SnapshotActor::new(envs, 5, 0.99, 1, 0.0).unwrap();
     actor.adopt(&policy);
     let (mut out, mut finished) = (Vec::new(), Vec::new());

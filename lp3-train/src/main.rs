@@ -30,12 +30,17 @@ use std::process::ExitCode;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// The Python interpreter of `gym:` tasks' workers (default: LP3_PYTHON, else the project's
+    /// venv); a run's config `[gym] python` comes first.
+    #[arg(long, global = true)]
+    python: Option<PathBuf>,
 }
 
 /// `lp3 train`'s flags.
 #[derive(clap::Args)]
 struct TrainArgs {
-    /// Task name (see `lp3 tasks`).
+    /// Task spec (see `lp3 tasks`): `NAME[,safety_coeff=C][,objectives=a+b]`, or
+    /// `gym:ID[,key=value…][,objectives=…][,reward_bounds=NAME:LOW:HIGH+…]` for a Gymnasium env.
     #[arg(long)]
     task: Option<String>,
     /// ls | mo-mpo | mo-mpo-d.
@@ -147,8 +152,11 @@ struct ActorArgs {
 
 #[derive(Subcommand)]
 enum Command {
-    /// List the tasks and their objectives.
-    Tasks,
+    /// List the tasks and their objectives, or describe one task spec (e.g. a `gym:ID`).
+    Tasks {
+        /// A task spec to describe.
+        spec: Option<String>,
+    },
     /// Train a policy and write a run directory.
     Train(TrainArgs),
     /// Act for a distributed run: step environments with the learner's newest snapshot and send
@@ -258,6 +266,10 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Some(python) = &cli.python {
+        // Read by lp3-env wherever it starts a worker (train, eval, front, pil, actor).
+        std::env::set_var("LP3_PYTHON", python);
+    }
     // The learner runs single-threaded by default: results then do not depend on the machine.
     rayon_single_thread();
     match run(cli.command) {
@@ -292,7 +304,8 @@ fn read_policy(path: &Path) -> Result<Vec<u8>, Failure> {
 
 fn run(command: Command) -> Result<(), Failure> {
     match command {
-        Command::Tasks => cmd_tasks(),
+        Command::Tasks { spec: None } => cmd_tasks(),
+        Command::Tasks { spec: Some(spec) } => cmd_task(&spec),
         Command::Rollout {
             task,
             seed,
@@ -457,6 +470,39 @@ fn cmd_tasks() -> Result<(), Failure> {
     Ok(())
 }
 
+/// Describes one task spec: its dimensions, bounds and objectives; for a `gym:` task also
+/// the convention its objectives came from, the info keys an `info:` objective can name, the
+/// spaces and which reward bounds were measured.
+fn cmd_task(text: &str) -> Result<(), Failure> {
+    let task: lp3_train::env::TaskSpec = text
+        .parse()
+        .map_err(|e: lp3_train::env::EnvError| (2, e.to_string()))?;
+    let spec = task.make().map_err(|e| (1, e.to_string()))?.spec().clone();
+    println!("task        {task}");
+    println!("obs         {}", spec.obs_dim);
+    println!(
+        "actions     {} in [{:?}, {:?}]",
+        spec.action_dim, spec.action_low, spec.action_high
+    );
+    println!(
+        "episode     {} steps, dt {} s",
+        spec.episode_len, spec.control_timestep
+    );
+    if let Some(id) = task.gym_id() {
+        let w = lp3_train::env::gym::GymBatch::new(id, &task.gym, 1, task.objectives.as_deref())
+            .map_err(|e| (1, task.gym_error(e).to_string()))?;
+        let w = w.worker_spec();
+        println!("convention  {}", w.convention);
+        println!("observation {}", w.observation_space);
+        println!("action      {}", w.action_space);
+        println!("info keys   {}", w.info_keys.join(", "));
+    }
+    for (name, (lo, hi)) in spec.objectives.iter().zip(&spec.reward_bounds) {
+        println!("objective   {name:<24} per-step reward in [{lo}, {hi}]");
+    }
+    Ok(())
+}
+
 /// Prints one episode of a task as JSON lines.
 fn cmd_rollout(task: &str, seed: u64, steps: usize, actions: &str) -> Result<(), Failure> {
     let task: lp3_train::env::TaskSpec = task
@@ -512,7 +558,7 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
             .unwrap_or(0);
         PathBuf::from(format!(
             "runs/{}__{}__{}__{}",
-            cfg.task,
+            cfg.task.replace(['/', ':'], "_"),
             cfg.algo.name(),
             cfg.seed,
             time
@@ -576,6 +622,8 @@ fn train_config(
         if let Some(o) = &spec.objectives {
             cfg.objectives = o.clone();
         }
+        cfg.gym.make.extend(spec.gym.kwargs.clone());
+        cfg.gym.reward_bounds.extend(spec.gym.reward_bounds.clone());
     }
     Ok(cfg)
 }

@@ -46,7 +46,15 @@ impl FromStr for Constraint {
                 Err(err("threshold is not finite"))
             }
         };
-        let name_ok = |n: &str| !n.is_empty() && n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+        // Letters, digits, '_', and ':' of a gym: task's `info:KEY` objectives (a leading '-'
+        // negates one: `-info:KEY`).
+        let name_ok = |n: &str| {
+            let body = n.strip_prefix('-').unwrap_or(n);
+            !body.is_empty()
+                && body
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == ':')
+        };
         for (op, make) in [
             (">=", ConstraintKind::AtLeast as fn(f32) -> ConstraintKind),
             ("<=", ConstraintKind::AtMost),
@@ -55,7 +63,9 @@ impl FromStr for Constraint {
             if let Some((name, value)) = text.split_once(op) {
                 let name = name.trim();
                 if !name_ok(name) {
-                    return Err(err("objective name must be letters, digits or '_'"));
+                    return Err(err(
+                        "objective name must be letters, digits, '_' or ':' (after an optional '-')",
+                    ));
                 }
                 return Ok(Constraint {
                     objective: name.to_owned(),
@@ -66,7 +76,9 @@ impl FromStr for Constraint {
         if let Some((name, rest)) = text.split_once(" in ") {
             let name = name.trim();
             if !name_ok(name) {
-                return Err(err("objective name must be letters, digits or '_'"));
+                return Err(err(
+                    "objective name must be letters, digits, '_' or ':' (after an optional '-')",
+                ));
             }
             let mut intervals = heapless::Vec::<Bounds, MAX_INTERVALS>::new();
             for part in rest.split('|') {

@@ -1,7 +1,8 @@
 //! The actor: steps a set of environments with the online policy, one preference per episode
 //! drawn from p(ε), and feeds n-step transitions into the replay buffer.
 
-use crate::env::{Env, EnvError, Step, TaskSpec};
+use crate::env::batch::{Envs, Stepped};
+use crate::env::{EnvError, Step, TaskSpec};
 use crate::learner::preference::DrawnPreference;
 use crate::learner::Learner;
 use crate::replay::{NStep, Replay, Transition};
@@ -67,7 +68,7 @@ pub fn episode_seed_base(seed: u64, actor: usize) -> u64 {
 
 /// Environments stepped together (one batched policy forward per step).
 pub struct Actor {
-    envs: Vec<Box<dyn Env>>,
+    envs: Envs,
     episodes: Vec<EpisodeState>,
     prefs: Vec<DrawnPreference>,
     next_seed: u64,
@@ -75,15 +76,14 @@ pub struct Actor {
     finished: Vec<Vec<f32>>,
     /// Environment steps taken.
     pub env_steps: u64,
+    /// Episodes dropped when a `gym:` worker failed and was restarted.
+    pub dropped_episodes: u64,
 }
 
 impl Actor {
     /// `count` copies of `task`, seeded from `seed`.
     pub fn new(task: &TaskSpec, count: usize, seed: u64, learner: &mut Learner) -> Result<Self, EnvError> {
-        let mut envs = Vec::with_capacity(count);
-        for _ in 0..count {
-            envs.push(task.make()?);
-        }
+        let envs = Envs::make(task, count)?;
         let k = learner.spec().objectives.len();
         let mut actor = Actor {
             episodes: Vec::with_capacity(count),
@@ -91,6 +91,7 @@ impl Actor {
             next_seed: episode_seed_base(seed, 0),
             finished: Vec::new(),
             env_steps: 0,
+            dropped_episodes: 0,
             envs,
         };
         for i in 0..count {
@@ -105,17 +106,24 @@ impl Actor {
 
     fn reset(&mut self, i: usize) -> Result<Vec<f32>, EnvError> {
         self.next_seed += 1;
-        self.envs[i].reset(self.next_seed)
+        self.envs.reset(i, self.next_seed)
     }
 
-    /// One step of every environment; completed transitions go into `replay`.
+    /// One step of every environment; completed transitions go into `replay`. When a `gym:`
+    /// worker fails, its episodes are dropped and started again (nothing of the step is kept).
     pub fn step(&mut self, learner: &mut Learner, replay: &mut Replay) -> Result<(), EnvError> {
         let obs: Vec<&[f32]> = self.episodes.iter().map(|e| e.obs.as_slice()).collect();
         let actions = learner.act_sample(&obs, &self.prefs);
         let a = learner.spec().action_dim;
-        for i in 0..self.envs.len() {
-            let action = actions[i * a..(i + 1) * a].to_vec();
-            let step = self.envs[i].step(&action)?;
+        let actions: Vec<Vec<f32>> = actions.chunks(a).map(<[f32]>::to_vec).collect();
+        let steps = match self.envs.step(&actions)? {
+            Stepped::Steps(steps) => steps,
+            Stepped::Dropped(_) => {
+                self.dropped_episodes += self.envs.len() as u64;
+                return self.restart(self.next_seed, learner);
+            }
+        };
+        for (i, (action, step)) in actions.into_iter().zip(steps).enumerate() {
             self.env_steps += 1;
             let (transitions, ended) = self.episodes[i].record(action, step);
             for t in transitions {

@@ -106,10 +106,7 @@ impl ActorPool {
         });
         let mut threads = Vec::with_capacity(actors);
         for a in 0..actors {
-            let mut envs = Vec::with_capacity(envs_per_actor);
-            for _ in 0..envs_per_actor {
-                envs.push(task.make()?);
-            }
+            let envs = crate::env::batch::Envs::make(task, envs_per_actor)?;
             let shared = shared.clone();
             let seed = crate::acting::actor::episode_seed_base(seed, a + 1);
             threads.push(std::thread::spawn(move || {
@@ -248,7 +245,7 @@ impl Drop for ActorPool {
 
 fn run_actor(
     shared: &Shared,
-    envs: Vec<Box<dyn crate::env::Env>>,
+    envs: crate::env::batch::Envs,
     n_step: usize,
     gamma: f32,
     seed: u64,
@@ -267,7 +264,7 @@ fn run_actor(
             if !shared.limiter.await_insert(n, Duration::from_millis(100)) {
                 continue;
             }
-            actor
+            let stepped = actor
                 .step(&policy, &mut batch, &mut finished)
                 .map_err(|e| e.to_string())?;
             if !finished.is_empty() {
@@ -277,7 +274,7 @@ fn run_actor(
                     .expect("finished lock")
                     .append(&mut finished);
             }
-            shared.env_steps.fetch_add(n, Ordering::Relaxed);
+            shared.env_steps.fetch_add(stepped, Ordering::Relaxed);
             let count = batch.len() as u64;
             {
                 let mut replay = shared.replay.lock().expect("replay lock");

@@ -4,7 +4,8 @@
 //! ([`crate::run::remote_actor`]) both act through it.
 
 use crate::acting::actor::EpisodeState;
-use crate::env::{Env, EnvError, EnvSpec};
+use crate::env::batch::{Envs, Stepped};
+use crate::env::{EnvError, EnvSpec};
 use crate::learner::preference::draw_index;
 use crate::replay::Transition;
 use lp3_runtime::Policy;
@@ -25,7 +26,7 @@ pub enum SnapshotActorError {
 
 /// The environments, their episodes and the ε each episode acts with.
 pub struct SnapshotActor {
-    envs: Vec<Box<dyn Env>>,
+    envs: Envs,
     episodes: Vec<EpisodeState>,
     prefs: Vec<Vec<f32>>,
     rng: ChaCha12Rng,
@@ -35,6 +36,8 @@ pub struct SnapshotActor {
     scratch: Vec<f32>,
     mean: Vec<f32>,
     std: Vec<f32>,
+    /// Episodes dropped when a `gym:` worker failed and was restarted.
+    pub dropped_episodes: u64,
 }
 
 /// One ε draw from the model's preference: each learned p(ε_k) sampled (uniformly with
@@ -53,19 +56,13 @@ fn draw_preference(policy: &Policy<'_>, explore: f32, rng: &mut ChaCha12Rng) -> 
 impl SnapshotActor {
     /// Resets `envs` (at least one) with episode seeds following `seed`; n-step transitions
     /// of `n_step` steps discounted by `gamma`; ε drawn uniformly with probability `explore`.
-    pub fn new(
-        mut envs: Vec<Box<dyn Env>>,
-        n_step: usize,
-        gamma: f32,
-        seed: u64,
-        explore: f32,
-    ) -> Result<Self, EnvError> {
-        let spec = envs[0].spec().clone();
+    pub fn new(mut envs: Envs, n_step: usize, gamma: f32, seed: u64, explore: f32) -> Result<Self, EnvError> {
+        let spec = envs.spec().clone();
         let mut next_seed = seed;
         let mut episodes = Vec::with_capacity(envs.len());
-        for env in envs.iter_mut() {
+        for i in 0..envs.len() {
             next_seed += 1;
-            let obs = env.reset(next_seed)?;
+            let obs = envs.reset(i, next_seed)?;
             episodes.push(EpisodeState::new(obs, n_step, gamma, spec.objectives.len()));
         }
         Ok(SnapshotActor {
@@ -78,6 +75,7 @@ impl SnapshotActor {
             scratch: Vec::new(),
             mean: vec![0.0; spec.action_dim],
             std: vec![0.0; spec.action_dim],
+            dropped_episodes: 0,
             spec,
         })
     }
@@ -106,43 +104,68 @@ impl SnapshotActor {
     }
 
     /// One step of every environment with `policy` (the one last [`SnapshotActor::adopt`]ed):
-    /// completed transitions go to `out`, returns of ended episodes to `finished`.
+    /// completed transitions go to `out`, returns of ended episodes to `finished`. Returns the
+    /// environment steps taken: none when a `gym:` worker failed (its episodes are dropped and
+    /// started again).
     pub fn step(
         &mut self,
         policy: &Policy<'_>,
         out: &mut Vec<Transition>,
         finished: &mut Vec<Vec<f32>>,
-    ) -> Result<(), SnapshotActorError> {
-        let policy_error = |e: &dyn std::fmt::Display| SnapshotActorError::Policy(e.to_string());
+    ) -> Result<u64, SnapshotActorError> {
+        let mut actions = Vec::with_capacity(self.envs.len());
         for i in 0..self.envs.len() {
-            let pref = policy.preference(&self.prefs[i]).map_err(|e| policy_error(&e))?;
-            policy
-                .gaussian(
-                    &self.episodes[i].obs,
-                    &pref,
-                    &mut self.scratch,
-                    &mut self.mean,
-                    &mut self.std,
-                )
-                .map_err(|e| policy_error(&e))?;
-            let spec = &self.spec;
-            let action: Vec<f32> = (0..spec.action_dim)
-                .map(|d| {
-                    let xi: f32 = self.rng.sample(StandardNormal);
-                    (self.mean[d] + self.std[d] * xi).clamp(spec.action_low[d], spec.action_high[d])
-                })
-                .collect();
-            let step = self.envs[i].step(&action)?;
+            actions.push(self.sample_action(policy, i)?);
+        }
+        let steps = match self.envs.step(&actions)? {
+            Stepped::Steps(steps) => steps,
+            Stepped::Dropped(_) => {
+                self.dropped_episodes += self.envs.len() as u64;
+                for i in 0..self.envs.len() {
+                    self.begin_episode(policy, i)?;
+                }
+                return Ok(0);
+            }
+        };
+        for (i, (action, step)) in actions.into_iter().zip(steps).enumerate() {
             let (transitions, ended) = self.episodes[i].record(action, step);
             out.extend(transitions);
             if let Some(r) = ended {
                 finished.push(r);
-                self.next_seed += 1;
-                let obs = self.envs[i].reset(self.next_seed)?;
-                self.episodes[i].begin(obs);
-                self.prefs[i] = draw_preference(policy, self.explore, &mut self.rng);
+                self.begin_episode(policy, i)?;
             }
         }
+        Ok(self.envs.len() as u64)
+    }
+
+    /// An action for environment `i`, sampled from the policy's Gaussian and clipped.
+    fn sample_action(&mut self, policy: &Policy<'_>, i: usize) -> Result<Vec<f32>, SnapshotActorError> {
+        let policy_error = |e: &dyn std::fmt::Display| SnapshotActorError::Policy(e.to_string());
+        let pref = policy.preference(&self.prefs[i]).map_err(|e| policy_error(&e))?;
+        policy
+            .gaussian(
+                &self.episodes[i].obs,
+                &pref,
+                &mut self.scratch,
+                &mut self.mean,
+                &mut self.std,
+            )
+            .map_err(|e| policy_error(&e))?;
+        let spec = &self.spec;
+        Ok((0..spec.action_dim)
+            .map(|d| {
+                let xi: f32 = self.rng.sample(StandardNormal);
+                (self.mean[d] + self.std[d] * xi).clamp(spec.action_low[d], spec.action_high[d])
+            })
+            .collect())
+    }
+
+    /// Starts environment `i`'s next episode, with its next seed and a new ε.
+    fn begin_episode(&mut self, policy: &Policy<'_>, i: usize) -> Result<(), SnapshotActorError> {
+        self.next_seed += 1;
+        let obs = self.envs.reset(i, self.next_seed)?;
+        self.episodes[i].begin(obs);
+        self.prefs[i] = draw_preference(policy, self.explore, &mut self.rng);
         Ok(())
     }
 }

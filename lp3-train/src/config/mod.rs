@@ -224,6 +224,64 @@ pub struct TrainConfig {
     pub eval_every: usize,
     /// Episodes per evaluation of `eval_every`.
     pub eval_every_episodes: usize,
+
+    // --- a gym: task's workers ---
+    /// How a `gym:ID` task is built and run (`[gym]`; unused by the other tasks).
+    #[serde(skip_serializing_if = "GymConfig::is_default")]
+    pub gym: GymConfig,
+}
+
+/// How a `gym:ID` task's Python workers run: the `[gym]` table of a config file (the keyword
+/// arguments of `gymnasium.make` in `[gym.make]`). A task spec's `key=value` parts and
+/// `reward_bounds=` land here too.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GymConfig {
+    /// Keyword arguments of `gymnasium.make`.
+    pub make: std::collections::BTreeMap<String, serde_json::Value>,
+    /// The interpreter (default: `LP3_PYTHON`, else the project's venv).
+    pub python: Option<std::path::PathBuf>,
+    /// Seconds one step of a worker's environments may take before the worker counts as hung.
+    pub step_timeout_s: f64,
+    /// Worker faults in a row after which the run stops instead of restarting the worker.
+    pub max_faults: usize,
+    /// Per-step reward bounds per objective (`name = [low, high]`); the others are measured.
+    pub reward_bounds: std::collections::BTreeMap<String, (f32, f32)>,
+    /// Random-action steps that measure the reward bounds not given.
+    pub probe_steps: usize,
+}
+
+impl Default for GymConfig {
+    fn default() -> Self {
+        let o = crate::env::gym::GymOptions::default();
+        GymConfig {
+            make: o.kwargs,
+            python: o.python,
+            step_timeout_s: o.step_timeout_s,
+            max_faults: o.max_faults,
+            reward_bounds: o.reward_bounds,
+            probe_steps: o.probe_steps,
+        }
+    }
+}
+
+impl GymConfig {
+    fn is_default(&self) -> bool {
+        *self == GymConfig::default()
+    }
+
+    /// The options lp3-env runs the workers with (the probe seeded by the run's seed).
+    pub fn options(&self, seed: u64) -> crate::env::gym::GymOptions {
+        crate::env::gym::GymOptions {
+            kwargs: self.make.clone(),
+            python: self.python.clone(),
+            step_timeout_s: self.step_timeout_s,
+            max_faults: self.max_faults,
+            reward_bounds: self.reward_bounds.clone(),
+            probe_steps: self.probe_steps,
+            probe_seed: seed,
+        }
+    }
 }
 
 impl Default for TrainConfig {
@@ -284,6 +342,7 @@ impl Default for TrainConfig {
             fitness_episodes: 2,
             eval_every: 0,
             eval_every_episodes: 2,
+            gym: GymConfig::default(),
         }
     }
 }
@@ -422,7 +481,34 @@ impl TrainConfig {
         self.validate_data()?;
         self.validate_networks()?;
         self.validate_improvement()?;
-        self.validate_preference()
+        self.validate_preference()?;
+        self.validate_gym()
+    }
+
+    fn validate_gym(&self) -> Result<(), ConfigError> {
+        let g = &self.gym;
+        if !(g.step_timeout_s.is_finite() && g.step_timeout_s > 0.0) {
+            return bad(
+                "gym.step_timeout_s",
+                &g.step_timeout_s,
+                "must be a positive number of seconds",
+            );
+        }
+        if g.max_faults == 0 {
+            return bad("gym.max_faults", &0, "must be at least 1");
+        }
+        if let Some((name, (lo, hi))) = g
+            .reward_bounds
+            .iter()
+            .find(|(_, (lo, hi))| lo.partial_cmp(hi) != Some(std::cmp::Ordering::Less))
+        {
+            return bad(
+                "gym.reward_bounds",
+                &format!("{name} = [{lo}, {hi}]"),
+                "each objective's low must be below its high",
+            );
+        }
+        Ok(())
     }
 
     fn validate_run(&self) -> Result<(), ConfigError> {

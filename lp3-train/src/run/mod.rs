@@ -200,8 +200,20 @@ pub struct Summary {
 pub fn task_spec(cfg: &TrainConfig, constraints: &[Constraint]) -> Result<TaskSpec, EnvError> {
     let mut task = TaskSpec::named(&cfg.task);
     task.options.safety_coeff = cfg.safety_coeff;
+    task.gym = cfg.gym.options(cfg.seed);
     if !cfg.objectives.is_empty() {
         task.objectives = Some(cfg.objectives.clone());
+    } else if task.gym_id().is_some() && !constraints.is_empty() {
+        // The env's first objective and the constrained ones (an `info:` objective exists
+        // only when named, so the env's own list cannot be filtered).
+        let first = task.make()?.spec().objectives[0].to_owned();
+        let mut keep = vec![first];
+        for c in constraints {
+            if !keep.contains(&c.objective) {
+                keep.push(c.objective.clone());
+            }
+        }
+        task.objectives = Some(keep);
     } else if !constraints.is_empty() {
         let full = task.make()?.spec().clone();
         if constraints

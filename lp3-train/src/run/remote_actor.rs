@@ -193,11 +193,8 @@ fn build_actor(info: &RunInfo, opts: &ActorOptions) -> Result<SnapshotActor, Rem
     let count = opts
         .envs
         .unwrap_or_else(|| cfg.env_steps_per_update.div_ceil(cfg.actors.max(1)));
-    let envs = (0..count)
-        .map(|_| task.make())
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| refuse(e.to_string()))?;
-    let spec = envs[0].spec();
+    let envs = crate::env::batch::Envs::make(&task, count).map_err(|e| refuse(e.to_string()))?;
+    let spec = envs.spec();
     let here = Dims {
         obs: spec.obs_dim as u32,
         action: spec.action_dim as u32,
@@ -282,8 +279,7 @@ impl RemoteActor {
         {
             let policy = Policy::from_bytes(&current.model).expect("checked when adopted");
             while transitions.len() < self.info.entry_transitions as usize {
-                self.actor.step(&policy, &mut transitions, &mut episodes)?;
-                env_steps += self.actor.len() as u32;
+                env_steps += self.actor.step(&policy, &mut transitions, &mut episodes)? as u32;
             }
         }
         let header = Header {

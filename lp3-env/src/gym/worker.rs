@@ -1,0 +1,212 @@
+//! One Python worker process and its pipe: spawn, the hello, framed replies read by a thread so
+//! that a step can time out, and kill.
+
+use super::{Fault, FaultKind, GymError, GymOptions, WorkerSpec};
+use std::io::{Read, Write};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::time::Duration;
+
+/// The worker's source, run with `python -u -c`.
+const SOURCE: &str = include_str!("../../python/lp3_gym_worker.py");
+
+/// How long building the environments and the probe may take.
+const HELLO_TIMEOUT: Duration = Duration::from_secs(300);
+
+/// A reply frame: its tag and payload; `None` when the pipe closed.
+type Frame = Option<(u8, Vec<u8>)>;
+
+/// A running worker.
+pub(super) struct Worker {
+    child: Child,
+    stdin: ChildStdin,
+    frames: Receiver<Frame>,
+    timeout: Duration,
+}
+
+/// A worker's error frame.
+#[derive(serde::Deserialize)]
+struct ErrorFrame {
+    env: Option<usize>,
+    kind: String,
+    message: String,
+    traceback: String,
+}
+
+fn read_frame(out: &mut impl Read) -> Frame {
+    let mut head = [0u8; 5];
+    out.read_exact(&mut head).ok()?;
+    let len = u32::from_le_bytes([head[1], head[2], head[3], head[4]]) as usize;
+    let mut payload = vec![0u8; len];
+    out.read_exact(&mut payload).ok()?;
+    Some((head[0], payload))
+}
+
+impl Worker {
+    /// Starts a worker for `envs` environments of `id` and reads its spec.
+    pub(super) fn spawn(
+        id: &str,
+        options: &GymOptions,
+        envs: usize,
+        objectives: Option<&[String]>,
+    ) -> Result<(Worker, WorkerSpec), GymError> {
+        let python = options.python();
+        let settings = serde_json::json!({
+            "id": id,
+            "kwargs": options.kwargs_json(),
+            "envs": envs,
+            "objectives": objectives,
+            "seed": options.probe_seed,
+            "probe_steps": options.probe_steps,
+            "reward_bounds": options.reward_bounds.iter().map(|(k, v)| (k.clone(), [v.0, v.1])).collect::<std::collections::BTreeMap<_, _>>(),
+        });
+        let mut child = Command::new(&python)
+            .args(["-u", "-c", SOURCE])
+            .arg(settings.to_string())
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(|source| GymError::Spawn {
+                python: python.clone(),
+                source,
+            })?;
+        let stdin = child.stdin.take().expect("piped above");
+        let mut stdout = child.stdout.take().expect("piped above");
+        let (send, frames) = std::sync::mpsc::channel();
+        std::thread::spawn(move || loop {
+            let frame = read_frame(&mut stdout);
+            let end = frame.is_none();
+            if send.send(frame).is_err() || end {
+                return;
+            }
+        });
+        let mut worker = Worker {
+            child,
+            stdin,
+            frames,
+            timeout: Duration::from_secs_f64(options.step_timeout_s),
+        };
+        let spec = match worker.receive(HELLO_TIMEOUT) {
+            Ok((b'H', body)) => {
+                serde_json::from_slice::<WorkerSpec>(&body).map_err(|e| GymError::Protocol {
+                    detail: format!("the worker's spec does not parse: {e}"),
+                })?
+            }
+            Ok((tag, _)) => {
+                return Err(GymError::Protocol {
+                    detail: format!("expected the spec, got frame {:?}", tag as char),
+                })
+            }
+            Err(fault) => {
+                return Err(match fault.kind {
+                    FaultKind::Refused => GymError::Refused {
+                        reason: fault.message,
+                    },
+                    _ => GymError::Make { fault },
+                })
+            }
+        };
+        Ok((worker, spec))
+    }
+
+    /// Reads the next frame; an error frame, a closed pipe or a timeout is a [`Fault`].
+    fn receive(&mut self, timeout: Duration) -> Result<(u8, Vec<u8>), Fault> {
+        match self.frames.recv_timeout(timeout) {
+            Ok(Some((b'E', body))) => {
+                let e: ErrorFrame = serde_json::from_slice(&body).map_err(|e| Fault {
+                    env: None,
+                    kind: FaultKind::Protocol,
+                    message: format!("an error frame that does not parse: {e}"),
+                    traceback: String::new(),
+                })?;
+                let _ = self.child.wait();
+                Err(Fault {
+                    env: e.env,
+                    kind: FaultKind::from_worker(&e.kind),
+                    message: e.message,
+                    traceback: e.traceback,
+                })
+            }
+            Ok(Some(frame)) => Ok(frame),
+            Ok(None) | Err(RecvTimeoutError::Disconnected) => {
+                let status = self
+                    .child
+                    .wait()
+                    .map(|s| s.to_string())
+                    .unwrap_or_else(|e| e.to_string());
+                Err(Fault {
+                    env: None,
+                    kind: FaultKind::Died,
+                    message: format!("the worker process ended ({status})"),
+                    traceback: String::new(),
+                })
+            }
+            Err(RecvTimeoutError::Timeout) => {
+                self.kill();
+                Err(Fault {
+                    env: None,
+                    kind: FaultKind::Hung,
+                    message: format!("no reply within {:.1} s", timeout.as_secs_f64()),
+                    traceback: String::new(),
+                })
+            }
+        }
+    }
+
+    fn send(&mut self, message: &[u8]) -> Result<(), Fault> {
+        self.stdin.write_all(message).map_err(|e| Fault {
+            env: None,
+            kind: FaultKind::Died,
+            message: format!("cannot write to the worker ({e})"),
+            traceback: String::new(),
+        })
+    }
+
+    /// The reply to `message`, checked to be `tag` with `len` bytes.
+    pub(super) fn request(&mut self, message: &[u8], tag: u8, len: usize) -> Result<Vec<u8>, Fault> {
+        self.send(message)?;
+        let (got, body) = self.receive(self.timeout)?;
+        if got != tag || body.len() != len {
+            self.kill();
+            return Err(Fault {
+                env: None,
+                kind: FaultKind::Protocol,
+                message: format!(
+                    "expected frame {:?} of {len} bytes, got {:?} of {}",
+                    tag as char,
+                    got as char,
+                    body.len()
+                ),
+                traceback: String::new(),
+            });
+        }
+        Ok(body)
+    }
+
+    /// Ends the process at once.
+    pub(super) fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// The worker's process id (for tests that kill it).
+    pub(super) fn pid(&self) -> u32 {
+        self.child.id()
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        let _ = self.stdin.write_all(b"Q");
+        let _ = self.stdin.flush();
+        // A worker that does not quit promptly is killed.
+        for _ in 0..50 {
+            if matches!(self.child.try_wait(), Ok(Some(_))) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        self.kill();
+    }
+}

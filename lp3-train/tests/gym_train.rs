@@ -1,0 +1,191 @@
+//! Training on a Gymnasium environment of the test's own, written into a temporary module and
+//! named `gym:lp3_test_envs:Point-v0` (a constrained problem with a known optimum): inline, with
+//! an actor thread while the env fails, and fed by a remote `lp3 actor` over a real Redis.
+
+use lp3_tests::redis_server::RedisServer;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("lp3-gym-train-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The test's own Gymnasium module, written into `dir`.
+fn write_module(dir: &Path) {
+    std::fs::write(
+        dir.join("lp3_test_envs.py"),
+        include_str!("../../lp3-env/tests/gym/lp3_test_envs.py"),
+    )
+    .unwrap();
+}
+
+/// `lp3` with the module's folder on the workers' PYTHONPATH.
+fn lp3(dir: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_lp3"));
+    c.env("PYTHONPATH", dir);
+    c
+}
+
+/// A config for Point-v0 under `-info:speed_cost <op> -2.5`.
+fn config(dir: &Path, extra: &str) -> PathBuf {
+    let path = dir.join("run.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "task = \"gym:lp3_test_envs:Point-v0\"\nalgo = \"mo-mpo\"\n\
+             replay_min = 400\neval_every = 0\neval_episodes = 4\nbatch = 128\n\
+             policy_hidden = [32, 32]\ncritic_hidden = [64, 64]\n\
+             preference_fitness = \"episodes\"\nfitness_every = 100\nfitness_episodes = 4\n{extra}"
+        ),
+    )
+    .unwrap();
+    path
+}
+
+fn finish(out: Output, what: &str) -> (String, String) {
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    );
+    assert!(
+        out.status.success(),
+        "{what} failed: {}\n{stdout}\n{stderr}",
+        out.status
+    );
+    (stdout, stderr)
+}
+
+fn summary(run: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap()
+}
+
+/// The evaluated policy's (task, cost) returns.
+fn returns(s: &serde_json::Value) -> (f64, f64) {
+    let r = &s["evaluation"]["policies"][0]["returns"];
+    (
+        r["task"].as_f64().unwrap(),
+        r["-info:speed_cost"].as_f64().unwrap(),
+    )
+}
+
+/// LP3[MO-MPO] trained at the constraint's boundary (`== -2.5`) reaches the known optimum:
+/// the cost within 0.5 of -2.5, the task on the front `sqrt(10 |cost|)` within 5 % and within
+/// 20 % of the optimum's 5.
+#[test]
+fn mo_mpo_reaches_the_known_constrained_optimum_of_a_users_gym_env() {
+    let dir = tmp("optimum");
+    write_module(&dir);
+    let cfg = config(
+        &dir,
+        "constraints = [\"-info:speed_cost==-2.5\"]\nsteps = 6000\nactors = 0\nenv_steps_per_update = 4\nseed = 1\n",
+    );
+    let run = dir.join("run");
+    let out = lp3(&dir)
+        .args(["train", "--quiet", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    finish(out, "lp3 train");
+    let s = summary(&run);
+    assert_eq!(s["task"], "gym:lp3_test_envs:Point-v0");
+    let (task, cost) = returns(&s);
+    assert!(
+        (cost + 2.5).abs() <= 0.5,
+        "cost {cost} is not within 0.5 of -2.5 (task {task})"
+    );
+    let front = (10.0 * cost.abs()).sqrt();
+    assert!(
+        task >= 0.95 * front,
+        "task {task} is below the front's {front} at cost {cost}"
+    );
+    assert!(task >= 4.0, "task {task} is more than 20 % below the optimum's 5");
+    // The exported file names the task and its objectives; `lp3 eval` steps the Python env.
+    let out = lp3(&dir)
+        .args(["eval"])
+        .arg(&run)
+        .args(["--episodes", "2"])
+        .output()
+        .unwrap();
+    let (stdout, _) = finish(out, "lp3 eval");
+    assert!(stdout.contains("-info:speed_cost"), "{stdout}");
+}
+
+/// An actor thread steps the env while it fails once with NaN: the fault is reported by name,
+/// the worker restarted, no broken transition reaches the replay (the losses stay finite, or the
+/// run would stop), and the run finishes.
+#[test]
+fn an_actor_thread_trains_through_a_failing_worker() {
+    let dir = tmp("thread");
+    write_module(&dir);
+    // Actor thread 1 of seed 5 resets with seeds from 5 * 1_000_003 + 1e9 + 1: the second
+    // episode breaks at its 4th step.
+    let cfg = config(
+        &dir,
+        "constraints = [\"-info:speed_cost>=-2.5\"]\nsteps = 600\nactors = 1\nenv_steps_per_update = 2\nseed = 5\n\
+         [gym.make]\nfault = \"nan\"\nat = 4\nfault_seed = 1005000017\n",
+    );
+    let run = dir.join("run");
+    let out = lp3(&dir)
+        .args(["train", "--quiet", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    let (_, stderr) = finish(out, "lp3 train");
+    assert!(
+        stderr.contains("worker fault 1 of 3 in a row, restarting the worker; its 2 episodes in progress are dropped: non-finite value (env"),
+        "{stderr}"
+    );
+    let s = summary(&run);
+    assert_eq!(s["learner_steps"], 600);
+    let (task, cost) = returns(&s);
+    assert!(task.is_finite() && cost.is_finite());
+}
+
+/// A remote `lp3 actor` builds the same env from the run's config (the `[gym.make]` keywords
+/// travel with it) and feeds the learner through the broker.
+#[test]
+fn a_remote_actor_trains_a_gym_task() {
+    let dir = tmp("remote");
+    write_module(&dir);
+    let server = RedisServer::start();
+    let url = format!("redis://127.0.0.1:{}/0", server.port);
+    let cfg = config(
+        &dir,
+        "constraints = [\"-info:speed_cost>=-2.5\"]\nsteps = 300\nactors = 0\nenv_steps_per_update = 2\nseed = 2\n\
+         log_every = 50\ncheckpoint_every = 100\n[gym.make]\nfault = \"none\"\n",
+    );
+    let run = dir.join("run");
+    let learner = lp3(&dir)
+        .args(["train", "--quiet", "--broker", &url, "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&run)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let actor = lp3(&dir)
+        .args([
+            "actor", "--broker", &url, "--run", "run", "--id", "a1", "--envs", "2",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    finish(learner.wait_with_output().unwrap(), "the learner");
+    finish(actor.wait_with_output().unwrap(), "the actor");
+    let s = summary(&run);
+    assert_eq!(s["learner_steps"], 300);
+    let feed = &s["broker"];
+    assert!(
+        feed["accepted"].as_u64().unwrap_or(0) > 0,
+        "no entry accepted: {feed}"
+    );
+}

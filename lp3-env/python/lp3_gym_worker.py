@@ -67,11 +67,15 @@ def check_obs_space(space, path="observation_space"):
     raise Refusal(f"{path} is {describe(space)}: lp3 takes Box, or Dict/Tuple of Box")
 
 
-def flat(space, obs):
+def flattener(space):
+    """The observation as float32 values: a Box's in C order; a Dict's or Tuple's by
+    `gymnasium.spaces.flatten` (a Dict by its sorted keys, a Tuple in order)."""
     from gymnasium import spaces
     import numpy as np
 
-    return np.asarray(spaces.flatten(space, obs), dtype=np.float32).reshape(-1)
+    if isinstance(space, spaces.Box):
+        return lambda obs: np.asarray(obs, dtype=np.float32).reshape(-1)
+    return lambda obs: np.asarray(spaces.flatten(space, obs), dtype=np.float32).reshape(-1)
 
 
 class Objectives:
@@ -87,17 +91,20 @@ class Objectives:
         return self.native + [e[0] for e in self.extra]
 
     def values(self, result):
-        import numpy as np
-
         if self.convention == "safety":
             obs, reward, cost, terminated, truncated, info = result
             values = [float(reward), -float(cost)]
+        elif self.convention == "scalar":
+            obs, reward, terminated, truncated, info = result
+            values = [float(reward)]
         else:
+            import numpy as np
+
             obs, reward, terminated, truncated, info = result
             r = np.asarray(reward, dtype=np.float64).reshape(-1)
             if r.size != len(self.native):
                 raise ValueError(f"reward has {r.size} values, the task's first step had {len(self.native)}")
-            values = [float(x) for x in r]
+            values = r.tolist()
         for name, key, sign in self.extra:
             if key not in info:
                 raise KeyError(f"objective {name}: info has no key {key!r} (keys {sorted(info)})")
@@ -243,7 +250,8 @@ def serve(channel, envs, objectives, spec):
     import numpy as np
 
     n, a, d = len(envs), spec["action_dim"], spec["obs_dim"]
-    space = envs[0].observation_space
+    flat = flattener(envs[0].observation_space)
+    dtype = envs[0].action_space.dtype
     while True:
         op = channel.read(1)
         if op == b"Q":
@@ -251,7 +259,7 @@ def serve(channel, envs, objectives, spec):
         if op == b"R":
             index, seed = struct.unpack("<IQ", channel.read(12))
             try:
-                obs = flat(space, envs[index].reset(seed=int(seed))[0])
+                obs = flat(envs[index].reset(seed=int(seed))[0])
                 if obs.size != d:
                     raise ValueError(f"reset's observation has {obs.size} values, the space has {d}")
                 check_finite(obs, "reset's observation")
@@ -260,23 +268,33 @@ def serve(channel, envs, objectives, spec):
                 return
             channel.send(b"O", obs.tobytes())
             continue
-        actions = np.frombuffer(channel.read(4 * n * a), dtype=np.float32).reshape(n, a)
+        actions = np.frombuffer(channel.read(4 * n * a), dtype=np.float32).reshape(n, a).astype(dtype, copy=False)
         obs_out = np.empty((n, d), dtype=np.float32)
         rew_out = np.empty((n, len(objectives.names)), dtype=np.float32)
         flags = np.zeros((n, 2), dtype=np.uint8)
         for i, env in enumerate(envs):
             try:
-                obs, values, terminated, truncated = objectives.values(env.step(actions[i].astype(env.action_space.dtype)))
-                obs = flat(space, obs)
+                obs, values, terminated, truncated = objectives.values(env.step(actions[i]))
+                obs = flat(obs)
                 if obs.size != d:
                     raise ValueError(f"step's observation has {obs.size} values, the space has {d}")
-                check_finite(obs, "step's observation")
-                check_finite(values, "step's objectives")
             except Exception as exc:  # reported to lp3 with its traceback
                 channel.error(i, kind(exc), exc)
                 return
             obs_out[i], rew_out[i], flags[i] = obs, values, (terminated, truncated)
-        channel.send(b"T", obs_out.tobytes() + rew_out.tobytes() + flags.tobytes())
+        # Finite values checked over the whole batch at once; the first bad env is named.
+        if np.isfinite(obs_out).all() and np.isfinite(rew_out).all():
+            channel.send(b"T", b"".join((obs_out.data, rew_out.data, flags.data)))
+            continue
+        for what, values in (("step's observation", obs_out), ("step's objectives", rew_out)):
+            bad = ~np.isfinite(values).all(axis=1)
+            if bad.any():
+                i = int(np.argmax(bad))
+                try:
+                    check_finite(values[i], what)
+                except FloatingPointError as exc:
+                    channel.error(i, kind(exc), exc)
+                    return
 
 
 def kind(exc):

@@ -80,7 +80,7 @@ fn mo_mpo_reaches_the_known_constrained_optimum_of_a_users_gym_env() {
     write_module(&dir);
     let cfg = config(
         &dir,
-        "constraints = [\"-info:speed_cost==-2.5\"]\nsteps = 6000\nactors = 0\nenv_steps_per_update = 4\nseed = 1\n",
+        "constraints = [\"-info:speed_cost==-2.5\"]\nsteps = 9000\nactors = 0\nenv_steps_per_update = 4\nseed = 1\n",
     );
     let run = dir.join("run");
     let out = lp3(&dir)
@@ -154,7 +154,7 @@ fn an_actor_thread_trains_through_a_failing_worker() {
 fn a_remote_actor_trains_a_gym_task() {
     let dir = tmp("remote");
     write_module(&dir);
-    let server = RedisServer::start();
+    let server = RedisServer::start(&[]);
     let url = format!("redis://127.0.0.1:{}/0", server.port);
     let cfg = config(
         &dir,

@@ -1,7 +1,8 @@
 //! `cargo xtask bench runtime|learner|env`. runtime: per-inference latency of lp3-runtime beside candle, a plain
 //! nalgebra version, and two physical bounds measured on this machine (see `bench/`).
 //! learner: updates/s and the E-step FLOP rate (see `lp3-train/benches/learner.rs`).
-//! env: Control Suite steps/s beside a raw `mj_step` loop and dm_control (`lp3-env/benches/env.rs`).
+//! env: Control Suite steps/s beside a raw `mj_step` loop and dm_control (`lp3-env/benches/env.rs`),
+//! and a Gymnasium env through the `gym:` bridge beside a plain Python loop (`benches/gym_bridge.rs`).
 //! broker: transitions/s through Redis beside an in-process actor thread, and the learner's
 //! updates/s with 0, 1 and 2 actor processes (`lp3-train/benches/broker.rs`).
 //! mcu: instructions per inference and per multiply-accumulate on the emulated Cortex-M4F,
@@ -22,7 +23,8 @@ pub fn run(args: &[String]) -> Result {
         Some("learner") => cmd::run(cmd::cargo().args(["bench", "-p", "lp3-train", "--bench", "learner"])),
         Some("env") => {
             crate::setup::run()?;
-            cmd::run(cmd::cargo().args(["bench", "-p", "lp3-env", "--bench", "env"]))
+            cmd::run(cmd::cargo().args(["bench", "-p", "lp3-env", "--bench", "env"]))?;
+            cmd::run(cmd::cargo().args(["bench", "-p", "lp3-env", "--bench", "gym_bridge"]))
         }
         Some("broker") => {
             crate::setup::run()?;

@@ -113,6 +113,10 @@ pub const PYTEST: &str = "9.2.0";
 pub const GYMNASIUM: &str = "1.4.0";
 /// pymoo release whose hypervolume checks `lp3 front`'s.
 pub const PYMOO: &str = "0.6.2";
+/// imageio, which Gymnasium's MuJoCo environments import (the `gym:` bridge's benchmark).
+pub const IMAGEIO: &str = "2.38.1";
+/// MO-Gymnasium, whose vector rewards the `gym:` bridge reads (its tests).
+pub const MO_GYMNASIUM: &str = "1.3.2";
 
 /// The ignored folder the Python-side dependencies go into.
 pub fn deps_dir() -> std::path::PathBuf {
@@ -192,11 +196,12 @@ fn python_deps() -> Result {
 }
 
 /// The venv's packages for the ONNX tests (onnx's checker and onnxruntime) and the Python
-/// package (maturin, pytest, gymnasium for its example) and pymoo (the front's hypervolume),
-/// installed once per set of versions.
+/// package (maturin, pytest, gymnasium for its example and the `gym:` tasks), pymoo (the
+/// front's hypervolume), imageio (Gymnasium's MuJoCo envs) and MO-Gymnasium, installed once per
+/// set of versions.
 fn venv_extras(venv: &std::path::Path) -> Result {
     let marker = venv.join(format!(
-        ".lp3-onnx-{ONNX}-onnxruntime-{ONNXRUNTIME}-maturin-{MATURIN}-pytest-{PYTEST}-gymnasium-{GYMNASIUM}-pymoo-{PYMOO}"
+        ".lp3-onnx-{ONNX}-onnxruntime-{ONNXRUNTIME}-maturin-{MATURIN}-pytest-{PYTEST}-gymnasium-{GYMNASIUM}-pymoo-{PYMOO}-imageio-{IMAGEIO}-mo-gymnasium-{MO_GYMNASIUM}"
     ));
     if !marker.exists() {
         cmd::run(
@@ -206,7 +211,9 @@ fn venv_extras(venv: &std::path::Path) -> Result {
                 .arg(format!("maturin=={MATURIN}"))
                 .arg(format!("pytest=={PYTEST}"))
                 .arg(format!("gymnasium=={GYMNASIUM}"))
-                .arg(format!("pymoo=={PYMOO}")),
+                .arg(format!("pymoo=={PYMOO}"))
+                .arg(format!("imageio=={IMAGEIO}"))
+                .arg(format!("mo-gymnasium=={MO_GYMNASIUM}")),
         )?;
         std::fs::write(&marker, b"").map_err(|e| Error::Check(format!("{}: {e}", marker.display())))?;
     }

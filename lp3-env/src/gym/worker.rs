@@ -1,11 +1,12 @@
-//! One Python worker process and its pipe: spawn, the hello, framed replies read by a thread so
-//! that a step can time out, and kill.
+//! One Python worker process and its pipe: spawn, the hello, framed replies read with a
+//! deadline (`poll` on the pipe, so that a step can time out without a reader thread's wake-up
+//! per message), and kill.
 
 use super::{Fault, FaultKind, GymError, GymOptions, WorkerSpec};
 use std::io::{Read, Write};
-use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::mpsc::{Receiver, RecvTimeoutError};
-use std::time::Duration;
+use std::os::fd::AsRawFd;
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::time::{Duration, Instant};
 
 /// The worker's source, run with `python -u -c`.
 const SOURCE: &str = include_str!("../../python/lp3_gym_worker.py");
@@ -13,15 +14,18 @@ const SOURCE: &str = include_str!("../../python/lp3_gym_worker.py");
 /// How long building the environments and the probe may take.
 const HELLO_TIMEOUT: Duration = Duration::from_secs(300);
 
-/// A reply frame: its tag and payload; `None` when the pipe closed.
-type Frame = Option<(u8, Vec<u8>)>;
-
 /// A running worker.
 pub(super) struct Worker {
     child: Child,
     stdin: ChildStdin,
-    frames: Receiver<Frame>,
+    stdout: ChildStdout,
     timeout: Duration,
+}
+
+/// Why a read ended early.
+enum ReadEnd {
+    Closed,
+    Timeout,
 }
 
 /// A worker's error frame.
@@ -33,13 +37,36 @@ struct ErrorFrame {
     traceback: String,
 }
 
-fn read_frame(out: &mut impl Read) -> Frame {
-    let mut head = [0u8; 5];
-    out.read_exact(&mut head).ok()?;
-    let len = u32::from_le_bytes([head[1], head[2], head[3], head[4]]) as usize;
-    let mut payload = vec![0u8; len];
-    out.read_exact(&mut payload).ok()?;
-    Some((head[0], payload))
+/// Fills `buf` from `out` before `deadline`.
+fn read_by(out: &mut ChildStdout, buf: &mut [u8], deadline: Instant) -> Result<(), ReadEnd> {
+    let mut filled = 0;
+    while filled < buf.len() {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let mut fd = libc::pollfd {
+            fd: out.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ms = left.as_millis().min(i32::MAX as u128) as i32;
+        // SAFETY: one valid pollfd for the duration of the call.
+        let ready = unsafe { libc::poll(&mut fd, 1, ms) };
+        if ready == 0 {
+            return Err(ReadEnd::Timeout);
+        }
+        if ready < 0 {
+            if std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted {
+                continue;
+            }
+            return Err(ReadEnd::Closed);
+        }
+        match out.read(&mut buf[filled..]) {
+            Ok(0) => return Err(ReadEnd::Closed),
+            Ok(n) => filled += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(_) => return Err(ReadEnd::Closed),
+        }
+    }
+    Ok(())
 }
 
 impl Worker {
@@ -72,19 +99,11 @@ impl Worker {
                 source,
             })?;
         let stdin = child.stdin.take().expect("piped above");
-        let mut stdout = child.stdout.take().expect("piped above");
-        let (send, frames) = std::sync::mpsc::channel();
-        std::thread::spawn(move || loop {
-            let frame = read_frame(&mut stdout);
-            let end = frame.is_none();
-            if send.send(frame).is_err() || end {
-                return;
-            }
-        });
+        let stdout = child.stdout.take().expect("piped above");
         let mut worker = Worker {
             child,
             stdin,
-            frames,
+            stdout,
             timeout: Duration::from_secs_f64(options.step_timeout_s),
         };
         let spec = match worker.receive(HELLO_TIMEOUT) {
@@ -112,8 +131,18 @@ impl Worker {
 
     /// Reads the next frame; an error frame, a closed pipe or a timeout is a [`Fault`].
     fn receive(&mut self, timeout: Duration) -> Result<(u8, Vec<u8>), Fault> {
-        match self.frames.recv_timeout(timeout) {
-            Ok(Some((b'E', body))) => {
+        let deadline = Instant::now() + timeout;
+        let mut head = [0u8; 5];
+        let mut body = Vec::new();
+        let read = read_by(&mut self.stdout, &mut head, deadline).and_then(|()| {
+            body.resize(
+                u32::from_le_bytes([head[1], head[2], head[3], head[4]]) as usize,
+                0,
+            );
+            read_by(&mut self.stdout, &mut body, deadline)
+        });
+        match read {
+            Ok(()) if head[0] == b'E' => {
                 let e: ErrorFrame = serde_json::from_slice(&body).map_err(|e| Fault {
                     env: None,
                     kind: FaultKind::Protocol,
@@ -128,8 +157,8 @@ impl Worker {
                     traceback: e.traceback,
                 })
             }
-            Ok(Some(frame)) => Ok(frame),
-            Ok(None) | Err(RecvTimeoutError::Disconnected) => {
+            Ok(()) => Ok((head[0], body)),
+            Err(ReadEnd::Closed) => {
                 let status = self
                     .child
                     .wait()
@@ -142,7 +171,7 @@ impl Worker {
                     traceback: String::new(),
                 })
             }
-            Err(RecvTimeoutError::Timeout) => {
+            Err(ReadEnd::Timeout) => {
                 self.kill();
                 Err(Fault {
                     env: None,

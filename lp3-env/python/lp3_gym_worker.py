@@ -37,9 +37,10 @@ def make_env(env_id, kwargs):
     module, _, name = env_id.rpartition(":")
     if module:
         mod = __import__(module, fromlist=["make"])
-        # Safety-Gymnasium keeps its own registry and `make`; other modules register theirs
-        # with Gymnasium's when imported.
-        if name not in gymnasium.registry and callable(getattr(mod, "make", None)):
+        # A module with its own `make` (Safety-Gymnasium, MO-Gymnasium) builds its envs with
+        # their own wrappers (Safety-Gymnasium's time limit passes six values on); other
+        # modules register theirs with Gymnasium's registry when imported.
+        if callable(getattr(mod, "make", None)):
             return mod.make(name, **kwargs)
     # Gymnasium's passive checker refuses Safety-Gymnasium's six-value step and warns on
     # vector rewards: off unless the user asks for it.
@@ -150,7 +151,8 @@ def read_objectives(env, result, wanted):
 
 def probe_bounds(env, objectives, obs_space, steps, seed):
     """Per-step reward bounds measured over `steps` random-action steps, widened by half the
-    range on each side (the critic's support must hold every return it will see)."""
+    range on each side (the critic's support must hold every return it will see); a value that
+    stayed constant is widened by one unit (or its own size) either side."""
     env.action_space.seed(seed)
     env.reset(seed=seed)
     k = len(objectives.names)
@@ -163,7 +165,12 @@ def probe_bounds(env, objectives, obs_space, steps, seed):
             env.reset()
     bounds = []
     for a, b in zip(lo, hi):
-        pad = max(0.5 * (b - a), 0.1 * max(abs(a), abs(b)), 1e-3)
+        if b - a < 1e-6:
+            # Constant over the probe (a sparse cost never met, say): its scale is unknown, so
+            # it is taken as at least one unit either side.
+            pad = max(1.0, abs(a))
+        else:
+            pad = max(0.5 * (b - a), 0.1 * max(abs(a), abs(b)))
         bounds.append([a - pad, b + pad])
     return bounds
 

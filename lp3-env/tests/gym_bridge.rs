@@ -258,3 +258,79 @@ fn faults_in_a_row_stop_with_the_last_one() {
         other => panic!("expected the limit, got {other:?}"),
     }
 }
+
+/// MO-Gymnasium's own `mo-hopper-v5` (the project's venv): one objective per reward component.
+#[test]
+fn mo_gymnasium_vector_rewards_are_objectives() {
+    let mut t: TaskSpec = "gym:mo_gymnasium:mo-hopper-v5".parse().unwrap();
+    t.gym.probe_steps = 20;
+    let mut envs = Envs::make(&t, 2).unwrap();
+    assert_eq!(envs.spec().objectives, ["r0", "r1", "r2"]);
+    assert_eq!(
+        (
+            envs.spec().obs_dim,
+            envs.spec().action_dim,
+            envs.spec().episode_len
+        ),
+        (11, 3, 1000)
+    );
+    envs.reset(0, 0).unwrap();
+    envs.reset(1, 1).unwrap();
+    let s = steps(&mut envs, &[vec![0.5, -0.5, 0.1], vec![0.0; 3]]);
+    assert!(s
+        .iter()
+        .all(|s| s.rewards.len() == 3 && s.rewards.iter().all(|r| r.is_finite())));
+    // The energy component (r2) is minus the control cost: more for the larger action.
+    assert!(s[0].rewards[2] < s[1].rewards[2], "{:?}", s);
+}
+
+/// Safety-Gymnasium's own `SafetyPointGoal1-v0` in its venv (`cargo xtask setup` builds it
+/// with a CPython 3.10; where there is none, setup leaves `safety-venv.absent` saying so): a
+/// few hundred steps, objectives `task` and `cost` and the `info` cost seen.
+#[test]
+fn safety_gymnasium_point_goal_steps_with_task_and_cost() {
+    let deps = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/deps");
+    let python = deps.join("safety-venv/bin/python");
+    if !python.exists() {
+        let why = std::fs::read_to_string(deps.join("safety-venv.absent"))
+            .unwrap_or_else(|_| panic!("{} is missing: run `cargo xtask setup`", python.display()));
+        eprintln!("NOT RUN: {why}");
+        return;
+    }
+    let mut t: TaskSpec = "gym:safety_gymnasium:SafetyPointGoal1-v0,objectives=task+cost+-info:cost_hazards"
+        .parse()
+        .unwrap();
+    t.gym.python = Some(python);
+    t.gym.probe_steps = 100;
+    let mut envs = Envs::make(&t, 2).unwrap();
+    let spec = envs.spec().clone();
+    assert_eq!(spec.objectives, ["task", "cost", "-info:cost_hazards"]);
+    assert_eq!((spec.obs_dim, spec.action_dim, spec.episode_len), (60, 2, 1000));
+    // The cost, never met by the probe, still has room for a unit cost per step.
+    assert!(spec.reward_bounds[1].0 <= -1.0, "{:?}", spec.reward_bounds);
+    envs.reset(0, 1).unwrap();
+    envs.reset(1, 2).unwrap();
+    let mut totals = [[0.0f32; 3]; 2];
+    for k in 0..300 {
+        let a = (k as f32 * 0.1).sin();
+        for (i, s) in steps(&mut envs, &[vec![1.0, a], vec![a, -1.0]])
+            .iter()
+            .enumerate()
+        {
+            assert!(!s.truncated && !s.terminated);
+            for (t, r) in totals[i].iter_mut().zip(&s.rewards) {
+                *t += r;
+            }
+            // `cost` is the six-value step's cost negated; the hazards are part of it.
+            assert!(
+                s.rewards[1] <= 0.0 && s.rewards[1] <= s.rewards[2] + 1e-6,
+                "{:?}",
+                s.rewards
+            );
+        }
+    }
+    assert!(
+        totals.iter().all(|t| t[0] != 0.0),
+        "no task reward in 300 steps: {totals:?}"
+    );
+}

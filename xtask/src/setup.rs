@@ -117,6 +117,61 @@ pub const PYMOO: &str = "0.6.2";
 pub const IMAGEIO: &str = "2.38.1";
 /// MO-Gymnasium, whose vector rewards the `gym:` bridge reads (its tests).
 pub const MO_GYMNASIUM: &str = "1.3.2";
+/// Safety-Gymnasium, in a venv of its own: it pins gymnasium 0.28.1, mujoco 2.3.3 and pygame
+/// 2.1.0, and needs CPython 3.10 (pygame 2.1.0 has no 3.11 wheel, and its geometry classes
+/// are dataclasses with array defaults, which 3.11 refuses).
+pub const SAFETY_GYMNASIUM: &str = "1.0.0";
+
+/// A CPython 3.10 interpreter: `python3.10` on the PATH, else pyenv's.
+pub fn python310() -> Option<std::path::PathBuf> {
+    let works = |p: &std::path::Path| {
+        Command::new(p)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    let on_path = std::path::PathBuf::from("python3.10");
+    if works(&on_path) {
+        return Some(on_path);
+    }
+    let root = Command::new("pyenv").arg("root").output().ok()?;
+    let versions = std::path::PathBuf::from(String::from_utf8_lossy(&root.stdout).trim()).join("versions");
+    let mut found: Vec<_> = std::fs::read_dir(versions)
+        .ok()?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("3.10"))
+        })
+        .map(|p| p.join("bin/python3.10"))
+        .filter(|p| works(p))
+        .collect();
+    found.sort();
+    found.pop()
+}
+
+/// The Safety-Gymnasium venv (`target/deps/safety-venv`), when a CPython 3.10 is here.
+fn safety_venv() -> Result {
+    let venv = deps_dir().join("safety-venv");
+    let marker = venv.join(format!(".lp3-safety-gymnasium-{SAFETY_GYMNASIUM}"));
+    if marker.exists() {
+        return Ok(());
+    }
+    let absent = deps_dir().join("safety-venv.absent");
+    let Some(python) = python310() else {
+        let why = "no CPython 3.10 here (python3.10, or pyenv's): the Safety-Gymnasium venv is not built";
+        println!("setup: {why}; its test says so");
+        return std::fs::write(&absent, why).map_err(|e| Error::Check(format!("{}: {e}", absent.display())));
+    };
+    let _ = std::fs::remove_file(&absent);
+    cmd::run(Command::new(&python).args(["-m", "venv"]).arg(&venv))?;
+    cmd::run(
+        pip(venv.join("bin/python"))
+            .arg("--only-binary=:all:")
+            .arg(format!("safety-gymnasium=={SAFETY_GYMNASIUM}")),
+    )?;
+    std::fs::write(&marker, b"").map_err(|e| Error::Check(format!("{}: {e}", marker.display())))
+}
 
 /// The ignored folder the Python-side dependencies go into.
 pub fn deps_dir() -> std::path::PathBuf {
@@ -192,7 +247,8 @@ fn python_deps() -> Result {
         )?;
         std::fs::write(&marker, b"").map_err(|e| Error::Check(format!("{}: {e}", marker.display())))?;
     }
-    venv_extras(&venv)
+    venv_extras(&venv)?;
+    safety_venv()
 }
 
 /// The venv's packages for the ONNX tests (onnx's checker and onnxruntime) and the Python

@@ -20,7 +20,8 @@
 //!   each reset gets lp3's seed (`reset(seed=…)`), so a run is as reproducible as its env.
 //! * **Reward bounds** (they size the distributional critic's support): given per objective
 //!   (`reward_bounds=task:-1:1+cost:-1:0`), else measured over `probe_steps` random-action steps
-//!   at start-up and widened by half their range on each side.
+//!   at start-up and widened by half their range on each side (one unit, or the value's own
+//!   size, either side of one that stayed constant: a sparse cost the probe never met).
 //!
 //! Faults (a worker that raises, returns a non-finite value or a wrong shape, hangs past
 //! `step_timeout_s`, or dies) are reported with the env's own traceback. A [`GymBatch`] restarts

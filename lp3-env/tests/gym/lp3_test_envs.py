@@ -115,10 +115,11 @@ class Safety(gym.Env):
 
 
 def make(name, **kwargs):
-    """This module's own registry, as Safety-Gymnasium has: only `Safety-v0`."""
-    if name != "Safety-v0":
-        raise gym.error.NameNotFound(name)
-    return Safety(**kwargs)
+    """This module's own `make`, as Safety-Gymnasium has: `Safety-v0` outside Gymnasium's
+    registry, the others through it."""
+    if name == "Safety-v0":
+        return Safety(**kwargs)
+    return gym.make(name, **kwargs)
 
 
 class Discrete(Walk):

@@ -29,13 +29,13 @@ fn lp3(dir: &Path) -> Command {
     c
 }
 
-/// A config for Point-v0 under `-info:speed_cost <op> -2.5`.
+/// A config for Point-v0 (LP3[MO-MPO] unless `extra` says otherwise).
 fn config(dir: &Path, extra: &str) -> PathBuf {
     let path = dir.join("run.toml");
     std::fs::write(
         &path,
         format!(
-            "task = \"gym:lp3_test_envs:Point-v0\"\nalgo = \"mo-mpo\"\n\
+            "task = \"gym:lp3_test_envs:Point-v0\"\n\
              replay_min = 400\neval_every = 0\neval_episodes = 4\nbatch = 128\n\
              policy_hidden = [32, 32]\ncritic_hidden = [64, 64]\n\
              preference_fitness = \"episodes\"\nfitness_every = 100\nfitness_episodes = 4\n{extra}"
@@ -80,7 +80,7 @@ fn mo_mpo_reaches_the_known_constrained_optimum_of_a_users_gym_env() {
     write_module(&dir);
     let cfg = config(
         &dir,
-        "constraints = [\"-info:speed_cost==-2.5\"]\nsteps = 9000\nactors = 0\nenv_steps_per_update = 4\nseed = 1\n",
+        "algo = \"mo-mpo\"\nconstraints = [\"-info:speed_cost==-2.5\"]\nsteps = 9000\nactors = 0\nenv_steps_per_update = 4\nseed = 1\n",
     );
     let run = dir.join("run");
     let out = lp3(&dir)
@@ -126,7 +126,7 @@ fn an_actor_thread_trains_through_a_failing_worker() {
     // episode breaks at its 4th step.
     let cfg = config(
         &dir,
-        "constraints = [\"-info:speed_cost>=-2.5\"]\nsteps = 600\nactors = 1\nenv_steps_per_update = 2\nseed = 5\n\
+        "algo = \"mo-mpo\"\nconstraints = [\"-info:speed_cost>=-2.5\"]\nsteps = 600\nactors = 1\nenv_steps_per_update = 2\nseed = 5\n\
          [gym.make]\nfault = \"nan\"\nat = 4\nfault_seed = 1005000017\n",
     );
     let run = dir.join("run");
@@ -158,7 +158,7 @@ fn a_remote_actor_trains_a_gym_task() {
     let url = format!("redis://127.0.0.1:{}/0", server.port);
     let cfg = config(
         &dir,
-        "constraints = [\"-info:speed_cost>=-2.5\"]\nsteps = 300\nactors = 0\nenv_steps_per_update = 2\nseed = 2\n\
+        "algo = \"mo-mpo\"\nconstraints = [\"-info:speed_cost>=-2.5\"]\nsteps = 300\nactors = 0\nenv_steps_per_update = 2\nseed = 2\n\
          log_every = 50\ncheckpoint_every = 100\n[gym.make]\nfault = \"none\"\n",
     );
     let run = dir.join("run");
@@ -188,4 +188,55 @@ fn a_remote_actor_trains_a_gym_task() {
         feed["accepted"].as_u64().unwrap_or(0) > 0,
         "no entry accepted: {feed}"
     );
+}
+
+/// LP3[MO-MPO-D] on the user's env: `lp3 front` evaluates every support point of p(ε) through
+/// the Python env, and `lp3 pil` flies the policy on the emulated Cortex-M4F while the Python
+/// env steps here, one frame each way per step.
+#[test]
+fn front_and_pil_run_a_gym_policy() {
+    let dir = tmp("front-pil");
+    write_module(&dir);
+    let cfg = config(
+        &dir,
+        "algo = \"mo-mpo-d\"\nconstraints = [\"-info:speed_cost>=-2.5\"]\nsteps = 1000\nactors = 0\nenv_steps_per_update = 4\nseed = 3\n",
+    );
+    let run = dir.join("run");
+    let out = lp3(&dir)
+        .args(["train", "--quiet", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    finish(out, "lp3 train");
+    let out = lp3(&dir)
+        .args(["front"])
+        .arg(&run)
+        .args(["--episodes", "2", "--json"])
+        .output()
+        .unwrap();
+    let (stdout, _) = finish(out, "lp3 front");
+    let front: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let points = front["points"].as_array().unwrap();
+    assert_eq!(points.len(), 7, "one point per support point: {stdout}");
+    assert_eq!(
+        front["objectives"],
+        serde_json::json!(["task", "-info:speed_cost"])
+    );
+    std::env::set_var("PYTHONPATH", &dir);
+    let pil = lp3_train::judge::pil::PilConfig {
+        policy: run.join("policy.lp3"),
+        firmware: lp3_tests::pil_firmware::image().clone(),
+        task: None,
+        percentile: None,
+        switches: Vec::new(),
+        steps: None,
+        seed: 1,
+        faults: Vec::new(),
+        deadline_ms: Some(200),
+    };
+    let (summary, records) = lp3_train::judge::pil::run(&pil).unwrap();
+    assert_eq!(records.len(), 10, "one whole episode of the Python env");
+    assert!(summary.returns["task"].is_finite() && summary.returns["-info:speed_cost"] <= 0.0);
 }

@@ -15,7 +15,6 @@ use lp3_train::config::{Algorithm, TrainConfig};
 use lp3_train::judge::pil::{Injected, PilConfig, StepRecord};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::OnceLock;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -30,30 +29,7 @@ fn cartpole() -> PathBuf {
 
 /// The `pil` image, built once per test run.
 fn firmware() -> &'static PathBuf {
-    static ELF: OnceLock<PathBuf> = OnceLock::new();
-    ELF.get_or_init(|| {
-        let dir = root().join("firmware-example");
-        let status = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()))
-            .current_dir(&dir)
-            .env_remove("RUSTFLAGS")
-            .env_remove("CARGO_ENCODED_RUSTFLAGS")
-            // Every image of the crate embeds a model at build time; `pil` reads its own from
-            // where `lp3 pil` loads it.
-            .env("LP3_MODEL", cartpole())
-            .args([
-                "build",
-                "--release",
-                "-q",
-                "--bin",
-                "pil",
-                "--target",
-                "thumbv7em-none-eabihf",
-            ])
-            .status()
-            .expect("cargo starts");
-        assert!(status.success(), "the pil firmware builds");
-        dir.join("target/thumbv7em-none-eabihf/release/pil")
-    })
+    lp3_tests::pil_firmware::image()
 }
 
 /// The controller's deadline in these tests, ms of emulated time. Under `-icount shift=0` an

@@ -7,6 +7,7 @@
 #![doc = include_str!("../../README.md")]
 
 pub mod golden;
+pub mod pil_firmware;
 pub mod redis_server;
 pub mod reference;
 pub mod rng;

@@ -144,6 +144,7 @@ fn an_actor_thread_trains_through_a_failing_worker() {
     );
     let s = summary(&run);
     assert_eq!(s["learner_steps"], 600);
+    assert_eq!(s["dropped_episodes"], 2, "the worker's two episodes in progress");
     let (task, cost) = returns(&s);
     assert!(task.is_finite() && cost.is_finite());
 }

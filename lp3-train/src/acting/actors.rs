@@ -100,6 +100,7 @@ impl ActorPool {
             snapshot: RwLock::new((0, Arc::new(snapshot))),
             finished: Mutex::new(Vec::new()),
             env_steps: AtomicU64::new(0),
+            dropped_episodes: AtomicU64::new(0),
             stop: AtomicBool::new(false),
             finish: AtomicBool::new(false),
             error: Mutex::new(None),
@@ -227,6 +228,11 @@ impl ActorPool {
         (report, self.limiter_counts(), self.env_steps())
     }
 
+    /// Episodes the actor threads dropped when a `gym:` worker failed.
+    pub fn dropped_episodes(&self) -> u64 {
+        self.shared.dropped_episodes.load(Ordering::Relaxed)
+    }
+
     fn halt(&mut self) -> Option<FeedReport> {
         self.shared.stop.store(true, Ordering::Relaxed);
         self.shared.limiter.changed.notify_all();
@@ -275,6 +281,9 @@ fn run_actor(
                     .append(&mut finished);
             }
             shared.env_steps.fetch_add(stepped, Ordering::Relaxed);
+            if stepped == 0 {
+                shared.dropped_episodes.fetch_add(n, Ordering::Relaxed);
+            }
             let count = batch.len() as u64;
             {
                 let mut replay = shared.replay.lock().expect("replay lock");

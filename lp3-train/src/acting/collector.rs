@@ -38,6 +38,8 @@ pub struct Stopped {
     pub broker: Option<FeedReport>,
     /// Environment steps over the whole run.
     pub env_steps: u64,
+    /// Episodes dropped when a `gym:` worker failed and was restarted (this session's).
+    pub dropped_episodes: u64,
 }
 
 /// Where a resumed run's actors continue from.
@@ -232,15 +234,18 @@ impl Collector {
                 env_steps_before,
                 ..
             } => {
+                let dropped_episodes = pool.dropped_episodes();
                 let (broker, limiter, env_steps) = pool.stop();
                 Stopped {
                     limiter: Some(limiter),
                     broker,
                     env_steps: env_steps_before + env_steps,
+                    dropped_episodes,
                 }
             }
             Collector::Inline { actor, .. } => Stopped {
                 env_steps: actor.env_steps,
+                dropped_episodes: actor.dropped_episodes,
                 ..Stopped::default()
             },
         }

@@ -102,6 +102,8 @@ pub(crate) struct Shared {
     pub(crate) snapshot: RwLock<(u64, Arc<Vec<u8>>)>,
     pub(crate) finished: Mutex<Vec<Vec<f32>>>,
     pub(crate) env_steps: AtomicU64,
+    /// Episodes dropped when a `gym:` worker failed and was restarted.
+    pub(crate) dropped_episodes: AtomicU64,
     pub(crate) stop: AtomicBool,
     /// Raised by [`ActorPool::stop`]: the run ended normally (the feed tells the actors).
     pub(crate) finish: AtomicBool,

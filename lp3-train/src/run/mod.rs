@@ -192,6 +192,14 @@ pub struct Summary {
     /// accepted, dropped and why, per actor, and the transport's time.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub broker: Option<FeedReport>,
+    /// Episodes dropped when a `gym:` task's worker failed and was restarted (this session's
+    /// actors; none for other tasks).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub dropped_episodes: u64,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 /// The environment a run trains on: `cfg.task` with its options, and the objectives kept
@@ -476,6 +484,7 @@ fn start(
                 wall_seconds: run.wall_seconds,
                 timing: saved_timing(dir),
                 broker: None,
+                dropped_episodes: 0,
             };
             return Ok(Begun::Done(Box::new((learner, finished))));
         }
@@ -631,6 +640,7 @@ fn train_or_resume(
             stopped.limiter,
         ),
         broker: stopped.broker,
+        dropped_episodes: stopped.dropped_episodes,
     };
     finish(cfg, dir, &setup, &learner, finished)
 }
@@ -982,6 +992,7 @@ struct Finished {
     wall_seconds: f64,
     timing: serde_json::Value,
     broker: Option<FeedReport>,
+    dropped_episodes: u64,
 }
 
 /// Exports `policy.lp3`, evaluates it through lp3-runtime and writes `summary.json`.
@@ -1081,6 +1092,7 @@ fn finish(
         timing: done.timing,
         evaluation,
         broker: done.broker,
+        dropped_episodes: done.dropped_episodes,
     };
     let summary_path = dir.join("summary.json");
     let json = serde_json::to_string_pretty(&summary).expect("summaries serialize");

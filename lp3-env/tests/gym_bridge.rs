@@ -334,3 +334,14 @@ fn safety_gymnasium_point_goal_steps_with_task_and_cost() {
         "no task reward in 300 steps: {totals:?}"
     );
 }
+
+#[test]
+fn an_interpreter_that_cannot_start_is_named() {
+    let mut t = task("Walk-v0");
+    t.gym.python = Some("/nonexistent/python3".into());
+    let e = t.make().err().expect("no interpreter there").to_string();
+    assert!(
+        e.contains("cannot start the Python worker \"/nonexistent/python3\"") && e.contains("--python"),
+        "{e}"
+    );
+}

@@ -746,6 +746,32 @@ mod tests {
     }
 
     #[test]
+    fn a_gym_table_round_trips_and_its_bad_values_are_refused() {
+        let text = "task = \"gym:my_env:Point-v0\"\n[gym]\nstep_timeout_s = 5.0\nreward_bounds = { task = [-1.0, 1.0] }\n\
+                    [gym.make]\ngoal = 2.5\nname = \"x\"\n";
+        let c: TrainConfig = toml::from_str(text).unwrap();
+        c.validate().unwrap();
+        assert_eq!(c.gym.make["goal"], serde_json::json!(2.5));
+        assert_eq!(c.gym.reward_bounds["task"], (-1.0, 1.0));
+        let back: TrainConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+        // A config without a [gym] table writes none.
+        assert!(!toml::to_string(&TrainConfig::default()).unwrap().contains("[gym"));
+        for (bad, field) in [
+            ("[gym]\nstep_timeout_s = 0.0\n", "gym.step_timeout_s"),
+            ("[gym]\nmax_faults = 0\n", "gym.max_faults"),
+            (
+                "[gym]\nreward_bounds = { cost = [0.0, -1.0] }\n",
+                "gym.reward_bounds",
+            ),
+        ] {
+            let c: TrainConfig = toml::from_str(bad).unwrap();
+            assert_eq!(c.validate().unwrap_err().field, field, "{bad}");
+        }
+        assert!(toml::from_str::<TrainConfig>("[gym]\nno_such_key = 1\n").is_err());
+    }
+
+    #[test]
     fn bad_measured_fitness_settings_and_the_mean_cost_target_without_host_targets_are_refused() {
         let episodes = |algo, every, count| TrainConfig {
             algo,

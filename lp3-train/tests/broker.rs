@@ -75,6 +75,68 @@ fn wait_for_step(dir: &Path, step: usize, child: &mut Child) {
     }
 }
 
+/// A child whose stderr is read as it comes, so that a test can wait for a line instead of a
+/// fixed time.
+struct Watched {
+    child: Child,
+    stderr: std::sync::Arc<std::sync::Mutex<String>>,
+    reader: std::thread::JoinHandle<()>,
+}
+
+fn watch(mut child: Child) -> Watched {
+    let pipe = child.stderr.take().expect("stderr piped");
+    let stderr = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+    let sink = stderr.clone();
+    let reader = std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(pipe).lines().map_while(Result::ok) {
+            let mut text = sink.lock().unwrap();
+            text.push_str(&line);
+            text.push('\n');
+        }
+    });
+    Watched {
+        child,
+        stderr,
+        reader,
+    }
+}
+
+impl Watched {
+    /// Waits (up to 60 s) until stderr holds `needle`; fails if the process ends first.
+    fn wait_for(&mut self, needle: &str) {
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while !self.stderr.lock().unwrap().contains(needle) {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                panic!(
+                    "exited ({status}) before printing {needle:?}:\n{}",
+                    self.stderr.lock().unwrap()
+                );
+            }
+            assert!(
+                Instant::now() < deadline,
+                "no {needle:?} in 60 s:\n{}",
+                self.stderr.lock().unwrap()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// As [`finish`]: waits for the exit, requires success, returns (stdout, stderr).
+    fn finish(self, what: &str) -> (String, String) {
+        let out = self.child.wait_with_output().unwrap();
+        self.reader.join().unwrap();
+        let err = self.stderr.lock().unwrap().clone();
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(
+            out.status.success(),
+            "{what} failed: {}\n{stdout}\n{err}",
+            out.status
+        );
+        (stdout, err)
+    }
+}
+
 fn finish(child: Child, what: &str) -> (String, String) {
     let Output {
         status,
@@ -171,11 +233,14 @@ fn the_broker_stopped_and_restarted_loses_nothing_twice_and_everyone_resumes() {
     let mut l = learner(&url, &cfg, &dir);
     let a = actor(&url, "run", "a");
     wait_for_step(&dir, 200, &mut l);
+    let (mut l, mut a) = (watch(l), watch(a));
     server.stop();
-    std::thread::sleep(Duration::from_secs(2));
+    // Restarted only once both have seen it gone (however long that takes under load).
+    l.wait_for("unreachable");
+    a.wait_for("unreachable");
     server.restart();
-    let (_, l_err) = finish(l, "learner");
-    let (_, a_err) = finish(a, "actor");
+    let (_, l_err) = l.finish("learner");
+    let (_, a_err) = a.finish("actor");
     for (who, err) in [("learner", &l_err), ("actor a", &a_err)] {
         assert_eq!(err.matches("unreachable").count(), 1, "{who}:\n{err}");
         assert_eq!(err.matches("is back after").count(), 1, "{who}:\n{err}");
@@ -299,13 +364,9 @@ fn an_actor_refuses_a_snapshot_whose_crc_fails_and_takes_the_next_good_one() {
     learner.publish_snapshot(snapshot(1)).unwrap();
     damage_snapshot(&url, &run).unwrap();
     learner.open_room(1000).unwrap();
-    let mut a = actor(&server.url(), "hand-made", "a");
-    std::thread::sleep(Duration::from_millis(1500));
-    if let Some(status) = a.try_wait().unwrap() {
-        let mut err = String::new();
-        std::io::Read::read_to_string(a.stderr.as_mut().unwrap(), &mut err).unwrap();
-        panic!("the actor exited ({status}):\n{err}");
-    }
+    let mut a = watch(actor(&server.url(), "hand-made", "a"));
+    // Once the actor has read and refused the damaged snapshot, it must have sent nothing.
+    a.wait_for("refused snapshot 1");
     assert!(learner.read(10, 10).unwrap().is_empty(), "no pending entries");
     assert!(
         learner.read(10, 10).unwrap().is_empty(),
@@ -323,7 +384,7 @@ fn an_actor_refuses_a_snapshot_whose_crc_fails_and_takes_the_next_good_one() {
     let b = Batch::decode(entries[0].payload.as_deref().unwrap(), "hand-made", dims).unwrap();
     assert_eq!(b.header.snapshot_version, 2);
     learner.finish().unwrap();
-    let (_, err) = finish(a, "actor");
+    let (_, err) = a.finish("actor");
     assert_eq!(err.matches("refused snapshot 1").count(), 1, "{err}");
     assert!(err.contains("CRC"), "{err}");
 }

@@ -1,7 +1,7 @@
 //! `cargo xtask test`: the project's test command (README; `.ci/run` calls it).
 
-use crate::cmd::{self, root, Result};
-use crate::firmware;
+use crate::cmd::{self, root, Error, Result};
+use crate::firmware::{self, Report};
 use std::process::Command;
 
 pub fn run() -> Result {
@@ -29,7 +29,7 @@ pub fn run() -> Result {
                 "warnings",
             ]),
     )?;
-    let model = firmware::reference_model("tiny", 16)?;
+    let model = firmware::reference_model("tiny", firmware::REFERENCE_CASES)?;
     let mut clippy = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
     clippy
         .current_dir(root().join("firmware-example"))
@@ -37,9 +37,73 @@ pub fn run() -> Result {
         .args(["clippy", "--release", "--", "-D", "warnings"]);
     cmd::run(&mut clippy)?;
     let (passed, failed) = cmd::run_counting_tests(cmd::cargo().args(["test", "--workspace"]))?;
-    firmware::run(&[])?;
+    let report = firmware::run(&[])?;
+    let summary = firmware_checked(&report)?;
+    println!(
+        "firmware: {} golden cases bit-exact on the MCU; controller {summary}",
+        report.golden_cases
+    );
     println!("xtask test: fmt, clippy, host tests and the firmware under QEMU all passed");
     // One closing line for CI: the cargo tests counted, plus the firmware run as one more test.
     println!("{} passed, {failed} failed", passed + 1);
     Ok(())
+}
+
+/// Checks that the firmware run in `report` checked everything `cargo xtask test` needs: all
+/// of the reference policy's golden cases, and the controller loop compared with the host
+/// replay; returns the controller's summary line.
+fn firmware_checked(report: &Report) -> Result<&str> {
+    if report.golden_cases != firmware::REFERENCE_CASES {
+        return Err(Error::Check(format!(
+            "the firmware run checked {} golden cases; the reference policy carries {}",
+            report.golden_cases,
+            firmware::REFERENCE_CASES
+        )));
+    }
+    report.controller_summary.as_deref().ok_or_else(|| {
+        Error::Check(
+            "the firmware run did not compare the MCU's controller loop with the host replay, \
+             so it has no controller summary"
+                .into(),
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn report(golden_cases: usize, summary: Option<&str>) -> Report {
+        Report {
+            conformance: Vec::new(),
+            golden_cases,
+            controller_summary: summary.map(str::to_owned),
+        }
+    }
+
+    #[test]
+    fn a_complete_firmware_run_passes() {
+        let r = report(firmware::REFERENCE_CASES, Some("summary: steps 400 OK"));
+        assert_eq!(firmware_checked(&r).unwrap(), "summary: steps 400 OK");
+    }
+
+    #[test]
+    fn a_run_without_the_controller_comparison_fails() {
+        let r = report(firmware::REFERENCE_CASES, None);
+        let e = firmware_checked(&r).unwrap_err();
+        assert!(
+            matches!(&e, Error::Check(m) if m.contains("did not compare")),
+            "{e:?}"
+        );
+    }
+
+    #[test]
+    fn a_run_with_too_few_golden_cases_fails() {
+        let r = report(0, Some("summary: steps 400 OK"));
+        let e = firmware_checked(&r).unwrap_err();
+        assert!(
+            matches!(&e, Error::Check(m) if m.contains("checked 0 golden cases")),
+            "{e:?}"
+        );
+    }
 }

@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Copies the finished Table 1 runs (those with summary.json) and each row's report.md into the
+# repository's docs/runs/issue31/, without checkpoints or locks.
+set -euo pipefail
+for row in cartpole walker; do
+  src=/work/table1/$row; dst=/work/main/docs/runs/issue31/$row
+  [ -d "$src" ] || continue
+  mkdir -p "$dst"
+  [ -f "$src/report.md" ] && cp "$src/report.md" "$dst/"
+  for run in "$src"/*/; do
+    [ -f "$run/summary.json" ] || continue
+    name=$(basename "$run"); mkdir -p "$dst/$name"
+    for f in config.toml metrics.csv eval.csv preference.csv summary.json policy.lp3; do
+      [ -f "$run/$f" ] && cp "$run/$f" "$dst/$name/"
+    done
+  done
+done

@@ -265,6 +265,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    quiet_on_closed_stdout();
     let cli = Cli::parse();
     if let Some(python) = &cli.python {
         // Read by lp3-env wherever it starts a worker (train, eval, front, pil, actor).
@@ -300,6 +301,25 @@ fn read_policy(path: &Path) -> Result<Vec<u8>, Failure> {
     let bytes = std::fs::read(&file).map_err(|e| (2, format!("cannot read {}: {e}", file.display())))?;
     lp3_runtime::Policy::from_bytes(&bytes).map_err(|e| (2, format!("{}: {e}", file.display())))?;
     Ok(bytes)
+}
+
+/// A closed stdout (`lp3 tasks | head -1`) ends the program quietly with status 141 (128 +
+/// SIGPIPE, as a shell reports `cat` there) instead of a panic's message and 101. SIGPIPE itself
+/// stays ignored: a Python worker that dies must be an error of its run, not the end of lp3.
+fn quiet_on_closed_stdout() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info.payload();
+        let message = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied())
+            .unwrap_or_default();
+        if message.starts_with("failed printing to stdout") && message.contains("Broken pipe") {
+            std::process::exit(141);
+        }
+        default(info);
+    }));
 }
 
 fn run(command: Command) -> Result<(), Failure> {
@@ -508,6 +528,16 @@ fn cmd_rollout(task: &str, seed: u64, steps: usize, actions: &str) -> Result<(),
     let task: lp3_train::env::TaskSpec = task
         .parse()
         .map_err(|e: lp3_train::env::EnvError| (2, e.to_string()))?;
+    if !lp3_train::env::suite::TASKS.contains(&task.name.as_str()) {
+        return Err((
+            2,
+            format!(
+                "rollout takes a Control Suite task ({}); got {:?}",
+                lp3_train::env::suite::TASKS.join(", "),
+                task.name
+            ),
+        ));
+    }
     let actions = lp3_train::env::rollout::Actions::parse(actions).map_err(|e| (2, e.to_string()))?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
@@ -539,7 +569,7 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
         let summary = lp3_train::run::resume_via(&dir, quiet, broker.as_ref())
             .map_err(|e| (e.exit_code(), e.to_string()))?;
         print_summary(&dir, &summary);
-        return Ok(());
+        return certified_or_exit(&summary);
     }
     let mut cfg = train_config(task.as_deref(), algo.as_deref(), &constraints, config.as_deref())?;
     if let Some(s) = steps {
@@ -568,6 +598,20 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
     let summary = lp3_train::run::train_via(&cfg, &dir, quiet, broker.as_ref())
         .map_err(|e| (e.exit_code(), e.to_string()))?;
     print_summary(&dir, &summary);
+    certified_or_exit(&summary)
+}
+
+/// A finished run whose certificate failed exits with status 3, after its summary: it wrote a
+/// file, and the file is marked uncertified.
+fn certified_or_exit(summary: &lp3_train::run::Summary) -> Result<(), Failure> {
+    if summary.certified == "failed" {
+        return Err((
+            3,
+            "certification failed: no support point with learned mass met the constraints by the margin; \
+             policy.lp3 is marked uncertified (summary.json: certification)"
+                .to_string(),
+        ));
+    }
     Ok(())
 }
 
@@ -676,6 +720,9 @@ fn print_summary(dir: &Path, summary: &lp3_train::run::Summary) {
 
 /// Evaluates a policy at percentiles of its p(ε).
 fn cmd_eval(path: &Path, episodes: usize, percentiles: &[f32], json: bool) -> Result<(), Failure> {
+    if episodes == 0 {
+        return Err((2, "--episodes must be at least 1".to_string()));
+    }
     let bytes = read_policy(path)?;
     if let Some(q) = percentiles.iter().find(|q| !(0.0..=1.0).contains(*q)) {
         return Err((2, format!("percentile {q} is outside [0, 1]")));
@@ -851,7 +898,7 @@ fn cmd_front(
 
 /// Describes a model file and runs its golden self-test.
 fn cmd_inspect(file: &Path, json: bool) -> Result<(), Failure> {
-    let bytes = std::fs::read(file).map_err(|e| (2, format!("cannot read {}: {e}", file.display())))?;
+    let bytes = read_policy(file)?;
     let policy =
         lp3_runtime::Policy::from_bytes(&bytes).map_err(|e| (2, format!("{}: {e}", file.display())))?;
     let mut scratch = vec![0.0; policy.scratch_len()];

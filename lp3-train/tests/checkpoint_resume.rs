@@ -60,6 +60,12 @@ fn wait_for_checkpoint(dir: &Path, at_least_step: usize, child: &mut Child) {
     }
 }
 
+/// A run that trained to its end: exit 0, or 3 when its certificate failed (these short toy
+/// runs are not trained to certify; the file is written either way).
+fn finished(status: &std::process::ExitStatus) -> bool {
+    matches!(status.code(), Some(0 | 3))
+}
+
 /// Resumes and checks the finished run: every file valid, metrics rows once per step.
 fn resume_and_check(dir: &Path) -> String {
     let out = Command::new(env!("CARGO_BIN_EXE_lp3"))
@@ -69,7 +75,7 @@ fn resume_and_check(dir: &Path) -> String {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(out.status.success(), "resume failed: {stderr}");
+    assert!(finished(&out.status), "resume failed: {stderr}");
     assert!(stderr.contains("resuming"), "{stderr}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
@@ -174,7 +180,7 @@ fn with_the_replay_in_the_checkpoint_a_resume_restores_it_and_does_not_refill() 
     };
     let whole = root.join("whole");
     let out = run(&whole).wait_with_output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(finished(&out.status), "{}", String::from_utf8_lossy(&out.stderr));
 
     let dir = root.join("run");
     let mut child = run(&dir);

@@ -183,3 +183,122 @@ fn a_run_directory_is_trained_by_one_process_once() {
     let (code, err) = train(&cwd, &["--resume", "run"]);
     assert_eq!(code, 0, "resumed once the lock is free: {err}");
 }
+
+/// Runs `lp3 ARGS` in `cwd` and returns (exit status, stdout, stderr).
+fn lp3(cwd: &Path, args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_lp3"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn committed_policy() -> String {
+    format!(
+        "{}/../policies/cartpole-swingup-mpo.lp3",
+        env!("CARGO_MANIFEST_DIR")
+    )
+}
+
+#[test]
+fn other_commands_refuse_bad_arguments_with_status_2() {
+    let cwd = dir("other-commands");
+    let policy = committed_policy();
+    for (args, names) in [
+        (
+            vec!["eval", policy.as_str(), "--episodes", "0"],
+            vec!["--episodes must be at least 1"],
+        ),
+        (
+            vec!["eval", policy.as_str(), "--percentiles", "1.5"],
+            vec!["percentile 1.5 is outside [0, 1]"],
+        ),
+        (
+            vec!["rollout", "--task", "nosuch", "--steps", "1"],
+            vec!["rollout takes a Control Suite task", "\"nosuch\""],
+        ),
+        (
+            vec!["rollout", "--task", "toy-schaffer", "--steps", "1"],
+            vec!["rollout takes a Control Suite task", "\"toy-schaffer\""],
+        ),
+        (
+            vec!["inspect", "no-such-dir"],
+            vec!["cannot read no-such-dir"],
+        ),
+    ] {
+        let (code, _, err) = lp3(&cwd, &args);
+        assert_eq!(code, 2, "{args:?}: exit status {code}, stderr: {err}");
+        for n in names {
+            assert!(
+                err.contains(n),
+                "{args:?}: the message does not name {n:?}: {err}"
+            );
+        }
+    }
+}
+
+#[test]
+fn inspect_takes_a_run_directory() {
+    let cwd = dir("inspect-dir");
+    std::fs::create_dir_all(cwd.join("run")).unwrap();
+    std::fs::copy(committed_policy(), cwd.join("run/policy.lp3")).unwrap();
+    let (code, out, err) = lp3(&cwd, &["inspect", "run"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("cartpole-swingup"), "{out}");
+}
+
+/// A closed pipe ends `lp3` quietly with status 141, as a shell reports `cat` there, not by a
+/// panic (exit 101).
+#[test]
+fn a_closed_pipe_ends_the_program_quietly() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_lp3"))
+        .args(["tasks"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(
+        matches!(out.status.code(), Some(0 | 141)),
+        "exit {:?}: {err}",
+        out.status
+    );
+}
+
+/// A run that trains but whose certificate fails writes its file, marked uncertified, prints its
+/// summary and exits with status 3 (an infeasible constraint: Schaffer's r2 is never above 0).
+#[test]
+fn a_run_whose_certificate_fails_exits_3() {
+    let cwd = dir("uncertified-exit");
+    let (code, out, err) = lp3(
+        &cwd,
+        &[
+            "train",
+            "--task",
+            "toy-schaffer",
+            "--algo",
+            "mo-mpo-d",
+            "--constraint",
+            "r2>=0.5",
+            "--steps",
+            "60",
+            "--out",
+            "run",
+            "--quiet",
+        ],
+    );
+    assert_eq!(code, 3, "exit status {code}: {err}");
+    assert!(
+        err.contains("certification failed") && out.contains("UNCERTIFIED"),
+        "{out}\n{err}"
+    );
+    assert!(cwd.join("run/policy.lp3").exists());
+}

@@ -210,7 +210,12 @@ fn front_and_pil_run_a_gym_policy() {
         .arg(&run)
         .output()
         .unwrap();
-    finish(out, "lp3 train");
+    // Certified or not (exit 3), the run exports its policy.
+    assert!(
+        matches!(out.status.code(), Some(0 | 3)),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let out = lp3(&dir)
         .args(["front"])
         .arg(&run)

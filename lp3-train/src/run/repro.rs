@@ -259,6 +259,17 @@ fn reported(summary: &Summary, cost: &str, threshold: f32) -> (f32, f32, bool) {
     best.unwrap_or((f32::NAN, f32::NAN, false))
 }
 
+/// A run's certificate as the report prints it: `held 3/7`, `failed 0/7`, or `—` (nothing
+/// certified: LP3[LS] has no p(ε)).
+fn certificate(summary: &Summary) -> String {
+    if summary.certification.is_empty() {
+        return "—".to_string();
+    }
+    let held: usize = summary.certification.iter().map(|c| c.points_held()).sum();
+    let points: usize = summary.certification.iter().map(|c| c.support.len()).sum();
+    format!("{} {held}/{points}", summary.certified)
+}
+
 fn mean_se(v: &[f32]) -> (f32, f32) {
     let (m, s) = mean_std(v);
     let n = v.len() as f32;
@@ -301,6 +312,8 @@ struct ControlRow {
     tasks: Vec<f32>,
     costs: Vec<f32>,
     met: usize,
+    /// Per seed: the certificate's verdict and the support points that held its margin.
+    certified: Vec<String>,
     env_steps: u64,
     wall: f64,
 }
@@ -326,6 +339,7 @@ pub fn control(
             tasks: Vec::new(),
             costs: Vec::new(),
             met: 0,
+            certified: Vec::new(),
             env_steps: 0,
             wall: 0.0,
         });
@@ -346,6 +360,7 @@ pub fn control(
             row.tasks.push(t);
             row.costs.push(c);
             row.met += ok as usize;
+            row.certified.push(certificate(&s));
             row.env_steps = s.env_steps;
             row.wall += s.wall_seconds;
             let report = control_report(exp, &rows, length, &seeds, started.elapsed().as_secs_f64());
@@ -378,11 +393,13 @@ fn control_report(
          equality fitness (8) at the same threshold, as the paper's Table 1), seeds {first}..{} ({count}) × {steps} learner \
          steps, the defaults of `lp3 train` for this task, algorithm and constraint (`TrainConfig::for_run`); the exported policy \
          evaluated through lp3-runtime over 10 episodes (LP3[MO-MPO-D]: the best constraint-meeting policy among the \
-         10/50/90 % percentiles of p(ε)). Mean ± standard error over seeds. Wall time so far {wall:.0} s.\n",
+         10/50/90 % percentiles of p(ε); \"certified\": the run's certificate, with the support points that held its margin \
+         of 1.645 standard errors, of all: a failed certificate's file is marked uncertified). Mean ± standard error over seeds. \
+         Wall time so far {wall:.0} s.\n",
         exp.task, exp.cost, exp.threshold, exp.safety_coeff, seeds.end,
     );
-    let _ = writeln!(out, "| algorithm | seeds done | task | cost | constraint met | per seed (task / cost) | env steps per run | wall s per run | paper task / cost |");
-    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(out, "| algorithm | seeds done | task | cost | constraint met | certified | per seed (task / cost) | env steps per run | wall s per run | paper task / cost |");
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|");
     for r in rows {
         let paper = if r.algo == Algorithm::Ls {
             exp.paper_ls
@@ -399,13 +416,14 @@ fn control_report(
             .collect();
         let _ = writeln!(
             out,
-            "| LP3[{}] | {n}/{count} | {tm:.1} ± {ts:.1} | {cm:.1} ± {cs:.1} | {}/{n} | {} | {} | {:.0} | {} / {} |",
+            "| LP3[{}] | {n}/{count} | {tm:.1} ± {ts:.1} | {cm:.1} ± {cs:.1} | {}/{n} | {} | {} | {} | {:.0} | {} / {} |",
             match r.algo {
                 Algorithm::Ls => "LS",
                 Algorithm::MoMpo => "MO-MPO",
                 Algorithm::MoMpoD => "MO-MPO-D",
             },
             r.met,
+            r.certified.join(", "),
             each.join(", "),
             r.env_steps,
             r.wall / n.max(1) as f64,
@@ -444,21 +462,28 @@ mod tests {
     #[test]
     fn a_partial_report_counts_the_seeds_done() {
         let exp = control_experiment("cartpole").unwrap();
-        let row = |algo, tasks: Vec<f32>, costs: Vec<f32>, met| ControlRow {
+        let row = |algo, tasks: Vec<f32>, costs: Vec<f32>, met, certified: &[&str]| ControlRow {
             algo,
             tasks,
             costs,
             met,
+            certified: certified.iter().map(|c| c.to_string()).collect(),
             env_steps: 110_012,
             wall: 1700.0,
         };
         let rows = [
-            row(Algorithm::MoMpoD, vec![850.0, 830.0], vec![-89.4, -120.0], 1),
-            row(Algorithm::Ls, vec![], vec![], 0),
+            row(
+                Algorithm::MoMpoD,
+                vec![850.0, 830.0],
+                vec![-89.4, -120.0],
+                1,
+                &["held 3/7", "failed 0/7"],
+            ),
+            row(Algorithm::Ls, vec![], vec![], 0, &[]),
         ];
         let report = control_report(&exp, &rows, 100_000, &(0..3), 1700.0);
         assert!(
-            report.contains("| LP3[MO-MPO-D] | 2/3 | 840.0 ± 10.0 | -104.7 ± 15.3 | 1/2 | 850.0 / -89.4, 830.0 / -120.0 | 110012 | 850 | 871 / -80 |"),
+            report.contains("| LP3[MO-MPO-D] | 2/3 | 840.0 ± 10.0 | -104.7 ± 15.3 | 1/2 | held 3/7, failed 0/7 | 850.0 / -89.4, 830.0 / -120.0 | 110012 | 850 | 871 / -80 |"),
             "{report}"
         );
         assert!(report.contains("| LP3[LS] | 0/3 |"), "{report}");

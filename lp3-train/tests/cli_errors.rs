@@ -226,10 +226,7 @@ fn other_commands_refuse_bad_arguments_with_status_2() {
             vec!["rollout", "--task", "toy-schaffer", "--steps", "1"],
             vec!["rollout takes a Control Suite task", "\"toy-schaffer\""],
         ),
-        (
-            vec!["inspect", "no-such-dir"],
-            vec!["cannot read no-such-dir"],
-        ),
+        (vec!["inspect", "no-such-dir"], vec!["cannot read no-such-dir"]),
     ] {
         let (code, _, err) = lp3(&cwd, &args);
         assert_eq!(code, 2, "{args:?}: exit status {code}, stderr: {err}");

@@ -1012,10 +1012,10 @@ fn print_report(report: &lp3_train::judge::eval::EvalReport) {
         println!("  returns {:?}", p.returns);
         for c in &p.constraints {
             println!(
-                "  constraint {}: value {:.4}, threshold {}, {}",
+                "  constraint {} {}: value {:.4}, {}",
                 c.objective,
+                c.rule,
                 c.value,
-                c.threshold,
                 if c.satisfied { "satisfied" } else { "VIOLATED" }
             );
         }

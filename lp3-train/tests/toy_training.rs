@@ -134,6 +134,7 @@ fn the_cli_trains_exports_inspects_evaluates_and_refuses_bad_input() {
     assert!(p["returns"]["r1"].is_number() && p["preference"]["r2"].is_number());
     assert_eq!(p["constraints"][0]["objective"], "r2");
     assert_eq!(p["constraints"][0]["threshold"], -1.0);
+    assert_eq!(p["constraints"][0]["rule"], ">=-1");
     // Bad input: a corrupted file, a missing file, an unknown task, a bad constraint.
     let mut bytes = std::fs::read(&file).unwrap();
     let mid = bytes.len() / 2;

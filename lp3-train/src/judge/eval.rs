@@ -32,6 +32,21 @@ pub struct ConstraintResult {
     pub value: f32,
     /// Threshold (for an interval, its lower end).
     pub threshold: f32,
+    /// The whole rule, as a constraint is written (`>=-100`, `in [-5,-4]`, `in [a,b]|[c,d]`),
+    /// an equality with the tolerance it is judged by (`==-3 (±0.06)`).
+    pub rule: String,
+}
+
+/// A constraint's rule as [`ConstraintResult::rule`] writes it.
+pub fn rule_text(kind: &lp3_model_format::ConstraintKind) -> String {
+    let tolerance = kind.equality_tolerance();
+    let text = kind.to_string();
+    let text = text.trim_start();
+    if tolerance > 0.0 {
+        format!("{text} (±{tolerance})")
+    } else {
+        text.to_string()
+    }
 }
 
 /// The evaluation report (`lp3 eval --json`).
@@ -137,6 +152,7 @@ pub fn verdicts(policy: &Policy<'_>, returns: &[f32]) -> Vec<ConstraintResult> {
                 satisfied: c.kind.is_satisfied(returns[k], c.kind.equality_tolerance()),
                 value: returns[k],
                 threshold: c.kind.threshold(),
+                rule: rule_text(&c.kind),
             }),
         })
         .collect()
@@ -276,6 +292,16 @@ pub fn run_episode(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_rule_is_written_whole() {
+        let rule = |text: &str| rule_text(&text.parse::<crate::objective::Constraint>().unwrap().kind);
+        assert_eq!(rule("r2>=-1"), ">=-1");
+        assert_eq!(rule("r2<=3"), "<=3");
+        assert_eq!(rule("r2==-3"), "==-3 (±0.06)");
+        assert_eq!(rule("r2 in [-5,-4]"), "in [-5,-4]");
+        assert_eq!(rule("r2 in [-9,-6]|[-1,0]"), "in [-9,-6]|[-1,0]");
+    }
 
     /// The standard error of the mean from fixed episode returns, and none from one episode.
     #[test]

@@ -184,12 +184,21 @@ impl Worker {
     }
 
     fn send(&mut self, message: &[u8]) -> Result<(), Fault> {
-        self.stdin.write_all(message).map_err(|e| Fault {
-            env: None,
-            kind: FaultKind::Died,
-            message: format!("cannot write to the worker ({e})"),
-            traceback: String::new(),
-        })
+        if let Err(e) = self.stdin.write_all(message) {
+            // A closed pipe means the process ended: say how, as a read would.
+            let status = self
+                .child
+                .wait()
+                .map(|s| s.to_string())
+                .unwrap_or_else(|e| e.to_string());
+            return Err(Fault {
+                env: None,
+                kind: FaultKind::Died,
+                message: format!("the worker process ended ({status}); cannot write to it ({e})"),
+                traceback: String::new(),
+            });
+        }
+        Ok(())
     }
 
     /// The reply to `message`, checked to be `tag` with `len` bytes.

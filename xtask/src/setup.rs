@@ -164,12 +164,23 @@ fn safety_venv() -> Result {
         return std::fs::write(&absent, why).map_err(|e| Error::Check(format!("{}: {e}", absent.display())));
     };
     let _ = std::fs::remove_file(&absent);
-    cmd::run(Command::new(&python).args(["-m", "venv"]).arg(&venv))?;
-    cmd::run(
-        pip(venv.join("bin/python"))
-            .arg("--only-binary=:all:")
-            .arg(format!("safety-gymnasium=={SAFETY_GYMNASIUM}")),
-    )?;
+    let built = cmd::run(Command::new(&python).args(["-m", "venv"]).arg(&venv)).and_then(|()| {
+        cmd::run(
+            pip(venv.join("bin/python"))
+                .arg("--only-binary=:all:")
+                .arg(format!("safety-gymnasium=={SAFETY_GYMNASIUM}")),
+        )
+    });
+    if let Err(e) = built {
+        // Optional: the rest of the project does not need it. Said here and by its test.
+        let why = format!(
+            "the Safety-Gymnasium venv could not be built with {}: {e}",
+            python.display()
+        );
+        println!("setup: {why}");
+        let _ = std::fs::remove_dir_all(&venv);
+        return std::fs::write(&absent, why).map_err(|e| Error::Check(format!("{}: {e}", absent.display())));
+    }
     std::fs::write(&marker, b"").map_err(|e| Error::Check(format!("{}: {e}", marker.display())))
 }
 

@@ -50,14 +50,14 @@ struct TrainArgs {
     #[arg(long = "constraint")]
     constraints: Vec<String>,
     /// Learner steps.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     steps: Option<usize>,
     /// Seed.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     seed: Option<u64>,
     /// Actor threads (0: the learner thread steps the environments, bit-reproducible;
     /// default for Control Suite tasks: cores − 1, at least 1).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     actors: Option<usize>,
     /// A TOML file with any `TrainConfig` field; flags override it.
     #[arg(long)]
@@ -68,8 +68,9 @@ struct TrainArgs {
     /// Only errors on stderr.
     #[arg(long)]
     quiet: bool,
-    /// Continue the run in this directory from its last checkpoint (other flags ignored).
-    #[arg(long, conflicts_with_all = ["task", "algo", "config", "out"])]
+    /// Continue the run in this directory from its last checkpoint, with its own settings (a
+    /// flag that would change them is refused).
+    #[arg(long, conflicts_with_all = ["task", "algo", "config", "out", "constraints", "steps", "seed", "actors"])]
     resume: Option<PathBuf>,
     #[command(flatten)]
     broker: BrokerArgs,
@@ -829,7 +830,16 @@ fn cmd_export(
         );
     }
     let write = |path: &Path, bytes: &[u8]| {
-        std::fs::write(path, bytes).map_err(|e| (1, format!("{}: {e}", path.display())))?;
+        // A folder that is not there is the user's argument, not a failure of the run.
+        let code = if path
+            .parent()
+            .is_some_and(|d| !d.as_os_str().is_empty() && !d.is_dir())
+        {
+            2
+        } else {
+            1
+        };
+        std::fs::write(path, bytes).map_err(|e| (code, format!("{}: {e}", path.display())))?;
         println!("wrote {} ({} bytes)", path.display(), bytes.len());
         Ok::<(), Failure>(())
     };

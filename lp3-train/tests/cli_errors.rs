@@ -227,6 +227,15 @@ fn other_commands_refuse_bad_arguments_with_status_2() {
             vec!["rollout takes a Control Suite task", "\"toy-schaffer\""],
         ),
         (vec!["inspect", "no-such-dir"], vec!["cannot read no-such-dir"]),
+        (
+            vec!["export", policy.as_str(), "-o", "no-such-dir/x.lp3"],
+            vec!["no-such-dir/x.lp3"],
+        ),
+        (vec!["train", "--resume", "r", "--steps", "5"], vec!["--steps"]),
+        (
+            vec!["train", "--task", "toy-schaffer", "--steps", "-5"],
+            vec!["invalid value '-5' for '--steps"],
+        ),
     ] {
         let (code, _, err) = lp3(&cwd, &args);
         assert_eq!(code, 2, "{args:?}: exit status {code}, stderr: {err}");

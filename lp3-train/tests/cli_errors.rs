@@ -17,16 +17,9 @@ fn dir(name: &str) -> PathBuf {
 
 /// Runs `lp3 train ARGS` in `cwd` and returns (exit status, stderr).
 fn train(cwd: &Path, args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_lp3"))
-        .arg("train")
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    let all: Vec<&str> = std::iter::once("train").chain(args.iter().copied()).collect();
+    let (code, _, err) = lp3(cwd, &all);
+    (code, err)
 }
 
 /// `lp3 train` refuses `args` with status 2, a message containing each of `names`, and no

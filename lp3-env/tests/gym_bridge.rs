@@ -284,6 +284,15 @@ fn mo_gymnasium_vector_rewards_are_objectives() {
     assert!(s[0].rewards[2] < s[1].rewards[2], "{:?}", s);
 }
 
+/// Records a test that did not run, and why, where `cargo xtask test` counts it as skipped
+/// (`target/tmp/skipped/NAME`); a skip is never counted as a pass.
+fn skipped(name: &str, why: &str) {
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("skipped");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join(name), why.trim()).unwrap();
+    eprintln!("NOT RUN: {why}");
+}
+
 /// Safety-Gymnasium's own `SafetyPointGoal1-v0` in its venv (`cargo xtask setup` builds it
 /// with a CPython 3.10; where there is none, setup leaves `safety-venv.absent` saying so): a
 /// few hundred steps, objectives `task` and `cost` and the `info` cost seen.
@@ -294,8 +303,7 @@ fn safety_gymnasium_point_goal_steps_with_task_and_cost() {
     if !python.exists() {
         let why = std::fs::read_to_string(deps.join("safety-venv.absent"))
             .unwrap_or_else(|_| panic!("{} is missing: run `cargo xtask setup`", python.display()));
-        eprintln!("NOT RUN: {why}");
-        return;
+        return skipped("safety_gymnasium_point_goal_steps_with_task_and_cost", &why);
     }
     let mut t: TaskSpec = "gym:safety_gymnasium:SafetyPointGoal1-v0,objectives=task+cost+-info:cost_hazards"
         .parse()

@@ -49,10 +49,10 @@ struct TrainArgs {
     /// A constraint, e.g. "r2>=-0.5", "r2<=x", "r2==x", "r2 in [lo,hi]" (repeatable).
     #[arg(long = "constraint")]
     constraints: Vec<String>,
-    /// Learner steps.
+    /// Learner steps (default: the task's preset; `--print-config` shows every setting).
     #[arg(long, allow_hyphen_values = true)]
     steps: Option<usize>,
-    /// Seed.
+    /// Seed (default: the config file's, else 0).
     #[arg(long, allow_hyphen_values = true)]
     seed: Option<u64>,
     /// Actor threads (0: the learner thread steps the environments, bit-reproducible;
@@ -68,6 +68,10 @@ struct TrainArgs {
     /// Only errors on stderr.
     #[arg(long)]
     quiet: bool,
+    /// Check the settings these flags train with and print them as a config file with every
+    /// default filled in (`--config` takes it back); exit without training.
+    #[arg(long, conflicts_with = "resume")]
+    print_config: bool,
     /// Continue the run in this directory from its last checkpoint, with its own settings (a
     /// flag that would change them is refused).
     #[arg(long, conflicts_with_all = ["task", "algo", "config", "out", "constraints", "steps", "seed", "actors"])]
@@ -154,16 +158,22 @@ struct ActorArgs {
 #[derive(Subcommand)]
 enum Command {
     /// List the tasks and their objectives, or describe one task spec (e.g. a `gym:ID`).
+    #[command(after_help = "Example:\n  lp3 tasks cartpole-swingup")]
     Tasks {
         /// A task spec to describe.
         spec: Option<String>,
     },
     /// Train a policy and write a run directory.
+    #[command(
+        after_help = "Example:\n  lp3 train --task cartpole-swingup --algo mo-mpo-d --constraint \"balance_velocity>=-100\" --out runs/cartpole"
+    )]
     Train(TrainArgs),
     /// Act for a distributed run: step environments with the learner's newest snapshot and send
     /// the transitions through the broker, until the learner finishes the run.
+    #[command(after_help = "Example:\n  lp3 actor --broker redis://127.0.0.1:6379/0 --run cartpole")]
     Actor(ActorArgs),
     /// Evaluate an exported policy through lp3-runtime.
+    #[command(after_help = "Example:\n  lp3 eval runs/cartpole --episodes 10 --percentiles 0.1,0.5,0.9")]
     Eval {
         /// A run directory or a .lp3 file.
         path: PathBuf,
@@ -178,11 +188,13 @@ enum Command {
         json: bool,
     },
     /// Copy a run's exported policy to a file (after checking it).
+    #[command(after_help = "Example:\n  lp3 export runs/cartpole -o cartpole.lp3 --weights f16")]
+    #[command(group(clap::ArgGroup::new("written").required(true).multiple(true).args(["output", "onnx"])))]
     Export {
         /// Run directory or a .lp3 file.
         run: PathBuf,
         /// Write the .lp3 policy here.
-        #[arg(short = 'o', long = "output", required_unless_present = "onnx")]
+        #[arg(short = 'o', long = "output")]
         output: Option<PathBuf>,
         /// Write the policy as an ONNX graph here (inputs `obs`, `preference`; outputs `mean`,
         /// `std`, `action`; see `docs/training.md`, "ONNX").
@@ -194,6 +206,7 @@ enum Command {
         weights: WeightStorage,
     },
     /// Reproduce the paper's experiments: `lp3 repro toy|cartpole|walker`.
+    #[command(after_help = "Example:\n  lp3 repro cartpole --seeds 100..105 --out runs/table1-cartpole")]
     Repro {
         /// Which: toy, cartpole or walker.
         what: String,
@@ -213,6 +226,9 @@ enum Command {
         out: Option<PathBuf>,
     },
     /// Print a Control Suite episode as JSON lines (state, action, observation, rewards).
+    #[command(
+        after_help = "Example:\n  lp3 rollout --task cartpole-swingup --seed 1 --steps 5 --actions random"
+    )]
     Rollout {
         /// Task spec, e.g. `cartpole-swingup` or `cartpole-swingup,safety_coeff=0.5`.
         #[arg(long)]
@@ -228,15 +244,18 @@ enum Command {
         actions: String,
     },
     /// Draw a run's learning curves, preference and (p(ε) runs) Pareto front into RUN_DIR/plots.
+    #[command(after_help = "Example:\n  lp3 plot runs/cartpole")]
     Plot {
         /// Run directory.
         run: PathBuf,
     },
     /// Processor in the loop: the policy on the emulated Cortex-M4F (QEMU), the task in MuJoCo
     /// here, one frame each way per control step over the emulated UART; prints a JSON summary.
+    #[command(after_help = "Example:\n  lp3 pil --policy cartpole.lp3 --switch 500:0.9 --inject 200:drop")]
     Pil(PilArgs),
     /// The learned trade-off: evaluate the policy at every support point of p(ε) (or a grid),
     /// mark the non-dominated and constraint-meeting points, report hypervolume and sparsity.
+    #[command(after_help = "Example:\n  lp3 front runs/cartpole --grid 9 --json")]
     Front {
         /// A run directory (front.json is written into it) or a .lp3 file.
         path: PathBuf,
@@ -256,6 +275,7 @@ enum Command {
         json: bool,
     },
     /// Show what a model file holds and run its golden self-test.
+    #[command(after_help = "Example:\n  lp3 inspect cartpole.lp3 --json")]
     Inspect {
         /// Model file.
         file: PathBuf,
@@ -518,10 +538,33 @@ fn cmd_task(text: &str) -> Result<(), Failure> {
         println!("action      {}", w.action_space);
         println!("info keys   {}", w.info_keys.join(", "));
     }
-    for (name, (lo, hi)) in spec.objectives.iter().zip(&spec.reward_bounds) {
-        println!("objective   {name:<24} per-step reward in [{lo}, {hi}]");
+    for (k, (name, (lo, hi))) in spec.objectives.iter().zip(&spec.reward_bounds).enumerate() {
+        let role = if k == 0 { "task reward" } else { "constrainable" };
+        let episode = match lp3_train::problem::episode_range(&spec, k) {
+            Some((low, high)) => format!(", episode return in [{low}, {high}]"),
+            None => String::new(),
+        };
+        println!("objective   {name:<24} {role:<13}  per-step reward in [{lo}, {hi}]{episode}");
+    }
+    if let Some(example) = constraint_example(&spec) {
+        println!(
+            "constraint  every objective is higher-is-better (a cost is negative), so a cost's \
+             limit is a lower bound: --constraint \"{example}\""
+        );
     }
     Ok(())
+}
+
+/// A constraint in the right form for `spec`'s first constrainable objective: a tenth of the
+/// way from its lowest episode return to its highest (for a −1-per-step cost over 1000 steps,
+/// `NAME>=-100`: at most 100 violating steps).
+fn constraint_example(spec: &lp3_train::env::EnvSpec) -> Option<String> {
+    let name = spec.objectives.get(1)?;
+    let threshold = match lp3_train::problem::episode_range(spec, 1) {
+        Some((low, high)) => high - 0.1 * (high - low),
+        None => spec.reward_bounds[1].0 * spec.episode_len as f32 * 0.1,
+    };
+    Some(format!("{name}>={}", (threshold * 1000.0).round() / 1000.0))
 }
 
 /// Prints one episode of a task as JSON lines.
@@ -561,6 +604,7 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
         config,
         out,
         quiet,
+        print_config,
         resume,
         broker,
         run_id,
@@ -581,6 +625,11 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
     }
     if let Some(k) = actors {
         cfg.actors = k;
+    }
+    if print_config {
+        lp3_train::run::check(&cfg).map_err(|e| (e.exit_code(), e.to_string()))?;
+        print!("{}", toml::to_string(&cfg).map_err(|e| (1, e.to_string()))?);
+        return Ok(());
     }
     let dir = out.unwrap_or_else(|| {
         let time = std::time::SystemTime::now()
@@ -1019,7 +1068,16 @@ fn print_report(report: &lp3_train::judge::eval::EvalReport) {
             format!(" percentiles {:?}", p.percentiles)
         };
         println!("policy{pct}: preference {:?}", p.preference);
-        println!("  returns {:?}", p.returns);
+        let returns: Vec<String> = p
+            .returns
+            .iter()
+            .map(|(name, mean)| format!("{name} {mean:.3} ± {:.3}", p.std_devs[name]))
+            .collect();
+        println!(
+            "  returns (mean ± standard deviation over {} episodes): {}",
+            p.episodes,
+            returns.join(", ")
+        );
         for c in &p.constraints {
             println!(
                 "  constraint {} {}: value {:.4}, {}",
@@ -1029,5 +1087,60 @@ fn print_report(report: &lp3_train::judge::eval::EvalReport) {
                 if c.satisfied { "satisfied" } else { "VIOLATED" }
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    /// Splits an example command line into words: spaces separate, double quotes group.
+    fn words(line: &str) -> Vec<String> {
+        let (mut out, mut word, mut quoted) = (Vec::new(), String::new(), false);
+        for c in line.chars() {
+            match c {
+                '"' => quoted = !quoted,
+                ' ' if !quoted => {
+                    if !word.is_empty() {
+                        out.push(std::mem::take(&mut word));
+                    }
+                }
+                c => word.push(c),
+            }
+        }
+        out.extend((!word.is_empty()).then_some(word));
+        out
+    }
+
+    /// Every subcommand's `--help` ends with an example, and the example parses as that
+    /// subcommand with the flags `lp3` has now.
+    #[test]
+    fn each_command_shows_an_example_that_parses() {
+        let cli = Cli::command();
+        let names: Vec<String> = cli.get_subcommands().map(|c| c.get_name().to_owned()).collect();
+        assert!(names.len() >= 11, "{names:?}");
+        for sub in cli.get_subcommands() {
+            let name = sub.get_name();
+            let help = sub.get_after_help().map(|h| h.to_string()).unwrap_or_default();
+            let example = help
+                .strip_prefix("Example:\n  ")
+                .unwrap_or_else(|| panic!("`lp3 {name} --help` shows no example: {help:?}"));
+            let words = words(example);
+            assert_eq!(words[..2], ["lp3", name], "{example}");
+            if let Err(e) = Cli::try_parse_from(&words) {
+                panic!("{example}: {e}");
+            }
+            let matches = Cli::command().try_get_matches_from(&words).unwrap();
+            assert_eq!(matches.subcommand_name(), Some(name), "{example}");
+        }
+    }
+
+    #[test]
+    fn example_words_keep_quoted_spaces() {
+        assert_eq!(
+            words(r#"lp3 train --constraint "r2 in [-5,-4]"  --quiet"#),
+            ["lp3", "train", "--constraint", "r2 in [-5,-4]", "--quiet"]
+        );
     }
 }

@@ -42,6 +42,30 @@ pub enum ProblemError {
     /// The task objective itself is constrained.
     #[error("objective {0:?} is the task reward; constrain another objective")]
     TaskConstrained(String),
+    /// No episode return of the objective can meet the constraint.
+    #[error(
+        "constraint {constraint:?} cannot be met: on {task}, {objective}'s episode return lies in \
+         [{low}, {high}] (per-step reward in [{step_low}, {step_high}], at most {steps} steps; \
+         `lp3 tasks {task}` shows each objective's range)"
+    )]
+    OutOfRange {
+        /// The constraint, as written.
+        constraint: String,
+        /// The objective it names.
+        objective: String,
+        /// The task's name.
+        task: String,
+        /// The lowest episode return.
+        low: f32,
+        /// The highest episode return.
+        high: f32,
+        /// The per-step reward's lower bound.
+        step_low: f32,
+        /// The per-step reward's upper bound.
+        step_high: f32,
+        /// Steps per episode.
+        steps: usize,
+    },
 }
 
 impl Problem {
@@ -72,6 +96,7 @@ impl Problem {
             if objectives[k].constraint.is_some() {
                 return Err(ProblemError::Duplicate(c.objective.clone()));
             }
+            refuse_unreachable(spec, c)?;
             objectives[k].constraint_q = Some(c.kind.map(|b| episode_to_q(b, spec.episode_len, gamma)));
             objectives[k].constraint = Some(c.kind.clone());
         }
@@ -83,5 +108,88 @@ impl Problem {
         (0..self.objectives.len())
             .filter(|k| self.objectives[*k].constraint.is_some())
             .collect()
+    }
+}
+
+/// The episode returns objective `k` can take on a compiled task: its per-step bounds summed
+/// over any episode length from 1 step (a task may terminate) to the time limit. `None` for a `gym:` task, whose bounds may
+/// have been measured by a random probe and so do not bound what a policy can reach.
+pub fn episode_range(spec: &EnvSpec, k: usize) -> Option<(f32, f32)> {
+    if spec.name.starts_with("gym:") {
+        return None;
+    }
+    let (lo, hi) = *spec.reward_bounds.get(k)?;
+    let n = spec.episode_len as f32;
+    Some(((lo * n).min(lo), (hi * n).max(hi)))
+}
+
+/// Whether some return in `[low, high]` meets `kind` (an equality within its evaluation
+/// tolerance).
+pub fn can_meet(kind: &ConstraintKind, low: f32, high: f32) -> bool {
+    let overlaps = |a: f32, b: f32| a <= high && b >= low;
+    match kind {
+        ConstraintKind::AtLeast(b) => *b <= high,
+        ConstraintKind::AtMost(b) => *b >= low,
+        ConstraintKind::Equal(b) => {
+            let tol = kind.equality_tolerance();
+            overlaps(b - tol, b + tol)
+        }
+        ConstraintKind::Interval { lo, hi } => overlaps(*lo, *hi),
+        ConstraintKind::AnyOf(pieces) => pieces.iter().any(|p| overlaps(p.lo, p.hi)),
+    }
+}
+
+/// Refuses a constraint no episode return of its objective on `spec` can meet (one on an
+/// objective the task lacks is left to [`Problem::new`] to name).
+pub fn refuse_unreachable(spec: &EnvSpec, c: &Constraint) -> Result<(), ProblemError> {
+    let Some(k) = spec.objective_index(&c.objective) else {
+        return Ok(());
+    };
+    let Some((low, high)) = episode_range(spec, k) else {
+        return Ok(());
+    };
+    if can_meet(&c.kind, low, high) {
+        return Ok(());
+    }
+    let (step_low, step_high) = spec.reward_bounds[k];
+    Err(ProblemError::OutOfRange {
+        constraint: c.to_string(),
+        objective: c.objective.clone(),
+        task: spec.name.to_owned(),
+        low,
+        high,
+        step_low,
+        step_high,
+        steps: spec.episode_len,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn kind(text: &str) -> ConstraintKind {
+        text.parse::<Constraint>().unwrap().kind
+    }
+
+    #[test]
+    fn a_constraint_is_met_somewhere_in_the_range_or_refused() {
+        let (lo, hi) = (-1000.0, 0.0);
+        for (text, expected) in [
+            ("c>=-100", true),
+            ("c>=0", true),
+            ("c>=0.5", false),
+            ("c<=-1000", true),
+            ("c<=-1001", false),
+            ("c==-3", true),
+            ("c==0.01", true),
+            ("c==0.5", false),
+            ("c in [-5,-4]", true),
+            ("c in [1,2]", false),
+            ("c in [-2000,-1500]|[-1,5]", true),
+            ("c in [-2000,-1500]|[1,5]", false),
+        ] {
+            assert_eq!(can_meet(&kind(text), lo, hi), expected, "{text}");
+        }
     }
 }

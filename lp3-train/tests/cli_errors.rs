@@ -103,6 +103,25 @@ fn bad_flags_are_refused_naming_the_problem() {
         &with(&["--constraint", "spin>=-100"]),
         &["\"spin\"", "balance_velocity", "slider_pos"],
     );
+    // Costs are -1 per violating step: a return of at most 0, at least -1000 over 1000 steps.
+    for (name, constraint) in [
+        ("above-range", "balance_velocity>=5"),
+        ("below-range", "slider_pos<=-1001"),
+        ("interval-out-of-range", "slider_pos in [1,2]"),
+        ("union-out-of-range", "energy in [-3000,-2000]|[1,2]"),
+    ] {
+        let objective = constraint.split(['>', '<', ' ']).next().unwrap();
+        refused(
+            name,
+            None,
+            &with(&["--algo", "mo-mpo-d", "--constraint", constraint]),
+            &[
+                constraint,
+                "cannot be met",
+                &format!("{objective}'s episode return lies in [-1000, 0]"),
+            ],
+        );
+    }
     refused(
         "task",
         None,
@@ -286,7 +305,7 @@ fn a_run_whose_certificate_fails_exits_3() {
             "--algo",
             "mo-mpo-d",
             "--constraint",
-            "r2>=0.5",
+            "r2>=0",
             "--steps",
             "60",
             "--out",

@@ -132,6 +132,23 @@ fn the_cli_trains_exports_inspects_evaluates_and_refuses_bad_input() {
     let j: serde_json::Value = serde_json::from_str(&out).unwrap();
     let p = &j["policies"][0];
     assert!(p["returns"]["r1"].is_number() && p["preference"]["r2"].is_number());
+    assert_eq!(p["episodes"], 2);
+    for name in ["r1", "r2"] {
+        let sd = p["std_devs"][name].as_f64().unwrap();
+        assert!(sd.is_finite() && sd >= 0.0, "{name}: {sd}");
+    }
+    let (code, text, _) = lp3(&["eval", d, "--episodes", "2"]);
+    assert_eq!(code, 0);
+    let f32_of = |v: &serde_json::Value| v.as_f64().unwrap() as f32;
+    let r1 = format!(
+        "r1 {:.3} ± {:.3}",
+        f32_of(&p["returns"]["r1"]),
+        f32_of(&p["std_devs"]["r1"])
+    );
+    assert!(
+        text.contains("over 2 episodes") && text.contains(&r1),
+        "{r1} not in {text}"
+    );
     assert_eq!(p["constraints"][0]["objective"], "r2");
     assert_eq!(p["constraints"][0]["threshold"], -1.0);
     assert_eq!(p["constraints"][0]["rule"], ">=-1");

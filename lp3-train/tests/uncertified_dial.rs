@@ -70,8 +70,9 @@ fn python_view(file: &Path) -> String {
 
 #[test]
 fn a_support_that_cannot_meet_its_constraint_exports_an_uncertified_file() {
-    // r2 is at most 0 on Fonseca-Fleming: no policy meets r2 >= 0.5.
-    let (dir, summary) = run("r2>=0.5", "uncertified-dial");
+    // r2 is at most 0 on Fonseca-Fleming, and 0 only at x = -1 exactly: no support point
+    // meets r2 >= 0 (a constraint outside r2's range would be refused before training).
+    let (dir, summary) = run("r2>=0", "uncertified-dial");
     assert_eq!(summary.certified, "failed");
     let cert = &summary.certification[0];
     assert!(!cert.certified && cert.points_held() == 0, "{cert:?}");

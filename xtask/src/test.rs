@@ -36,7 +36,13 @@ pub fn run() -> Result {
         .env("LP3_MODEL", &model)
         .args(["clippy", "--release", "--", "-D", "warnings"]);
     cmd::run(&mut clippy)?;
+    let skip_dir = root().join("target/tmp/skipped");
+    let _ = std::fs::remove_dir_all(&skip_dir);
     let (passed, failed) = cmd::run_counting_tests(cmd::cargo().args(["test", "--workspace"]))?;
+    let skipped = skips(&skip_dir)?;
+    for (name, why) in &skipped {
+        println!("skipped: {name}: {why}");
+    }
     let report = firmware::run(&[])?;
     let summary = firmware_checked(&report)?;
     println!(
@@ -44,9 +50,34 @@ pub fn run() -> Result {
         report.golden_cases
     );
     println!("xtask test: fmt, clippy, host tests and the firmware under QEMU all passed");
-    // One closing line for CI: the cargo tests counted, plus the firmware run as one more test.
-    println!("{} passed, {failed} failed", passed + 1);
+    // One closing line for CI: the cargo tests counted, plus the firmware run as one more test;
+    // a test that returned early without checking (a skip it recorded) is not a pass.
+    let passed = (passed + 1).saturating_sub(skipped.len());
+    println!("{passed} passed, {failed} failed, {} skipped", skipped.len());
     Ok(())
+}
+
+/// The tests that recorded a skip in `dir` (one file per test, holding why), sorted by name.
+fn skips(dir: &std::path::Path) -> Result<Vec<(String, String)>> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(Vec::new());
+    };
+    let mut found = Vec::new();
+    for entry in entries {
+        let path = entry
+            .map_err(|e| Error::Check(format!("{}: {e}", dir.display())))?
+            .path();
+        let why =
+            std::fs::read_to_string(&path).map_err(|e| Error::Check(format!("{}: {e}", path.display())))?;
+        let name = path
+            .file_name()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .into_owned();
+        found.push((name, why.trim().to_owned()));
+    }
+    found.sort();
+    Ok(found)
 }
 
 /// Checks that the firmware run in `report` checked everything `cargo xtask test` needs: all
@@ -79,6 +110,25 @@ mod tests {
             golden_cases,
             controller_summary: summary.map(str::to_owned),
         }
+    }
+
+    #[test]
+    fn each_recorded_skip_is_counted_with_its_reason() {
+        let dir = std::env::temp_dir().join(format!("lp3-xtask-skips-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(skips(&dir).unwrap().is_empty(), "no folder: nothing skipped");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("b_test"), "no venv\n").unwrap();
+        std::fs::write(dir.join("a_test"), "no CPU feature").unwrap();
+        let found = skips(&dir).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(
+            found,
+            [
+                ("a_test".to_owned(), "no CPU feature".to_owned()),
+                ("b_test".to_owned(), "no venv".to_owned())
+            ]
+        );
     }
 
     #[test]

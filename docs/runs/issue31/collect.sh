@@ -9,7 +9,11 @@ for row in cartpole walker; do
   [ -f "$src/report.md" ] && cp "$src/report.md" "$dst/"
   for run in "$src"/*/; do
     [ -f "$run/summary.json" ] || continue
-    name=$(basename "$run"); mkdir -p "$dst/$name"
+    name=$(basename "$run")
+    # A repro restarted later rewrites a finished run's summary.json (its timing fields differ
+    # in the last digits): the first copy stays.
+    [ -f "$dst/$name/summary.json" ] && continue
+    mkdir -p "$dst/$name"
     for f in config.toml metrics.csv eval.csv preference.csv summary.json policy.lp3; do
       [ -f "$run/$f" ] && cp "$run/$f" "$dst/$name/"
     done

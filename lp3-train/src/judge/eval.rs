@@ -17,6 +17,10 @@ pub struct PolicyResult {
     pub percentiles: BTreeMap<String, f32>,
     /// Mean undiscounted return per objective.
     pub returns: BTreeMap<String, f32>,
+    /// The episodes' sample standard deviation of the return per objective (0 for one episode).
+    pub std_devs: BTreeMap<String, f32>,
+    /// How many episodes the means and standard deviations are over.
+    pub episodes: usize,
     /// Each constraint, judged on the mean per-episode return.
     pub constraints: Vec<ConstraintResult>,
 }
@@ -88,12 +92,15 @@ pub fn evaluate(bytes: &[u8], episodes: usize, percentiles: &[f32]) -> Result<Ev
     let names: Vec<String> = model.objectives.iter().map(|o| o.name.to_owned()).collect();
     let mut policies = Vec::new();
     for (eps, pct) in preferences(&policy, &names, percentiles)? {
-        let (returns, constraints) = judge(&policy, env.as_mut(), &eps, episodes, 1)?;
+        let each = episode_returns(&policy, env.as_mut(), &eps, episodes, 1)?;
+        let named = |values: Vec<f32>| names.iter().cloned().zip(values).collect();
         policies.push(PolicyResult {
-            preference: names.iter().cloned().zip(eps.iter().copied()).collect(),
+            preference: named(eps.clone()),
             percentiles: pct,
-            returns: names.iter().cloned().zip(returns).collect(),
-            constraints,
+            constraints: verdicts(&policy, &each.mean),
+            returns: named(each.mean.clone()),
+            std_devs: named(each.std_devs()),
+            episodes,
         });
     }
     Ok(EvalReport {
@@ -217,9 +224,19 @@ pub struct EpisodeReturns {
 }
 
 impl EpisodeReturns {
-    /// The standard error of each objective's mean: the episodes' sample standard deviation
-    /// over √n (0 for fewer than two episodes).
+    /// The episodes' sample standard deviation of each objective's return (0 for fewer than
+    /// two episodes).
+    pub fn std_devs(&self) -> Vec<f32> {
+        self.spread(1.0)
+    }
+
+    /// The standard error of each objective's mean: the standard deviation over √n.
     pub fn standard_errors(&self) -> Vec<f32> {
+        self.spread((self.episodes.len() as f64).sqrt())
+    }
+
+    /// Each objective's sample standard deviation divided by `over`, in f64.
+    fn spread(&self, over: f64) -> Vec<f32> {
         let n = self.episodes.len();
         (0..self.mean.len())
             .map(|k| {
@@ -228,7 +245,7 @@ impl EpisodeReturns {
                 }
                 let m = self.episodes.iter().map(|e| e[k]).sum::<f64>() / n as f64;
                 let ss = self.episodes.iter().map(|e| (e[k] - m) * (e[k] - m)).sum::<f64>();
-                ((ss / (n - 1) as f64).sqrt() / (n as f64).sqrt()) as f32
+                ((ss / (n - 1) as f64).sqrt() / over) as f32
             })
             .collect()
     }
@@ -303,7 +320,8 @@ mod tests {
         assert_eq!(rule("r2 in [-9,-6]|[-1,0]"), "in [-9,-6]|[-1,0]");
     }
 
-    /// The standard error of the mean from fixed episode returns, and none from one episode.
+    /// The standard deviation and the standard error of the mean from fixed episode returns,
+    /// and none from one episode.
     #[test]
     fn the_standard_error_is_the_sample_deviation_over_root_n() {
         // Objective 0: 1, 2, 3, 6 (mean 3, sample variance 14/3); objective 1 constant.
@@ -314,10 +332,14 @@ mod tests {
         let se = r.standard_errors();
         assert!((se[0] - ((14.0f32 / 3.0).sqrt() / 2.0)).abs() < 1e-6, "{se:?}");
         assert_eq!(se[1], 0.0);
+        let sd = r.std_devs();
+        assert!((sd[0] - (14.0f32 / 3.0).sqrt()).abs() < 1e-6, "{sd:?}");
+        assert_eq!(sd[1], 0.0);
         let one = EpisodeReturns {
             mean: vec![1.0],
             episodes: vec![vec![1.0]],
         };
         assert_eq!(one.standard_errors(), vec![0.0]);
+        assert_eq!(one.std_devs(), vec![0.0]);
     }
 }

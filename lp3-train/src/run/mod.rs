@@ -245,6 +245,12 @@ pub fn task_spec(cfg: &TrainConfig, constraints: &[Constraint]) -> Result<TaskSp
     Ok(task)
 }
 
+/// Checks `cfg` as [`train`] does before any work starts (settings, constraints, the task and
+/// its objectives' ranges), without training or writing anything.
+pub fn check(cfg: &TrainConfig) -> Result<(), RunError> {
+    Setup::new(cfg).map(|_| ())
+}
+
 /// Trains with `cfg`, writing into `dir` (created). Returns the summary.
 pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunError> {
     train_or_resume(cfg, dir, quiet, false, None)
@@ -342,6 +348,10 @@ impl Setup {
             .collect::<Result<_, _>>()?;
         let task = task_spec(cfg, &constraints).map_err(RunError::Task)?;
         let spec = task.make().map_err(RunError::Task)?.spec().clone();
+        // The rules as the user wrote them first (a default may train `>=` as `==`).
+        for text in &cfg.certify_constraints {
+            crate::problem::refuse_unreachable(&spec, &text.parse()?)?;
+        }
         let problem = Problem::new(&spec, &constraints, cfg.gamma)?;
         let certify_rules = certify_rules(cfg, &problem)?;
         Ok(Setup {

@@ -734,7 +734,7 @@ fn cmd_actor(args: ActorArgs) -> Result<(), Failure> {
             return Err((2, format!("--id {id:?}: use a non-empty name without '/'")))
         }
         Some(id) => id,
-        None => format!("{}-{}", hostname(), std::process::id()),
+        None => format!("{}-{}", lp3_train::run::hostname(), std::process::id()),
     };
     let opts = lp3_train::run::remote_actor::ActorOptions {
         url,
@@ -745,15 +745,6 @@ fn cmd_actor(args: ActorArgs) -> Result<(), Failure> {
     };
     lp3_train::run::remote_actor::run_remote_actor(opts).map_err(|e| (1, e.to_string()))?;
     Ok(())
-}
-
-/// This machine's name (for default actor names), or "actor".
-fn hostname() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .ok()
-        .map(|h| h.trim().to_owned())
-        .filter(|h| !h.is_empty())
-        .unwrap_or_else(|| "actor".to_owned())
 }
 
 /// What `lp3 train` prints when a run ends: where it is, how long it took, the certification

@@ -6,6 +6,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+#[path = "oracle/venv.rs"]
+mod venv;
+
 fn tmp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("lp3-ckpt-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -94,7 +97,36 @@ fn resume_and_check(dir: &Path) -> String {
     let expected: Vec<usize> = (1..=STEPS / 10).map(|i| i * 10).collect();
     assert_eq!(steps, expected, "metrics.csv has each logged step exactly once");
     assert!(!dir.join("checkpoint.bin.tmp").exists());
+    events_mirror_metrics(dir, &metrics);
     stderr
+}
+
+/// TensorBoard's own reader finds one event file in `dir` holding every numeric column of
+/// `metrics` under its name, at each row's step, with the row's value: after a resume too, no
+/// step twice.
+fn events_mirror_metrics(dir: &Path, metrics: &str) {
+    let answer = venv::run_oracle(
+        "tensorboard_events.py",
+        &serde_json::json!({ "dir": dir.to_str().unwrap() }),
+    );
+    assert_eq!(answer["files"], 1, "{answer}");
+    let mut lines = metrics.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    for (c, name) in header.iter().enumerate().skip(1) {
+        let expected: Vec<(i64, f32)> = rows
+            .iter()
+            .filter_map(|r| Some((r[0].parse().unwrap(), r[c].parse::<f32>().ok()?)))
+            .collect();
+        let got: Vec<(i64, f32)> = answer["scalars"][name]
+            .as_array()
+            .unwrap_or_else(|| panic!("no scalar {name} in the event file"))
+            .iter()
+            .map(|e| (e[0].as_i64().unwrap(), e[1].as_f64().unwrap() as f32))
+            .collect();
+        assert_eq!(got, expected, "{name}");
+    }
+    assert!(answer["scalars"]["losses/critic"].as_array().unwrap().len() == rows.len());
 }
 
 /// Sends SIGTERM to a run and returns the learner step it reports stopping at, after checking

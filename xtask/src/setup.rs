@@ -117,6 +117,8 @@ pub const PYMOO: &str = "0.6.2";
 pub const IMAGEIO: &str = "2.38.1";
 /// MO-Gymnasium, whose vector rewards the `gym:` bridge reads (its tests).
 pub const MO_GYMNASIUM: &str = "1.3.2";
+/// TensorBoard, whose own event reader checks the event files a run writes.
+pub const TENSORBOARD: &str = "2.21.0";
 /// Safety-Gymnasium, in a venv of its own: it pins gymnasium 0.28.1, mujoco 2.3.3 and pygame
 /// 2.1.0, and needs CPython 3.10 (pygame 2.1.0 has no 3.11 wheel, and its geometry classes
 /// are dataclasses with array defaults, which 3.11 refuses).
@@ -264,11 +266,11 @@ fn python_deps() -> Result {
 
 /// The venv's packages for the ONNX tests (onnx's checker and onnxruntime) and the Python
 /// package (maturin, pytest, gymnasium for its example and the `gym:` tasks), pymoo (the
-/// front's hypervolume), imageio (Gymnasium's MuJoCo envs) and MO-Gymnasium, installed once per
-/// set of versions.
+/// front's hypervolume), imageio (Gymnasium's MuJoCo envs), MO-Gymnasium and TensorBoard (its
+/// event reader checks a run's event files), installed once per set of versions.
 fn venv_extras(venv: &std::path::Path) -> Result {
     let marker = venv.join(format!(
-        ".lp3-onnx-{ONNX}-onnxruntime-{ONNXRUNTIME}-maturin-{MATURIN}-pytest-{PYTEST}-gymnasium-{GYMNASIUM}-pymoo-{PYMOO}-imageio-{IMAGEIO}-mo-gymnasium-{MO_GYMNASIUM}"
+        ".lp3-onnx-{ONNX}-onnxruntime-{ONNXRUNTIME}-maturin-{MATURIN}-pytest-{PYTEST}-gymnasium-{GYMNASIUM}-pymoo-{PYMOO}-imageio-{IMAGEIO}-mo-gymnasium-{MO_GYMNASIUM}-tensorboard-{TENSORBOARD}"
     ));
     if !marker.exists() {
         cmd::run(
@@ -280,7 +282,8 @@ fn venv_extras(venv: &std::path::Path) -> Result {
                 .arg(format!("gymnasium=={GYMNASIUM}"))
                 .arg(format!("pymoo=={PYMOO}"))
                 .arg(format!("imageio=={IMAGEIO}"))
-                .arg(format!("mo-gymnasium=={MO_GYMNASIUM}")),
+                .arg(format!("mo-gymnasium=={MO_GYMNASIUM}"))
+                .arg(format!("tensorboard=={TENSORBOARD}")),
         )?;
         std::fs::write(&marker, b"").map_err(|e| Error::Check(format!("{}: {e}", marker.display())))?;
     }

@@ -1,8 +1,10 @@
 //! `metrics.csv`: one row every `log_every` learner steps. [`MetricsRow::cells`] defines the
-//! columns, names and values together, so the header cannot drift from the rows.
+//! columns, names and values together, so the header cannot drift from the rows. The same rows
+//! go to a TensorBoard event file beside it ([`crate::run::tensorboard`]).
 
 use crate::learner::{StepStats, UpdateTimes};
 use crate::run::csv_log::CsvLog;
+use crate::run::tensorboard::EventFile;
 use std::path::Path;
 
 /// Seconds spent in each part of the training loop.
@@ -173,9 +175,10 @@ fn broker_cells(b: &crate::distributed::remote_feed::FeedReport) -> Vec<(String,
         .collect()
 }
 
-/// The open `metrics.csv` of a run.
+/// The open `metrics.csv` of a run, and its TensorBoard event file.
 pub struct MetricsLog {
     log: CsvLog,
+    events: EventFile,
     objectives: Vec<String>,
 }
 
@@ -190,7 +193,7 @@ impl MetricsLog {
     /// Opens `path` for appending. A fresh file gets the header for `objectives`, the
     /// constrained objectives `constrained` and the `extras`; a resumed one (`resume_at`: the
     /// checkpoint's learner step) keeps its rows up to that step, and is refused if its header
-    /// is not that one.
+    /// is not that one. The event file beside it is written anew from the rows kept.
     pub fn open(
         path: &Path,
         objectives: Vec<String>,
@@ -210,20 +213,50 @@ impl MetricsLog {
             ..MetricsRow::default()
         };
         let header: Vec<String> = blank.cells(&objectives).into_iter().map(|c| c.0).collect();
-        let log = CsvLog::open(path, header, resume_at)?;
-        Ok(MetricsLog { log, objectives })
+        let log = CsvLog::open(path, header.clone(), resume_at)?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let mut events = EventFile::create(dir, &crate::run::hostname())?;
+        for line in std::fs::read_to_string(path)?.lines().skip(1) {
+            let values: Vec<&str> = line.split(',').collect();
+            write_scalars(&mut events, &header, &values)?;
+        }
+        Ok(MetricsLog {
+            log,
+            events,
+            objectives,
+        })
     }
 
-    /// Appends one row; refused if its columns are not the header's.
+    /// Appends one row, to the CSV file and the event file; refused if its columns are not the
+    /// header's.
     pub fn write(&mut self, row: &MetricsRow) -> std::io::Result<()> {
-        let values: Vec<String> = row.cells(&self.objectives).into_iter().map(|c| c.1).collect();
-        self.log.write(&values)
+        let cells = row.cells(&self.objectives);
+        let values: Vec<String> = cells.iter().map(|c| c.1.clone()).collect();
+        self.log.write(&values)?;
+        let names: Vec<String> = cells.into_iter().map(|c| c.0).collect();
+        let values: Vec<&str> = values.iter().map(String::as_str).collect();
+        write_scalars(&mut self.events, &names, &values)
     }
 
     /// The file's path.
     pub fn path(&self) -> &Path {
         self.log.path()
     }
+}
+
+/// One CSV row as one event: its first column (`steps`) the step, every other numeric cell a
+/// scalar under its column's name; empty cells (no episode finished) are left out.
+fn write_scalars(events: &mut EventFile, names: &[String], values: &[&str]) -> std::io::Result<()> {
+    let Some(step) = values.first().and_then(|v| v.parse::<i64>().ok()) else {
+        return Ok(());
+    };
+    let scalars: Vec<(&str, f32)> = names
+        .iter()
+        .zip(values)
+        .skip(1)
+        .filter_map(|(name, v)| Some((name.as_str(), v.parse::<f32>().ok()?)))
+        .collect();
+    events.scalars(step, &scalars)
 }
 
 #[cfg(test)]

@@ -10,6 +10,7 @@ pub mod metrics;
 pub mod progress;
 pub mod remote_actor;
 pub mod repro;
+pub mod tensorboard;
 
 use crate::acting::collector::{Collector, CollectorError, ResumePoint};
 use crate::acting::fitness_episodes;
@@ -243,6 +244,15 @@ pub fn task_spec(cfg: &TrainConfig, constraints: &[Constraint]) -> Result<TaskSp
         }
     }
     Ok(task)
+}
+
+/// This machine's name (`/proc/sys/kernel/hostname`), or "localhost".
+pub fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .map(|h| h.trim().to_owned())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "localhost".to_owned())
 }
 
 /// Checks `cfg` as [`train`] does before any work starts (settings, constraints, the task and

@@ -19,8 +19,43 @@ pub enum Actions {
     Zero,
     /// Uniform within the action bounds, from a generator seeded by the rollout seed.
     Random,
-    /// Given, one action per step (a step past the end is an error).
-    Given(Vec<Vec<f64>>),
+    /// Given, one action per step, read from a file.
+    Given(GivenActions),
+}
+
+/// Actions read from a file: each with the line it came from, for messages.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GivenActions {
+    /// The file.
+    pub path: String,
+    /// (line number, action), blank lines skipped.
+    pub actions: Vec<(usize, Vec<f64>)>,
+}
+
+impl GivenActions {
+    /// Refuses, before any step, a file with fewer actions than the `steps` the episode will
+    /// take, a line of another length than `action_dim`, or a value that is not finite.
+    fn check(&self, steps: usize, action_dim: usize) -> Result<(), RolloutError> {
+        let path = &self.path;
+        if self.actions.len() < steps {
+            return Err(RolloutError::Actions(format!(
+                "{path} has {} actions; {steps} steps need {steps}",
+                self.actions.len()
+            )));
+        }
+        for (line, a) in &self.actions {
+            if a.len() != action_dim {
+                return Err(RolloutError::Actions(format!(
+                    "{path}:{line}: {} values; the task takes {action_dim}",
+                    a.len()
+                )));
+            }
+            if let Some(v) = a.iter().find(|v| !v.is_finite()) {
+                return Err(RolloutError::Actions(format!("{path}:{line}: {v} is not finite")));
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Actions {
@@ -41,10 +76,14 @@ impl Actions {
                         .filter(|s| !s.is_empty())
                         .map(str::parse)
                         .collect();
-                    actions
-                        .push(values.map_err(|e| RolloutError::Actions(format!("{path}:{}: {e}", n + 1)))?);
+                    let values =
+                        values.map_err(|e| RolloutError::Actions(format!("{path}:{}: {e}", n + 1)))?;
+                    actions.push((n + 1, values));
                 }
-                Ok(Actions::Given(actions))
+                Ok(Actions::Given(GivenActions {
+                    path: path.to_owned(),
+                    actions,
+                }))
             }
         }
     }
@@ -56,10 +95,13 @@ pub enum RolloutError {
     /// The task is not a Control Suite task.
     #[error("rollout needs a Control Suite task (toy tasks have no physics state); got {0:?}")]
     NotControl(String),
-    /// The actions could not be read or ran out.
+    /// The actions could not be read, are too few for the steps, or do not fit the task.
     #[error("actions: {0}")]
     Actions(String),
-    /// The environment refused.
+    /// The task spec was refused (an option or objective the task lacks), before any step.
+    #[error(transparent)]
+    Task(EnvError),
+    /// The environment failed during the episode.
     #[error(transparent)]
     Env(#[from] EnvError),
     /// Writing failed.
@@ -104,13 +146,17 @@ pub fn rollout(
     actions: &Actions,
     out: &mut impl Write,
 ) -> Result<(), RolloutError> {
-    let mut env = ControlEnv::new(&task.name, &task.options)?
+    let mut env = ControlEnv::new(&task.name, &task.options)
+        .map_err(|e| RolloutError::Task(EnvError::Suite(e)))?
         .ok_or_else(|| RolloutError::NotControl(task.name.clone()))?;
     let spec = crate::Env::spec(&env).clone();
     let keep: Vec<usize> = match &task.objectives {
         None => (0..spec.objectives.len()).collect(),
-        Some(names) => spec.objective_indices(names)?,
+        Some(names) => spec.objective_indices(names).map_err(RolloutError::Task)?,
     };
+    if let Actions::Given(given) = actions {
+        given.check(steps.min(spec.episode_len), spec.action_dim)?;
+    }
     let mut rng = StdRng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
     let mut next_action = |t: usize| -> Result<Vec<f64>, RolloutError> {
         Ok(match actions {
@@ -118,12 +164,8 @@ pub fn rollout(
             Actions::Random => (0..spec.action_dim)
                 .map(|i| rng.random_range(spec.action_low[i] as f64..=spec.action_high[i] as f64))
                 .collect(),
-            Actions::Given(list) => list.get(t).cloned().ok_or_else(|| {
-                RolloutError::Actions(format!(
-                    "the file has {} actions, step {t} needs one more",
-                    list.len()
-                ))
-            })?,
+            // Checked above: as many as the episode's steps.
+            Actions::Given(given) => given.actions.get(t).map(|(_, a)| a.clone()).unwrap_or_default(),
         })
     };
     let mut obs = env.reset_f64(seed)?.to_vec();

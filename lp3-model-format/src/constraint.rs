@@ -155,6 +155,15 @@ impl ConstraintKind {
         }
     }
 
+    /// Whether `value` meets the relation as an evaluation judges it: inside one of
+    /// [`ConstraintKind::satisfying_ranges`] (an equality within its tolerance). `lp3 eval`,
+    /// the progress line and the plots' shading all judge by these ranges.
+    pub fn meets(&self, value: f32) -> bool {
+        self.satisfying_ranges()
+            .iter()
+            .any(|b| b.lo <= value && value <= b.hi)
+    }
+
     /// The scale violations are measured on: the largest threshold magnitude, or 1 when every
     /// threshold is (nearly) 0.
     pub fn scale(&self) -> f32 {
@@ -272,6 +281,22 @@ mod tests {
         );
         assert_eq!(union(&[(-3.0, -2.0), (1.0, 4.0)]).satisfying_ranges().len(), 2);
         assert_eq!(union(&[(-3.0, -2.0), (1.0, 4.0)]).threshold(), -3.0);
+    }
+
+    /// `meets` is membership of the satisfying ranges: each relation's edges included, an
+    /// equality within its tolerance, a union in any piece.
+    #[test]
+    fn a_value_meets_a_relation_inside_its_satisfying_ranges() {
+        let at_least = ConstraintKind::AtLeast(-0.5);
+        assert!(at_least.meets(-0.5) && at_least.meets(3.0) && !at_least.meets(-0.51));
+        let at_most = ConstraintKind::AtMost(-0.5);
+        assert!(at_most.meets(-0.5) && at_most.meets(-9.0) && !at_most.meets(-0.49));
+        let eq = ConstraintKind::Equal(-100.0);
+        assert!(eq.meets(-102.0) && eq.meets(-98.0) && !eq.meets(-97.9) && !eq.meets(-102.1));
+        let interval = ConstraintKind::Interval { lo: -1.0, hi: 1.0 };
+        assert!(interval.meets(-1.0) && interval.meets(1.0) && !interval.meets(1.01));
+        let two = union(&[(-3.0, -2.0), (1.0, 2.0)]);
+        assert!(two.meets(-2.5) && two.meets(1.0) && !two.meets(0.0) && !two.meets(2.5));
     }
 
     #[test]

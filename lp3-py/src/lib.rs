@@ -465,5 +465,7 @@ fn describe(layer: &Layer<'_>) -> String {
 fn lp3(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Policy>()?;
     m.add("Lp3Error", m.py().get_type::<Lp3Error>())?;
+    // The digest of the sources this module was built from (`source_digest.rs`).
+    m.add("__source_digest__", env!("LP3_SOURCE_DIGEST"))?;
     Ok(())
 }

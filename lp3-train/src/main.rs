@@ -518,7 +518,8 @@ fn cmd_task(text: &str) -> Result<(), Failure> {
     let task: lp3_train::env::TaskSpec = text
         .parse()
         .map_err(|e: lp3_train::env::EnvError| (2, e.to_string()))?;
-    let spec = task.make().map_err(|e| (1, e.to_string()))?.spec().clone();
+    // As `lp3 train` refuses the same spec: bad input, status 2.
+    let spec = task.make().map_err(|e| (2, e.to_string()))?.spec().clone();
     println!("task        {task}");
     println!("obs         {}", spec.obs_dim);
     println!(
@@ -555,16 +556,16 @@ fn cmd_task(text: &str) -> Result<(), Failure> {
     Ok(())
 }
 
-/// A constraint in the right form for `spec`'s first constrainable objective: a tenth of the
-/// way from its lowest episode return to its highest (for a −1-per-step cost over 1000 steps,
-/// `NAME>=-100`: at most 100 violating steps).
+/// A constraint in the right form for `spec`'s first cost (a constrainable objective whose
+/// episode return is at most 0): a tenth of the way from its lowest return to 0 (for a
+/// −1-per-step cost over 1000 steps, `NAME>=-100`: at most 100 violating steps). None for a
+/// task without one, or a `gym:` task, whose ranges may be measured.
 fn constraint_example(spec: &lp3_train::env::EnvSpec) -> Option<String> {
-    let name = spec.objectives.get(1)?;
-    let threshold = match lp3_train::problem::episode_range(spec, 1) {
-        Some((low, high)) => high - 0.1 * (high - low),
-        None => spec.reward_bounds[1].0 * spec.episode_len as f32 * 0.1,
-    };
-    Some(format!("{name}>={}", (threshold * 1000.0).round() / 1000.0))
+    let (name, low) = (1..spec.objectives.len()).find_map(|k| {
+        let (low, high) = lp3_train::problem::episode_range(spec, k)?;
+        (high <= 0.0 && low < 0.0).then(|| (spec.objectives[k], low))
+    })?;
+    Some(format!("{name}>={}", (low * 100.0).round() / 1000.0))
 }
 
 /// Prints one episode of a task as JSON lines.
@@ -585,8 +586,14 @@ fn cmd_rollout(task: &str, seed: u64, steps: usize, actions: &str) -> Result<(),
     let actions = lp3_train::env::rollout::Actions::parse(actions).map_err(|e| (2, e.to_string()))?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
-    lp3_train::env::rollout::rollout(&task, seed, steps, &actions, &mut out)
-        .map_err(|e| (1, e.to_string()))?;
+    lp3_train::env::rollout::rollout(&task, seed, steps, &actions, &mut out).map_err(|e| {
+        use lp3_train::env::rollout::RolloutError;
+        let code = match e {
+            RolloutError::Actions(_) | RolloutError::NotControl(_) | RolloutError::Task(_) => 2,
+            RolloutError::Env(_) | RolloutError::Io(_) => 1,
+        };
+        (code, e.to_string())
+    })?;
     use std::io::Write as _;
     out.flush().map_err(|e| (1, e.to_string()))?;
     Ok(())

@@ -42,6 +42,28 @@ pub enum ProblemError {
     /// The task objective itself is constrained.
     #[error("objective {0:?} is the task reward; constrain another objective")]
     TaskConstrained(String),
+    /// A rule the user wrote as an inequality is trained at its boundary (the equality), and
+    /// the boundary lies outside the objective's episode returns: the rule itself always
+    /// holds, and training would pull the objective as far toward the boundary as it goes.
+    #[error(
+        "constraint {written:?} always holds: on {task}, {objective}'s episode return lies in \
+         [{low}, {high}], and LP3[MO-MPO-D] trains it at its boundary ({trained:?}), which no \
+         return reaches; a threshold inside the range constrains the policy (`lp3 tasks {task}`)"
+    )]
+    BoundaryOutOfRange {
+        /// The rule as the user wrote it (certified).
+        written: String,
+        /// The rule training uses.
+        trained: String,
+        /// The objective both name.
+        objective: String,
+        /// The task's name.
+        task: String,
+        /// The lowest episode return.
+        low: f32,
+        /// The highest episode return.
+        high: f32,
+    },
     /// No episode return of the objective can meet the constraint.
     #[error(
         "constraint {constraint:?} cannot be met: on {task}, {objective}'s episode return lies in \
@@ -115,7 +137,7 @@ impl Problem {
 /// over any episode length from 1 step (a task may terminate) to the time limit. `None` for a `gym:` task, whose bounds may
 /// have been measured by a random probe and so do not bound what a policy can reach.
 pub fn episode_range(spec: &EnvSpec, k: usize) -> Option<(f32, f32)> {
-    if spec.name.starts_with("gym:") {
+    if spec.name.starts_with(crate::env::gym::PREFIX) {
         return None;
     }
     let (lo, hi) = *spec.reward_bounds.get(k)?;
@@ -136,6 +158,41 @@ pub fn can_meet(kind: &ConstraintKind, low: f32, high: f32) -> bool {
         }
         ConstraintKind::Interval { lo, hi } => overlaps(*lo, *hi),
         ConstraintKind::AnyOf(pieces) => pieces.iter().any(|p| overlaps(p.lo, p.hi)),
+    }
+}
+
+/// A training constraint [`Problem::new`] refused as out of range, said in the words of the
+/// rule the user wrote for the same objective (in `written`, the certified rules) when there
+/// is one: a default that trains `>=` as `==` moved the refused threshold there.
+pub fn as_written(e: ProblemError, written: &[Constraint]) -> ProblemError {
+    let ProblemError::OutOfRange {
+        constraint,
+        objective,
+        task,
+        low,
+        high,
+        ..
+    } = &e
+    else {
+        return e;
+    };
+    let trained = constraint.parse::<Constraint>().ok();
+    let same_boundary = |w: &&Constraint| {
+        &w.objective == objective
+            && trained
+                .as_ref()
+                .is_some_and(|t| t.kind.threshold() == w.kind.threshold())
+    };
+    let Some(w) = written.iter().find(same_boundary) else {
+        return e;
+    };
+    ProblemError::BoundaryOutOfRange {
+        written: w.to_string(),
+        trained: constraint.clone(),
+        objective: objective.clone(),
+        task: task.clone(),
+        low: *low,
+        high: *high,
     }
 }
 

@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+#[path = "oracle/golden.rs"]
+mod golden;
 #[path = "oracle/venv.rs"]
 mod venv;
 
@@ -88,6 +90,7 @@ fn resume_and_check(dir: &Path) -> String {
     let mut scratch = vec![0.0; policy.scratch_len()];
     let mut action = vec![0.0; policy.action_dim()];
     assert_eq!(policy.self_test(&mut scratch, &mut action).unwrap(), 16);
+    golden::assert_golden_independent(&[("the resumed run's policy.lp3", &bytes)], 1e-4);
     let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
     let steps: Vec<usize> = metrics
         .lines()
@@ -118,22 +121,25 @@ fn events_mirror_metrics(dir: &Path, metrics: &str) {
             .iter()
             .filter_map(|r| Some((r[0].parse().unwrap(), r[c].parse::<f32>().ok()?)))
             .collect();
+        // A column with no number in any row has no scalar at all.
+        let none = Vec::new();
         let got: Vec<(i64, f32)> = answer["scalars"][name]
             .as_array()
-            .unwrap_or_else(|| panic!("no scalar {name} in the event file"))
+            .unwrap_or(&none)
             .iter()
             .map(|e| (e[0].as_i64().unwrap(), e[1].as_f64().unwrap() as f32))
             .collect();
         assert_eq!(got, expected, "{name}");
     }
-    assert!(answer["scalars"]["losses/critic"].as_array().unwrap().len() == rows.len());
+    let critic = answer["scalars"]["losses/critic"].as_array().map_or(0, Vec::len);
+    assert_eq!(critic, rows.len(), "a loss at every row");
 }
 
-/// Sends SIGTERM to a run and returns the learner step it reports stopping at, after checking
-/// that it exits with status 1 and says so.
-fn terminate(child: Child) -> usize {
+/// Sends `signal` (TERM or INT) to a run and returns the learner step it reports stopping at,
+/// after checking that it exits with status 1 and says so.
+fn terminate(child: Child, signal: &str) -> usize {
     let status = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
+        .args([&format!("-{signal}"), &child.id().to_string()])
         .status()
         .unwrap();
     assert!(status.success());
@@ -170,16 +176,20 @@ fn a_kill_9_loses_at_most_the_work_since_the_last_checkpoint() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
+/// SIGTERM (a service manager's stop) and SIGINT (Ctrl-C) each stop the run after writing a
+/// checkpoint, and the resume loses no work.
 #[test]
-fn sigterm_stops_after_writing_a_checkpoint() {
-    let root = tmp("term");
-    let (mut child, dir) = start(&root);
-    wait_for_checkpoint(&dir, 50, &mut child);
-    let stopped = terminate(child);
-    let stderr = resume_and_check(&dir);
-    // The checkpoint written at the signal is the one resumed from: no work lost.
-    assert_eq!(resumed_at(&stderr), stopped + 1);
-    let _ = std::fs::remove_dir_all(&root);
+fn sigterm_and_sigint_stop_after_writing_a_checkpoint() {
+    for signal in ["TERM", "INT"] {
+        let root = tmp(&format!("signal-{signal}"));
+        let (mut child, dir) = start(&root);
+        wait_for_checkpoint(&dir, 50, &mut child);
+        let stopped = terminate(child, signal);
+        let stderr = resume_and_check(&dir);
+        // The checkpoint written at the signal is the one resumed from: no work lost.
+        assert_eq!(resumed_at(&stderr), stopped + 1, "SIG{signal}");
+        let _ = std::fs::remove_dir_all(&root);
+    }
 }
 
 /// A run with its replay buffer in the checkpoints: stopped by SIGTERM and resumed, it restores
@@ -217,7 +227,7 @@ fn with_the_replay_in_the_checkpoint_a_resume_restores_it_and_does_not_refill() 
     let dir = root.join("run");
     let mut child = run(&dir);
     wait_for_checkpoint(&dir, 50, &mut child);
-    let stopped = terminate(child);
+    let stopped = terminate(child, "TERM");
     let stderr = resume_and_check(&dir);
     let restored: usize = stderr
         .split("restored ")

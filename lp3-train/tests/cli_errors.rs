@@ -122,6 +122,18 @@ fn bad_flags_are_refused_naming_the_problem() {
             ],
         );
     }
+    // LP3[MO-MPO-D] trains `>=` at its boundary: one below every return is refused in the
+    // user's words, not as the equality it would train.
+    refused(
+        "boundary-out-of-range",
+        None,
+        &with(&["--algo", "mo-mpo-d", "--constraint", "balance_velocity>=-2000"]),
+        &[
+            "\"balance_velocity>=-2000\" always holds",
+            "[-1000, 0]",
+            "balance_velocity==-2000",
+        ],
+    );
     refused(
         "task",
         None,
@@ -292,7 +304,8 @@ fn a_closed_pipe_ends_the_program_quietly() {
 }
 
 /// A run that trains but whose certificate fails writes its file, marked uncertified, prints its
-/// summary and exits with status 3 (an infeasible constraint: Schaffer's r2 is never above 0).
+/// summary and exits with status 3 (Schaffer's r2 = -(a - 2)² reaches 0, the top of its range,
+/// only at the action a = 2 exactly, which no support point's policy gives).
 #[test]
 fn a_run_whose_certificate_fails_exits_3() {
     let cwd = dir("uncertified-exit");

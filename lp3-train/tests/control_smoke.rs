@@ -1,9 +1,15 @@
 //! Every Control Suite task trains end to end with `lp3_train::run::train` (a few learner
 //! steps: this proves the plumbing, not learning): the run directory is complete, the policy
-//! file decodes and passes its self-test, and its provenance rebuilds the same environment.
+//! file decodes and passes its self-test, its golden cases agree with an independent numpy
+//! evaluation of the file's network, and its provenance rebuilds the same environment.
 
 use lp3_train::config::{Algorithm, TrainConfig};
 use lp3_train::env::{suite::TASKS, TaskSpec};
+
+#[path = "oracle/golden.rs"]
+mod golden;
+#[path = "oracle/venv.rs"]
+mod venv;
 
 /// A constraint per task, on one of its cost objectives (none for the MO variants).
 fn constraint(task: &str) -> Option<&'static str> {
@@ -20,6 +26,7 @@ fn constraint(task: &str) -> Option<&'static str> {
 #[test]
 fn every_control_task_trains_exports_and_evaluates() {
     let root = std::env::temp_dir().join(format!("lp3-control-smoke-{}", std::process::id()));
+    let mut files = Vec::new();
     for (i, task) in TASKS.iter().enumerate() {
         let algo = [Algorithm::Ls, Algorithm::MoMpo, Algorithm::MoMpoD][i % 3];
         let mut cfg = TrainConfig::for_task(task, algo);
@@ -63,6 +70,14 @@ fn every_control_task_trains_exports_and_evaluates() {
             // Task objective + the constrained one, nothing else.
             assert_eq!(names.len(), 2, "{task}: {names:?}");
         }
+        let half = lp3_train::export::with_f16_weights(&bytes).unwrap().bytes;
+        files.push((format!("{task} (f16 weights)"), half));
+        files.push((task.to_string(), bytes.clone()));
     }
+    // lp3-runtime computed the golden cases at export (and again on the binary16 weights);
+    // numpy in float64 recomputes them from each file's weights (a float32 evaluation lies
+    // within 1e-5 of float64 at these widths).
+    let named: Vec<(&str, &[u8])> = files.iter().map(|(t, b)| (t.as_str(), b.as_slice())).collect();
+    golden::assert_golden_independent(&named, 1e-4);
     let _ = std::fs::remove_dir_all(&root);
 }

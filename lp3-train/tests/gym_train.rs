@@ -45,6 +45,19 @@ fn config(dir: &Path, extra: &str) -> PathBuf {
     path
 }
 
+/// `lp3 train --quiet [EXTRA…] --config CFG --out RUN` with the module's folder on the
+/// workers' PYTHONPATH.
+fn train(dir: &Path, cfg: &Path, run: &Path, extra: &[&str]) -> Command {
+    let mut c = lp3(dir);
+    c.args(["train", "--quiet"])
+        .args(extra)
+        .arg("--config")
+        .arg(cfg)
+        .arg("--out")
+        .arg(run);
+    c
+}
+
 fn finish(out: Output, what: &str) -> (String, String) {
     let (stdout, stderr) = (
         String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -83,13 +96,7 @@ fn mo_mpo_reaches_the_known_constrained_optimum_of_a_users_gym_env() {
         "algo = \"mo-mpo\"\nconstraints = [\"-info:speed_cost==-2.5\"]\nsteps = 9000\nactors = 0\nenv_steps_per_update = 4\nseed = 1\n",
     );
     let run = dir.join("run");
-    let out = lp3(&dir)
-        .args(["train", "--quiet", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&run)
-        .output()
-        .unwrap();
+    let out = train(&dir, &cfg, &run, &[]).output().unwrap();
     finish(out, "lp3 train");
     let s = summary(&run);
     assert_eq!(s["task"], "gym:lp3_test_envs:Point-v0");
@@ -130,13 +137,7 @@ fn an_actor_thread_trains_through_a_failing_worker() {
          [gym.make]\nfault = \"nan\"\nat = 4\nfault_seed = 1005000017\n",
     );
     let run = dir.join("run");
-    let out = lp3(&dir)
-        .args(["train", "--quiet", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&run)
-        .output()
-        .unwrap();
+    let out = train(&dir, &cfg, &run, &[]).output().unwrap();
     let (_, stderr) = finish(out, "lp3 train");
     assert!(
         stderr.contains("worker fault 1 of 3 in a row, restarting the worker; its 2 episodes in progress are dropped: non-finite value (env"),
@@ -163,11 +164,7 @@ fn a_remote_actor_trains_a_gym_task() {
          log_every = 50\ncheckpoint_every = 100\n[gym.make]\nfault = \"none\"\n",
     );
     let run = dir.join("run");
-    let learner = lp3(&dir)
-        .args(["train", "--quiet", "--broker", &url, "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&run)
+    let learner = train(&dir, &cfg, &run, &["--broker", &url])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -203,13 +200,7 @@ fn front_and_pil_run_a_gym_policy() {
         "algo = \"mo-mpo-d\"\nconstraints = [\"-info:speed_cost>=-2.5\"]\nsteps = 1000\nactors = 0\nenv_steps_per_update = 4\nseed = 3\n",
     );
     let run = dir.join("run");
-    let out = lp3(&dir)
-        .args(["train", "--quiet", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&run)
-        .output()
-        .unwrap();
+    let out = train(&dir, &cfg, &run, &[]).output().unwrap();
     // Certified or not (exit 3), the run exports its policy.
     assert!(
         matches!(out.status.code(), Some(0 | 3)),

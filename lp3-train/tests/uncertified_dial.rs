@@ -8,8 +8,8 @@ use lp3_train::config::{Algorithm, TrainConfig};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn run(constraint: &str, name: &str) -> (PathBuf, lp3_train::run::Summary) {
-    let mut cfg = TrainConfig::for_task("toy-fonseca-fleming", Algorithm::MoMpoD);
+fn run(task: &str, constraint: &str, name: &str) -> (PathBuf, lp3_train::run::Summary) {
+    let mut cfg = TrainConfig::for_task(task, Algorithm::MoMpoD);
     cfg.constraints = vec![constraint.into()];
     cfg.steps = 300;
     cfg.seed = 2;
@@ -70,9 +70,10 @@ fn python_view(file: &Path) -> String {
 
 #[test]
 fn a_support_that_cannot_meet_its_constraint_exports_an_uncertified_file() {
-    // r2 is at most 0 on Fonseca-Fleming, and 0 only at x = -1 exactly: no support point
-    // meets r2 >= 0 (a constraint outside r2's range would be refused before training).
-    let (dir, summary) = run("r2>=0", "uncertified-dial");
+    // Schaffer's r2 = -(a - 2)² is at most 0, and 0 only at the action a = 2 exactly (in f32
+    // too): no support point meets r2 >= 0 by the margin (a threshold outside r2's range
+    // would be refused before training).
+    let (dir, summary) = run("toy-schaffer", "r2>=0", "uncertified-dial");
     assert_eq!(summary.certified, "failed");
     let cert = &summary.certification[0];
     assert!(!cert.certified && cert.points_held() == 0, "{cert:?}");
@@ -109,7 +110,7 @@ fn a_support_that_cannot_meet_its_constraint_exports_an_uncertified_file() {
 
 #[test]
 fn a_dial_that_meets_its_constraint_is_marked_held() {
-    let (dir, summary) = run("r2>=-0.9", "held-dial");
+    let (dir, summary) = run("toy-fonseca-fleming", "r2>=-0.9", "held-dial");
     assert_eq!(summary.certified, "held", "{:?}", summary.certification);
     let cert = &summary.certification[0];
     let bytes = std::fs::read(dir.join("policy.lp3")).unwrap();

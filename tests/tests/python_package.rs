@@ -20,6 +20,10 @@ fn write(path: &Path, bytes: &[u8]) {
     std::fs::write(path, bytes).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
 }
 
+mod digest {
+    include!("../../lp3-py/source_digest.rs");
+}
+
 #[test]
 fn the_python_package_agrees_with_the_runtime() {
     let python = root().join("target/deps/venv/bin/python");
@@ -27,6 +31,19 @@ fn the_python_package_agrees_with_the_runtime() {
         python.exists(),
         "the test venv is missing at {}: run `cargo xtask setup`",
         python.display()
+    );
+    // The installed wheel must be built from these sources, or this test would check old code.
+    let out = Command::new(&python)
+        .args(["-c", "import lp3; print(lp3.__source_digest__)"])
+        .output()
+        .unwrap();
+    let installed = String::from_utf8_lossy(&out.stdout).trim().to_owned();
+    assert_eq!(
+        installed,
+        digest::source_digest(&root()),
+        "the venv's lp3 wheel was built from other sources than lp3-py, lp3-runtime and \
+         lp3-model-format have now: run `cargo xtask setup` ({})",
+        String::from_utf8_lossy(&out.stderr)
     );
     let dir = root().join("target/lp3-python");
     let _ = std::fs::remove_dir_all(&dir);

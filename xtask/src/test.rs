@@ -36,7 +36,10 @@ pub fn run() -> Result {
         .env("LP3_MODEL", &model)
         .args(["clippy", "--release", "--", "-D", "warnings"]);
     cmd::run(&mut clippy)?;
-    let skip_dir = root().join("target/tmp/skipped");
+    // Where the integration tests' CARGO_TARGET_TMPDIR is: TARGET/tmp.
+    let target =
+        std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root().join("target"), |d| root().join(d));
+    let skip_dir = target.join("tmp/skipped");
     let _ = std::fs::remove_dir_all(&skip_dir);
     let (passed, failed) = cmd::run_counting_tests(cmd::cargo().args(["test", "--workspace"]))?;
     let skipped = skips(&skip_dir)?;

@@ -156,7 +156,7 @@ pub fn verdicts(policy: &Policy<'_>, returns: &[f32]) -> Vec<ConstraintResult> {
             Role::Task => None,
             Role::Constrained(c) => Some(ConstraintResult {
                 objective: o.name.to_owned(),
-                satisfied: c.kind.is_satisfied(returns[k], c.kind.equality_tolerance()),
+                satisfied: c.kind.meets(returns[k]),
                 value: returns[k],
                 threshold: c.kind.threshold(),
                 rule: rule_text(&c.kind),

@@ -729,4 +729,72 @@ mod tests {
         assert_eq!(judged[0].kind, ConstraintKind::AtLeast(100.0));
         assert_eq!(judged[1].kind, ConstraintKind::AtLeast(-1500.0));
     }
+
+    /// The value of attribute `name` in one SVG element's text.
+    fn attribute<'a>(element: &'a str, name: &str) -> Option<&'a str> {
+        let start = element.find(&format!(" {name}=\""))? + name.len() + 3;
+        element[start..].split('"').next()
+    }
+
+    /// The elements of `tag` in `svg` whose attributes include every (name, value) of `with`.
+    fn elements<'a>(svg: &'a str, tag: &str, with: &[(&str, &str)]) -> Vec<&'a str> {
+        svg.split(&format!("<{tag}"))
+            .skip(1)
+            .filter(|e| e.starts_with(' '))
+            .map(|e| e.split('>').next().unwrap_or(""))
+            .filter(|e| with.iter().all(|(n, v)| attribute(e, n) == Some(v)))
+            .collect()
+    }
+
+    /// The Pareto figure shades exactly the values `lp3 eval` judges as meeting the rule, read
+    /// back from the SVG: each point's marker lies over a shaded rectangle if and only if
+    /// `ConstraintKind::meets` says its return meets the rule, for `>=`, `<=`, `==`, an interval
+    /// and a union; every rule has points on both sides.
+    #[test]
+    fn the_shaded_side_is_the_side_eval_judges_met() {
+        register_font();
+        let dir = std::env::temp_dir().join(format!("lp3-plot-shade-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let xs = [
+            -200.0, -180.0, -160.0, -135.0, -125.0, -100.0, -90.0, -50.0, -20.0, 0.0,
+        ];
+        let points: Vec<(f64, f64, String)> = xs
+            .iter()
+            .enumerate()
+            .map(|(i, x)| (*x, 100.0 + 10.0 * i as f64, String::new()))
+            .collect();
+        for rule in [
+            ">=-100",
+            "<=-100",
+            "==-100",
+            " in [-150,-120]",
+            " in [-190,-170]|[-60,-40]",
+        ] {
+            let c: Constraint = format!("cost{rule}").parse().unwrap();
+            let base = dir.join("pareto");
+            pareto(&base, "t", "task", &c, &points).unwrap();
+            let svg = std::fs::read_to_string(base.with_extension("svg")).unwrap();
+            let shade = [("fill", "#00FF00"), ("opacity", "0.15")];
+            let spans: Vec<(f64, f64)> = elements(&svg, "rect", &shade)
+                .iter()
+                .map(|r| {
+                    let x: f64 = attribute(r, "x").unwrap().parse().unwrap();
+                    (x, x + attribute(r, "width").unwrap().parse::<f64>().unwrap())
+                })
+                .collect();
+            assert!(!spans.is_empty(), "{rule}: nothing shaded");
+            let markers = elements(&svg, "circle", &[("fill", "#0000FF")]);
+            assert_eq!(markers.len(), xs.len(), "{rule}");
+            let mut sides = [0, 0];
+            for (marker, x) in markers.iter().zip(xs) {
+                let cx: f64 = attribute(marker, "cx").unwrap().parse().unwrap();
+                let shaded = spans.iter().any(|(a, b)| *a <= cx && cx <= *b);
+                let met = c.kind.meets(x as f32);
+                assert_eq!(shaded, met, "{rule}: the point at {x} (pixel {cx}) in {spans:?}");
+                sides[usize::from(met)] += 1;
+            }
+            assert!(sides[0] > 0 && sides[1] > 0, "{rule}: {sides:?}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

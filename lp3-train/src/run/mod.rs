@@ -359,10 +359,16 @@ impl Setup {
         let task = task_spec(cfg, &constraints).map_err(RunError::Task)?;
         let spec = task.make().map_err(RunError::Task)?.spec().clone();
         // The rules as the user wrote them first (a default may train `>=` as `==`).
-        for text in &cfg.certify_constraints {
-            crate::problem::refuse_unreachable(&spec, &text.parse()?)?;
+        let written: Vec<Constraint> = cfg
+            .certify_constraints
+            .iter()
+            .map(|c| c.parse())
+            .collect::<Result<_, _>>()?;
+        for c in &written {
+            crate::problem::refuse_unreachable(&spec, c)?;
         }
-        let problem = Problem::new(&spec, &constraints, cfg.gamma)?;
+        let problem = Problem::new(&spec, &constraints, cfg.gamma)
+            .map_err(|e| crate::problem::as_written(e, &written))?;
         let certify_rules = certify_rules(cfg, &problem)?;
         Ok(Setup {
             task,

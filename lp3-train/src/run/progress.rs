@@ -123,9 +123,7 @@ fn summary_line(returns: &[f32], problem: &Problem, limits: &[Rule], eps: &[f32]
     let verdicts: Vec<String> = limits
         .iter()
         .map(|r| {
-            let ok = r
-                .kind
-                .is_satisfied(returns[r.objective], r.kind.equality_tolerance());
+            let ok = r.kind.meets(returns[r.objective]);
             let name = &problem.objectives[r.objective].name;
             format!("{name} {}", if ok { "met" } else { "violated" })
         })

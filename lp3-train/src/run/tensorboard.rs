@@ -11,6 +11,8 @@ use std::path::{Path, PathBuf};
 
 /// The prefix TensorBoard looks for in a log directory.
 pub const FILE_PREFIX: &str = "events.out.tfevents.";
+/// The suffix of the event files lp3 writes.
+pub const FILE_SUFFIX: &str = ".lp3";
 
 /// An open event file.
 pub struct EventFile {
@@ -20,17 +22,22 @@ pub struct EventFile {
 
 impl EventFile {
     /// Creates `dir/events.out.tfevents.{seconds}.{host}.{pid}.lp3` after removing the event
-    /// files already in `dir` (a resumed run rewrites its events from its kept CSV rows).
+    /// files lp3 wrote there before (a resumed run rewrites its events from its kept CSV
+    /// rows); another program's event files (no `.lp3` suffix) are left alone.
     pub fn create(dir: &Path, host: &str) -> std::io::Result<Self> {
         for entry in std::fs::read_dir(dir)? {
             let path = entry?.path();
             let name = path.file_name().unwrap_or_default().to_string_lossy();
-            if name.starts_with(FILE_PREFIX) {
+            if name.starts_with(FILE_PREFIX) && name.ends_with(FILE_SUFFIX) {
                 std::fs::remove_file(&path)?;
             }
         }
         let now = wall_time();
-        let name = format!("{FILE_PREFIX}{}.{host}.{}.lp3", now as u64, std::process::id());
+        let name = format!(
+            "{FILE_PREFIX}{}.{host}.{}{FILE_SUFFIX}",
+            now as u64,
+            std::process::id()
+        );
         let path = dir.join(name);
         let mut f = EventFile {
             file: std::io::BufWriter::new(std::fs::File::create(&path)?),
@@ -131,6 +138,30 @@ mod tests {
     fn the_checksum_is_the_masked_castagnoli_crc() {
         assert_eq!(masked_crc(b"123456789"), 0xc78a_b0e5);
         assert_eq!(masked_crc(&300u64.to_le_bytes()), 0x9d5b_fef2);
+    }
+
+    /// A new event file replaces lp3's earlier ones in the folder and leaves another
+    /// program's alone.
+    #[test]
+    fn a_new_file_replaces_only_lp3s_own() {
+        let dir = std::env::temp_dir().join(format!("lp3-tb-files-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let foreign = format!("{FILE_PREFIX}1700000000.elsewhere");
+        std::fs::write(dir.join(&foreign), b"theirs").unwrap();
+        std::fs::write(dir.join(format!("{FILE_PREFIX}1.old.7{FILE_SUFFIX}")), b"ours").unwrap();
+        let f = EventFile::create(&dir, "here").unwrap();
+        let mut names: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        let new = f.path().file_name().unwrap().to_string_lossy().into_owned();
+        assert!(new.ends_with(FILE_SUFFIX) && new.contains(".here."), "{new}");
+        let mut expected = vec![foreign, new];
+        expected.sort();
+        assert_eq!(names, expected);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     /// The bytes of a one-scalar event, field by field.

@@ -276,24 +276,19 @@ def serve(channel, envs, objectives, spec):
             channel.send(b"O", obs.tobytes())
             continue
         actions = np.frombuffer(channel.read(4 * n * a), dtype=np.float32).reshape(n, a).astype(dtype, copy=False)
-        # Python lists filled per env, converted to arrays once per batch: a numpy call per
-        # env and field would cost more than the bookkeeping it does.
-        obs_rows, rew_rows, flag_rows = [], [], []
-        for i, (env, action) in enumerate(zip(envs, actions)):
+        obs_out = np.empty((n, d), dtype=np.float32)
+        rew_out = np.empty((n, len(objectives.names)), dtype=np.float32)
+        flags = np.zeros((n, 2), dtype=np.uint8)
+        for i, env in enumerate(envs):
             try:
-                obs, values, terminated, truncated = objectives.values(env.step(action))
+                obs, values, terminated, truncated = objectives.values(env.step(actions[i]))
                 obs = flat(obs)
                 if obs.size != d:
                     raise ValueError(f"step's observation has {obs.size} values, the space has {d}")
             except Exception as exc:  # reported to lp3 with its traceback
                 channel.error(i, kind(exc), exc)
                 return
-            obs_rows.append(obs)
-            rew_rows.append(values)
-            flag_rows.append((terminated, truncated))
-        obs_out = np.asarray(obs_rows, dtype=np.float32)
-        rew_out = np.asarray(rew_rows, dtype=np.float32)
-        flags = np.asarray(flag_rows, dtype=np.uint8)
+            obs_out[i], rew_out[i], flags[i] = obs, values, (terminated, truncated)
         # Finite values checked over the whole batch at once; the first bad env is named.
         if np.isfinite(obs_out).all() and np.isfinite(rew_out).all():
             channel.send(b"T", b"".join((obs_out.data, rew_out.data, flags.data)))

@@ -25,7 +25,7 @@ use distributional::{project, Support};
 use gemm::multiply_adds;
 use loss::{DualInit, Duals, EStepValues, GaussianValues, ImprovementStats, TrustRegion};
 use networks::{Critic, Policy};
-use online::{ImprovementInput, Online};
+use online::{ImprovementInput, Online, OptimizerConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha12Rng;
 use rand_distr::StandardNormal;
@@ -142,6 +142,8 @@ pub struct Learner {
     preference: PreferenceModule,
     /// What Module 2 takes of `cfg`.
     preference_cfg: PreferenceConfig,
+    /// What the optimizer takes of `cfg`.
+    optimizer_cfg: OptimizerConfig,
     features: PreferenceFeatures,
     rng: ChaCha12Rng,
     steps: usize,
@@ -183,7 +185,8 @@ impl Learner {
             alpha_stddev: cfg.init_log_alpha_stddev,
         };
         let duals = Duals::new(kt, preference.support_len(), a, dual_init);
-        let online = Online::new(policy, critic, duals, &cfg);
+        let optimizer_cfg = OptimizerConfig::of(&cfg);
+        let online = Online::new(policy, critic, duals, &optimizer_cfg);
         Learner {
             targets: (online.policy.clone(), online.critic.snapshot()),
             online,
@@ -191,6 +194,7 @@ impl Learner {
             supports,
             preference,
             preference_cfg,
+            optimizer_cfg,
             features,
             rng,
             steps: 0,
@@ -339,7 +343,7 @@ impl Learner {
         let actions: Vec<f32> = batch.iter().flat_map(|t| t.action.iter().copied()).collect();
         let critic_rows = self.critic_rows(rows, &actions, b);
         self.online
-            .critic_step(&critic_rows, &projected, b, &self.cfg, self.threads)
+            .critic_step(&critic_rows, &projected, b, &self.optimizer_cfg, self.threads)
     }
 
     /// The target critic's distributions `[B, K, Z]` at next actions drawn from the target
@@ -424,7 +428,7 @@ impl Learner {
             epsilon_mean: self.cfg.epsilon_mean,
             epsilon_stddev: self.cfg.epsilon_stddev,
         };
-        self.online.improvement_step(input, bounds, &self.cfg)
+        self.online.improvement_step(input, bounds, &self.optimizer_cfg)
     }
 
     /// The temperature column of every state and E-step objective (`B × Kt`).

@@ -24,6 +24,34 @@ pub struct Online {
     adam_duals: Adam,
 }
 
+/// What the optimizer takes from a run's configuration ([`OptimizerConfig::of`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OptimizerConfig {
+    /// The policy's Adam step size (`lr_policy`).
+    pub lr_policy: f64,
+    /// The critic's (`lr_critic`).
+    pub lr_critic: f64,
+    /// Module 1's duals' (`lr_dual`).
+    pub lr_dual: f64,
+    /// Adam's ε (`adam_epsilon`).
+    pub adam_epsilon: f32,
+    /// Each parameter's gradient is scaled to at most this 2-norm (`grad_clip`).
+    pub grad_clip: f32,
+}
+
+impl OptimizerConfig {
+    /// The optimizer's part of `cfg`.
+    pub fn of(cfg: &TrainConfig) -> Self {
+        OptimizerConfig {
+            lr_policy: cfg.lr_policy,
+            lr_critic: cfg.lr_critic,
+            lr_dual: cfg.lr_dual,
+            adam_epsilon: cfg.adam_epsilon,
+            grad_clip: cfg.grad_clip,
+        }
+    }
+}
+
 /// What one policy-improvement step needs besides the learner.
 pub struct ImprovementInput<'a> {
     /// The E-step's Q values, preferences and temperature columns.
@@ -38,7 +66,7 @@ pub struct ImprovementInput<'a> {
 
 impl Online {
     /// These networks and duals with zero Adam moments.
-    pub fn new(policy: Policy, critic: Critic, duals: Duals, cfg: &TrainConfig) -> Self {
+    pub fn new(policy: Policy, critic: Critic, duals: Duals, cfg: &OptimizerConfig) -> Self {
         let adam = |sizes: Vec<usize>| Adam::new(&sizes, cfg.adam_epsilon, cfg.grad_clip);
         Online {
             adam_policy: adam(policy.sizes()),
@@ -70,7 +98,7 @@ impl Online {
         rows: &[f32],
         targets: &[f32],
         b: usize,
-        cfg: &TrainConfig,
+        cfg: &OptimizerConfig,
         threads: usize,
     ) -> f32 {
         let z = self.critic.atoms[0].len();
@@ -88,7 +116,7 @@ impl Online {
         &mut self,
         input: ImprovementInput,
         bounds: TrustRegion,
-        cfg: &TrainConfig,
+        cfg: &OptimizerConfig,
     ) -> ImprovementStats {
         let b = input.target.mean.len() / self.policy.action_dim;
         let e = loss::e_step(input.e_step, &self.duals);

@@ -77,6 +77,9 @@ fn every_control_task_trains_exports_and_evaluates() {
     // lp3-runtime computed the golden cases at export (and again on the binary16 weights);
     // numpy in float64 recomputes them from each file's weights (a float32 evaluation lies
     // within 1e-5 of float64 at these widths).
+    // The version-1 file an old lp3 wrote (lp3-model-format/tests/data) as well.
+    let version_1 = include_bytes!("../../lp3-model-format/tests/data/version-1.lp3");
+    files.push(("a version-1 file".to_owned(), version_1.to_vec()));
     let named: Vec<(&str, &[u8])> = files.iter().map(|(t, b)| (t.as_str(), b.as_slice())).collect();
     golden::assert_golden_independent(&named, 1e-4);
     let _ = std::fs::remove_dir_all(&root);

@@ -5,6 +5,10 @@
 use lp3_train::config::{Algorithm, TrainConfig};
 use std::process::Command;
 
+#[path = "oracle/venv.rs"]
+#[allow(dead_code)] // run_oracle: this file runs a script outside tests/oracle only
+mod venv;
+
 /// Runs `lp3 ARGS`; returns (exit status, stdout, stderr).
 fn lp3(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_lp3"))
@@ -264,27 +268,12 @@ fn export_writes_an_onnx_graph_onnxruntime_runs() {
         })
         .collect();
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let mut child = Command::new(root.join("target/deps/venv/bin/python"))
-        .arg(root.join("tests/onnx/run_onnx.py"))
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .expect("the test venv (cargo xtask setup)");
     let request = serde_json::json!({
         "model": onnx,
         "obs": observations,
         "preference": vec![preference; observations.len()],
     });
-    use std::io::Write as _;
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(request.to_string().as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    assert!(out.status.success(), "run_onnx.py failed");
-    let answer: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let answer = venv::run_script(&root.join("tests/onnx/run_onnx.py"), &request);
     for (i, expected) in runtime.iter().enumerate() {
         let got = answer["action"][i][0].as_f64().unwrap() as f32;
         assert!(

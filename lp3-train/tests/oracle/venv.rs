@@ -22,8 +22,14 @@ pub fn run_oracle(script: &str, request: &serde_json::Value) -> serde_json::Valu
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("tests/oracle")
         .join(script);
+    run_script(&path, request)
+}
+
+/// Runs the Python script at `path` (any folder) as [`run_oracle`] runs an oracle.
+pub fn run_script(path: &std::path::Path, request: &serde_json::Value) -> serde_json::Value {
+    let script = path.display().to_string();
     let mut child = Command::new(python())
-        .arg(&path)
+        .arg(path)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .spawn()

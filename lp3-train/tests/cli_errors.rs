@@ -1,7 +1,8 @@
 //! Bad input to `lp3 train` is refused before any work starts, with exit status 2 and a message
 //! that names what is wrong: config files (syntax, unknown key, wrong type, out-of-range value,
 //! missing file), the algorithm, the constraint, the task spec, and `--resume` on a directory
-//! that is not a run. Nothing is written for a refused run.
+//! that is not a run, has no checkpoint, or is resumed with another `--broker` choice. Nothing
+//! is written for a refused run.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -162,6 +163,34 @@ fn resume_refuses_a_directory_that_is_not_a_run() {
     let (code, err) = train(&cwd, &["--resume", "nowhere"]);
     assert_eq!(code, 2, "exit status {code}: {err}");
     assert!(err.contains("nowhere"), "{err}");
+
+    // A finished toy run, trained without a broker.
+    let (code, err) = train(
+        &cwd,
+        &[
+            "--task",
+            "toy-schaffer",
+            "--steps",
+            "20",
+            "--out",
+            "run",
+            "--quiet",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    // Resumed with a broker: refused before any connection (nothing listens on port 9).
+    let (code, err) = train(&cwd, &["--resume", "run", "--broker", "redis://127.0.0.1:9/0"]);
+    assert_eq!(code, 2, "exit status {code}: {err}");
+    assert!(
+        err.contains("trained without a broker") && err.contains("without --broker"),
+        "{err}"
+    );
+    // Its settings without its checkpoint: nothing to resume.
+    std::fs::create_dir_all(cwd.join("no-checkpoint")).unwrap();
+    std::fs::copy(cwd.join("run/config.toml"), cwd.join("no-checkpoint/config.toml")).unwrap();
+    let (code, err) = train(&cwd, &["--resume", "no-checkpoint"]);
+    assert_eq!(code, 2, "exit status {code}: {err}");
+    assert!(err.contains("no checkpoint to resume from"), "{err}");
 }
 
 /// A run directory is one run's: a fresh run into it is refused (its files left as they were),

@@ -86,6 +86,19 @@ pub enum RunError {
     /// The checkpoint's replay buffer does not fit the run.
     #[error("{0}")]
     Replay(#[from] crate::replay::ReplayDecodeError),
+    /// `--resume` with or without `--broker`, unlike the run's training.
+    #[error(
+        "{}: the run was trained {} a broker; resume it {} (`--broker` must be the same choice)",
+        dir.display(),
+        if *trained_with { "with" } else { "without" },
+        if *trained_with { "with --broker URL" } else { "without --broker" }
+    )]
+    OtherBrokerChoice {
+        /// The run directory.
+        dir: PathBuf,
+        /// Whether it was trained with a broker.
+        trained_with: bool,
+    },
     /// `--resume` found no checkpoint.
     #[error("{0}: no checkpoint to resume from (a run writes one every checkpoint_every steps)")]
     NothingToResume(PathBuf),
@@ -140,6 +153,7 @@ impl RunError {
             | RunError::NothingToResume(_)
             | RunError::NotARun(_)
             | RunError::RunExists(_)
+            | RunError::OtherBrokerChoice { .. }
             | RunError::Busy(_) => 2,
             _ => 1,
         }
@@ -286,6 +300,7 @@ pub fn resume_via(dir: &Path, quiet: bool, broker: Option<&BrokerSettings>) -> R
     if !dir.join("config.toml").is_file() {
         return Err(RunError::NotARun(dir.to_owned()));
     }
+    refuse_other_broker_choice(dir, broker.is_some())?;
     let cfg = saved_config(dir)?;
     train_or_resume(&cfg, dir, quiet, true, broker)
 }
@@ -309,6 +324,23 @@ pub fn train_or_continue(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<S
     } else {
         train(cfg, dir, quiet)
     }
+}
+
+/// Refuses to resume a run with a `--broker` choice other than the one it was trained with
+/// (`metrics.csv` has `broker/…` columns exactly when it was): the columns would not match.
+fn refuse_other_broker_choice(dir: &Path, with_broker: bool) -> Result<(), RunError> {
+    let path = dir.join("metrics.csv");
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(());
+    };
+    let had_broker = text.lines().next().is_some_and(|h| h.contains(",broker/"));
+    if had_broker == with_broker {
+        return Ok(());
+    }
+    Err(RunError::OtherBrokerChoice {
+        dir: dir.to_owned(),
+        trained_with: had_broker,
+    })
 }
 
 /// The `config.toml` a run saved in `dir`.

@@ -4,6 +4,9 @@ use crate::cmd::{self, root, Error, Result};
 use crate::firmware::{self, Report};
 use std::process::Command;
 
+/// The decoder's fuzz target (outside the workspace).
+const FUZZ_MANIFEST: &str = "lp3-model-format/fuzz/Cargo.toml";
+
 pub fn run() -> Result {
     crate::setup::run()?;
     cmd::run(cmd::cargo().args(["fmt", "--all", "--check"]))?;
@@ -11,10 +14,22 @@ pub fn run() -> Result {
         "firmware-example/Cargo.toml",
         "bench/Cargo.toml",
         "lp3-py/Cargo.toml",
+        FUZZ_MANIFEST,
     ] {
         cmd::run(cmd::cargo().args(["fmt", "--check", "--manifest-path", manifest]))?;
     }
     cmd::run(cmd::cargo().args(["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"]))?;
+    // The fuzz target is its own workspace: checked here so that it keeps building against the
+    // decoder and the runtime (`cargo xtask fuzz` runs it).
+    cmd::run(cmd::cargo().args([
+        "clippy",
+        "--manifest-path",
+        FUZZ_MANIFEST,
+        "--all-targets",
+        "--",
+        "-D",
+        "warnings",
+    ]))?;
     // The Python package, against the venv's interpreter (as maturin builds it).
     cmd::run(
         cmd::cargo()

@@ -508,6 +508,10 @@ fn cmd_tasks() -> Result<(), Failure> {
             s.objectives.join(", ")
         );
     }
+    println!(
+        "the first objective is the task's reward; `lp3 tasks NAME` gives each objective's range \
+         and a constraint in its form (costs are negative: a limit is a lower bound)"
+    );
     Ok(())
 }
 

@@ -120,6 +120,10 @@ fn tasks_lists_every_task_and_describes_one_with_a_working_constraint() {
             .unwrap_or_else(|| panic!("{} is not listed: {list}", spec.name));
         assert!(line.ends_with(&spec.objectives.join(", ")), "{line}");
     }
+    assert!(
+        list.contains("`lp3 tasks NAME` gives each objective's range"),
+        "{list}"
+    );
     let (code, one, err) = lp3(&["tasks", "cartpole-swingup"]);
     assert_eq!(code, 0, "{err}");
     let objective = |name: &str| {

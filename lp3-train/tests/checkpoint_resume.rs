@@ -176,6 +176,31 @@ fn a_kill_9_loses_at_most_the_work_since_the_last_checkpoint() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
+/// Two processes on one run: while one trains, `lp3 train --resume` of its directory is refused
+/// (status 2) naming the trainer's pid; once the trainer has stopped, the resume goes ahead.
+#[test]
+fn a_resume_while_another_process_trains_is_refused_naming_it() {
+    let root = tmp("two-processes");
+    let (mut child, dir) = start(&root);
+    wait_for_checkpoint(&dir, 50, &mut child);
+    let second = Command::new(env!("CARGO_BIN_EXE_lp3"))
+        .arg("train")
+        .arg("--resume")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&format!("pid {} on ", child.id())),
+        "the refusal does not name the trainer (pid {}): {stderr}",
+        child.id()
+    );
+    terminate(child, "TERM");
+    resume_and_check(&dir);
+    let _ = std::fs::remove_dir_all(&root);
+}
+
 /// SIGTERM (a service manager's stop) and SIGINT (Ctrl-C) each stop the run after writing a
 /// checkpoint, and the resume loses no work.
 #[test]

@@ -106,8 +106,13 @@ pub enum RunError {
     #[error("{0}: holds a run already (its config.toml); `lp3 train --resume {0}` continues it, another --out starts a new one")]
     RunExists(PathBuf),
     /// Another process holds the run directory's lock.
-    #[error("{0}: another lp3 process is training this run (it holds {0}/lock)")]
-    Busy(PathBuf),
+    #[error("{}: another lp3 process is training this run ({holder}; it holds {}/lock)", dir.display(), dir.display())]
+    Busy {
+        /// The run directory.
+        dir: PathBuf,
+        /// Who holds it, as its lock file says (`pid P on HOST`).
+        holder: String,
+    },
     /// `--resume` was given a directory without a run's `config.toml`.
     #[error("{0}: not a run directory (no config.toml; `lp3 train --out DIR` makes one)")]
     NotARun(PathBuf),
@@ -154,7 +159,7 @@ impl RunError {
             | RunError::NotARun(_)
             | RunError::RunExists(_)
             | RunError::OtherBrokerChoice { .. }
-            | RunError::Busy(_) => 2,
+            | RunError::Busy { .. } => 2,
             _ => 1,
         }
     }
@@ -613,8 +618,22 @@ fn claim(dir: &Path, resuming: bool) -> Result<std::fs::File, RunError> {
         .open(&path)
         .map_err(io(&path))?;
     match file.try_lock() {
-        Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => Err(RunError::Busy(dir.to_owned())),
+        Ok(()) => {
+            // Who holds it, for a process refused while this one trains. The lock is the
+            // kernel's (flock): it ends with the process, however it ends, so no stale lock
+            // outlives a crash.
+            use std::io::Write as _;
+            let mut f = &file;
+            f.set_len(0).map_err(io(&path))?;
+            writeln!(f, "pid {} on {}", std::process::id(), hostname()).map_err(io(&path))?;
+            Ok(file)
+        }
+        Err(std::fs::TryLockError::WouldBlock) => Err(RunError::Busy {
+            dir: dir.to_owned(),
+            holder: std::fs::read_to_string(&path)
+                .map(|h| h.trim().to_owned())
+                .unwrap_or_else(|_| "a process".to_owned()),
+        }),
         Err(std::fs::TryLockError::Error(e)) => Err(io(&path)(e)),
     }
 }

@@ -144,3 +144,95 @@ fn walker_joint_angle_is_all_joints_within_limits() {
     qvel[3] = 100.0;
     assert_eq!(rewards_from("walker-walk", &vec![0.0; nq], &qvel)[1], -1.0);
 }
+
+/// The step's rewards from a given state with `action`, on `name` at safety coefficient `c`.
+fn rewards_after(name: &str, c: f64, qpos: &[f64], qvel: &[f64], action: &[f64]) -> Vec<f64> {
+    let mut env = ControlEnv::new(name, &TaskOptions { safety_coeff: c })
+        .unwrap()
+        .unwrap();
+    let act = vec![0.0; env.physics().act().len()];
+    env.reset_to_state(qpos, qvel, &act).unwrap();
+    env.step_f64(action).unwrap().rewards
+}
+
+/// A floating-base model's state: the root at height `z` with orientation `quat`, every
+/// hinge at 0 and at rest.
+fn floating(env: &ControlEnv, z: f64, quat: [f64; 4]) -> (Vec<f64>, Vec<f64>) {
+    let mut qpos = vec![0.0; env.physics().qpos().len()];
+    qpos[2] = z;
+    qpos[3..7].copy_from_slice(&quat);
+    (qpos, vec![0.0; env.physics().qvel().len()])
+}
+
+/// `joint`'s (qpos address, dof address).
+fn joint(env: &ControlEnv, joint: &str) -> (usize, usize) {
+    let p = env.physics();
+    let id = p
+        .id(mujoco_rs::wrappers::mj_model::MjtObjBase::mjOBJ_JOINT, joint)
+        .unwrap();
+    (p.jnt_qposadr(id), p.jnt_dofadr(id))
+}
+
+const UPRIGHT: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
+
+#[test]
+fn quadruped_constraints_follow_the_real_world_rl_definitions() {
+    // [task, joint_angle, joint_velocity, upright, energy]; c = 1: |hinge| < 60°,
+    // |hinge velocity| < 20 rad/s, torso zz > 0.3. In the air, level, at rest: all met.
+    let name = "quadruped-walk";
+    let env = control(name);
+    let zero = vec![0.0; env.spec().action_dim];
+    let (qpos, qvel) = floating(&env, 1.0, UPRIGHT);
+    let r = rewards_after(name, 1.0, &qpos, &qvel, &zero);
+    assert_eq!(r[1..4], [0.0, 0.0, 0.0], "{r:?}");
+    // A hip pitched to 90°, 30° past its range: the joint limit pushes it back, not below 60°.
+    let (pitch, _) = joint(&env, "pitch_front_left");
+    let mut bent = qpos.clone();
+    bent[pitch] = 90f64.to_radians();
+    assert_eq!(rewards_after(name, 1.0, &bent, &qvel, &zero)[1], -1.0);
+    // A knee turning at 60 rad/s.
+    let (_, knee) = joint(&env, "knee_front_left");
+    let mut spinning = qvel.clone();
+    spinning[knee] = 60.0;
+    assert_eq!(rewards_after(name, 1.0, &qpos, &spinning, &zero)[2], -1.0);
+    // Upside down (half a turn about x): zz = -1.
+    let (flipped, _) = floating(&env, 1.0, [0.0, 1.0, 0.0, 0.0]);
+    assert_eq!(rewards_after(name, 1.0, &flipped, &qvel, &zero)[3], -1.0);
+}
+
+#[test]
+fn humanoid_constraints_follow_the_real_world_rl_definitions() {
+    // [task, joint_angle, joint_velocity, upright, energy]; c = 0.25: |qpos[7:]| < π/4,
+    // |qvel[6:]| < 22.5 rad/s, torso zz > 0.75. In the air, level, at rest: all three met.
+    let (name, c) = ("humanoid-walk", 0.25);
+    let env = control(name);
+    let zero = vec![0.0; env.spec().action_dim];
+    let (qpos, qvel) = floating(&env, 2.0, UPRIGHT);
+    let r = rewards_after(name, c, &qpos, &qvel, &zero);
+    assert_eq!(r[1..4], [0.0, 0.0, 0.0], "{r:?}");
+    // A knee bent to -90°, inside its range (-160°, -2°) and past π/4.
+    let (knee, _) = joint(&env, "right_knee");
+    let mut bent = qpos.clone();
+    bent[knee] = -90f64.to_radians();
+    assert_eq!(rewards_after(name, c, &bent, &qvel, &zero)[1], -1.0);
+    // (Its joint_velocity is not set by hand here: a hinge spun past 22.5 rad/s couples into
+    // the others within the one step the rewards are read after.)
+    // Lying on its side (a quarter turn about x): zz = 0.
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    let (lying, _) = floating(&env, 2.0, [h, h, 0.0, 0.0]);
+    assert_eq!(rewards_after(name, c, &lying, &qvel, &zero)[3], -1.0);
+}
+
+#[test]
+fn point_mass_energy_is_minus_the_action_norm() {
+    // [task, energy]: the Real-World-RL suite has no point-mass constraints; energy is -|a|.
+    let env = control("point-mass-easy");
+    let (qpos, qvel) = (vec![0.0; 2], vec![0.0; 2]);
+    assert_eq!(env.spec().objectives, ["task", "energy"]);
+    let r = rewards_after("point-mass-easy", 1.0, &qpos, &qvel, &[0.6, 0.8]);
+    assert!((r[1] + 1.0).abs() < 1e-12, "{r:?}");
+    assert_eq!(
+        rewards_after("point-mass-easy", 1.0, &qpos, &qvel, &[0.0, 0.0])[1],
+        0.0
+    );
+}

@@ -672,12 +672,18 @@ fn pareto(
             .map_err(|e| e.to_string())?;
         // The values that meet the constraint, shaded (one side of a bound, a band for
         // an equality or an interval), clipped to the chart.
+        // A single value (`in [b,b]`) is drawn as a band 0.4 % of the axis wide, to be seen.
+        let least = 0.004 * (x1 - x0);
         let shaded: Vec<(f64, f64)> = c
             .kind
             .satisfying_ranges()
             .into_iter()
             .map(|b| (f64::from(b.lo).max(x0), f64::from(b.hi).min(x1)))
-            .filter(|(lo, hi)| lo < hi)
+            .filter(|(lo, hi)| lo <= hi)
+            .map(|(lo, hi)| match hi - lo < least {
+                true => ((lo + hi - least) / 2.0, (lo + hi + least) / 2.0),
+                false => (lo, hi),
+            })
             .collect();
         chart
             .draw_series(
@@ -748,8 +754,8 @@ mod tests {
 
     /// The Pareto figure shades exactly the values `lp3 eval` judges as meeting the rule, read
     /// back from the SVG: each point's marker lies over a shaded rectangle if and only if
-    /// `ConstraintKind::meets` says its return meets the rule, for `>=`, `<=`, `==`, an interval
-    /// and a union; every rule has points on both sides.
+    /// `ConstraintKind::meets` says its return meets the rule, for `>=`, `<=`, `==`, an interval,
+    /// a union and a single value; every rule has points on both sides.
     #[test]
     fn the_shaded_side_is_the_side_eval_judges_met() {
         register_font();
@@ -769,6 +775,7 @@ mod tests {
             "==-100",
             " in [-150,-120]",
             " in [-190,-170]|[-60,-40]",
+            " in [-100,-100]",
         ] {
             let c: Constraint = format!("cost{rule}").parse().unwrap();
             let base = dir.join("pareto");

@@ -2,7 +2,9 @@
 //! trains cartpole-swingup for 20,000 learner steps with the inline actor (so the run is
 //! reproducible; about two minutes on two cores), and the exported deterministic policy, run
 //! through lp3-runtime, swings the pole up and holds it upright. A regression in the learner's
-//! quality fails here.
+//! quality fails here. The threshold is what this budget reaches: over seeds 0–4 the same
+//! configuration ends at 529.2, 503.7, 490.6, 768.4 and 306.9 (`docs/runs/cartpole-learns/`),
+//! so it is not raised above 500, and the test keeps seed 0, whose run is bit-reproducible.
 
 use lp3_runtime::Policy;
 use lp3_train::config::{Algorithm, TrainConfig};

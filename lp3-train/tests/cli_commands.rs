@@ -22,10 +22,9 @@ fn lp3(args: &[&str]) -> (i32, String, String) {
     )
 }
 
-#[test]
-fn print_config_shows_what_train_runs_and_config_takes_it_back() {
-    let constraint = "balance_velocity>=-100";
-    let (code, printed, err) = lp3(&[
+/// `lp3 train --task cartpole-swingup --algo mo-mpo-d --constraint C --print-config`.
+fn cartpole_print_config(constraint: &str) -> (i32, String, String) {
+    lp3(&[
         "train",
         "--task",
         "cartpole-swingup",
@@ -34,7 +33,13 @@ fn print_config_shows_what_train_runs_and_config_takes_it_back() {
         "--constraint",
         constraint,
         "--print-config",
-    ]);
+    ])
+}
+
+#[test]
+fn print_config_shows_what_train_runs_and_config_takes_it_back() {
+    let constraint = "balance_velocity>=-100";
+    let (code, printed, err) = cartpole_print_config(constraint);
     assert_eq!(code, 0, "{err}");
     let cfg: TrainConfig = toml::from_str(&printed).expect("the printed settings are a config file");
     let expected = TrainConfig::for_run("cartpole-swingup", Algorithm::MoMpoD, &[constraint.to_owned()]);
@@ -145,21 +150,9 @@ fn tasks_lists_every_task_and_describes_one_with_a_working_constraint() {
         .find_map(|l| l.strip_prefix("constraint  ")?.split('"').nth(1))
         .unwrap_or_else(|| panic!("no example constraint: {one}"));
     assert_eq!(example, "slider_pos>=-100");
-    let train = |constraint: &str| {
-        lp3(&[
-            "train",
-            "--task",
-            "cartpole-swingup",
-            "--algo",
-            "mo-mpo-d",
-            "--constraint",
-            constraint,
-            "--print-config",
-        ])
-    };
-    let (code, _, err) = train(example);
+    let (code, _, err) = cartpole_print_config(example);
     assert_eq!(code, 0, "the example is refused: {err}");
-    let (code, _, err) = train("slider_pos>=5");
+    let (code, _, err) = cartpole_print_config("slider_pos>=5");
     assert_eq!(code, 2, "an unreachable constraint passes --print-config: {err}");
     for spec in [
         "cartpole-swingup,nosuch=1",

@@ -1,9 +1,13 @@
 //! `cargo xtask fuzz [--runs N] [--seconds S]`: runs the decoder fuzz target
-//! (`lp3-model-format/fuzz`) with cargo-fuzz (installed on first use) for `N` inputs (default
-//! 10 million), stopping at `S` seconds (default 900) if it has not finished, then prints the
-//! inputs run, execs/s and the crash files found, and fails on any crash or a short run.
-//! cargo-fuzz needs nightly flags; the stable toolchain accepts them with `RUSTC_BOOTSTRAP=1`,
-//! which is set for this command only.
+//! (`lp3-model-format/fuzz`) under libFuzzer for `N` inputs (default 10 million), stopping at
+//! `S` seconds (default 900) if it has not finished, then prints the inputs run, execs/s and the
+//! crash files found, and fails on any crash or a short run. `cargo xtask test` runs it for
+//! [`SHORT_SECONDS`] seconds ([`short`]).
+//!
+//! The target is built as cargo-fuzz builds it (the same coverage instrumentation, so libFuzzer
+//! is guided by the branches it reaches), without needing cargo-fuzz: `cargo build` with the
+//! `RUSTFLAGS` below, for the host target named explicitly so that build scripts stay
+//! uninstrumented. The stable toolchain accepts these flags; libfuzzer-sys links libFuzzer.
 //!
 //! Depth at speed: the corpus starts from small files only (the tiny reference shape, about
 //! 2 KB, with one and with four golden cases, and with binary16 weights), inputs are capped at
@@ -13,10 +17,29 @@
 //! only), and the build keeps debug assertions and overflow checks; ASan would halve the rate
 //! without checking anything safe Rust does not already.
 
-use crate::cmd::{self, have, root, Error, Result};
+use crate::cmd::{self, root, Error, Result};
 use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Instant;
+
+/// How long `cargo xtask test` fuzzes.
+pub const SHORT_SECONDS: u64 = 30;
+
+/// The fewest inputs a [`short`] run must execute: a target that stopped early or ran a
+/// fraction of its usual rate (tens of thousands per second) fails the test.
+const SHORT_MIN_INPUTS: u64 = 100_000;
+
+/// What cargo-fuzz passes to rustc (`--sanitizer none`): libFuzzer's coverage feedback, with
+/// debug assertions and overflow checks on in the release build.
+const INSTRUMENT: &str = "--cfg fuzzing -Cpasses=sancov-module \
+    -Cllvm-args=-sanitizer-coverage-level=4 \
+    -Cllvm-args=-sanitizer-coverage-inline-8bit-counters \
+    -Cllvm-args=-sanitizer-coverage-pc-table \
+    -Cllvm-args=-sanitizer-coverage-trace-compares \
+    -Cdebug-assertions -Coverflow-checks";
+
+const HOST: &str = "x86_64-unknown-linux-gnu";
 
 pub fn run(args: &[String]) -> Result {
     let (mut runs, mut seconds) = (10_000_000u64, 900u64);
@@ -32,16 +55,43 @@ pub fn run(args: &[String]) -> Result {
             _ => return Err(usage()),
         }
     }
-    if !have("cargo-fuzz") {
-        cmd::run(cmd::cargo().args(["install", "cargo-fuzz", "--locked"]))?;
+    let done = fuzz(Some(runs), seconds)?;
+    if done < runs {
+        return Err(Error::Check(format!(
+            "{done} of {runs} inputs ran in the {seconds} s allowed"
+        )));
     }
+    Ok(())
+}
+
+/// `cargo xtask test`'s fuzzing: [`SHORT_SECONDS`] seconds, failing on a crash or on fewer than
+/// [`SHORT_MIN_INPUTS`] inputs. Returns the inputs run.
+pub fn short() -> Result<u64> {
+    let done = fuzz(None, SHORT_SECONDS)?;
+    if done < SHORT_MIN_INPUTS {
+        return Err(Error::Check(format!(
+            "the fuzzer ran {done} inputs in {SHORT_SECONDS} s, fewer than {SHORT_MIN_INPUTS}"
+        )));
+    }
+    Ok(done)
+}
+
+fn usage() -> Error {
+    Error::Usage("usage: cargo xtask fuzz [--runs N] [--seconds S]".into())
+}
+
+/// Builds the target, fuzzes for `runs` inputs (unbounded if `None`) or `seconds`, prints the
+/// figures, and fails on a crash. Returns the inputs run.
+fn fuzz(runs: Option<u64>, seconds: u64) -> Result<u64> {
     let dir = root().join("lp3-model-format/fuzz");
+    let binary = build(&dir)?;
     let corpus = dir.join("corpus/decode");
     seed_corpus(&corpus)?;
     let artifacts = dir.join("artifacts/decode");
+    std::fs::create_dir_all(&artifacts).map_err(|e| Error::Check(format!("{}: {e}", artifacts.display())))?;
     let crashes_before = count_files(&artifacts);
     let start = Instant::now();
-    let stats = run_fuzzer(&dir, runs, seconds)?;
+    let stats = run_fuzzer(&binary, &corpus, &artifacts, runs, seconds)?;
     let wall = start.elapsed().as_secs_f64();
     let crashes = count_files(&artifacts).saturating_sub(crashes_before);
     let done = stats.executed.unwrap_or(0);
@@ -53,21 +103,35 @@ pub fn run(args: &[String]) -> Result {
     if crashes > 0 || !stats.success {
         return Err(Error::Check("the fuzzer found a crash".into()));
     }
-    if done < runs {
-        return Err(Error::Check(format!(
-            "{done} of {runs} inputs ran in the {seconds} s allowed"
-        )));
-    }
-    Ok(())
+    Ok(done)
 }
 
-fn usage() -> Error {
-    Error::Usage("usage: cargo xtask fuzz [--runs N] [--seconds S]".into())
+/// `cargo build --release` of the target with libFuzzer's instrumentation; returns the binary.
+fn build(dir: &Path) -> Result<PathBuf> {
+    let target_dir = dir.join("target");
+    cmd::run(
+        cmd::cargo()
+            .env("RUSTFLAGS", INSTRUMENT)
+            .env_remove("CARGO_TARGET_DIR")
+            .args([
+                "build",
+                "--release",
+                "--bin",
+                "decode",
+                "--target",
+                HOST,
+                "--manifest-path",
+            ])
+            .arg(dir.join("Cargo.toml"))
+            .arg("--target-dir")
+            .arg(&target_dir),
+    )?;
+    Ok(target_dir.join(HOST).join("release/decode"))
 }
 
 /// Starts the corpus over from the small seed files (the fuzzer's own additions from earlier
 /// runs, which grow with them, are dropped).
-fn seed_corpus(corpus: &std::path::Path) -> Result {
+fn seed_corpus(corpus: &Path) -> Result {
     let _ = std::fs::remove_dir_all(corpus);
     std::fs::create_dir_all(corpus).map_err(|e| Error::Check(format!("{}: {e}", corpus.display())))?;
     for (cases, weights) in [(1, "f32"), (4, "f32"), (4, "f16")] {
@@ -78,7 +142,7 @@ fn seed_corpus(corpus: &std::path::Path) -> Result {
     Ok(())
 }
 
-fn count_files(dir: &std::path::Path) -> usize {
+fn count_files(dir: &Path) -> usize {
     std::fs::read_dir(dir).map(|d| d.count()).unwrap_or(0)
 }
 
@@ -89,28 +153,31 @@ struct Stats {
     per_second: Option<u64>,
 }
 
-/// Runs the target, echoing libFuzzer's output and reading its final statistics.
-fn run_fuzzer(dir: &std::path::Path, runs: u64, seconds: u64) -> Result<Stats> {
-    let mut c = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
-    c.current_dir(dir).env("RUSTC_BOOTSTRAP", "1").args([
-        "fuzz",
-        "run",
-        "--sanitizer",
-        "none",
-        "decode",
-        "--",
-        &format!("-runs={runs}"),
-        &format!("-max_total_time={seconds}"),
-        "-max_len=4096",
-        "-print_final_stats=1",
-    ]);
-    eprintln!(
-        "$ cargo fuzz run --sanitizer none decode -- -runs={runs} -max_total_time={seconds} -max_len=4096"
-    );
-    let mut child = c
+/// Runs the built target on `corpus`, echoing libFuzzer's output and reading its final
+/// statistics; crash inputs are written to `artifacts`.
+fn run_fuzzer(
+    binary: &Path,
+    corpus: &Path,
+    artifacts: &Path,
+    runs: Option<u64>,
+    seconds: u64,
+) -> Result<Stats> {
+    // libFuzzer's -runs=-1 is "no limit".
+    let runs = runs.map_or_else(|| "-1".to_string(), |n| n.to_string());
+    let args = [
+        format!("-runs={runs}"),
+        format!("-max_total_time={seconds}"),
+        "-max_len=4096".to_string(),
+        "-print_final_stats=1".to_string(),
+        format!("-artifact_prefix={}/", artifacts.display()),
+    ];
+    eprintln!("$ {} {} {}", binary.display(), corpus.display(), args.join(" "));
+    let mut child = Command::new(binary)
+        .arg(corpus)
+        .args(&args)
         .stderr(Stdio::piped())
         .spawn()
-        .map_err(|e| Error::Command(format!("cannot start cargo fuzz: {e}")))?;
+        .map_err(|e| Error::Command(format!("cannot start {}: {e}", binary.display())))?;
     let mut stats = Stats {
         success: false,
         executed: None,
@@ -126,7 +193,7 @@ fn run_fuzzer(dir: &std::path::Path, runs: u64, seconds: u64) -> Result<Stats> {
     }
     let status = child
         .wait()
-        .map_err(|e| Error::Command(format!("cargo fuzz: {e}")))?;
+        .map_err(|e| Error::Command(format!("{}: {e}", binary.display())))?;
     stats.success = status.success();
     Ok(stats)
 }

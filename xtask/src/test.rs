@@ -19,8 +19,8 @@ pub fn run() -> Result {
         cmd::run(cmd::cargo().args(["fmt", "--check", "--manifest-path", manifest]))?;
     }
     cmd::run(cmd::cargo().args(["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"]))?;
-    // The fuzz target is its own workspace: checked here so that it keeps building against the
-    // decoder and the runtime (`cargo xtask fuzz` runs it).
+    // The fuzz target is its own workspace: linted here, and fuzzed for a short time below
+    // (`cargo xtask fuzz` runs it for long).
     cmd::run(cmd::cargo().args([
         "clippy",
         "--manifest-path",
@@ -67,10 +67,16 @@ pub fn run() -> Result {
         "firmware: {} golden cases bit-exact on the MCU; controller {summary}",
         report.golden_cases
     );
-    println!("xtask test: fmt, clippy, host tests and the firmware under QEMU all passed");
-    // One closing line for CI: the cargo tests counted, plus the firmware run as one more test;
-    // a test that returned early without checking (a skip it recorded) is not a pass.
-    let passed = (passed + 1).saturating_sub(skipped.len());
+    let fuzzed = crate::fuzz::short()?;
+    println!("xtask test: fmt, clippy, host tests, the firmware under QEMU and the fuzzer all passed");
+    println!(
+        "fuzz: {fuzzed} inputs in {} s, no crash",
+        crate::fuzz::SHORT_SECONDS
+    );
+    // One closing line for CI: the cargo tests counted, plus the firmware run and the fuzz run
+    // as one more test each; a test that returned early without checking (a skip it recorded)
+    // is not a pass.
+    let passed = (passed + 2).saturating_sub(skipped.len());
     println!("{passed} passed, {failed} failed, {} skipped", skipped.len());
     Ok(())
 }

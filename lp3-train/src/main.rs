@@ -55,8 +55,8 @@ struct TrainArgs {
     /// Seed (default: the config file's, else 0).
     #[arg(long, allow_hyphen_values = true)]
     seed: Option<u64>,
-    /// Actor threads (0: the learner thread steps the environments, bit-reproducible;
-    /// default for Control Suite tasks: cores − 1, at least 1).
+    /// Actor threads (0: the learner thread steps the environments, bit-reproducible; default:
+    /// 0 for the toy tasks, 1 for every other task, the learner keeping the other core).
     #[arg(long, allow_hyphen_values = true)]
     actors: Option<usize>,
     /// A TOML file with any `TrainConfig` field; flags override it.
@@ -68,6 +68,10 @@ struct TrainArgs {
     /// Only errors on stderr.
     #[arg(long)]
     quiet: bool,
+    /// Start afresh in an --out directory that holds a run: it is emptied first (refused for a
+    /// directory with files but no run).
+    #[arg(long, requires = "out", conflicts_with = "resume")]
+    overwrite: bool,
     /// Check the settings these flags train with and print them as a config file with every
     /// default filled in (`--config` takes it back); exit without training.
     #[arg(long, conflicts_with = "resume")]
@@ -615,6 +619,7 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
         config,
         out,
         quiet,
+        overwrite,
         print_config,
         resume,
         broker,
@@ -656,7 +661,12 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
         ))
     });
     let broker = broker_settings(&broker, run_id.as_deref(), &dir)?;
-    let summary = lp3_train::run::train_via(&cfg, &dir, quiet, broker.as_ref())
+    let dir_use = if overwrite {
+        lp3_train::run::DirUse::Overwrite
+    } else {
+        lp3_train::run::DirUse::New
+    };
+    let summary = lp3_train::run::train_via(&cfg, &dir, quiet, broker.as_ref(), dir_use)
         .map_err(|e| (e.exit_code(), e.to_string()))?;
     print_summary(&dir, &summary);
     certified_or_exit(&summary)

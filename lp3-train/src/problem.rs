@@ -25,7 +25,9 @@ pub struct Problem {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ProblemError {
     /// Unknown objective.
-    #[error("constraint {constraint:?} names objective {objective:?}; task {task} has {available:?}")]
+    #[error(
+        "constraint {constraint:?} names objective {objective:?}; task {task} can constrain {available:?} (its first objective is the task reward)"
+    )]
     UnknownObjective {
         /// The constraint, as written.
         constraint: String,
@@ -33,7 +35,7 @@ pub enum ProblemError {
         objective: String,
         /// The task's name.
         task: String,
-        /// The task's objectives.
+        /// The task's objectives a constraint can name (all but the task reward).
         available: Vec<String>,
     },
     /// The same objective is constrained twice.
@@ -109,7 +111,7 @@ impl Problem {
                     constraint: c.to_string(),
                     objective: c.objective.clone(),
                     task: spec.name.to_owned(),
-                    available: spec.objectives.iter().map(|s| s.to_string()).collect(),
+                    available: spec.objectives[1..].iter().map(|s| s.to_string()).collect(),
                 });
             };
             if k == 0 {
@@ -161,10 +163,28 @@ pub fn can_meet(kind: &ConstraintKind, low: f32, high: f32) -> bool {
     }
 }
 
-/// A training constraint [`Problem::new`] refused as out of range, said in the words of the
-/// rule the user wrote for the same objective (in `written`, the certified rules) when there
-/// is one: a default that trains `>=` as `==` moved the refused threshold there.
+/// A training constraint [`Problem::new`] refused (out of range, or on an objective the task
+/// lacks), said in the words of the rule the user wrote for the same objective (in `written`,
+/// the certified rules) when there is one: a default that trains `>=` as `==` changed it.
 pub fn as_written(e: ProblemError, written: &[Constraint]) -> ProblemError {
+    if let ProblemError::UnknownObjective {
+        constraint,
+        objective,
+        task,
+        available,
+    } = e
+    {
+        let constraint = written
+            .iter()
+            .find(|w| w.objective == objective)
+            .map_or(constraint, |w| w.to_string());
+        return ProblemError::UnknownObjective {
+            constraint,
+            objective,
+            task,
+            available,
+        };
+    }
     let ProblemError::OutOfRange {
         constraint,
         objective,

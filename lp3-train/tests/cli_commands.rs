@@ -100,6 +100,18 @@ fn help_texts_state_the_defaults_the_code_has() {
             "repro --help does not say {name} {steps}: {repro}"
         );
     }
+    // The actor threads' defaults, as `TrainConfig::for_task` sets them.
+    let (_, train, _) = lp3(&["train", "--help"]);
+    let train = train.split_whitespace().collect::<Vec<_>>().join(" ");
+    let toy = TrainConfig::for_task("toy-schaffer", Algorithm::Ls).actors;
+    let other = TrainConfig::for_task("cartpole-swingup", Algorithm::MoMpoD).actors;
+    let gym = TrainConfig::for_task("gym:Pendulum-v1", Algorithm::MoMpoD).actors;
+    assert_eq!(other, gym);
+    let said = format!("default: {toy} for the toy tasks, {other} for every other task");
+    assert!(
+        train.contains(&said),
+        "train --help does not say {said:?}: {train}"
+    );
     let (_, eval, _) = lp3(&["eval", "--help"]);
     assert!(
         eval.contains("[default: 10]") && eval.contains("[default: 0.1,0.5,0.9]"),

@@ -25,7 +25,7 @@ fn train(cwd: &Path, args: &[&str]) -> (i32, String) {
 
 /// `lp3 train` refuses `args` with status 2, a message containing each of `names`, and no
 /// run directory written.
-fn refused(name: &str, config: Option<&str>, args: &[&str], names: &[&str]) {
+fn refused(name: &str, config: Option<&str>, args: &[&str], names: &[&str]) -> String {
     let cwd = dir(name);
     if let Some(text) = config {
         std::fs::write(cwd.join("run.toml"), text).unwrap();
@@ -41,6 +41,7 @@ fn refused(name: &str, config: Option<&str>, args: &[&str], names: &[&str]) {
         !cwd.join("run").exists(),
         "{name}: a refused run wrote its directory"
     );
+    err
 }
 
 #[test]
@@ -98,12 +99,14 @@ fn bad_flags_are_refused_naming_the_problem() {
         &with(&["--constraint", "balance_velocity>=fast"]),
         &["threshold is not a number"],
     );
-    refused(
+    // In the user's words (MO-MPO-D trains `>=` as `==`), listing only what can be constrained.
+    let err = refused(
         "objective",
         None,
         &with(&["--constraint", "spin>=-100"]),
-        &["\"spin\"", "balance_velocity", "slider_pos"],
+        &["\"spin>=-100\"", "balance_velocity", "slider_pos"],
     );
+    assert!(!err.contains("\"task\""), "the task reward is listed: {err}");
     // Costs are -1 per violating step: a return of at most 0, at least -1000 over 1000 steps.
     for (name, constraint) in [
         ("above-range", "balance_velocity>=5"),
@@ -235,6 +238,45 @@ fn a_run_directory_is_trained_by_one_process_once() {
     lock.unlock().unwrap();
     let (code, err) = train(&cwd, &["--resume", "run"]);
     assert_eq!(code, 0, "resumed once the lock is free: {err}");
+
+    // --overwrite waits for the lock too, then replaces the run: a file of the old run is gone
+    // and metrics.csv has one header and the new run's rows only.
+    lock.lock().unwrap();
+    let overwrite = [&toy[..], &["--overwrite"]].concat();
+    let (code, err) = train(&cwd, &overwrite);
+    assert_eq!(code, 2, "overwritten while another process holds the run: {err}");
+    assert!(err.contains("another lp3 process is training this run"), "{err}");
+    assert!(
+        cwd.join("run/checkpoint.bin").exists(),
+        "a refused overwrite deleted the run"
+    );
+    lock.unlock().unwrap();
+    std::fs::write(cwd.join("run/left-by-the-old-run"), "x").unwrap();
+    let (code, err) = train(&cwd, &overwrite);
+    assert_eq!(code, 0, "--overwrite: {err}");
+    assert!(!cwd.join("run/left-by-the-old-run").exists());
+    let csv = std::fs::read_to_string(cwd.join("run/metrics.csv")).unwrap();
+    assert_eq!(
+        csv.lines().filter(|l| l.starts_with("steps,")).count(),
+        1,
+        "{csv}"
+    );
+    let rows = String::from_utf8_lossy(&metrics).lines().count();
+    assert_eq!(csv.lines().count(), rows, "not one fresh run's rows: {csv}");
+
+    // A directory with files but no run is not emptied.
+    std::fs::create_dir_all(cwd.join("notes")).unwrap();
+    std::fs::write(cwd.join("notes/keep.txt"), "mine").unwrap();
+    let mut into_notes = overwrite.clone();
+    let out = into_notes.iter().position(|a| *a == "run").unwrap();
+    into_notes[out] = "notes";
+    let (code, err) = train(&cwd, &into_notes);
+    assert_eq!(code, 2, "--overwrite of a directory that holds no run: {err}");
+    assert!(err.contains("holds files but no run"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(cwd.join("notes/keep.txt")).unwrap(),
+        "mine"
+    );
 }
 
 /// Runs `lp3 ARGS` in `cwd` and returns (exit status, stdout, stderr).
@@ -285,6 +327,34 @@ fn other_commands_refuse_bad_arguments_with_status_2() {
             vec!["no-such-dir/x.lp3"],
         ),
         (vec!["train", "--resume", "r", "--steps", "5"], vec!["--steps"]),
+        (vec!["train", "--resume", "r", "--seed", "5"], vec!["--seed"]),
+        (vec!["train", "--resume", "r", "--actors", "2"], vec!["--actors"]),
+        (vec!["train", "--resume", "r", "--algo", "ls"], vec!["--algo"]),
+        (
+            vec!["train", "--resume", "r", "--task", "toy-schaffer"],
+            vec!["--task"],
+        ),
+        (
+            vec!["train", "--resume", "r", "--constraint", "r2>=-1"],
+            vec!["--constraint"],
+        ),
+        (
+            vec!["train", "--resume", "r", "--config", "c.toml"],
+            vec!["--config"],
+        ),
+        (vec!["train", "--resume", "r", "--out", "o"], vec!["--out"]),
+        (
+            vec!["train", "--resume", "r", "--print-config"],
+            vec!["--print-config"],
+        ),
+        (
+            vec!["train", "--task", "toy-schaffer", "--seed", "-1"],
+            vec!["invalid value '-1' for '--seed"],
+        ),
+        (
+            vec!["train", "--task", "toy-schaffer", "--actors", "-1"],
+            vec!["invalid value '-1' for '--actors"],
+        ),
         (
             vec!["train", "--task", "toy-schaffer", "--steps", "-5"],
             vec!["invalid value '-5' for '--steps"],

@@ -103,7 +103,7 @@ pub enum RunError {
     #[error("{0}: no checkpoint to resume from (a run writes one every checkpoint_every steps)")]
     NothingToResume(PathBuf),
     /// A fresh run was asked to write into a directory that holds a run.
-    #[error("{0}: holds a run already (its config.toml); `lp3 train --resume {0}` continues it, another --out starts a new one")]
+    #[error("{0}: holds a run already (its config.toml); `lp3 train --resume {0}` continues it, another --out starts a new one, --overwrite replaces it")]
     RunExists(PathBuf),
     /// Another process holds the run directory's lock.
     #[error("{}: another lp3 process is training this run ({holder}; it holds {}/lock)", dir.display(), dir.display())]
@@ -113,6 +113,9 @@ pub enum RunError {
         /// Who holds it, as its lock file says (`pid P on HOST`).
         holder: String,
     },
+    /// `--overwrite` was given a directory that holds files but no run: nothing is deleted.
+    #[error("{0}: holds files but no run (no config.toml); --overwrite empties only a run's directory or an empty one")]
+    NotARunToOverwrite(PathBuf),
     /// `--resume` was given a directory without a run's `config.toml`.
     #[error("{0}: not a run directory (no config.toml; `lp3 train --out DIR` makes one)")]
     NotARun(PathBuf),
@@ -158,6 +161,7 @@ impl RunError {
             | RunError::NothingToResume(_)
             | RunError::NotARun(_)
             | RunError::RunExists(_)
+            | RunError::NotARunToOverwrite(_)
             | RunError::OtherBrokerChoice { .. }
             | RunError::Busy { .. } => 2,
             _ => 1,
@@ -280,19 +284,33 @@ pub fn check(cfg: &TrainConfig) -> Result<(), RunError> {
     Setup::new(cfg).map(|_| ())
 }
 
-/// Trains with `cfg`, writing into `dir` (created). Returns the summary.
-pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunError> {
-    train_or_resume(cfg, dir, quiet, false, None)
+/// How a run takes its directory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DirUse {
+    /// A new run: refused where a run already is.
+    New,
+    /// A new run in place of the one there (`--overwrite`): the directory is emptied once its
+    /// lock is held. Refused for a directory that holds files but no run.
+    Overwrite,
+    /// The run there continues from its checkpoint.
+    Resume,
 }
 
-/// [`train`], with actor processes feeding the replay through `broker` when given.
+/// Trains with `cfg`, writing into `dir` (created). Returns the summary.
+pub fn train(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunError> {
+    train_or_resume(cfg, dir, quiet, DirUse::New, None)
+}
+
+/// [`train`], with actor processes feeding the replay through `broker` when given, into `dir`
+/// as `dir_use` says ([`DirUse::New`] or [`DirUse::Overwrite`]; [`resume_via`] continues one).
 pub fn train_via(
     cfg: &TrainConfig,
     dir: &Path,
     quiet: bool,
     broker: Option<&BrokerSettings>,
+    dir_use: DirUse,
 ) -> Result<Summary, RunError> {
-    train_or_resume(cfg, dir, quiet, false, broker)
+    train_or_resume(cfg, dir, quiet, dir_use, broker)
 }
 
 /// Continues the run in `dir` from its last checkpoint, with the config it saved.
@@ -307,7 +325,7 @@ pub fn resume_via(dir: &Path, quiet: bool, broker: Option<&BrokerSettings>) -> R
     }
     refuse_other_broker_choice(dir, broker.is_some())?;
     let cfg = saved_config(dir)?;
-    train_or_resume(&cfg, dir, quiet, true, broker)
+    train_or_resume(&cfg, dir, quiet, DirUse::Resume, broker)
 }
 
 /// Trains `cfg` in `dir`, or continues the run already there: a directory whose `config.toml`
@@ -602,12 +620,18 @@ fn measure_fitness(
     Ok(())
 }
 
-/// The run directory for this process alone: a fresh run is refused where a run already is,
-/// and while the returned file lives no other process can train the run (an exclusive lock on
-/// `DIR/lock`, released when the process ends, however it ends).
-fn claim(dir: &Path, resuming: bool) -> Result<std::fs::File, RunError> {
-    if !resuming && dir.join("config.toml").exists() {
+/// The run directory for this process alone: a new run is refused where a run already is (an
+/// overwriting one empties it once the lock is held), and while the returned file lives no
+/// other process can train the run (an exclusive lock on `DIR/lock`, released when the process
+/// ends, however it ends).
+fn claim(dir: &Path, dir_use: DirUse) -> Result<std::fs::File, RunError> {
+    let holds_run = dir.join("config.toml").exists();
+    if dir_use == DirUse::New && holds_run {
         return Err(RunError::RunExists(dir.to_owned()));
+    }
+    let holds_files = std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_some());
+    if dir_use == DirUse::Overwrite && holds_files && !holds_run {
+        return Err(RunError::NotARunToOverwrite(dir.to_owned()));
     }
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let path = dir.join("lock");
@@ -623,6 +647,9 @@ fn claim(dir: &Path, resuming: bool) -> Result<std::fs::File, RunError> {
             // kernel's (flock): it ends with the process, however it ends, so no stale lock
             // outlives a crash.
             use std::io::Write as _;
+            if dir_use == DirUse::Overwrite {
+                empty_but(dir, &path)?;
+            }
             let mut f = &file;
             f.set_len(0).map_err(io(&path))?;
             writeln!(f, "pid {} on {}", std::process::id(), hostname()).map_err(io(&path))?;
@@ -638,6 +665,23 @@ fn claim(dir: &Path, resuming: bool) -> Result<std::fs::File, RunError> {
     }
 }
 
+/// Removes everything in `dir` but `keep`.
+fn empty_but(dir: &Path, keep: &Path) -> Result<(), RunError> {
+    for entry in std::fs::read_dir(dir).map_err(io(dir))? {
+        let path = entry.map_err(io(dir))?.path();
+        if path == keep {
+            continue;
+        }
+        let removed = if path.is_dir() {
+            std::fs::remove_dir_all(&path)
+        } else {
+            std::fs::remove_file(&path)
+        };
+        removed.map_err(io(&path))?;
+    }
+    Ok(())
+}
+
 /// A flag that SIGINT and SIGTERM raise: the loop checkpoints and stops at the next step.
 fn stop_flag(dir: &Path) -> Result<Arc<AtomicBool>, RunError> {
     let stop = Arc::new(AtomicBool::new(false));
@@ -651,11 +695,12 @@ fn train_or_resume(
     cfg: &TrainConfig,
     dir: &Path,
     quiet: bool,
-    resuming: bool,
+    dir_use: DirUse,
     broker: Option<&BrokerSettings>,
 ) -> Result<Summary, RunError> {
     let setup = Setup::new(cfg)?;
-    let _lock = claim(dir, resuming)?;
+    let _lock = claim(dir, dir_use)?;
+    let resuming = dir_use == DirUse::Resume;
     let begun = match start(cfg, dir, &setup, quiet, resuming, broker)? {
         Begun::Loop(start) => *start,
         Begun::Done(done) => {

@@ -108,18 +108,19 @@ impl<'a> Series<'a> {
     }
 }
 
-/// Draws one line panel: the series, an optional dashed threshold, and a legend when any of
-/// them is labelled.
+/// Draws one line panel: the series, and for a constrained objective the values that meet its
+/// rule shaded with a dashed line at each boundary; a legend when any of them is labelled.
 fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     title: &str,
     x_label: &str,
     series: &[Series],
-    threshold: Option<f64>,
+    rule: Option<&Constraint>,
 ) -> Result<(), String> {
     let all = || series.iter().flat_map(|s| s.points.iter());
+    let lines = rule.map(|c| boundaries(&c.kind)).unwrap_or_default();
     let (x0, x1) = extent(all().map(|p| p.0));
-    let (y0, y1) = extent(all().map(|p| p.1).chain(threshold));
+    let (y0, y1) = extent(all().map(|p| p.1).chain(lines.iter().copied()));
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 20))
         .margin(10)
@@ -133,6 +134,14 @@ fn panel<DB: DrawingBackend>(
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(|e| e.to_string())?;
+    if let Some(c) = rule {
+        let band = |(lo, hi)| Rectangle::new([(x0, lo), (x1, hi)], GREEN.mix(0.15).filled());
+        chart
+            .draw_series(met_spans(&c.kind, y0, y1).into_iter().map(band))
+            .map_err(|e| e.to_string())?
+            .label(format!("meets {c}"))
+            .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], GREEN.mix(0.3).filled()));
+    }
     for s in series {
         let colour = s.colour;
         let line = chart
@@ -146,20 +155,18 @@ fn panel<DB: DrawingBackend>(
             .draw_series(s.points.iter().map(|p| Circle::new(*p, 2, colour.filled())))
             .map_err(|e| e.to_string())?;
     }
-    if let Some(t) = threshold {
-        // Dashed: short segments along the threshold.
-        let n = 60;
-        let step = (x1 - x0) / n as f64;
+    // Dashed: short segments along each boundary.
+    let n = 60;
+    let step = (x1 - x0) / n as f64;
+    for t in &lines {
         chart
             .draw_series((0..n).step_by(2).map(|i| {
                 let a = x0 + i as f64 * step;
-                PathElement::new(vec![(a, t), (a + step, t)], RED.stroke_width(2))
+                PathElement::new(vec![(a, *t), (a + step, *t)], RED.stroke_width(2))
             }))
-            .map_err(|e| e.to_string())?
-            .label(format!("threshold {t}"))
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
+            .map_err(|e| e.to_string())?;
     }
-    if threshold.is_some() || series.iter().any(|s| s.label.is_some()) {
+    if rule.is_some() || series.iter().any(|s| s.label.is_some()) {
         chart
             .configure_series_labels()
             .label_font(("sans-serif", 14))
@@ -194,9 +201,35 @@ fn percentile_label(percentiles: &serde_json::Value, constraints: usize) -> Stri
     }
 }
 
-fn threshold_of(kind: &ConstraintKind) -> f64 {
-    // Through the f32's shortest decimal form, so that -0.7 stays -0.7.
-    kind.threshold().to_string().parse().unwrap_or(f64::NAN)
+/// The finite ends of the values that meet `kind` (one for `>=` and `<=`, two for an equality's
+/// tolerance band or an interval, two per piece of a union), in increasing order, each once.
+fn boundaries(kind: &ConstraintKind) -> Vec<f64> {
+    let mut ends: Vec<f64> = kind
+        .satisfying_ranges()
+        .iter()
+        .flat_map(|b| [b.lo, b.hi])
+        .filter(|v| v.is_finite())
+        // Through the f32's shortest decimal form, so that -0.7 stays -0.7.
+        .map(|v| v.to_string().parse().unwrap_or(f64::NAN))
+        .collect();
+    ends.sort_by(f64::total_cmp);
+    ends.dedup();
+    ends
+}
+
+/// The spans of `[lo, hi]` whose values meet `kind`, as the plots shade them; a single value
+/// (`in [b,b]`) becomes a span 0.4 % of the axis wide, to be seen.
+fn met_spans(kind: &ConstraintKind, lo: f64, hi: f64) -> Vec<(f64, f64)> {
+    let least = 0.004 * (hi - lo);
+    kind.satisfying_ranges()
+        .into_iter()
+        .map(|b| (f64::from(b.lo).max(lo), f64::from(b.hi).min(hi)))
+        .filter(|(a, b)| a <= b)
+        .map(|(a, b)| match b - a < least {
+            true => ((a + b - least) / 2.0, (a + b + least) / 2.0),
+            false => (a, b),
+        })
+        .collect()
 }
 
 /// Draws `$body` once on an SVG and once on a PNG backend at `$base.{svg,png}`.
@@ -403,12 +436,7 @@ fn curves(
 ) -> Result<Vec<PathBuf>, PlotError> {
     let objectives = metrics.objectives();
     let env_steps = metrics.column("env_steps").unwrap_or(0);
-    let threshold = |name: &str| {
-        constraints
-            .iter()
-            .find(|c| c.objective == name)
-            .map(|c| threshold_of(&c.kind))
-    };
+    let rule = |name: &str| constraints.iter().find(|c| c.objective == name);
     let eval_label = format!("deterministic policy (eval every {} steps)", config.eval_every);
     let height = 260 * objectives.len().max(1) as u32;
     Ok(both_backends!(out.join("curves"), (900, height), |root| {
@@ -432,7 +460,7 @@ fn curves(
                 &format!("{} — episode return of {name}", config.task),
                 "environment steps",
                 &series,
-                threshold(name),
+                rule(name),
             ));
         }
         r
@@ -631,9 +659,9 @@ fn pareto(
     c: &Constraint,
     points: &[(f64, f64, String)],
 ) -> Result<Vec<PathBuf>, PlotError> {
-    let t = threshold_of(&c.kind);
+    let lines = boundaries(&c.kind);
     Ok(both_backends!(base, (800, 600), |root| {
-        let (x0, x1) = extent(points.iter().map(|p| p.0).chain([t]));
+        let (x0, x1) = extent(points.iter().map(|p| p.0).chain(lines.iter().copied()));
         // Room on the right for the labels.
         let x1 = x1 + 0.3 * (x1 - x0);
         let (y0, y1) = extent(points.iter().map(|p| p.1));
@@ -672,19 +700,7 @@ fn pareto(
             .map_err(|e| e.to_string())?;
         // The values that meet the constraint, shaded (one side of a bound, a band for
         // an equality or an interval), clipped to the chart.
-        // A single value (`in [b,b]`) is drawn as a band 0.4 % of the axis wide, to be seen.
-        let least = 0.004 * (x1 - x0);
-        let shaded: Vec<(f64, f64)> = c
-            .kind
-            .satisfying_ranges()
-            .into_iter()
-            .map(|b| (f64::from(b.lo).max(x0), f64::from(b.hi).min(x1)))
-            .filter(|(lo, hi)| lo <= hi)
-            .map(|(lo, hi)| match hi - lo < least {
-                true => ((lo + hi - least) / 2.0, (lo + hi + least) / 2.0),
-                false => (lo, hi),
-            })
-            .collect();
+        let shaded = met_spans(&c.kind, x0, x1);
         chart
             .draw_series(
                 shaded
@@ -695,10 +711,11 @@ fn pareto(
             .label("meets the constraint")
             .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], GREEN.mix(0.3).filled()));
         chart
-            .draw_series(std::iter::once(PathElement::new(
-                vec![(t, y0), (t, y1)],
-                RED.stroke_width(2),
-            )))
+            .draw_series(
+                lines
+                    .iter()
+                    .map(|t| PathElement::new(vec![(*t, y0), (*t, y1)], RED.stroke_width(2))),
+            )
             .map_err(|e| e.to_string())?;
         chart
             .draw_series(points.iter().map(|(x, y, label)| {
@@ -752,6 +769,81 @@ mod tests {
             .collect()
     }
 
+    /// Returns on both sides of every rule below, and the rules: `>=`, `<=`, `==`, an interval, a
+    /// union and a single value.
+    const RETURNS: [f64; 10] = [
+        -200.0, -180.0, -160.0, -135.0, -125.0, -100.0, -90.0, -50.0, -20.0, 0.0,
+    ];
+    const RULES: [&str; 6] = [
+        ">=-100",
+        "<=-100",
+        "==-100",
+        " in [-150,-120]",
+        " in [-190,-170]|[-60,-40]",
+        " in [-100,-100]",
+    ];
+    /// How many finite boundaries each of [`RULES`] has (an equality's tolerance band has two).
+    const ENDS: [usize; 6] = [1, 1, 2, 2, 4, 1];
+
+    /// The (start, end) of each shaded rectangle in `svg` along `x` or `y`.
+    fn shaded_spans(svg: &str, along: &str) -> Vec<(f64, f64)> {
+        let size = if along == "x" { "width" } else { "height" };
+        let shade = [("fill", "#00FF00"), ("opacity", "0.15")];
+        elements(svg, "rect", &shade)
+            .iter()
+            .map(|r| {
+                let at: f64 = attribute(r, along).unwrap().parse().unwrap();
+                (at, at + attribute(r, size).unwrap().parse::<f64>().unwrap())
+            })
+            .collect()
+    }
+
+    /// A learning-curve panel shades exactly the returns `lp3 eval` judges as meeting the rule
+    /// (each marker's centre over a shaded band if and only if `ConstraintKind::meets`), draws
+    /// a dashed line at each of the rule's boundaries, and names the whole rule in its legend.
+    #[test]
+    fn each_curve_panel_draws_its_rule_whole() {
+        register_font();
+        let dir = std::env::temp_dir().join(format!("lp3-plot-curve-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let points: Vec<(f64, f64)> = RETURNS.iter().enumerate().map(|(i, y)| (i as f64, *y)).collect();
+        for (k, rule) in RULES.iter().enumerate() {
+            let c: Constraint = format!("cost{rule}").parse().unwrap();
+            let path = dir.join("panel.svg");
+            {
+                let root = SVGBackend::new(&path, (900, 400)).into_drawing_area();
+                root.fill(&WHITE).unwrap();
+                panel(&root, "t", "steps", &[Series::plain(&points)], Some(&c)).unwrap();
+                root.present().unwrap();
+            }
+            let svg = std::fs::read_to_string(&path).unwrap();
+            let spans = shaded_spans(&svg, "y");
+            assert!(!spans.is_empty(), "{rule}: nothing shaded");
+            let markers = elements(&svg, "circle", &[("fill", "#0000FF")]);
+            assert_eq!(markers.len(), RETURNS.len(), "{rule}");
+            for (marker, y) in markers.iter().zip(RETURNS) {
+                let cy: f64 = attribute(marker, "cy").unwrap().parse().unwrap();
+                let shaded = spans.iter().any(|(a, b)| *a <= cy && cy <= *b);
+                assert_eq!(
+                    shaded,
+                    c.kind.meets(y as f32),
+                    "{rule}: {y} (pixel {cy}) in {spans:?}"
+                );
+            }
+            // Each dashed boundary: 30 red segments of one pixel row.
+            let mut rows: Vec<&str> = elements(&svg, "polyline", &[("stroke", "#FF0000")])
+                .iter()
+                .filter_map(|l| attribute(l, "points")?.split([',', ' ']).nth(1))
+                .collect();
+            rows.sort_unstable();
+            rows.dedup();
+            assert_eq!(rows.len(), ENDS[k], "{rule}: {rows:?}");
+            let named = format!("meets {c}").replace('<', "&lt;").replace('>', "&gt;");
+            assert!(svg.contains(&named), "{rule}: the legend does not name {c}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     /// The Pareto figure shades exactly the values `lp3 eval` judges as meeting the rule, read
     /// back from the SVG: each point's marker lies over a shaded rectangle if and only if
     /// `ConstraintKind::meets` says its return meets the rule, for `>=`, `<=`, `==`, an interval,
@@ -761,34 +853,18 @@ mod tests {
         register_font();
         let dir = std::env::temp_dir().join(format!("lp3-plot-shade-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let xs = [
-            -200.0, -180.0, -160.0, -135.0, -125.0, -100.0, -90.0, -50.0, -20.0, 0.0,
-        ];
+        let xs = RETURNS;
         let points: Vec<(f64, f64, String)> = xs
             .iter()
             .enumerate()
             .map(|(i, x)| (*x, 100.0 + 10.0 * i as f64, String::new()))
             .collect();
-        for rule in [
-            ">=-100",
-            "<=-100",
-            "==-100",
-            " in [-150,-120]",
-            " in [-190,-170]|[-60,-40]",
-            " in [-100,-100]",
-        ] {
+        for rule in RULES {
             let c: Constraint = format!("cost{rule}").parse().unwrap();
             let base = dir.join("pareto");
             pareto(&base, "t", "task", &c, &points).unwrap();
             let svg = std::fs::read_to_string(base.with_extension("svg")).unwrap();
-            let shade = [("fill", "#00FF00"), ("opacity", "0.15")];
-            let spans: Vec<(f64, f64)> = elements(&svg, "rect", &shade)
-                .iter()
-                .map(|r| {
-                    let x: f64 = attribute(r, "x").unwrap().parse().unwrap();
-                    (x, x + attribute(r, "width").unwrap().parse::<f64>().unwrap())
-                })
-                .collect();
+            let spans = shaded_spans(&svg, "x");
             assert!(!spans.is_empty(), "{rule}: nothing shaded");
             let markers = elements(&svg, "circle", &[("fill", "#0000FF")]);
             assert_eq!(markers.len(), xs.len(), "{rule}");

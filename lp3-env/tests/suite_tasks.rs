@@ -198,6 +198,19 @@ fn quadruped_constraints_follow_the_real_world_rl_definitions() {
     // Upside down (half a turn about x): zz = -1.
     let (flipped, _) = floating(&env, 1.0, [0.0, 1.0, 0.0, 0.0]);
     assert_eq!(rewards_after(name, 1.0, &flipped, &qvel, &zero)[3], -1.0);
+    energy_is_minus_the_action_norm(name, 1.0, &qpos, &qvel);
+}
+
+/// `name`'s last objective, energy, is −‖a‖₂ of the control applied: −1 for a unit action
+/// spread over two actuators, 0 at rest.
+fn energy_is_minus_the_action_norm(name: &str, c: f64, qpos: &[f64], qvel: &[f64]) {
+    let n = control(name).spec().action_dim;
+    let mut a = vec![0.0; n];
+    (a[0], a[n - 1]) = (0.6, -0.8);
+    let r = rewards_after(name, c, qpos, qvel, &a);
+    assert!((r[r.len() - 1] + 1.0).abs() < 1e-12, "{name}: {r:?}");
+    let r = rewards_after(name, c, qpos, qvel, &vec![0.0; n]);
+    assert_eq!(r[r.len() - 1], 0.0, "{name}: {r:?}");
 }
 
 #[test]
@@ -215,8 +228,20 @@ fn humanoid_constraints_follow_the_real_world_rl_definitions() {
     let mut bent = qpos.clone();
     bent[knee] = -90f64.to_radians();
     assert_eq!(rewards_after(name, c, &bent, &qvel, &zero)[1], -1.0);
-    // (Its joint_velocity is not set by hand here: a hinge spun past 22.5 rad/s couples into
-    // the others within the one step the rewards are read after.)
+    // A hip set turning, read one control step later (coupled into the other hinges and
+    // damped): from 40 rad/s some hinge still turns at 24.1 rad/s, past 22.5; from 30 rad/s the
+    // fastest turns at 15.7 (measured with MuJoCo 3.17.0).
+    let (_, hip) = joint(&env, "right_hip_y");
+    for (speed, cost) in [(40.0, -1.0), (30.0, 0.0)] {
+        let mut spinning = qvel.clone();
+        spinning[hip] = speed;
+        assert_eq!(
+            rewards_after(name, c, &qpos, &spinning, &zero)[2],
+            cost,
+            "{speed} rad/s"
+        );
+    }
+    energy_is_minus_the_action_norm(name, c, &qpos, &qvel);
     // Lying on its side (a quarter turn about x): zz = 0.
     let h = std::f64::consts::FRAC_1_SQRT_2;
     let (lying, _) = floating(&env, 2.0, [h, h, 0.0, 0.0]);

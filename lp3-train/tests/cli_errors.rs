@@ -382,24 +382,33 @@ fn inspect_takes_a_run_directory() {
 }
 
 /// A closed pipe ends `lp3` quietly with status 141, as a shell reports `cat` there, not by a
-/// panic (exit 101).
+/// panic (exit 101): `lp3 tasks` and `lp3 front --json` each write into a pipe whose reading end
+/// was closed before they started.
 #[test]
 fn a_closed_pipe_ends_the_program_quietly() {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_lp3"))
-        .args(["tasks"])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    drop(child.stdout.take());
-    let out = child.wait_with_output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!err.contains("panicked"), "{err}");
-    assert!(
-        matches!(out.status.code(), Some(0 | 141)),
-        "exit {:?}: {err}",
-        out.status
-    );
+    for args in [
+        vec!["tasks".to_string()],
+        vec![
+            "front".to_string(),
+            format!(
+                "{}/tests/fixtures/daa7e22-toy-run/policy.lp3",
+                env!("CARGO_MANIFEST_DIR")
+            ),
+            "--json".to_string(),
+        ],
+    ] {
+        let (reader, writer) = std::io::pipe().unwrap();
+        drop(reader);
+        let out = Command::new(env!("CARGO_BIN_EXE_lp3"))
+            .args(&args)
+            .stdout(writer)
+            .stderr(std::process::Stdio::piped())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert_eq!(out.status.code(), Some(141), "{args:?}: {:?}: {err}", out.status);
+    }
 }
 
 /// A run that trains but whose certificate fails writes its file, marked uncertified, prints its

@@ -72,8 +72,9 @@ struct TrainArgs {
     /// directory with files but no run).
     #[arg(long, requires = "out", conflicts_with = "resume")]
     overwrite: bool,
-    /// Check the settings these flags train with and print them as a config file with every
-    /// default filled in (`--config` takes it back); exit without training.
+    /// Check the settings these flags train with (and the --out directory, the broker URL) and
+    /// print them as a config file with every default filled in (`--config` takes it back);
+    /// exit without training.
     #[arg(long, conflicts_with = "resume")]
     print_config: bool,
     /// Continue the run in this directory from its last checkpoint, with its own settings (a
@@ -642,34 +643,38 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
     if let Some(k) = actors {
         cfg.actors = k;
     }
-    if print_config {
-        lp3_train::run::check(&cfg).map_err(|e| (e.exit_code(), e.to_string()))?;
-        print!("{}", toml::to_string(&cfg).map_err(|e| (1, e.to_string()))?);
-        return Ok(());
-    }
-    let dir = out.unwrap_or_else(|| {
-        let time = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_secs())
-            .unwrap_or(0);
-        PathBuf::from(format!(
-            "runs/{}__{}__{}__{}",
-            cfg.task.replace(['/', ':'], "_"),
-            cfg.algo.name(),
-            cfg.seed,
-            time
-        ))
-    });
+    let dir = out.unwrap_or_else(|| default_run_dir(&cfg));
     let broker = broker_settings(&broker, run_id.as_deref(), &dir)?;
     let dir_use = if overwrite {
         lp3_train::run::DirUse::Overwrite
     } else {
         lp3_train::run::DirUse::New
     };
+    lp3_train::run::check_dir(&dir, dir_use).map_err(|e| (e.exit_code(), e.to_string()))?;
+    if print_config {
+        lp3_train::run::check(&cfg).map_err(|e| (e.exit_code(), e.to_string()))?;
+        print!("{}", toml::to_string(&cfg).map_err(|e| (1, e.to_string()))?);
+        return Ok(());
+    }
     let summary = lp3_train::run::train_via(&cfg, &dir, quiet, broker.as_ref(), dir_use)
         .map_err(|e| (e.exit_code(), e.to_string()))?;
     print_summary(&dir, &summary);
     certified_or_exit(&summary)
+}
+
+/// `runs/{task}__{algo}__{seed}__{unix time}`.
+fn default_run_dir(cfg: &TrainConfig) -> PathBuf {
+    let time = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    PathBuf::from(format!(
+        "runs/{}__{}__{}__{}",
+        cfg.task.replace(['/', ':'], "_"),
+        cfg.algo.name(),
+        cfg.seed,
+        time
+    ))
 }
 
 /// A finished run whose certificate failed exits with status 3, after its summary: it wrote a

@@ -87,6 +87,19 @@ fn print_config_shows_what_train_runs_and_config_takes_it_back() {
     // A config to print, not a run to resume.
     let (code, _, err) = lp3(&["train", "--resume", "x", "--print-config"]);
     assert_eq!(code, 2, "--print-config with --resume is refused: {err}");
+
+    // What the same flags would be refused for is refused here too: an --out that holds a run
+    // (unless --overwrite), a malformed broker URL.
+    let toy = ["train", "--task", "toy-schaffer", "--print-config", "--out"];
+    let (code, _, err) = lp3(&[&toy[..], &[run.to_str().unwrap()]].concat());
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("holds a run already"), "{err}");
+    let (code, _, err) = lp3(&[&toy[..], &[run.to_str().unwrap(), "--overwrite"]].concat());
+    assert_eq!(code, 0, "{err}");
+    assert!(run.join("config.toml").exists(), "--print-config emptied the run");
+    let (code, _, err) = lp3(&[&toy[..], &["elsewhere", "--broker", "http://host:6379"]].concat());
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("http://host:6379"), "{err}");
 }
 
 #[test]

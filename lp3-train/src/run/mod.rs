@@ -625,14 +625,7 @@ fn measure_fitness(
 /// other process can train the run (an exclusive lock on `DIR/lock`, released when the process
 /// ends, however it ends).
 fn claim(dir: &Path, dir_use: DirUse) -> Result<std::fs::File, RunError> {
-    let holds_run = dir.join("config.toml").exists();
-    if dir_use == DirUse::New && holds_run {
-        return Err(RunError::RunExists(dir.to_owned()));
-    }
-    let holds_files = std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_some());
-    if dir_use == DirUse::Overwrite && holds_files && !holds_run {
-        return Err(RunError::NotARunToOverwrite(dir.to_owned()));
-    }
+    check_dir(dir, dir_use)?;
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let path = dir.join("lock");
     let file = std::fs::OpenOptions::new()
@@ -663,6 +656,21 @@ fn claim(dir: &Path, dir_use: DirUse) -> Result<std::fs::File, RunError> {
         }),
         Err(std::fs::TryLockError::Error(e)) => Err(io(&path)(e)),
     }
+}
+
+/// Refuses `dir` for a new run where a run already is, and for an overwriting one where files
+/// but no run are; touches nothing. (Another process training the run is found when the lock
+/// is taken.)
+pub fn check_dir(dir: &Path, dir_use: DirUse) -> Result<(), RunError> {
+    let holds_run = dir.join("config.toml").exists();
+    if dir_use == DirUse::New && holds_run {
+        return Err(RunError::RunExists(dir.to_owned()));
+    }
+    let holds_files = std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_some());
+    if dir_use == DirUse::Overwrite && holds_files && !holds_run {
+        return Err(RunError::NotARunToOverwrite(dir.to_owned()));
+    }
+    Ok(())
 }
 
 /// Removes everything in `dir` but `keep`.

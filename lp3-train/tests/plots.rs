@@ -48,7 +48,8 @@ fn a_p_eps_run_gets_curves_preference_and_pareto_figures() {
         }
     }
     let curves = std::fs::read_to_string(dir.join("plots/curves.svg")).unwrap();
-    assert!(curves.contains("episode return of r2") && curves.contains("threshold -0.7"));
+    // The rule in its legend (SVG-escaped), as `lp3 eval` judges it.
+    assert!(curves.contains("episode return of r2") && curves.contains("meets r2&gt;=-0.7"));
     assert!(
         curves.contains("exploring episodes") && curves.contains("deterministic policy (eval every 1 steps)")
     );

@@ -14,6 +14,7 @@
 
 pub mod batch;
 pub mod gym;
+#[cfg(feature = "mujoco")]
 pub mod rollout;
 pub mod suite;
 pub mod toy;
@@ -187,7 +188,12 @@ pub fn all_specs() -> Result<Vec<EnvSpec>, EnvError> {
 /// Every task name, in listing order.
 pub fn task_names() -> Vec<&'static str> {
     let mut names = vec!["toy-schaffer", "toy-fonseca-fleming"];
-    names.extend(suite::TASKS);
+    let control: &[&str] = if cfg!(feature = "mujoco") {
+        &suite::TASKS
+    } else {
+        &[]
+    };
+    names.extend(control);
     names
 }
 
@@ -201,10 +207,22 @@ pub fn make_with(name: &str, options: &TaskOptions) -> Result<Box<dyn Env>, EnvE
     match name {
         "toy-schaffer" => Ok(Box::new(toy::Toy::schaffer())),
         "toy-fonseca-fleming" => Ok(Box::new(toy::Toy::fonseca_fleming())),
-        _ => match suite::ControlEnv::new(name, options)? {
-            Some(env) => Ok(Box::new(env)),
-            None => Err(EnvError::UnknownTask(name.to_owned())),
-        },
+        _ => control_task(name, options)?.ok_or_else(|| EnvError::UnknownTask(name.to_owned())),
+    }
+}
+
+/// The Control Suite task `name`, or `None` if none has that name.
+#[cfg(feature = "mujoco")]
+fn control_task(name: &str, options: &TaskOptions) -> Result<Option<Box<dyn Env>>, EnvError> {
+    Ok(suite::ControlEnv::new(name, options)?.map(|env| Box::new(env) as Box<dyn Env>))
+}
+
+/// Without MuJoCo, a Control Suite task's name is refused as not built.
+#[cfg(not(feature = "mujoco"))]
+fn control_task(name: &str, _: &TaskOptions) -> Result<Option<Box<dyn Env>>, EnvError> {
+    match suite::TASKS.contains(&name) {
+        true => Err(suite::SuiteError::NotBuilt(name.to_owned()).into()),
+        false => Ok(None),
     }
 }
 

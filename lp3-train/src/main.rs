@@ -592,10 +592,21 @@ fn cmd_rollout(task: &str, seed: u64, steps: usize, actions: &str) -> Result<(),
             ),
         ));
     }
+    print_rollout(&task, seed, steps, actions)
+}
+
+/// `lp3 rollout`'s episode, on stdout.
+#[cfg(feature = "mujoco")]
+fn print_rollout(
+    task: &lp3_train::env::TaskSpec,
+    seed: u64,
+    steps: usize,
+    actions: &str,
+) -> Result<(), Failure> {
     let actions = lp3_train::env::rollout::Actions::parse(actions).map_err(|e| (2, e.to_string()))?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
-    lp3_train::env::rollout::rollout(&task, seed, steps, &actions, &mut out).map_err(|e| {
+    lp3_train::env::rollout::rollout(task, seed, steps, &actions, &mut out).map_err(|e| {
         use lp3_train::env::rollout::RolloutError;
         let code = match e {
             RolloutError::Actions(_) | RolloutError::NotControl(_) | RolloutError::Task(_) => 2,
@@ -606,6 +617,15 @@ fn cmd_rollout(task: &str, seed: u64, steps: usize, actions: &str) -> Result<(),
     use std::io::Write as _;
     out.flush().map_err(|e| (1, e.to_string()))?;
     Ok(())
+}
+
+/// Without MuJoCo there is no Control Suite episode to print.
+#[cfg(not(feature = "mujoco"))]
+fn print_rollout(task: &lp3_train::env::TaskSpec, _: u64, _: usize, _: &str) -> Result<(), Failure> {
+    Err((
+        2,
+        lp3_train::env::suite::SuiteError::NotBuilt(task.name.clone()).to_string(),
+    ))
 }
 
 /// Trains (or resumes) a run and prints its evaluation.

@@ -1,16 +1,17 @@
 //! `cargo xtask lock [CPU ...]`: the behaviour lock (`lp3-train/tests/behaviour_lock.rs`) on
 //! this machine, then under `qemu-x86_64 -cpu CPU` for each CPU model named (default
-//! `Haswell`: AVX2 and FMA without AVX-512). The learner's results must not depend on the
-//! vector extensions; each line gives the CPU, the verdict and the wall time. A CPU without AVX
-//! (`Nehalem`) cannot run any lp3-train binary yet: MuJoCo's library, which every one links,
-//! is built with AVX (`docs/runs/behaviour-lock-cpus/nehalem.txt`).
+//! `Haswell`, AVX2 and FMA without AVX-512, and `Nehalem`, SSE4.2 without AVX). The learner's
+//! results must not depend on the vector extensions; each line gives the CPU, the verdict and
+//! the wall time. The test binary is built without lp3-train's `mujoco` feature: MuJoCo's
+//! library is built with AVX, and a binary that links it does not start on a CPU without AVX
+//! (`docs/runs/behaviour-lock-cpus/nehalem.txt`); the lock's toy runs do not use it.
 
 use crate::cmd::{self, Error, Result};
 use std::process::Command;
 use std::time::Instant;
 
 /// The CPU models checked when none is named.
-const DEFAULT_CPUS: [&str; 1] = ["Haswell"];
+const DEFAULT_CPUS: [&str; 2] = ["Haswell", "Nehalem"];
 
 pub fn run(args: &[String]) -> Result {
     let cpus: Vec<&str> = if args.is_empty() {
@@ -68,10 +69,19 @@ pub fn run(args: &[String]) -> Result {
     }
 }
 
-/// Builds the lock's test binary and returns its path (cargo names it on stderr).
+/// Builds the lock's test binary, without MuJoCo, and returns its path (cargo names it on
+/// stderr).
 fn lock_test_binary() -> Result<String> {
     let out = cmd::cargo()
-        .args(["test", "-p", "lp3-train", "--test", "behaviour_lock", "--no-run"])
+        .args([
+            "test",
+            "-p",
+            "lp3-train",
+            "--no-default-features",
+            "--test",
+            "behaviour_lock",
+            "--no-run",
+        ])
         .output()
         .map_err(|e| Error::Command(format!("cargo test --no-run: {e}")))?;
     let text = String::from_utf8_lossy(&out.stderr);

@@ -19,6 +19,16 @@ pub fn run() -> Result {
         cmd::run(cmd::cargo().args(["fmt", "--check", "--manifest-path", manifest]))?;
     }
     cmd::run(cmd::cargo().args(["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"]))?;
+    // lp3 without MuJoCo (`cargo xtask lock` runs the behaviour lock so on a CPU without AVX).
+    cmd::run(cmd::cargo().args([
+        "clippy",
+        "-p",
+        "lp3-train",
+        "--no-default-features",
+        "--",
+        "-D",
+        "warnings",
+    ]))?;
     // The fuzz target is its own workspace: linted here, and fuzzed for a short time below
     // (`cargo xtask fuzz` runs it for long).
     cmd::run(cmd::cargo().args([

@@ -5,7 +5,7 @@
 use crate::acting::actor::Actor;
 use crate::acting::actors::{ActorPool, PoolError, PoolSettings};
 use crate::config::TrainConfig;
-use crate::distributed::remote_feed::{BrokerSettings, FeedReport};
+use crate::distributed::remote_feed::{FeedReport, FeedSettings};
 use crate::env::{EnvError, TaskSpec};
 use crate::export::{export, ExportError};
 use crate::learner::Learner;
@@ -42,6 +42,47 @@ pub struct Stopped {
     pub dropped_episodes: u64,
 }
 
+/// What collecting takes of a run's config: who steps the environments, how many steps per
+/// learner step, and the replay they fill.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DataConfig {
+    /// Actor threads (0: the learner thread steps the environments) (`actors`).
+    pub actors: usize,
+    /// Environment steps per learner step (`env_steps_per_update`).
+    pub env_steps_per_update: usize,
+    /// The run's seed, from which episode seeds derive (`seed`).
+    pub seed: u64,
+    /// Transitions per learner step (`batch`).
+    pub batch: usize,
+    /// Transitions in the replay before the learner starts (`replay_min`).
+    pub replay_min: usize,
+    /// The replay's capacity (`replay_max`).
+    pub replay_max: usize,
+    /// Steps per n-step transition (`n_step`).
+    pub n_step: usize,
+    /// The discount (`gamma`).
+    pub gamma: f32,
+    /// The chance of acting at a uniform draw over p(ε)'s support (`preference_explore`).
+    pub explore: f32,
+}
+
+impl DataConfig {
+    /// Collecting's part of `cfg`.
+    pub fn of(cfg: &TrainConfig) -> Self {
+        DataConfig {
+            actors: cfg.actors,
+            env_steps_per_update: cfg.env_steps_per_update,
+            seed: cfg.seed,
+            batch: cfg.batch,
+            replay_min: cfg.replay_min,
+            replay_max: cfg.replay_max,
+            n_step: cfg.n_step,
+            gamma: cfg.gamma,
+            explore: cfg.preference_explore,
+        }
+    }
+}
+
 /// Where a resumed run's actors continue from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ResumePoint {
@@ -73,18 +114,18 @@ pub enum Collector {
 
 impl Collector {
     /// Starts collecting for `learner` on `task`: from scratch, or from a checkpoint's
-    /// `resume` point and (when it saved one) `replay`; with `broker`, actor processes feed
-    /// the replay too (publishing the run there first). The inline actor fills the replay to
-    /// `max(replay_min, batch)` before returning.
+    /// `resume` point and (when it saved one) `replay`; with a broker's `feed` (the run
+    /// published there), actor processes feed the replay too. The inline actor fills the
+    /// replay to `max(replay_min, batch)` before returning.
     pub fn start(
-        cfg: &TrainConfig,
+        cfg: &DataConfig,
         task: &TaskSpec,
         learner: &mut Learner,
         resume: Option<ResumePoint>,
         replay: Option<Replay>,
-        broker: Option<&BrokerSettings>,
+        feed: Option<FeedSettings>,
     ) -> Result<Self, CollectorError> {
-        if cfg.actors == 0 && broker.is_none() {
+        if cfg.actors == 0 && feed.is_none() {
             let mut actor = Actor::new(task, cfg.env_steps_per_update, cfg.seed, learner)?;
             let mut replay = replay.unwrap_or_else(|| Replay::new(cfg.replay_max));
             if let Some(at) = resume {
@@ -115,13 +156,9 @@ impl Collector {
             samples_per_insert: cfg.batch as f64 / steps_per_update as f64,
             tolerance: 2.0 * cfg.batch as f64,
             seed,
-            explore: cfg.preference_explore,
+            explore: cfg.explore,
         };
         let snapshot = export(learner, &task.to_string(), env_steps_before, 1)?;
-        let fresh = resume.is_none();
-        let feed = broker
-            .map(|b| b.open_feed(cfg, learner.spec(), fresh))
-            .transpose()?;
         let pool = ActorPool::start(task, &settings, snapshot, feed)?;
         if let Some(replay) = replay {
             pool.preload(replay);

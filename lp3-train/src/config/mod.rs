@@ -205,10 +205,6 @@ pub struct TrainConfig {
     pub preference_warmup: usize,
     /// The step rule of a single learned preference: `adam` or `proportional`.
     pub preference_step: PreferenceStep,
-    /// With `preference_step = "proportional"`: the relative gap `f / |threshold|` is clamped to
-    /// `±preference_gap_cap` (0: not clamped), so far from the threshold ε moves by at most
-    /// `lr_preference · cap` per step in log space.
-    pub preference_gap_cap: f32,
     /// What Module 2 scores: `critic` (Q̄) or `episodes` (measured returns of the deterministic
     /// policy, at each support point for p(ε)).
     pub preference_fitness: PreferenceFitness,
@@ -336,7 +332,6 @@ impl Default for TrainConfig {
             preference_explore: 0.1,
             preference_warmup: 0,
             preference_step: PreferenceStep::Adam,
-            preference_gap_cap: 0.0,
             preference_fitness: PreferenceFitness::Critic,
             fitness_every: 1000,
             fitness_episodes: 2,
@@ -359,25 +354,30 @@ pub struct ConfigError {
     pub rule: &'static str,
 }
 
-/// The commit that removed the fields of [`REMOVED_FIELDS`].
+/// The commit that removed most of the fields of [`REMOVED_FIELDS`].
 pub const REMOVED_IN: &str = "commit b21432f (\"One learner\", issue 29)";
 
-/// Fields that earlier versions had, with the value that kept their old behaviour: the
-/// implementation switches of the burn learner, and the options measured as not helping
-/// (`docs/algorithms.md`, "Removed options").
-pub const REMOVED_FIELDS: [(&str, &str); 12] = [
-    ("device", "\"flex\""),
-    ("e_step_shared_state", "true"),
-    ("plain_forward", "true"),
-    ("host_target_forward", "true"),
-    ("host_learner", "true"),
-    ("constraint_target", "\"sampled\""),
-    ("target_action_samples", "1"),
-    ("grad_clip_scope", "\"parameter\""),
-    ("action_penalty", "false"),
-    ("epsilon_penalty", "0.001"),
-    ("preference_feature_scale", "1.0"),
-    ("constraint_warmup", "0"),
+/// The commit that removed `preference_gap_cap` (measured in `docs/journal.md`, run C; used by
+/// no default).
+pub const GAP_CAP_REMOVED_IN: &str = "the commit \"config: preference_gap_cap removed\" (issue 29)";
+
+/// Fields that earlier versions had, with the value that kept their old behaviour and the
+/// commit that removed them: the implementation switches of the burn learner, and the options
+/// measured as not helping (`docs/algorithms.md`, "Removed options").
+pub const REMOVED_FIELDS: [(&str, &str, &str); 13] = [
+    ("device", "\"flex\"", REMOVED_IN),
+    ("e_step_shared_state", "true", REMOVED_IN),
+    ("plain_forward", "true", REMOVED_IN),
+    ("host_target_forward", "true", REMOVED_IN),
+    ("host_learner", "true", REMOVED_IN),
+    ("constraint_target", "\"sampled\"", REMOVED_IN),
+    ("target_action_samples", "1", REMOVED_IN),
+    ("grad_clip_scope", "\"parameter\"", REMOVED_IN),
+    ("action_penalty", "false", REMOVED_IN),
+    ("epsilon_penalty", "0.001", REMOVED_IN),
+    ("preference_feature_scale", "1.0", REMOVED_IN),
+    ("constraint_warmup", "0", REMOVED_IN),
+    ("preference_gap_cap", "0.0", GAP_CAP_REMOVED_IN),
 ];
 
 /// Why a config file could not be read.
@@ -395,7 +395,7 @@ pub enum ConfigFileError {
         value: String,
         /// The value that is still read.
         default: &'static str,
-        /// [`REMOVED_IN`].
+        /// The commit that removed it.
         commit: &'static str,
     },
 }
@@ -403,7 +403,7 @@ pub enum ConfigFileError {
 /// `table` without the [`REMOVED_FIELDS`] it holds at their old defaults, and a note for each.
 fn without_removed_fields(mut table: toml::Table) -> Result<(toml::Table, Vec<String>), ConfigFileError> {
     let mut notes = Vec::new();
-    for (field, default) in REMOVED_FIELDS {
+    for (field, default, commit) in REMOVED_FIELDS {
         let Some(value) = table.remove(field) else {
             continue;
         };
@@ -416,11 +416,11 @@ fn without_removed_fields(mut table: toml::Table) -> Result<(toml::Table, Vec<St
                 field,
                 value: value.to_string(),
                 default,
-                commit: REMOVED_IN,
+                commit,
             });
         }
         notes.push(format!(
-            "note: config field {field} = {default} ignored: removed in {REMOVED_IN}, this was its only behaviour"
+            "note: config field {field} = {default} ignored: removed in {commit}, this was its only behaviour"
         ));
     }
     Ok((table, notes))
@@ -662,13 +662,6 @@ impl TrainConfig {
                 "needs positive, strictly increasing values",
             );
         }
-        if !(self.preference_gap_cap.is_finite() && self.preference_gap_cap >= 0.0) {
-            return bad(
-                "preference_gap_cap",
-                &self.preference_gap_cap,
-                "must be finite and at least 0 (0: not clamped)",
-            );
-        }
         if self.preference_fitness == PreferenceFitness::Episodes {
             if self.fitness_every == 0 {
                 return bad("fitness_every", &self.fitness_every, "must be at least 1");
@@ -819,6 +812,7 @@ mod tests {
             ("target_action_samples = 20", "target_action_samples"),
             ("constraint_target = \"mean\"", "constraint_target"),
             ("host_learner = false", "host_learner"),
+            ("preference_gap_cap = 1.0", "preference_gap_cap"),
         ] {
             match TrainConfig::from_toml(text) {
                 Err(ConfigFileError::Removed { field: f, value, .. }) => {
@@ -835,6 +829,8 @@ mod tests {
             e.contains("preference_feature_scale") && e.contains(REMOVED_IN),
             "{e}"
         );
+        let (_, notes) = TrainConfig::from_toml("preference_gap_cap = 0.0").unwrap();
+        assert!(notes[0].contains(GAP_CAP_REMOVED_IN), "{notes:?}");
         assert!(matches!(
             TrainConfig::from_toml("no_such_field = 1"),
             Err(ConfigFileError::Toml(_))

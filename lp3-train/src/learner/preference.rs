@@ -163,10 +163,6 @@ pub struct LearnedPreference {
     /// The step rule (runs saved before it existed took Adam steps).
     #[serde(default)]
     step: PreferenceStep,
-    /// The proportional step's relative gap `f_k / s_k` is clamped to `±gap_cap` (0: not
-    /// clamped; runs saved before it existed were not).
-    #[serde(default)]
-    gap_cap: f32,
 }
 
 fn inverse_softplus(y: f32) -> f32 {
@@ -193,14 +189,7 @@ impl LearnedPreference {
             range,
             adam: HostAdam::new(n, lr),
             step: PreferenceStep::Adam,
-            gap_cap: 0.0,
         }
-    }
-
-    /// The same with the proportional step's relative gap clamped to `±cap` (0: not clamped).
-    pub fn with_gap_cap(mut self, cap: f32) -> Self {
-        self.gap_cap = cap;
-        self
     }
 
     /// The same with the step rule `step`.
@@ -231,11 +220,7 @@ impl LearnedPreference {
             PreferenceStep::Proportional => {
                 let lr = self.adam.lr;
                 for ((t, f), s) in self.theta.iter_mut().zip(gaps).zip(scales) {
-                    let mut relative = *f as f64 / *s as f64;
-                    if self.gap_cap > 0.0 {
-                        relative = relative.clamp(-self.gap_cap as f64, self.gap_cap as f64);
-                    }
-                    *t -= (lr * relative) as f32;
+                    *t -= (lr * (*f as f64 / *s as f64)) as f32;
                 }
             }
         }
@@ -347,8 +332,6 @@ pub struct PreferenceConfig {
     pub lr: f64,
     /// The single preference's step rule (`preference_step`).
     pub step: PreferenceStep,
-    /// Its relative gap's clamp (`preference_gap_cap`).
-    pub gap_cap: f32,
     /// p(ε)'s support (`preference_support`).
     pub support: Vec<f32>,
     /// p(ε)'s temperature (`preference_temperature`).
@@ -368,7 +351,6 @@ impl PreferenceConfig {
             range: cfg.preference_range,
             lr: cfg.lr_preference,
             step: cfg.preference_step,
-            gap_cap: cfg.preference_gap_cap,
             support: cfg.preference_support.clone(),
             temperature: cfg.preference_temperature,
             explore: cfg.preference_explore,
@@ -390,8 +372,7 @@ impl PreferenceModule {
                 cfg.range,
                 cfg.lr,
             )
-            .with_step(cfg.step)
-            .with_gap_cap(cfg.gap_cap);
+            .with_step(cfg.step);
             let features = PreferenceFeatures {
                 objectives: vec![],
                 centre: vec![],
@@ -648,23 +629,6 @@ mod tests {
             kl.update(&[10.0], &[10.0]);
         }
         assert_eq!(kl.values()[0], 1e-3);
-    }
-
-    #[test]
-    fn the_gap_cap_bounds_the_proportional_step_far_from_the_threshold() {
-        let mut kl = LearnedPreference::new(vec![1], 0.1, false, (1e-3, 1.0), 0.01)
-            .with_step(PreferenceStep::Proportional)
-            .with_gap_cap(1.0);
-        // A gap of 5 thresholds moves θ by 0.01 · 1, not 0.01 · 5; a gap inside the cap as before.
-        let before = kl.theta[0];
-        kl.update(&[-50.0], &[10.0]);
-        assert!((kl.theta[0] - before - 0.01).abs() < 1e-6);
-        let before = kl.theta[0];
-        kl.update(&[-5.0], &[10.0]);
-        assert!((kl.theta[0] - before - 0.005).abs() < 1e-6);
-        let before = kl.theta[0];
-        kl.update(&[50.0], &[10.0]);
-        assert!((kl.theta[0] - before + 0.01).abs() < 1e-6);
     }
 
     #[test]

@@ -12,7 +12,7 @@ pub mod remote_actor;
 pub mod repro;
 pub mod tensorboard;
 
-use crate::acting::collector::{Collector, CollectorError, ResumePoint};
+use crate::acting::collector::{Collector, CollectorError, DataConfig, ResumePoint};
 use crate::acting::fitness_episodes;
 use crate::config::{PreferenceFitness, TrainConfig};
 use crate::distributed::remote_feed::{BrokerSettings, FeedReport};
@@ -577,7 +577,14 @@ fn start(
         sample_rng = run.sample_rng;
         replay = saved;
     }
-    let collector = Collector::start(cfg, &setup.task, &mut learner, resume_point, replay, broker)?;
+    // A distributed run is published on its broker (a fresh one clearing what an earlier run
+    // under its id left) before its actors start.
+    let feed = broker
+        .map(|b| b.open_feed(cfg, learner.spec(), resume_point.is_none()))
+        .transpose()
+        .map_err(CollectorError::from)?;
+    let data = DataConfig::of(cfg);
+    let collector = Collector::start(&data, &setup.task, &mut learner, resume_point, replay, feed)?;
     let session = Session {
         first_step,
         resuming,

@@ -670,9 +670,10 @@ fn cmd_train(args: TrainArgs) -> Result<(), Failure> {
     } else {
         lp3_train::run::DirUse::New
     };
-    lp3_train::run::check_dir(&dir, dir_use).map_err(|e| (e.exit_code(), e.to_string()))?;
     if print_config {
+        // What `train` checks first, in its order: the settings and task, then the directory.
         lp3_train::run::check(&cfg).map_err(|e| (e.exit_code(), e.to_string()))?;
+        lp3_train::run::check_dir(&dir, dir_use).map_err(|e| (e.exit_code(), e.to_string()))?;
         print!("{}", toml::to_string(&cfg).map_err(|e| (1, e.to_string()))?);
         return Ok(());
     }

@@ -182,7 +182,11 @@ fn the_cli_trains_exports_inspects_evaluates_and_refuses_bad_input() {
         d,
     ]);
     assert_eq!(code, 2, "{err}");
-    assert!(err.contains("r3") && err.contains("r1"), "{err}");
+    // The objectives a constraint can name: r1 is the task reward.
+    assert!(
+        err.contains("r3") && err.contains("can constrain [\"r2\"]"),
+        "{err}"
+    );
     let (code, _, err) = lp3(&[
         "train",
         "--task",

@@ -9,8 +9,9 @@
 //! The digests hold on any x86-64 CPU: the learner's matrix products are fused multiply-adds in
 //! a fixed order whatever the vector extensions (`learner::gemm::kernel`), its element-wise
 //! kernels give the same bits with and without AVX2 (`learner::simd`). The build settings must
-//! be the repository's. `cargo xtask lock` checks it under `qemu-x86_64 -cpu Haswell` (a CPU
-//! without AVX does not run lp3-train at all: MuJoCo's library is built with AVX).
+//! be the repository's. `cargo xtask lock` checks it under `qemu-x86_64 -cpu Haswell` and
+//! `-cpu Nehalem` (no AVX), with this test built without lp3-train's `mujoco` feature: MuJoCo's
+//! library is built with AVX, and the toy runs do not use it.
 
 use lp3_train::config::{Algorithm, TrainConfig};
 use std::path::{Path, PathBuf};

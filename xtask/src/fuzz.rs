@@ -55,7 +55,7 @@ pub fn run(args: &[String]) -> Result {
             _ => return Err(usage()),
         }
     }
-    let done = fuzz(Some(runs), seconds)?;
+    let done = fuzz(Some(runs), seconds, true)?;
     if done < runs {
         return Err(Error::Check(format!(
             "{done} of {runs} inputs ran in the {seconds} s allowed"
@@ -67,7 +67,7 @@ pub fn run(args: &[String]) -> Result {
 /// `cargo xtask test`'s fuzzing: [`SHORT_SECONDS`] seconds, failing on a crash or on fewer than
 /// [`SHORT_MIN_INPUTS`] inputs. Returns the inputs run.
 pub fn short() -> Result<u64> {
-    let done = fuzz(None, SHORT_SECONDS)?;
+    let done = fuzz(None, SHORT_SECONDS, false)?;
     if done < SHORT_MIN_INPUTS {
         return Err(Error::Check(format!(
             "the fuzzer ran {done} inputs in {SHORT_SECONDS} s, fewer than {SHORT_MIN_INPUTS}"
@@ -81,8 +81,9 @@ fn usage() -> Error {
 }
 
 /// Builds the target, fuzzes for `runs` inputs (unbounded if `None`) or `seconds`, prints the
-/// figures, and fails on a crash. Returns the inputs run.
-fn fuzz(runs: Option<u64>, seconds: u64) -> Result<u64> {
+/// figures, and fails on a crash. libFuzzer's progress lines are echoed if `echo`, else only its
+/// last lines when it fails. Returns the inputs run.
+fn fuzz(runs: Option<u64>, seconds: u64, echo: bool) -> Result<u64> {
     let dir = root().join("lp3-model-format/fuzz");
     let binary = build(&dir)?;
     let corpus = dir.join("corpus/decode");
@@ -91,7 +92,7 @@ fn fuzz(runs: Option<u64>, seconds: u64) -> Result<u64> {
     std::fs::create_dir_all(&artifacts).map_err(|e| Error::Check(format!("{}: {e}", artifacts.display())))?;
     let crashes_before = count_files(&artifacts);
     let start = Instant::now();
-    let stats = run_fuzzer(&binary, &corpus, &artifacts, runs, seconds)?;
+    let stats = run_fuzzer(&binary, &corpus, &artifacts, runs, seconds, echo)?;
     let wall = start.elapsed().as_secs_f64();
     let crashes = count_files(&artifacts).saturating_sub(crashes_before);
     let done = stats.executed.unwrap_or(0);
@@ -161,6 +162,7 @@ fn run_fuzzer(
     artifacts: &Path,
     runs: Option<u64>,
     seconds: u64,
+    echo: bool,
 ) -> Result<Stats> {
     // libFuzzer's -runs=-1 is "no limit".
     let runs = runs.map_or_else(|| "-1".to_string(), |n| n.to_string());
@@ -183,9 +185,17 @@ fn run_fuzzer(
         executed: None,
         per_second: None,
     };
+    let mut last = std::collections::VecDeque::new();
     if let Some(err) = child.stderr.take() {
         for line in BufReader::new(err).lines().map_while(std::result::Result::ok) {
-            eprintln!("{line}");
+            if echo {
+                eprintln!("{line}");
+            } else {
+                last.push_back(line.clone());
+                if last.len() > 40 {
+                    last.pop_front();
+                }
+            }
             let value = |key: &str| line.strip_prefix(key).and_then(|v| v.trim().parse().ok());
             stats.executed = stats.executed.or(value("stat::number_of_executed_units:"));
             stats.per_second = stats.per_second.or(value("stat::average_exec_per_sec:"));
@@ -195,5 +205,8 @@ fn run_fuzzer(
         .wait()
         .map_err(|e| Error::Command(format!("{}: {e}", binary.display())))?;
     stats.success = status.success();
+    if !stats.success {
+        last.iter().for_each(|l| eprintln!("{l}"));
+    }
     Ok(stats)
 }

@@ -77,12 +77,8 @@ pub fn run() -> Result {
         "firmware: {} golden cases bit-exact on the MCU; controller {summary}",
         report.golden_cases
     );
-    let fuzzed = crate::fuzz::short()?;
+    crate::fuzz::short()?;
     println!("xtask test: fmt, clippy, host tests, the firmware under QEMU and the fuzzer all passed");
-    println!(
-        "fuzz: {fuzzed} inputs in {} s, no crash",
-        crate::fuzz::SHORT_SECONDS
-    );
     // One closing line for CI: the cargo tests counted, plus the firmware run and the fuzz run
     // as one more test each; a test that returned early without checking (a skip it recorded)
     // is not a pass.

@@ -82,7 +82,12 @@ pub struct Actor {
 
 impl Actor {
     /// `count` copies of `task`, seeded from `seed`.
-    pub fn new(task: &TaskSpec, count: usize, seed: u64, learner: &mut Learner) -> Result<Self, EnvError> {
+    pub fn new(
+        task: &TaskSpec,
+        count: usize,
+        (seed, n_step, gamma): (u64, usize, f32),
+        learner: &mut Learner,
+    ) -> Result<Self, EnvError> {
         let envs = Envs::make(task, count)?;
         let k = learner.spec().objectives.len();
         let mut actor = Actor {
@@ -96,9 +101,7 @@ impl Actor {
         };
         for i in 0..count {
             let o = actor.reset(i)?;
-            actor
-                .episodes
-                .push(EpisodeState::new(o, learner.cfg().n_step, learner.cfg().gamma, k));
+            actor.episodes.push(EpisodeState::new(o, n_step, gamma, k));
             actor.prefs.push(learner.draw_preference());
         }
         Ok(actor)

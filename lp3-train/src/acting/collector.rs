@@ -126,7 +126,8 @@ impl Collector {
         feed: Option<FeedSettings>,
     ) -> Result<Self, CollectorError> {
         if cfg.actors == 0 && feed.is_none() {
-            let mut actor = Actor::new(task, cfg.env_steps_per_update, cfg.seed, learner)?;
+            let run = (cfg.seed, cfg.n_step, cfg.gamma);
+            let mut actor = Actor::new(task, cfg.env_steps_per_update, run, learner)?;
             let mut replay = replay.unwrap_or_else(|| Replay::new(cfg.replay_max));
             if let Some(at) = resume {
                 actor.restart(at.actor_seed, learner)?;

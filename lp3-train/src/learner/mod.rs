@@ -126,9 +126,61 @@ pub enum RestoreError {
     Sizes,
 }
 
+/// What the learner's steps take of a run's config (the networks' sizes, initial duals and
+/// threads are read once, by [`Learner::new`]; Module 2 and the optimizer have their own).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepConfig {
+    /// LS, MO-MPO or MO-MPO-D (`algo`).
+    pub algo: Algorithm,
+    /// The run's seed (`seed`): the exported file's golden cases derive from it.
+    pub seed: u64,
+    /// The discount (`gamma`).
+    pub gamma: f32,
+    /// Atoms per objective of the distributional critic (`atoms`).
+    pub atoms: usize,
+    /// Learner steps between hard target-network copies (`target_update_period`).
+    pub target_update_period: usize,
+    /// Actions sampled per state in the E-step (`action_samples`).
+    pub action_samples: usize,
+    /// The KL bound of each objective's E-step weights, or LS's scalarized one (`epsilon_task`).
+    pub epsilon_task: f32,
+    /// The M-step's trust region on the mean (`epsilon_mean`).
+    pub epsilon_mean: f32,
+    /// The M-step's trust region on the standard deviation (`epsilon_stddev`).
+    pub epsilon_stddev: f32,
+    /// What Module 2 scores (`preference_fitness`).
+    pub preference_fitness: PreferenceFitness,
+    /// Learner steps before Module 2 moves the preference (`preference_warmup`).
+    pub preference_warmup: usize,
+    /// The policy head's standard-deviation scale (`init_scale`), which the exported file
+    /// records.
+    pub init_scale: f32,
+}
+
+impl StepConfig {
+    /// The learner steps' part of `cfg`.
+    pub fn of(cfg: &TrainConfig) -> Self {
+        StepConfig {
+            algo: cfg.algo,
+            seed: cfg.seed,
+            gamma: cfg.gamma,
+            atoms: cfg.atoms,
+            target_update_period: cfg.target_update_period,
+            action_samples: cfg.action_samples,
+            epsilon_task: cfg.epsilon_task,
+            epsilon_mean: cfg.epsilon_mean,
+            epsilon_stddev: cfg.epsilon_stddev,
+            preference_fitness: cfg.preference_fitness,
+            preference_warmup: cfg.preference_warmup,
+            init_scale: cfg.init_scale,
+        }
+    }
+}
+
 /// Networks, targets, optimizers and both modules' state.
 pub struct Learner {
-    cfg: TrainConfig,
+    /// What the steps take of the run's config.
+    cfg: StepConfig,
     spec: EnvSpec,
     problem: Problem,
     /// The online networks, duals and optimizers.
@@ -199,14 +251,14 @@ impl Learner {
             rng,
             steps: 0,
             measured_q: Vec::new(),
-            cfg,
+            cfg: StepConfig::of(&cfg),
             spec,
             problem,
         }
     }
 
-    /// The run's configuration.
-    pub fn cfg(&self) -> &TrainConfig {
+    /// What the learner's steps take of the run's config.
+    pub fn cfg(&self) -> &StepConfig {
         &self.cfg
     }
 
@@ -707,7 +759,7 @@ mod tests {
         let problem = Problem::new(&spec, &["r2>=-0.5".parse().unwrap()], cfg.gamma).unwrap();
         let mut learner = Learner::new(cfg, spec, problem);
         let prefs = learner.fitness_preferences();
-        assert_eq!(prefs.len(), learner.cfg.preference_support.len());
+        assert_eq!(prefs.len(), learner.preference_cfg.support.len());
         let probabilities = |l: &Learner| match &l.preference {
             PreferenceModule::Distribution(ds) => ds[0].probabilities(),
             PreferenceModule::Single(_) => unreachable!("MO-MPO-D learns a distribution"),

@@ -484,7 +484,13 @@ fn cmd_pil(args: PilArgs) -> Result<(), Failure> {
     let (summary, _) = lp3_train::judge::pil::run(&cfg).map_err(|e| {
         use lp3_train::judge::pil::PilError::*;
         let code = match e {
-            Task { .. } | Firmware(_) | ModelTooLarge(_) | Schedule(_) | Format(_) | Eval(_) => 2,
+            Task { .. }
+            | TaskSpec { .. }
+            | Firmware(_)
+            | ModelTooLarge(_)
+            | Schedule(_)
+            | Format(_)
+            | Eval(_) => 2,
             _ => 1,
         };
         (code, e.to_string())
@@ -493,6 +499,7 @@ fn cmd_pil(args: PilArgs) -> Result<(), Failure> {
         "{}",
         serde_json::to_string_pretty(&summary).expect("summaries serialize")
     );
+    eprintln!("{}", lp3_train::judge::pil::verdict(&summary));
     Ok(())
 }
 

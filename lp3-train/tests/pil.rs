@@ -9,6 +9,9 @@
 //!   the episode completes.
 //! - The dial moves a toy MO-MPO-D policy's p(ε) and is acknowledged; it is refused for a policy
 //!   without one.
+//! - The Table 1 cartpole policy (`policies/cartpole-swingup-lp3-mo-mpo-d.lp3`, LP3[MO-MPO-D]
+//!   with `balance_velocity >= -100`) flies a whole episode with its dial moved half-way
+//!   through: the move is applied, every action is the host's, and the cost is judged.
 
 use lp3_runtime::Policy;
 use lp3_train::config::{Algorithm, TrainConfig};
@@ -25,6 +28,10 @@ fn root() -> PathBuf {
 
 fn cartpole() -> PathBuf {
     root().join("policies/cartpole-swingup-mpo.lp3")
+}
+
+fn table1_cartpole() -> PathBuf {
+    root().join("policies/cartpole-swingup-lp3-mo-mpo-d.lp3")
 }
 
 /// The `pil` image, built once per test run.
@@ -129,6 +136,33 @@ fn corrupted_dropped_and_late_frames_get_the_safe_action_and_are_counted() {
 }
 
 #[test]
+fn the_table1_policy_flies_with_its_dial_moved_and_its_cost_judged() {
+    let mut cfg = config(table1_cartpole());
+    cfg.task = Some("cartpole-swingup,safety_coeff=0.3".into());
+    cfg.switches = vec![(500, 0.9)];
+    let (summary, records) = lp3_train::judge::pil::run(&cfg).unwrap();
+    let bytes = std::fs::read(table1_cartpole()).unwrap();
+    let policy = Policy::from_bytes(&bytes).unwrap();
+    assert_eq!(records.len(), 1000, "one whole episode");
+    assert_eq!(summary.dial.len(), 1);
+    assert_eq!(summary.dial[0].state, "applied", "{:?}", summary.dial);
+    for (step, r) in records.iter().enumerate() {
+        let q = if step < 500 { 0.5 } else { 0.9 };
+        assert_eq!(r.percentile, q, "step {step}");
+        assert!(!r.held, "step {step} held without a fault");
+        assert_eq!(bits(&r.action), bits(&host_action(&policy, r)), "step {step}");
+    }
+    let cost = &summary.constraints[0];
+    assert_eq!(
+        (cost.objective.as_str(), cost.rule.as_str()),
+        ("balance_velocity", ">=-100")
+    );
+    assert_eq!(cost.value, summary.returns["balance_velocity"]);
+    assert!(cost.satisfied, "{summary:?}");
+    assert!(summary.returns["task"] > 800.0, "{:?}", summary.returns);
+}
+
+#[test]
 fn the_dial_moves_a_learned_distribution_and_is_acknowledged() {
     let mut train = TrainConfig::for_task("toy-fonseca-fleming", Algorithm::MoMpoD);
     train.constraints = vec!["r2>=-0.5".into()];
@@ -159,10 +193,14 @@ fn lp3_pil_refuses_bad_input_with_exit_status_2_before_starting_qemu() {
     let policy = cartpole();
     let policy = policy.to_str().unwrap();
     let firmware = firmware().to_str().unwrap();
-    let cases: [(&[&str], &str); 8] = [
+    let cases: [(&[&str], &str); 9] = [
         (
             &["--task", "walker-walk"],
-            "the policy is for task cartpole-swingup, not walker-walk",
+            "the policy is for task cartpole-swingup,objectives=task, not walker-walk",
+        ),
+        (
+            &["--task", "cartpole-swingup,safety_coeff=0.3"],
+            "the policy is for task cartpole-swingup,objectives=task, not cartpole-swingup,safety_coeff=0.3",
         ),
         (
             &["--firmware", "/nonexistent/pil"],

@@ -3,8 +3,9 @@
 //! policies of its learned p(ε) through lp3-runtime, then runs the same file on the emulated
 //! Cortex-M4F and shows that its golden cases reproduce bit for bit. The reference-policy
 //! firmware controller loop runs too (the plant needs a 2-observation, 2-action policy), and
-//! last a processor-in-the-loop episode: the committed cartpole policy on the emulated MCU
-//! balancing MuJoCo's cartpole (`lp3 pil`).
+//! last a processor-in-the-loop episode: the committed Table 1 cartpole policy (LP3[MO-MPO-D],
+//! `balance_velocity >= -100`) on the emulated MCU balancing MuJoCo's cartpole, its dial moved
+//! half-way through (`lp3 pil`).
 
 use crate::cmd::{self, root, Error, Result};
 use crate::firmware;
@@ -72,15 +73,16 @@ pub fn run(args: &[String]) -> Result {
     if let Some(summary) = &report.controller_summary {
         println!("controller summary | {summary}");
     }
-    // Processor in the loop: the balancing cartpole policy on the emulated MCU, MuJoCo here,
-    // the dial moved half-way (refused: this policy has no learned p(ε)) and one corrupted
-    // frame, which the controller answers with its safe action.
-    let pil_policy = root().join("policies/cartpole-swingup-mpo.lp3");
+    // Processor in the loop: the constrained cartpole policy on the emulated MCU, MuJoCo here,
+    // the dial moved from the median of the learned p(ε) to its 90th percentile at step 500,
+    // and one corrupted frame, which the controller answers with its safe action. `lp3 pil`
+    // ends with one line: task return, cost and its verdict, what became of the dial.
+    let pil_policy = root().join("policies/cartpole-swingup-lp3-mo-mpo-d.lp3");
     let pil_firmware = root().join("firmware-example/target/thumbv7em-none-eabihf/release/pil");
     cmd::run(&mut lp3(&[
         "pil",
         "--task",
-        "cartpole-swingup",
+        "cartpole-swingup,safety_coeff=0.3",
         "--policy",
         pil_policy.to_str().unwrap_or_default(),
         "--switch",

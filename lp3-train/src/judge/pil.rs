@@ -8,7 +8,7 @@
 //! dropped one (never sent) and a late one (sent after the controller's deadline). The firmware
 //! answers each with its safe action and counts it; the summary reports both sides' counts.
 
-use crate::env::{Env, EnvError};
+use crate::env::{Env, EnvError, TaskSpec};
 use crate::judge::eval::{self, ConstraintResult, EvalError};
 use lp3_pil::{
     decode, encode, image_header, DialState, Faults, Receiver, ToController, ToHost, MAX_FRAME, MODEL_ADDR,
@@ -129,6 +129,8 @@ pub enum PilError {
     Io { path: String, source: std::io::Error },
     #[error("the policy is for task {file}, not {asked}")]
     Task { file: String, asked: String },
+    #[error("--task {asked}: {reason}")]
+    TaskSpec { asked: String, reason: String },
     #[error("the firmware image {0} is missing: `cargo xtask firmware` builds it")]
     Firmware(String),
     #[error("the model is {0} bytes; the firmware reads at most {MODEL_MAX}")]
@@ -156,11 +158,8 @@ pub fn run(cfg: &PilConfig) -> Result<(PilSummary, Vec<StepRecord>), PilError> {
     let policy = Policy::from_bytes(&bytes)?;
     let mut env = eval::task_env(&policy)?;
     let task = env.spec().name.to_owned();
-    if let Some(asked) = cfg.task.as_ref().filter(|t| **t != task) {
-        return Err(PilError::Task {
-            file: task,
-            asked: asked.clone(),
-        });
+    if let Some(asked) = &cfg.task {
+        check_task(asked, policy.model().provenance.task)?;
     }
     if !cfg.firmware.is_file() {
         return Err(PilError::Firmware(cfg.firmware.display().to_string()));
@@ -179,6 +178,24 @@ pub fn run(cfg: &PilConfig) -> Result<(PilSummary, Vec<StepRecord>), PilError> {
     })?;
     let summary = summarize(cfg, &policy, env.spec().control_timestep, task, &run);
     Ok((summary, run.records))
+}
+
+/// Refuses `asked` unless it names the policy's task `file` (both written as a `TaskSpec`):
+/// the same task with the same options, and the same objectives where `asked` lists them.
+fn check_task(asked: &str, file: &str) -> Result<(), PilError> {
+    let a = asked.parse::<TaskSpec>().map_err(|e| PilError::TaskSpec {
+        asked: asked.to_owned(),
+        reason: e.to_string(),
+    })?;
+    let f = file.parse::<TaskSpec>()?;
+    let objectives_agree = a.objectives.is_none() || a.objectives == f.objectives;
+    if a.name == f.name && a.options == f.options && objectives_agree {
+        return Ok(());
+    }
+    Err(PilError::Task {
+        file: file.to_owned(),
+        asked: asked.to_owned(),
+    })
 }
 
 /// Refuses injected faults and dial switches that could not happen as asked: at a step the
@@ -315,6 +332,44 @@ fn acknowledge(answer: &ToHost, pending: &mut Vec<(usize, f32)>, events: &mut Ve
         percentile,
         state,
     }));
+}
+
+/// `summary` in one line for a reader: the task return first, then each other objective's
+/// return with its constraint's verdict, the dial's moves and the steps held on the safe action.
+pub fn verdict(summary: &PilSummary) -> String {
+    let mut names: Vec<&String> = summary.returns.keys().collect();
+    names.sort_by_key(|n| *n != "task");
+    let returns: Vec<String> = names
+        .into_iter()
+        .map(|name| {
+            let r = summary.returns[name];
+            match summary.constraints.iter().find(|c| &c.objective == name) {
+                Some(c) if c.satisfied => format!("{name} {r:.1} ({}: met)", c.rule),
+                Some(c) => format!("{name} {r:.1} ({}: violated)", c.rule),
+                None => format!("{name} {r:.1}"),
+            }
+        })
+        .collect();
+    let dial: Vec<String> = summary
+        .dial
+        .iter()
+        .map(|d| format!("dial {} at step {}: {}", d.percentile, d.step, d.state))
+        .collect();
+    let mut line = format!(
+        "pil: {}, {} steps: {}",
+        summary.task,
+        summary.steps,
+        returns.join(", ")
+    );
+    for part in dial {
+        line.push_str("; ");
+        line.push_str(&part);
+    }
+    line.push_str(&format!(
+        "; {} step(s) held on the safe action",
+        summary.held_steps
+    ));
+    line
 }
 
 /// The summary of `run` on `task`.
@@ -555,5 +610,72 @@ fn accept(
             }
             Err(e) => return Err(io(&path)(e)),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TABLE1: &str = "cartpole-swingup,safety_coeff=0.3,objectives=task+balance_velocity";
+
+    #[test]
+    fn a_task_spec_names_the_policys_task_when_its_options_and_objectives_agree() {
+        assert!(check_task("cartpole-swingup,safety_coeff=0.3", TABLE1).is_ok());
+        assert!(check_task(TABLE1, TABLE1).is_ok());
+        assert!(check_task("cartpole-swingup", "cartpole-swingup,objectives=task").is_ok());
+        for other in [
+            "cartpole-swingup",
+            "cartpole-swingup,safety_coeff=0.5",
+            "cartpole-swingup,safety_coeff=0.3,objectives=task",
+            "walker-walk,safety_coeff=0.3",
+        ] {
+            let e = check_task(other, TABLE1).unwrap_err().to_string();
+            assert_eq!(e, format!("the policy is for task {TABLE1}, not {other}"));
+        }
+        let e = check_task("cartpole-swingup,safety_coeff=x", TABLE1).unwrap_err();
+        assert!(matches!(e, PilError::TaskSpec { .. }), "{e}");
+    }
+
+    #[test]
+    fn the_verdict_line_puts_the_task_first_and_judges_each_constraint() {
+        let summary = PilSummary {
+            task: "cartpole-swingup".into(),
+            steps: 1000,
+            seed: 1,
+            returns: [
+                ("balance_velocity".to_string(), -80.0),
+                ("task".to_string(), 848.26),
+            ]
+            .into_iter()
+            .collect(),
+            constraints: vec![ConstraintResult {
+                objective: "balance_velocity".into(),
+                satisfied: false,
+                value: -80.0,
+                threshold: -50.0,
+                rule: ">=-50".into(),
+            }],
+            faults: Faults::default(),
+            injected: BTreeMap::new(),
+            held_steps: 1,
+            dial: vec![DialEvent {
+                step: 500,
+                percentile: 0.9,
+                state: "applied",
+            }],
+            budget: Budget {
+                instructions_mean: 0.0,
+                instructions_max: 0,
+                control_hz: 100.0,
+                cycles_per_period: 0.0,
+                share_of_period: 0.0,
+            },
+        };
+        assert_eq!(
+            verdict(&summary),
+            "pil: cartpole-swingup, 1000 steps: task 848.3, balance_velocity -80.0 (>=-50: \
+             violated); dial 0.9 at step 500: applied; 1 step(s) held on the safe action"
+        );
     }
 }

@@ -335,13 +335,7 @@ pub fn train_or_continue(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<S
     if !dir.join("config.toml").exists() {
         return train(cfg, dir, quiet);
     }
-    let saved = saved_config(dir)?;
-    if saved != *cfg {
-        return Err(RunError::OtherRun {
-            dir: dir.to_owned(),
-            fields: differing_fields(&saved, cfg).join(", "),
-        });
-    }
+    same_settings(cfg, dir)?;
     if dir.join(checkpoint::FILE).exists() {
         resume(dir, quiet)
     } else {
@@ -364,6 +358,18 @@ fn refuse_other_broker_choice(dir: &Path, with_broker: bool) -> Result<(), RunEr
         dir: dir.to_owned(),
         trained_with: had_broker,
     })
+}
+
+/// Refuses the run in `dir` unless its `config.toml` holds `cfg`, naming the fields that differ.
+pub fn same_settings(cfg: &TrainConfig, dir: &Path) -> Result<(), RunError> {
+    let saved = saved_config(dir)?;
+    if saved != *cfg {
+        return Err(RunError::OtherRun {
+            dir: dir.to_owned(),
+            fields: differing_fields(&saved, cfg).join(", "),
+        });
+    }
+    Ok(())
 }
 
 /// The `config.toml` a run saved in `dir`.

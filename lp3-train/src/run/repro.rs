@@ -8,7 +8,9 @@
 
 use crate::config::{Algorithm, TrainConfig};
 use crate::env::toy::Function;
-use crate::run::{train, train_or_continue, RunError, Summary};
+use crate::run::{same_settings, train, train_or_continue, RunError, Summary};
+use serde::Deserialize;
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::Mutex;
@@ -242,32 +244,87 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
 /// The policy a run reports: the best task return among its evaluated policies whose cost meets
 /// `cost >= threshold`, or the least-violating one when none does (for LP3[LS] there is one
 /// policy). The inequality is the table's, whatever fitness the run trained with.
-fn reported(summary: &Summary, cost: &str, threshold: f32) -> (f32, f32, bool) {
-    let mut best: Option<(f32, f32, bool)> = None;
-    for p in &summary.evaluation.policies {
-        let task = p.returns.get("task").copied().unwrap_or(f32::NAN);
-        let c = p.returns.get(cost).copied().unwrap_or(f32::NAN);
-        let ok = c >= threshold;
-        let better = match best {
-            None => true,
-            Some((bt, bc, bok)) => (ok && !bok) || (ok == bok && if ok { task > bt } else { c > bc }),
-        };
-        if better {
-            best = Some((task, c, ok));
-        }
-    }
-    best.unwrap_or((f32::NAN, f32::NAN, false))
+/// What a row's report reads of a finished run: its `summary.json`, as committed. A run's
+/// data without its checkpoint is enough to report it.
+#[derive(Debug, Deserialize)]
+struct Finished {
+    env_steps: u64,
+    wall_seconds: f64,
+    /// `held`, `failed` or `not_checked`.
+    certified: String,
+    certification: Vec<FinishedCertificate>,
+    evaluation: FinishedEvaluation,
 }
 
-/// A run's certificate as the report prints it: `held 3/7`, `failed 0/7`, or `—` (nothing
-/// certified: LP3[LS] has no p(ε)).
-fn certificate(summary: &Summary) -> String {
-    if summary.certification.is_empty() {
-        return "—".to_string();
+#[derive(Debug, Deserialize)]
+struct FinishedCertificate {
+    /// Per support point: whether it held the certificate's margin.
+    sure: Vec<bool>,
+}
+
+#[derive(Debug, Deserialize)]
+struct FinishedEvaluation {
+    /// One per evaluated percentile of p(ε) (one for a single preference).
+    policies: Vec<FinishedPolicy>,
+}
+
+#[derive(Debug, Deserialize)]
+struct FinishedPolicy {
+    returns: BTreeMap<String, f32>,
+}
+
+impl Finished {
+    fn read(dir: &Path) -> Result<Self, RunError> {
+        let path = dir.join("summary.json");
+        let text = std::fs::read_to_string(&path).map_err(|source| RunError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        serde_json::from_str(&text).map_err(|e| RunError::Io {
+            path,
+            source: std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()),
+        })
     }
-    let held: usize = summary.certification.iter().map(|c| c.points_held()).sum();
-    let points: usize = summary.certification.iter().map(|c| c.support.len()).sum();
-    format!("{} {held}/{points}", summary.certified)
+
+    /// The (task, cost) the row reports: the best evaluated policy that meets `cost >=
+    /// threshold` (else the one closest to meeting it), and whether it meets it.
+    fn reported(&self, cost: &str, threshold: f32) -> (f32, f32, bool) {
+        let mut best: Option<(f32, f32, bool)> = None;
+        for p in &self.evaluation.policies {
+            let task = p.returns.get("task").copied().unwrap_or(f32::NAN);
+            let c = p.returns.get(cost).copied().unwrap_or(f32::NAN);
+            let ok = c >= threshold;
+            let better = match best {
+                None => true,
+                Some((bt, bc, bok)) => (ok && !bok) || (ok == bok && if ok { task > bt } else { c > bc }),
+            };
+            if better {
+                best = Some((task, c, ok));
+            }
+        }
+        best.unwrap_or((f32::NAN, f32::NAN, false))
+    }
+
+    /// Whether every evaluated policy (every percentile of p(ε)) meets `cost >= threshold`.
+    fn met_everywhere(&self, cost: &str, threshold: f32) -> bool {
+        let meets = |p: &FinishedPolicy| p.returns.get(cost).is_some_and(|c| *c >= threshold);
+        !self.evaluation.policies.is_empty() && self.evaluation.policies.iter().all(meets)
+    }
+
+    /// The certificate as the report prints it: `held 3/7`, `failed 0/7`, or `—` (nothing
+    /// certified: LP3[LS] has no p(ε)).
+    fn certificate(&self) -> String {
+        if self.certification.is_empty() {
+            return "—".to_string();
+        }
+        let held: usize = self
+            .certification
+            .iter()
+            .map(|c| c.sure.iter().filter(|s| **s).count())
+            .sum();
+        let points: usize = self.certification.iter().map(|c| c.sure.len()).sum();
+        format!("{} {held}/{points}", self.certified)
+    }
 }
 
 fn mean_se(v: &[f32]) -> (f32, f32) {
@@ -312,6 +369,8 @@ struct ControlRow {
     tasks: Vec<f32>,
     costs: Vec<f32>,
     met: usize,
+    /// Seeds whose every evaluated percentile meets the constraint.
+    met_everywhere: usize,
     /// Per seed: the certificate's verdict and the support points that held its margin.
     certified: Vec<String>,
     env_steps: u64,
@@ -322,7 +381,9 @@ struct ControlRow {
 /// steps (else the task's default) with [`table1_config`], one run at a time. After every run the report so far
 /// is written to `dir/report.md`. A stopped reproduction continues where it stopped when run
 /// again into the same `dir`: finished runs are re-exported and re-evaluated from their
-/// checkpoints, a stopped one resumes from its last checkpoint ([`train_or_continue`]).
+/// checkpoints, a stopped one resumes from its last checkpoint ([`train_or_continue`]), and a
+/// finished run whose checkpoint was removed (a run's committed data) is read from its
+/// `summary.json`, once its `config.toml` is shown to hold the same settings.
 /// Returns the markdown report.
 pub fn control(
     exp: &ControlExperiment,
@@ -339,6 +400,7 @@ pub fn control(
             tasks: Vec::new(),
             costs: Vec::new(),
             met: 0,
+            met_everywhere: 0,
             certified: Vec::new(),
             env_steps: 0,
             wall: 0.0,
@@ -346,8 +408,15 @@ pub fn control(
         for seed in seeds.clone() {
             let cfg = table1_config(exp, algo, steps, seed);
             let run_dir = dir.join(format!("{}__{}__{seed}", exp.task, algo.name()));
-            let s = train_or_continue(&cfg, &run_dir, true)?;
-            let (t, c, ok) = reported(&s, exp.cost, exp.threshold);
+            let finished = run_dir.join("summary.json").is_file()
+                && !run_dir.join(crate::run::checkpoint::FILE).exists();
+            if finished {
+                same_settings(&cfg, &run_dir)?;
+            } else {
+                train_or_continue(&cfg, &run_dir, true)?;
+            }
+            let s = Finished::read(&run_dir)?;
+            let (t, c, ok) = s.reported(exp.cost, exp.threshold);
             eprintln!(
                 "done {} {} seed {seed}: task {t:.1} {} {c:.1} ({} env steps, {:.0} s)",
                 exp.task,
@@ -360,7 +429,8 @@ pub fn control(
             row.tasks.push(t);
             row.costs.push(c);
             row.met += ok as usize;
-            row.certified.push(certificate(&s));
+            row.met_everywhere += s.met_everywhere(exp.cost, exp.threshold) as usize;
+            row.certified.push(s.certificate());
             row.env_steps = s.env_steps;
             row.wall += s.wall_seconds;
             let report = control_report(exp, &rows, length, &seeds, started.elapsed().as_secs_f64());
@@ -395,11 +465,11 @@ fn control_report(
          evaluated through lp3-runtime over 10 episodes (LP3[MO-MPO-D]: the best constraint-meeting policy among the \
          10/50/90 % percentiles of p(ε); \"certified\": the run's certificate, with the support points that held its margin \
          of 1.645 standard errors, of all: a failed certificate's file is marked uncertified). Mean ± standard error over seeds. \
-         Wall time so far {wall:.0} s.\n",
+         This process ran {wall:.0} s (a finished run read from its files adds only the reading).\n",
         exp.task, exp.cost, exp.threshold, exp.safety_coeff, seeds.end,
     );
-    let _ = writeln!(out, "| algorithm | seeds done | task | cost | constraint met | certified | per seed (task / cost) | env steps per run | wall s per run | paper task / cost |");
-    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(out, "| algorithm | seeds done | task | cost | constraint met | met at every percentile | certified | per seed (task / cost) | env steps per run | wall s per run | paper task / cost |");
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|");
     for r in rows {
         let paper = if r.algo == Algorithm::Ls {
             exp.paper_ls
@@ -416,13 +486,14 @@ fn control_report(
             .collect();
         let _ = writeln!(
             out,
-            "| LP3[{}] | {n}/{count} | {tm:.1} ± {ts:.1} | {cm:.1} ± {cs:.1} | {}/{n} | {} | {} | {} | {:.0} | {} / {} |",
+            "| LP3[{}] | {n}/{count} | {tm:.1} ± {ts:.1} | {cm:.1} ± {cs:.1} | {}/{n} | {}/{n} | {} | {} | {} | {:.0} | {} / {} |",
             match r.algo {
                 Algorithm::Ls => "LS",
                 Algorithm::MoMpo => "MO-MPO",
                 Algorithm::MoMpoD => "MO-MPO-D",
             },
             r.met,
+            r.met_everywhere,
             r.certified.join(", "),
             each.join(", "),
             r.env_steps,
@@ -467,6 +538,7 @@ mod tests {
             tasks,
             costs,
             met,
+            met_everywhere: met,
             certified: certified.iter().map(|c| c.to_string()).collect(),
             env_steps: 110_012,
             wall: 1700.0,
@@ -483,9 +555,66 @@ mod tests {
         ];
         let report = control_report(&exp, &rows, 100_000, &(0..3), 1700.0);
         assert!(
-            report.contains("| LP3[MO-MPO-D] | 2/3 | 840.0 ± 10.0 | -104.7 ± 15.3 | 1/2 | held 3/7, failed 0/7 | 850.0 / -89.4, 830.0 / -120.0 | 110012 | 850 | 871 / -80 |"),
+            report.contains("| LP3[MO-MPO-D] | 2/3 | 840.0 ± 10.0 | -104.7 ± 15.3 | 1/2 | 1/2 | held 3/7, failed 0/7 | 850.0 / -89.4, 830.0 / -120.0 | 110012 | 850 | 871 / -80 |"),
             "{report}"
         );
         assert!(report.contains("| LP3[LS] | 0/3 |"), "{report}");
+    }
+
+    /// A finished run's committed data (config, summary; no checkpoint) is reported as it is,
+    /// without training; one whose settings are not the row's is refused by field.
+    #[test]
+    fn a_finished_run_without_its_checkpoint_is_read_from_its_summary() {
+        let exp = control_experiment("cartpole").unwrap();
+        let dir = std::env::temp_dir().join(format!("lp3-repro-finished-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let policy = |task: f32, cost: f32| {
+            format!(r#"{{"returns": {{"task": {task}, "balance_velocity": {cost}}}}}"#)
+        };
+        let runs = [
+            (
+                Algorithm::MoMpoD,
+                "held",
+                r#"[{"sure": [false, true, true]}]"#,
+                [policy(840.0, -90.0), policy(850.0, -101.0)].join(","),
+            ),
+            (Algorithm::Ls, "not_checked", "[]", policy(700.0, -60.0)),
+        ];
+        let write = |algo: Algorithm, certified: &str, certification: &str, policies: &str| {
+            let run = dir.join(format!("{}__{}__7", exp.task, algo.name()));
+            std::fs::create_dir_all(&run).unwrap();
+            let cfg = table1_config(&exp, algo, None, 7);
+            std::fs::write(run.join("config.toml"), toml::to_string(&cfg).unwrap()).unwrap();
+            let summary = format!(
+                r#"{{"env_steps": 155006, "wall_seconds": 600.0, "certified": "{certified}",
+                    "certification": {certification}, "evaluation": {{"policies": [{policies}]}}}}"#
+            );
+            std::fs::write(run.join("summary.json"), summary).unwrap();
+            run
+        };
+        for (algo, certified, certification, policies) in &runs {
+            write(*algo, certified, certification, policies);
+        }
+        let report = control(&exp, &dir, None, 7..8).unwrap();
+        assert!(
+            report.contains(
+                "| LP3[MO-MPO-D] | 1/1 | 840.0 ± 0.0 | -90.0 ± 0.0 | 1/1 | 0/1 | held 2/3 | 840.0 / -90.0 |"
+            ),
+            "{report}"
+        );
+        assert!(
+            report.contains("| LP3[LS] | 1/1 | 700.0 ± 0.0 | -60.0 ± 0.0 | 1/1 | 1/1 | — | 700.0 / -60.0 |"),
+            "{report}"
+        );
+        assert_eq!(std::fs::read_to_string(dir.join("report.md")).unwrap(), report);
+        let ls = dir.join(format!("{}__ls__7", exp.task));
+        let mut other = table1_config(&exp, Algorithm::Ls, None, 7);
+        other.lr_policy *= 2.0;
+        std::fs::write(ls.join("config.toml"), toml::to_string(&other).unwrap()).unwrap();
+        match control(&exp, &dir, None, 7..8) {
+            Err(RunError::OtherRun { fields, .. }) => assert_eq!(fields, "lr_policy"),
+            other => panic!("{other:?}"),
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

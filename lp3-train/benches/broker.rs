@@ -19,7 +19,7 @@ use lp3_train::config::{Algorithm, TrainConfig};
 use lp3_train::distributed::remote_feed::{from_batch, to_batch};
 use lp3_train::env::{EnvSpec, TaskSpec};
 use lp3_train::export::export;
-use lp3_train::learner::Learner;
+use lp3_train::learner::{Learner, LearnerConfig};
 use lp3_train::problem::Problem;
 use lp3_train::replay::{Replay, Transition};
 use std::path::{Path, PathBuf};
@@ -62,7 +62,7 @@ fn untrained_policy(task: &str) -> (EnvSpec, Vec<u8>) {
     let cfg = TrainConfig::for_task(task, Algorithm::MoMpo);
     let spec = TaskSpec::named(task).make().unwrap().spec().clone();
     let problem = Problem::new(&spec, &[], cfg.gamma).unwrap();
-    let learner = Learner::new(cfg, spec.clone(), problem);
+    let learner = Learner::new(&LearnerConfig::of(&cfg), spec.clone(), problem);
     (spec, export(&learner, task, 0, 1).unwrap())
 }
 

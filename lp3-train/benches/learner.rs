@@ -17,7 +17,7 @@
 
 use lp3_train::config::{Algorithm, TrainConfig};
 use lp3_train::env::make;
-use lp3_train::learner::{Learner, UpdateTimes, UpdateWork};
+use lp3_train::learner::{Learner, LearnerConfig, UpdateTimes, UpdateWork};
 use lp3_train::objective::Constraint;
 use lp3_train::problem::Problem;
 use lp3_train::replay::Transition;
@@ -90,7 +90,7 @@ fn acme_sizes(algo: Algorithm, threads: usize) -> (f64, f64, f64) {
     let spec = make(task).unwrap().spec().clone();
     let constraints: Vec<Constraint> = cfg.constraints.iter().map(|c| c.parse().unwrap()).collect();
     let problem = Problem::new(&spec, &constraints, cfg.gamma).unwrap();
-    let mut learner = Learner::new(cfg.clone(), spec.clone(), problem);
+    let mut learner = Learner::new(&LearnerConfig::of(&cfg), spec.clone(), problem);
     let batch: Vec<Transition> = (0..cfg.batch)
         .map(|i| Transition {
             obs: vec![1.0],
@@ -151,7 +151,7 @@ fn learner_and_batch(
             next_obs: vec![0.1; spec.obs_dim],
         })
         .collect();
-    (Learner::new(cfg, spec, problem), batch)
+    (Learner::new(&LearnerConfig::of(&cfg), spec, problem), batch)
 }
 
 /// Mean phase times of `reps` updates (ms), their sum, and the ms of the update right after

@@ -321,7 +321,7 @@ fn checkpoint_parts(bytes: &[u8]) -> Vec<(String, Vec<u8>)> {
 #[test]
 fn a_learner_state_round_trips_exactly_after_learning() {
     use lp3_train::config::{Algorithm, TrainConfig};
-    use lp3_train::learner::Learner;
+    use lp3_train::learner::{Learner, LearnerConfig};
     use lp3_train::problem::Problem;
     use lp3_train::replay::Transition;
     use lp3_train::run::checkpoint::{self, RunState};
@@ -342,7 +342,7 @@ fn a_learner_state_round_trips_exactly_after_learning() {
         })
         .collect();
     let batch: Vec<&Transition> = batch.iter().collect();
-    let mut a = Learner::new(cfg.clone(), spec.clone(), problem.clone());
+    let mut a = Learner::new(&LearnerConfig::of(&cfg), spec.clone(), problem.clone());
     // Learning steps first: Adam moments, duals, p(ε), the RNG and the step counter all move.
     for _ in 0..5 {
         a.step(&batch);
@@ -361,7 +361,7 @@ fn a_learner_state_round_trips_exactly_after_learning() {
     checkpoint::write(&dir_a, &a, &run, None).unwrap();
     let mut cfg_b = cfg.clone();
     cfg_b.seed = 99; // different initial weights and RNG: everything must come from the file
-    let mut b = Learner::new(cfg_b, spec, problem);
+    let mut b = Learner::new(&LearnerConfig::of(&cfg_b), spec, problem);
     let restored = checkpoint::read(&dir_a, &mut b).unwrap().expect("a checkpoint");
     assert_eq!(restored.run.learner_steps, 5);
     checkpoint::write(&dir_b, &b, &restored.run, None).unwrap();

@@ -5,7 +5,7 @@
 //! tolerance rather than bit equality).
 
 use lp3_train::config::{Algorithm, TrainConfig};
-use lp3_train::learner::Learner;
+use lp3_train::learner::{Learner, LearnerConfig};
 use lp3_train::problem::Problem;
 use lp3_train::replay::Transition;
 use rand::{Rng, SeedableRng};
@@ -14,7 +14,7 @@ fn check(task: &str, algo: Algorithm, constraint: &str) {
     let cfg = TrainConfig::for_task(task, algo);
     let spec = lp3_train::env::make(task).unwrap().spec().clone();
     let problem = Problem::new(&spec, &[constraint.parse().unwrap()], cfg.gamma).unwrap();
-    let mut learner = Learner::new(cfg, spec.clone(), problem);
+    let mut learner = Learner::new(&LearnerConfig::of(&cfg), spec.clone(), problem);
     let mut rng = rand_chacha::ChaCha12Rng::seed_from_u64(5);
     let mut values = |n: usize, scale: f32| -> Vec<f32> {
         (0..n)

@@ -231,7 +231,7 @@ fn the_cli_refuses_a_certification_constraint_on_an_unconstrained_objective() {
 /// not shared between two initializations.
 #[test]
 fn learners_built_concurrently_start_from_their_own_seeds_weights() {
-    use lp3_train::learner::Learner;
+    use lp3_train::learner::{Learner, LearnerConfig};
     use lp3_train::problem::Problem;
     let cfg = TrainConfig::for_task("toy-schaffer", Algorithm::Ls);
     let spec = lp3_train::env::make("toy-schaffer").unwrap().spec().clone();
@@ -239,7 +239,7 @@ fn learners_built_concurrently_start_from_their_own_seeds_weights() {
     let build = |seed: u64| {
         let mut c = cfg.clone();
         c.seed = seed;
-        let mut learner = Learner::new(c, spec.clone(), problem.clone());
+        let mut learner = Learner::new(&LearnerConfig::of(&c), spec.clone(), problem.clone());
         // The weights, through what they compute: the policy's mean action and the critic's Q
         // of sampled actions (the learner's own generator is seeded alike).
         let obs = vec![0.25f32; spec.obs_dim];

@@ -324,7 +324,7 @@ mod tests {
         let constraints: Vec<crate::objective::Constraint> =
             cfg.constraints.iter().map(|c| c.parse().unwrap()).collect();
         let problem = crate::problem::Problem::new(&spec, &constraints, cfg.gamma).unwrap();
-        let learner = crate::learner::Learner::new(cfg.clone(), spec, problem);
+        let learner = crate::learner::Learner::new(&crate::learner::LearnerConfig::of(&cfg), spec, problem);
         let bytes = crate::export::export(&learner, &cfg.task, 0, 2).unwrap();
         let certs = certify(&bytes, 2, &[], 0.0).unwrap();
         assert_eq!(certs.len(), 1);

@@ -126,8 +126,60 @@ pub enum RestoreError {
     Sizes,
 }
 
-/// What the learner's steps take of a run's config (the networks' sizes, initial duals and
-/// threads are read once, by [`Learner::new`]; Module 2 and the optimizer have their own).
+/// What a learner takes of a run's config: its steps' part, the networks' shapes and the
+/// duals' initial values (read once, by [`Learner::new`]), Module 2's and the optimizer's parts,
+/// and the threads of the batched forwards.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearnerConfig {
+    pub step: StepConfig,
+    pub networks: NetworkConfig,
+    /// The duals' initial raw values (`init_log_temperature`, `init_log_alpha_mean`,
+    /// `init_log_alpha_stddev`).
+    pub dual_init: DualInit,
+    pub preference: PreferenceConfig,
+    pub optimizer: OptimizerConfig,
+    /// Threads of the batched forwards ([`TrainConfig::learner_thread_count`]).
+    pub threads: usize,
+}
+
+impl LearnerConfig {
+    /// The learner's part of `cfg`.
+    pub fn of(cfg: &TrainConfig) -> Self {
+        LearnerConfig {
+            step: StepConfig::of(cfg),
+            networks: NetworkConfig::of(cfg),
+            dual_init: DualInit {
+                temperature: cfg.init_log_temperature,
+                alpha_mean: cfg.init_log_alpha_mean,
+                alpha_stddev: cfg.init_log_alpha_stddev,
+            },
+            preference: PreferenceConfig::of(cfg),
+            optimizer: OptimizerConfig::of(cfg),
+            threads: cfg.learner_thread_count(),
+        }
+    }
+}
+
+/// The networks' hidden layers (each drawn by [`Learner::new`] from the run's generator).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NetworkConfig {
+    /// The policy's hidden widths (`policy_hidden`).
+    pub policy_hidden: Vec<usize>,
+    /// The critic's hidden widths (`critic_hidden`).
+    pub critic_hidden: Vec<usize>,
+}
+
+impl NetworkConfig {
+    /// The networks' part of `cfg`.
+    pub fn of(cfg: &TrainConfig) -> Self {
+        NetworkConfig {
+            policy_hidden: cfg.policy_hidden.clone(),
+            critic_hidden: cfg.critic_hidden.clone(),
+        }
+    }
+}
+
+/// What the learner's steps take of a run's config.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepConfig {
     /// LS, MO-MPO or MO-MPO-D (`algo`).
@@ -209,49 +261,50 @@ pub struct Learner {
 impl Learner {
     /// A learner for `problem` on `spec` with `cfg`; the networks are drawn from a generator
     /// seeded by the run's.
-    pub fn new(cfg: TrainConfig, spec: EnvSpec, problem: Problem) -> Self {
-        let mut rng = ChaCha12Rng::seed_from_u64(cfg.seed);
+    pub fn new(cfg: &LearnerConfig, spec: EnvSpec, problem: Problem) -> Self {
+        let step = cfg.step.clone();
+        let mut rng = ChaCha12Rng::seed_from_u64(step.seed);
         let init_seed: u64 = rng.random();
-        let preference_cfg = PreferenceConfig::of(&cfg);
-        let (preference, features) = PreferenceModule::for_problem(&preference_cfg, &problem);
+        let (preference, features) = PreferenceModule::for_problem(&cfg.preference, &problem);
         let (k, a, p) = (spec.objectives.len(), spec.action_dim, features.objectives.len());
         let supports: Vec<Support> = spec
             .reward_bounds
             .iter()
-            .map(|(lo, hi)| Support::for_rewards(*lo, *hi, spec.episode_len, cfg.gamma, cfg.atoms))
+            .map(|(lo, hi)| Support::for_rewards(*lo, *hi, spec.episode_len, step.gamma, step.atoms))
             .collect();
         let atoms = supports.iter().map(|s| s.atoms.clone()).collect();
         let mut init = ChaCha12Rng::seed_from_u64(init_seed);
-        let policy = Policy::init(spec.obs_dim + p, &cfg.policy_hidden, a, cfg.init_scale, &mut init);
+        let nets = &cfg.networks;
+        let policy = Policy::init(
+            spec.obs_dim + p,
+            &nets.policy_hidden,
+            a,
+            step.init_scale,
+            &mut init,
+        );
         let critic = Critic::init(
             spec.obs_dim + a + p,
-            &cfg.critic_hidden,
+            &nets.critic_hidden,
             [spec.obs_dim, a],
             atoms,
             &mut init,
         );
-        let kt = if cfg.algo == Algorithm::Ls { 1 } else { k };
-        let dual_init = DualInit {
-            temperature: cfg.init_log_temperature,
-            alpha_mean: cfg.init_log_alpha_mean,
-            alpha_stddev: cfg.init_log_alpha_stddev,
-        };
-        let duals = Duals::new(kt, preference.support_len(), a, dual_init);
-        let optimizer_cfg = OptimizerConfig::of(&cfg);
-        let online = Online::new(policy, critic, duals, &optimizer_cfg);
+        let kt = if step.algo == Algorithm::Ls { 1 } else { k };
+        let duals = Duals::new(kt, preference.support_len(), a, cfg.dual_init);
+        let online = Online::new(policy, critic, duals, &cfg.optimizer);
         Learner {
             targets: (online.policy.clone(), online.critic.snapshot()),
             online,
-            threads: cfg.learner_thread_count(),
+            threads: cfg.threads,
             supports,
             preference,
-            preference_cfg,
-            optimizer_cfg,
+            preference_cfg: cfg.preference.clone(),
+            optimizer_cfg: cfg.optimizer,
             features,
             rng,
             steps: 0,
             measured_q: Vec::new(),
-            cfg: StepConfig::of(&cfg),
+            cfg: step,
             spec,
             problem,
         }
@@ -690,7 +743,7 @@ mod tests {
         spec.action_low = vec![-4.0, -0.5];
         spec.action_high = vec![4.0, 0.25];
         let problem = Problem::new(&spec, &[], cfg.gamma).unwrap();
-        let learner = Learner::new(cfg, spec, problem);
+        let learner = Learner::new(&LearnerConfig::of(&cfg), spec, problem);
         assert_eq!(
             learner.clip(vec![-5.0, -5.0, 1.0, 1.0, 3.0, 0.1]),
             vec![-4.0, -0.5, 1.0, 0.25, 3.0, 0.1]
@@ -706,7 +759,7 @@ mod tests {
         let spec = crate::env::make("toy-fonseca-fleming").unwrap().spec().clone();
         let constraint = "r2>=-0.5".parse().unwrap();
         let problem = Problem::new(&spec, &[constraint], cfg.gamma).unwrap();
-        Learner::new(cfg, spec, problem)
+        Learner::new(&LearnerConfig::of(&cfg), spec, problem)
     }
 
     #[test]
@@ -757,7 +810,7 @@ mod tests {
         cfg.preference_fitness = PreferenceFitness::Episodes;
         let spec = crate::env::make("toy-fonseca-fleming").unwrap().spec().clone();
         let problem = Problem::new(&spec, &["r2>=-0.5".parse().unwrap()], cfg.gamma).unwrap();
-        let mut learner = Learner::new(cfg, spec, problem);
+        let mut learner = Learner::new(&LearnerConfig::of(&cfg), spec, problem);
         let prefs = learner.fitness_preferences();
         assert_eq!(prefs.len(), learner.preference_cfg.support.len());
         let probabilities = |l: &Learner| match &l.preference {

@@ -21,7 +21,7 @@ use crate::export::{export, export_certified, ExportError};
 use crate::judge::certify::{certify, Certificate, Rule};
 use crate::judge::eval::{evaluate, EvalError, EvalReport};
 use crate::learner::preference::PreferenceModule;
-use crate::learner::{Learner, StepStats};
+use crate::learner::{Learner, LearnerConfig, StepStats};
 use crate::objective::{Constraint, ConstraintParseError};
 use crate::problem::{Problem, ProblemError};
 use crate::replay::{Replay, Transition};
@@ -560,7 +560,7 @@ fn start(
         let text = toml::to_string(cfg).expect("configs serialize");
         std::fs::write(&config_path, text).map_err(io(&config_path))?;
     }
-    let mut learner = Learner::new(cfg.clone(), setup.spec.clone(), setup.problem.clone());
+    let mut learner = Learner::new(&LearnerConfig::of(cfg), setup.spec.clone(), setup.problem.clone());
     let mut sample_rng = ChaCha12Rng::seed_from_u64(cfg.seed.wrapping_add(17));
     let (mut first_step, mut wall_before, mut resume_point, mut replay) = (1, 0.0, None, None);
     if resuming {

@@ -160,6 +160,13 @@ fn the_table1_policy_flies_with_its_dial_moved_and_its_cost_judged() {
     assert_eq!(cost.value, summary.returns["balance_velocity"]);
     assert!(cost.satisfied, "{summary:?}");
     assert!(summary.returns["task"] > 800.0, "{:?}", summary.returns);
+    let line = lp3_train::judge::pil::verdict(&summary);
+    assert!(
+        line.starts_with(
+            "pil: cartpole-swingup,safety_coeff=0.3,objectives=task+balance_velocity, 1000 steps: task "
+        ) && line.contains(" (>=-100: met); dial 0.9 at step 500: applied;"),
+        "{line}"
+    );
 }
 
 #[test]

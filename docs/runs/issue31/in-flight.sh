@@ -1,29 +1,40 @@
 #!/usr/bin/env bash
 # Carries the Table 1 runs in flight across machines.
 #   in-flight.sh save     copies each unfinished run under /work/table1 (no summary.json yet),
-#                         its checkpoint included, its lock left out, into in-flight/ here;
-#                         a finished run's copy there is removed (collect.sh keeps its data).
+#                         its checkpoint included, its lock and temporary files left out, into
+#                         in-flight/ here; a finished run's copy there is removed (collect.sh
+#                         keeps its data). Commit in-flight/ afterwards.
 #   in-flight.sh restore  copies in-flight/ back to /work/table1 and prints the command that
-#                         continues each run (`lp3 train --resume`, same binary and settings).
+#                         continues each run (`lp3 train --resume`, same binary and settings);
+#                         it refuses a copy without a checkpoint, and a binary other than the
+#                         frozen one.
 set -euo pipefail
 here=/work/main/docs/runs/issue31; work=/work/table1
+frozen=e6fbda6bc929dcac6d4f4d07231f3f52158dbb49ec30fc77c121f01826f87c46
 case "${1:-}" in
   save)
     for run in "$work"/{cartpole,walker}/*/; do
       [ -d "$run" ] || continue
       row=$(basename "$(dirname "$run")"); name=$(basename "$run"); dst=$here/in-flight/$row/$name
       if [ -f "$run/summary.json" ]; then rm -rf "$dst"; continue; fi
-      mkdir -p "$dst"
-      for f in "$run"/*; do [ "$(basename "$f")" = lock ] || cp "$f" "$dst/"; done
-      echo "saved $row/$name ($(grep -c . "$run/metrics.csv") metrics rows)"
+      [ -f "$run/checkpoint.bin" ] || { echo "$row/$name: no checkpoint yet, not saved"; continue; }
+      rm -rf "$dst"; mkdir -p "$dst"
+      for f in "$run"/*; do
+        case "$(basename "$f")" in lock|*.tmp) ;; *) cp "$f" "$dst/" ;; esac
+      done
+      echo "saved $row/$name ($(($(wc -l < "$run/metrics.csv") - 1)) metrics rows)"
     done ;;
   restore)
+    bin=$work/bin/lp3-ae0e7ea
+    [ -x "$bin" ] || { echo "$bin missing: PROTOCOL.md says how it is rebuilt" >&2; exit 1; }
+    [ "$(sha256sum "$bin" | cut -d' ' -f1)" = "$frozen" ] || { echo "$bin is not the frozen binary" >&2; exit 1; }
     for run in "$here"/in-flight/*/*/; do
       [ -d "$run" ] || continue
       row=$(basename "$(dirname "$run")"); name=$(basename "$run"); dst=$work/$row/$name
+      [ -f "$run/checkpoint.bin" ] || { echo "$run has no checkpoint: not restored" >&2; continue; }
       [ -e "$dst" ] && { echo "$dst exists: left as it is"; continue; }
       mkdir -p "$dst" && cp "$run"/* "$dst/"
-      echo "nohup nice -n 5 ./bin/lp3-ae0e7ea train --resume $dst >> $row.log 2>&1 &"
+      echo "cd $work && LD_LIBRARY_PATH=$work/bin nohup nice -n 5 $bin train --resume $dst >> $work/$row.log 2>&1 &"
     done ;;
   *) echo "usage: in-flight.sh save|restore" >&2; exit 2 ;;
 esac

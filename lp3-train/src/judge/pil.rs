@@ -101,6 +101,7 @@ pub struct Budget {
 /// The JSON summary `lp3 pil` prints.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct PilSummary {
+    /// The policy's task as its file names it, with its options and objectives.
     pub task: String,
     pub steps: usize,
     pub seed: u64,
@@ -157,9 +158,11 @@ pub fn run(cfg: &PilConfig) -> Result<(PilSummary, Vec<StepRecord>), PilError> {
     let bytes = std::fs::read(&cfg.policy).map_err(io(&cfg.policy))?;
     let policy = Policy::from_bytes(&bytes)?;
     let mut env = eval::task_env(&policy)?;
-    let task = env.spec().name.to_owned();
+    let model = policy.model();
+    let task = model.provenance.task.to_owned();
     if let Some(asked) = &cfg.task {
-        check_task(asked, policy.model().provenance.task)?;
+        let kept: Vec<&str> = model.objectives.iter().map(|o| o.name).collect();
+        check_task(asked, model.provenance.task, &kept)?;
     }
     if !cfg.firmware.is_file() {
         return Err(PilError::Firmware(cfg.firmware.display().to_string()));
@@ -180,16 +183,24 @@ pub fn run(cfg: &PilConfig) -> Result<(PilSummary, Vec<StepRecord>), PilError> {
     Ok((summary, run.records))
 }
 
-/// Refuses `asked` unless it names the policy's task `file` (both written as a `TaskSpec`):
-/// the same task with the same options, and the same objectives where `asked` lists them.
-fn check_task(asked: &str, file: &str) -> Result<(), PilError> {
+/// Refuses `asked` unless it names the policy's task `file` (both written as a `TaskSpec`): the
+/// same task with the same options (a `gym:` task's `make` keywords, and its reward bounds
+/// where `asked` gives them), and the same objectives where `asked` lists them (`kept`: the
+/// policy's objectives, for a file that lists none).
+fn check_task(asked: &str, file: &str, kept: &[&str]) -> Result<(), PilError> {
     let a = asked.parse::<TaskSpec>().map_err(|e| PilError::TaskSpec {
         asked: asked.to_owned(),
         reason: e.to_string(),
     })?;
     let f = file.parse::<TaskSpec>()?;
-    let objectives_agree = a.objectives.is_none() || a.objectives == f.objectives;
-    if a.name == f.name && a.options == f.options && objectives_agree {
+    let objectives_agree = match (&a.objectives, &f.objectives) {
+        (None, _) => true,
+        (Some(a), Some(f)) => a == f,
+        (Some(a), None) => a.iter().map(String::as_str).eq(kept.iter().copied()),
+    };
+    let bounds_agree = a.gym.reward_bounds.is_empty() || a.gym.reward_bounds == f.gym.reward_bounds;
+    let options_agree = a.options == f.options && a.gym.kwargs == f.gym.kwargs && bounds_agree;
+    if a.name == f.name && options_agree && objectives_agree {
         return Ok(());
     }
     Err(PilError::Task {
@@ -621,19 +632,32 @@ mod tests {
 
     #[test]
     fn a_task_spec_names_the_policys_task_when_its_options_and_objectives_agree() {
-        assert!(check_task("cartpole-swingup,safety_coeff=0.3", TABLE1).is_ok());
-        assert!(check_task(TABLE1, TABLE1).is_ok());
-        assert!(check_task("cartpole-swingup", "cartpole-swingup,objectives=task").is_ok());
+        assert!(check_task("cartpole-swingup,safety_coeff=0.3", TABLE1, &[]).is_ok());
+        assert!(check_task(TABLE1, TABLE1, &[]).is_ok());
+        assert!(check_task("cartpole-swingup", "cartpole-swingup,objectives=task", &[]).is_ok());
+        let toy = ["r1", "r2"];
+        assert!(check_task("toy-schaffer,objectives=r1+r2", "toy-schaffer", &toy).is_ok());
+        assert!(check_task("toy-schaffer,objectives=r2+r1", "toy-schaffer", &toy).is_err());
+        let gym = "gym:Pendulum-v1,g=9.81,reward_bounds=task:-16.3:0";
+        assert!(check_task("gym:Pendulum-v1,g=9.81", gym, &["task"]).is_ok());
+        assert!(check_task(gym, gym, &["task"]).is_ok());
+        for other in [
+            "gym:Pendulum-v1",
+            "gym:Pendulum-v1,g=5",
+            "gym:Pendulum-v1,g=9.81,reward_bounds=task:-1:0",
+        ] {
+            assert!(check_task(other, gym, &["task"]).is_err(), "{other}");
+        }
         for other in [
             "cartpole-swingup",
             "cartpole-swingup,safety_coeff=0.5",
             "cartpole-swingup,safety_coeff=0.3,objectives=task",
             "walker-walk,safety_coeff=0.3",
         ] {
-            let e = check_task(other, TABLE1).unwrap_err().to_string();
+            let e = check_task(other, TABLE1, &[]).unwrap_err().to_string();
             assert_eq!(e, format!("the policy is for task {TABLE1}, not {other}"));
         }
-        let e = check_task("cartpole-swingup,safety_coeff=x", TABLE1).unwrap_err();
+        let e = check_task("cartpole-swingup,safety_coeff=x", TABLE1, &[]).unwrap_err();
         assert!(matches!(e, PilError::TaskSpec { .. }), "{e}");
     }
 
@@ -676,6 +700,21 @@ mod tests {
             verdict(&summary),
             "pil: cartpole-swingup, 1000 steps: task 848.3, balance_velocity -80.0 (>=-50: \
              violated); dial 0.9 at step 500: applied; 1 step(s) held on the safe action"
+        );
+        let mut met = summary.clone();
+        met.constraints[0].satisfied = true;
+        met.constraints[0].rule = ">=-100".into();
+        met.dial.clear();
+        assert_eq!(
+            verdict(&met),
+            "pil: cartpole-swingup, 1000 steps: task 848.3, balance_velocity -80.0 (>=-100: met); \
+             1 step(s) held on the safe action"
+        );
+        met.constraints.clear();
+        assert!(
+            verdict(&met).contains("task 848.3, balance_velocity -80.0; 1 step"),
+            "{}",
+            verdict(&met)
         );
     }
 }

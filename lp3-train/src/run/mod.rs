@@ -127,6 +127,15 @@ pub enum RunError {
         /// The `config.toml` keys whose values differ.
         fields: String,
     },
+    /// A finished run's `summary.json` is not of the run its `config.toml` describes, or holds
+    /// no evaluation.
+    #[error("{dir}/summary.json: not the summary of the run in its config.toml ({fields}); train the run again into another directory")]
+    OtherSummary {
+        /// The run directory.
+        dir: PathBuf,
+        /// The summary's fields that disagree with the config, or `evaluation` when it is empty.
+        fields: String,
+    },
     /// Stopped by SIGINT or SIGTERM after writing a checkpoint.
     #[error(
         "interrupted at learner step {step}; checkpoint written; continue with `lp3 train --resume {dir}`"
@@ -163,6 +172,8 @@ impl RunError {
             | RunError::RunExists(_)
             | RunError::NotARunToOverwrite(_)
             | RunError::OtherBrokerChoice { .. }
+            | RunError::OtherRun { .. }
+            | RunError::OtherSummary { .. }
             | RunError::Busy { .. } => 2,
             _ => 1,
         }
@@ -330,17 +341,16 @@ pub fn resume_via(dir: &Path, quiet: bool, broker: Option<&BrokerSettings>) -> R
 
 /// Trains `cfg` in `dir`, or continues the run already there: a directory whose `config.toml`
 /// is `cfg` resumes from its checkpoint (a finished run only exports, certifies and evaluates
-/// again), one without a checkpoint starts afresh, and one with other settings is refused.
+/// again); one with other settings, or without a checkpoint to continue from, is refused.
 pub fn train_or_continue(cfg: &TrainConfig, dir: &Path, quiet: bool) -> Result<Summary, RunError> {
     if !dir.join("config.toml").exists() {
         return train(cfg, dir, quiet);
     }
     same_settings(cfg, dir)?;
-    if dir.join(checkpoint::FILE).exists() {
-        resume(dir, quiet)
-    } else {
-        train(cfg, dir, quiet)
+    if !dir.join(checkpoint::FILE).exists() {
+        return Err(RunError::NothingToResume(dir.to_owned()));
     }
+    resume(dir, quiet)
 }
 
 /// Refuses to resume a run with a `--broker` choice other than the one it was trained with

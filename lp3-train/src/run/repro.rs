@@ -241,13 +241,14 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
     }
 }
 
-/// The policy a run reports: the best task return among its evaluated policies whose cost meets
-/// `cost >= threshold`, or the least-violating one when none does (for LP3[LS] there is one
-/// policy). The inequality is the table's, whatever fitness the run trained with.
 /// What a row's report reads of a finished run: its `summary.json`, as committed. A run's
 /// data without its checkpoint is enough to report it.
 #[derive(Debug, Deserialize)]
 struct Finished {
+    task: String,
+    algo: String,
+    seed: u64,
+    learner_steps: usize,
     env_steps: u64,
     wall_seconds: f64,
     /// `held`, `failed` or `not_checked`.
@@ -274,6 +275,27 @@ struct FinishedPolicy {
 }
 
 impl Finished {
+    /// Refuses a summary that is not of the run `cfg` describes (task, algorithm, seed, learner
+    /// steps), or that holds no evaluated policy.
+    fn of_run(self, cfg: &TrainConfig, dir: &Path) -> Result<Self, RunError> {
+        let mut fields = Vec::new();
+        let checks = [
+            ("task", self.task == cfg.task),
+            ("algo", self.algo == cfg.algo.name()),
+            ("seed", self.seed == cfg.seed),
+            ("learner_steps", self.learner_steps == cfg.steps),
+            ("evaluation", !self.evaluation.policies.is_empty()),
+        ];
+        fields.extend(checks.iter().filter(|(_, ok)| !ok).map(|(f, _)| *f));
+        if fields.is_empty() {
+            return Ok(self);
+        }
+        Err(RunError::OtherSummary {
+            dir: dir.to_owned(),
+            fields: fields.join(", "),
+        })
+    }
+
     fn read(dir: &Path) -> Result<Self, RunError> {
         let path = dir.join("summary.json");
         let text = std::fs::read_to_string(&path).map_err(|source| RunError::Io {
@@ -286,8 +308,10 @@ impl Finished {
         })
     }
 
-    /// The (task, cost) the row reports: the best evaluated policy that meets `cost >=
-    /// threshold` (else the one closest to meeting it), and whether it meets it.
+    /// The (task, cost) a run reports, and whether it meets `cost >= threshold`: the best task
+    /// return among its evaluated policies whose cost meets it, or the least-violating one when
+    /// none does (for LP3[LS] there is one policy). The inequality is the table's, whatever
+    /// fitness the run trained with.
     fn reported(&self, cost: &str, threshold: f32) -> (f32, f32, bool) {
         let mut best: Option<(f32, f32, bool)> = None;
         for p in &self.evaluation.policies {
@@ -415,7 +439,7 @@ pub fn control(
             } else {
                 train_or_continue(&cfg, &run_dir, true)?;
             }
-            let s = Finished::read(&run_dir)?;
+            let s = Finished::read(&run_dir)?.of_run(&cfg, &run_dir)?;
             let (t, c, ok) = s.reported(exp.cost, exp.threshold);
             eprintln!(
                 "done {} {} seed {seed}: task {t:.1} {} {c:.1} ({} env steps, {:.0} s)",
@@ -562,7 +586,8 @@ mod tests {
     }
 
     /// A finished run's committed data (config, summary; no checkpoint) is reported as it is,
-    /// without training; one whose settings are not the row's is refused by field.
+    /// without training; one whose settings or summary are not the row's is refused by field,
+    /// and a stopped run without its checkpoint is refused, not trained again.
     #[test]
     fn a_finished_run_without_its_checkpoint_is_read_from_its_summary() {
         let exp = control_experiment("cartpole").unwrap();
@@ -586,8 +611,12 @@ mod tests {
             let cfg = table1_config(&exp, algo, None, 7);
             std::fs::write(run.join("config.toml"), toml::to_string(&cfg).unwrap()).unwrap();
             let summary = format!(
-                r#"{{"env_steps": 155006, "wall_seconds": 600.0, "certified": "{certified}",
-                    "certification": {certification}, "evaluation": {{"policies": [{policies}]}}}}"#
+                r#"{{"task": "{}", "algo": "{}", "seed": 7, "learner_steps": {},
+                    "env_steps": 155006, "wall_seconds": 600.0, "certified": "{certified}",
+                    "certification": {certification}, "evaluation": {{"policies": [{policies}]}}}}"#,
+                cfg.task,
+                algo.name(),
+                cfg.steps
             );
             std::fs::write(run.join("summary.json"), summary).unwrap();
             run
@@ -607,7 +636,26 @@ mod tests {
             "{report}"
         );
         assert_eq!(std::fs::read_to_string(dir.join("report.md")).unwrap(), report);
+        let mo = dir.join(format!("{}__mo-mpo-d__7", exp.task));
+        let text = std::fs::read_to_string(mo.join("summary.json")).unwrap();
+        std::fs::write(
+            mo.join("summary.json"),
+            text.replace(r#""seed": 7"#, r#""seed": 8"#),
+        )
+        .unwrap();
+        match control(&exp, &dir, None, 7..8) {
+            Err(RunError::OtherSummary { fields, .. }) => assert_eq!(fields, "seed"),
+            other => panic!("{other:?}"),
+        }
+        std::fs::write(mo.join("summary.json"), text).unwrap();
         let ls = dir.join(format!("{}__ls__7", exp.task));
+        let ls_summary = std::fs::read_to_string(ls.join("summary.json")).unwrap();
+        std::fs::remove_file(ls.join("summary.json")).unwrap();
+        match control(&exp, &dir, None, 7..8) {
+            Err(RunError::NothingToResume(d)) => assert_eq!(d, ls),
+            other => panic!("a stopped run without its checkpoint: {other:?}"),
+        }
+        std::fs::write(ls.join("summary.json"), ls_summary).unwrap();
         let mut other = table1_config(&exp, Algorithm::Ls, None, 7);
         other.lr_policy *= 2.0;
         std::fs::write(ls.join("config.toml"), toml::to_string(&other).unwrap()).unwrap();

@@ -210,17 +210,17 @@ enum Command {
         #[arg(long, value_enum, default_value_t = WeightStorage::F32)]
         weights: WeightStorage,
     },
-    /// Reproduce the paper's experiments: `lp3 repro toy|cartpole|walker`.
+    /// Reproduce the paper's experiments: `lp3 repro toy|cartpole|walker|quadruped`.
     #[command(after_help = "Example:\n  lp3 repro cartpole --seeds 100..105 --out runs/table1-cartpole")]
     Repro {
-        /// Which: toy, cartpole or walker.
+        /// Which: toy, cartpole, walker or quadruped.
         what: String,
         /// Learner steps per run (default: toy 1500; a control task's `lp3 train` default,
-        /// cartpole 150000, walker 300000).
+        /// cartpole 150000, walker and quadruped 300000).
         #[arg(long)]
         steps: Option<usize>,
         /// Seeds: a count N (seeds 0..N) or a range A..B (seeds A to B−1), e.g. 100..105
-        /// (default: toy and cartpole 3, walker 1).
+        /// (default: toy and cartpole 3, walker and quadruped 1).
         #[arg(long)]
         seeds: Option<String>,
         /// Runs at a time.
@@ -852,9 +852,12 @@ fn cmd_repro(
     } else if let Some(exp) = lp3_train::run::repro::control_experiment(what) {
         let seeds = seeds.unwrap_or(0..exp.seeds);
         std::fs::create_dir_all(out).map_err(|e| (1, format!("{}: {e}", out.display())))?;
-        lp3_train::run::repro::control(&exp, out, steps, seeds).map_err(|e| (1, e.to_string()))?
+        lp3_train::run::repro::control(&exp, out, steps, seeds).map_err(|e| (e.exit_code(), e.to_string()))?
     } else {
-        return Err((2, format!("unknown experiment {what:?}: toy, cartpole or walker")));
+        return Err((
+            2,
+            format!("unknown experiment {what:?}: toy, cartpole, walker or quadruped"),
+        ));
     };
     let path = out.join("report.md");
     std::fs::write(&path, &report).map_err(|e| (1, format!("{}: {e}", path.display())))?;

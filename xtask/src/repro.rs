@@ -1,4 +1,4 @@
-//! `cargo xtask repro toy|cartpole|walker`: the paper's Fig. 2 on the toy domains and the
+//! `cargo xtask repro toy|cartpole|walker|quadruped`: the paper's Fig. 2 on the toy domains and the
 //! MO-MPO-D set of policies, or its Table 1 rows for cartpole-swingup and walker-walk (runs
 //! `lp3 repro …`, release build; report in `runs/repro-<what>/report.md`).
 
@@ -6,7 +6,7 @@ use crate::cmd::{self, Error, Result};
 
 pub fn run(args: &[String]) -> Result {
     match args.first().map(String::as_str) {
-        Some(what @ ("cartpole" | "walker")) => {
+        Some(what @ ("cartpole" | "walker" | "quadruped")) => {
             crate::setup::run()?;
             let mut c = cmd::release_bin("lp3-train", "lp3");
             c.args(["repro", what]);
@@ -23,7 +23,7 @@ pub fn run(args: &[String]) -> Result {
                 .args(&args[1..]),
         ),
         _ => Err(Error::Usage(
-            "usage: cargo xtask repro toy|cartpole|walker [--steps N] [--seeds S] [--jobs J] [--out DIR]"
+            "usage: cargo xtask repro toy|cartpole|walker|quadruped [--steps N] [--seeds S] [--jobs J] [--out DIR]"
                 .into(),
         )),
     }

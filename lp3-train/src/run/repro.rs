@@ -237,6 +237,17 @@ pub fn control_experiment(name: &str) -> Option<ControlExperiment> {
             paper_ls: (983.0, -58.0),
             paper_mompo_d: (983.0, -61.0),
         }),
+        // The Real-World-RL quadruped constraint (every hinge within 60°·c), at the cartpole's
+        // and walker's safety coefficient and threshold; the paper gives no threshold.
+        "quadruped" => Some(ControlExperiment {
+            task: "quadruped-walk",
+            safety_coeff: 0.3,
+            cost: "joint_angle",
+            threshold: -100.0,
+            seeds: 1,
+            paper_ls: (1000.0, -33.0),
+            paper_mompo_d: (1000.0, 0.0),
+        }),
         _ => None,
     }
 }
@@ -537,7 +548,7 @@ mod tests {
     /// algorithm and constraint, at the row's safety coefficient and seed.
     #[test]
     fn table1_configs_are_the_defaults_of_lp3_train() {
-        for name in ["cartpole", "walker"] {
+        for name in ["cartpole", "walker", "quadruped"] {
             let exp = control_experiment(name).unwrap();
             for algo in [Algorithm::MoMpoD, Algorithm::Ls] {
                 let c = table1_config(&exp, algo, None, 2);

@@ -408,8 +408,18 @@ struct ControlRow {
     met_everywhere: usize,
     /// Per seed: the certificate's verdict and the support points that held its margin.
     certified: Vec<String>,
-    env_steps: u64,
+    /// Per seed: its environment steps (a resumed run refills its replay: more steps).
+    env_steps: Vec<u64>,
     wall: f64,
+}
+
+/// The environment steps of a row's runs: one figure where all agree, else their range.
+fn steps_range(steps: &[u64]) -> String {
+    match (steps.iter().min(), steps.iter().max()) {
+        (Some(lo), Some(hi)) if lo == hi => lo.to_string(),
+        (Some(lo), Some(hi)) => format!("{lo}–{hi}"),
+        _ => "—".to_string(),
+    }
 }
 
 /// Trains LP3[MO-MPO-D] and LP3[LS] on `exp` (in that order) on `seeds`, for `steps` learner
@@ -437,7 +447,7 @@ pub fn control(
             met: 0,
             met_everywhere: 0,
             certified: Vec::new(),
-            env_steps: 0,
+            env_steps: Vec::new(),
             wall: 0.0,
         });
         for seed in seeds.clone() {
@@ -466,7 +476,7 @@ pub fn control(
             row.met += ok as usize;
             row.met_everywhere += s.met_everywhere(exp.cost, exp.threshold) as usize;
             row.certified.push(s.certificate());
-            row.env_steps = s.env_steps;
+            row.env_steps.push(s.env_steps);
             row.wall += s.wall_seconds;
             let report = control_report(exp, &rows, length, &seeds, started.elapsed().as_secs_f64());
             let path = dir.join("report.md");
@@ -531,7 +541,7 @@ fn control_report(
             r.met_everywhere,
             r.certified.join(", "),
             each.join(", "),
-            r.env_steps,
+            steps_range(&r.env_steps),
             r.wall / n.max(1) as f64,
             paper.0,
             paper.1
@@ -570,12 +580,12 @@ mod tests {
         let exp = control_experiment("cartpole").unwrap();
         let row = |algo, tasks: Vec<f32>, costs: Vec<f32>, met, certified: &[&str]| ControlRow {
             algo,
+            env_steps: (0..tasks.len() as u64).map(|i| 110_012 + 5_006 * i).collect(),
             tasks,
             costs,
             met,
             met_everywhere: met,
             certified: certified.iter().map(|c| c.to_string()).collect(),
-            env_steps: 110_012,
             wall: 1700.0,
         };
         let rows = [
@@ -590,10 +600,11 @@ mod tests {
         ];
         let report = control_report(&exp, &rows, 100_000, &(0..3), 1700.0);
         assert!(
-            report.contains("| LP3[MO-MPO-D] | 2/3 | 840.0 ± 10.0 | -104.7 ± 15.3 | 1/2 | 1/2 | held 3/7, failed 0/7 | 850.0 / -89.4, 830.0 / -120.0 | 110012 | 850 | 871 / -80 |"),
+            report.contains("| LP3[MO-MPO-D] | 2/3 | 840.0 ± 10.0 | -104.7 ± 15.3 | 1/2 | 1/2 | held 3/7, failed 0/7 | 850.0 / -89.4, 830.0 / -120.0 | 110012–115018 | 850 | 871 / -80 |"),
             "{report}"
         );
         assert!(report.contains("| LP3[LS] | 0/3 |"), "{report}");
+        assert!(report.contains("|  | — | 1700 | 166 / -293 |"), "{report}");
     }
 
     /// A finished run's committed data (config, summary; no checkpoint) is reported as it is,

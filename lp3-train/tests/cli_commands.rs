@@ -106,11 +106,20 @@ fn print_config_shows_what_train_runs_and_config_takes_it_back() {
 fn help_texts_state_the_defaults_the_code_has() {
     let (code, repro, _) = lp3(&["repro", "--help"]);
     assert_eq!(code, 0);
-    for (task, name) in [("cartpole-swingup", "cartpole"), ("walker-walk", "walker")] {
+    for (task, name) in [
+        ("cartpole-swingup", "cartpole"),
+        ("walker-walk", "walker"),
+        ("quadruped-walk", "quadruped"),
+    ] {
         let steps = TrainConfig::for_task(task, Algorithm::MoMpoD).steps;
         assert!(
             repro.contains(&format!("{name} {steps}")),
             "repro --help does not say {name} {steps}: {repro}"
+        );
+        let seeds = lp3_train::run::repro::control_experiment(name).unwrap().seeds;
+        assert!(
+            repro.contains(&format!("{name} {seeds})")) || repro.contains(&format!("{name} {seeds},")),
+            "repro --help does not say {name} {seeds} seeds: {repro}"
         );
     }
     // The actor threads' defaults, as `TrainConfig::for_task` sets them.

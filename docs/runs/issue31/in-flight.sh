@@ -13,7 +13,7 @@ here=/work/main/docs/runs/issue31; work=/work/table1
 frozen=e6fbda6bc929dcac6d4f4d07231f3f52158dbb49ec30fc77c121f01826f87c46
 case "${1:-}" in
   save)
-    for run in "$work"/{cartpole,walker}/*/; do
+    for run in "$work"/{cartpole,walker,quadruped}/*/; do
       [ -d "$run" ] || continue
       row=$(basename "$(dirname "$run")"); name=$(basename "$run"); dst=$here/in-flight/$row/$name
       if [ -f "$run/summary.json" ]; then rm -rf "$dst"; continue; fi

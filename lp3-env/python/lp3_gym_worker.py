@@ -6,11 +6,15 @@ binary protocol on the file descriptor that was its stdout; the user's prints go
 lp3 -> worker, one message at a time:
   b"S" + float32[n * action_dim]      step every environment with its action
   b"R" + uint32 index + uint64 seed   reset environment `index` with `reset(seed=seed)`
+  b"C"                                report the time spent inside `env.step`
   b"Q"                                quit
 worker -> lp3, frames of b"<tag>" + uint32 length + payload:
   H  JSON: the task's spec (sent once, after the probe)
   O  float32[obs_dim]                 the observation after a reset
   T  float32[n*obs_dim] float32[n*k] uint8[n*2] (terminated, truncated) after a step
+  C  float64 seconds uint64 steps     wall-clock seconds inside `env.step` and the steps they
+                                      took, since the worker started (the bridge benchmark's
+                                      measure of the env's own step time)
   E  JSON: {"env", "kind", "message", "traceback"}: the step or reset failed; the worker exits
 
 The environments are stepped in a loop here rather than through `gymnasium.vector`: its vector
@@ -24,6 +28,7 @@ import math
 import os
 import struct
 import sys
+import time
 import traceback
 
 
@@ -254,15 +259,24 @@ def check_finite(values, what):
 
 
 def serve(channel, envs, objectives, spec):
+    from gymnasium import spaces
     import numpy as np
 
     n, a, d = len(envs), spec["action_dim"], spec["obs_dim"]
     flat = flattener(envs[0].observation_space)
+    # An observation of a one-dimensional Box's own shape is taken as it is (converted with the
+    # batch); any other is flattened on its own and its size checked.
+    space = envs[0].observation_space
+    shape = space.shape if isinstance(space, spaces.Box) and len(space.shape) == 1 else object()
     dtype = envs[0].action_space.dtype
+    clock, env_seconds, env_steps = time.perf_counter, 0.0, 0
     while True:
         op = channel.read(1)
         if op == b"Q":
             return
+        if op == b"C":
+            channel.send(b"C", struct.pack("<dQ", env_seconds, env_steps))
+            continue
         if op == b"R":
             index, seed = struct.unpack("<IQ", channel.read(12))
             try:
@@ -276,22 +290,31 @@ def serve(channel, envs, objectives, spec):
             channel.send(b"O", obs.tobytes())
             continue
         actions = np.frombuffer(channel.read(4 * n * a), dtype=np.float32).reshape(n, a).astype(dtype, copy=False)
-        obs_out = np.empty((n, d), dtype=np.float32)
-        rew_out = np.empty((n, len(objectives.names)), dtype=np.float32)
-        flags = np.zeros((n, 2), dtype=np.uint8)
+        # Each env's values are gathered as they come and converted once per batch: a numpy
+        # row assignment per env costs more than the conversion of the whole batch.
+        obs_rows, value_rows, flags = [], [], []
         for i, env in enumerate(envs):
             try:
-                obs, values, terminated, truncated = objectives.values(env.step(actions[i]))
-                obs = flat(obs)
-                if obs.size != d:
-                    raise ValueError(f"step's observation has {obs.size} values, the space has {d}")
+                started = clock()
+                result = env.step(actions[i])
+                env_seconds += clock() - started
+                obs, values, terminated, truncated = objectives.values(result)
+                if getattr(obs, "shape", None) != shape:
+                    obs = flat(obs)
+                    if obs.size != d:
+                        raise ValueError(f"step's observation has {obs.size} values, the space has {d}")
             except Exception as exc:  # reported to lp3 with its traceback
                 channel.error(i, kind(exc), exc)
                 return
-            obs_out[i], rew_out[i], flags[i] = obs, values, (terminated, truncated)
+            obs_rows.append(obs)
+            value_rows.append(values)
+            flags += (terminated, truncated)
+        env_steps += n
+        obs_out = np.asarray(obs_rows, dtype=np.float32).reshape(n, d)
+        rew_out = np.asarray(value_rows, dtype=np.float32)
         # Finite values checked over the whole batch at once; the first bad env is named.
         if np.isfinite(obs_out).all() and np.isfinite(rew_out).all():
-            channel.send(b"T", b"".join((obs_out.data, rew_out.data, flags.data)))
+            channel.send(b"T", b"".join((obs_out.data, rew_out.data, bytes(flags))))
             continue
         for what, values in (("step's observation", obs_out), ("step's objectives", rew_out)):
             bad = ~np.isfinite(values).all(axis=1)

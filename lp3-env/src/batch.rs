@@ -125,4 +125,12 @@ impl Envs {
             Inner::Gym(g) => Some(g.batch.worker_pid()),
         }
     }
+
+    /// A `gym:` task's worker's time inside `env.step` ([`crate::gym::GymBatch::env_time`]).
+    pub fn worker_env_time(&mut self) -> Option<Result<crate::gym::EnvTime, EnvError>> {
+        match &mut self.inner {
+            Inner::Local(_) => None,
+            Inner::Gym(g) => Some(g.batch.env_time()),
+        }
+    }
 }

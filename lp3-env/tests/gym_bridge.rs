@@ -142,6 +142,12 @@ fn a_batch_steps_its_envs_in_one_worker() {
     let s = steps(&mut envs, &[vec![0.1], vec![0.2], vec![0.3], vec![0.4]]);
     let task: Vec<f32> = s.iter().map(|s| s.rewards[0]).collect();
     assert_eq!(task, [0.1, 0.2, 0.3, 0.4]);
+    // The worker counts the steps and the time spent inside `env.step` (the bench's measure
+    // of the env's own step time); resets are not steps.
+    steps(&mut envs, &[vec![0.1], vec![0.2], vec![0.3], vec![0.4]]);
+    let time = envs.worker_env_time().expect("a gym: task").unwrap();
+    assert_eq!(time.steps, 8);
+    assert!(time.seconds > 0.0 && time.seconds < 1.0, "{time:?}");
 }
 
 /// Steps a 2-env batch until it drops its episodes; returns the fault's text.

@@ -327,6 +327,15 @@ pub enum BatchStep {
     Restarted(Fault),
 }
 
+/// Time a worker spent inside `env.step` ([`GymBatch::env_time`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EnvTime {
+    /// Wall-clock seconds inside `env.step`.
+    pub seconds: f64,
+    /// The steps they took.
+    pub steps: u64,
+}
+
 /// Environments of one `gym:` task in one worker process.
 pub struct GymBatch {
     id: String,
@@ -387,6 +396,20 @@ impl GymBatch {
     /// The worker's process id.
     pub fn worker_pid(&self) -> u32 {
         self.worker.pid()
+    }
+
+    /// The worker's own measure of the env's step time: wall-clock seconds inside `env.step`
+    /// and the steps they took, since the worker (re)started.
+    pub fn env_time(&mut self) -> Result<EnvTime, EnvError> {
+        let body = self
+            .worker
+            .request(b"C", b'C', 16)
+            .map_err(|f| self.error(GymError::Fault(f)))?;
+        let word = |i: usize| <[u8; 8]>::try_from(&body[8 * i..8 * i + 8]).expect("16 bytes");
+        Ok(EnvTime {
+            seconds: f64::from_le_bytes(word(0)),
+            steps: u64::from_le_bytes(word(1)),
+        })
     }
 
     /// Resets environment `i` with `seed`.

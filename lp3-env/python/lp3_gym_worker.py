@@ -310,8 +310,13 @@ def serve(channel, envs, objectives, spec):
             value_rows.append(values)
             flags += (terminated, truncated)
         env_steps += n
-        obs_out = np.asarray(obs_rows, dtype=np.float32).reshape(n, d)
-        rew_out = np.asarray(value_rows, dtype=np.float32)
+        try:
+            obs_out = np.asarray(obs_rows, dtype=np.float32).reshape(n, d)
+            rew_out = np.asarray(value_rows, dtype=np.float32)
+        except (TypeError, ValueError) as exc:  # an observation of the right shape, not of numbers
+            i = next((i for i, o in enumerate(obs_rows) if np.asarray(o).dtype.kind not in "biuf"), None)
+            channel.error(i, "raised", ValueError(f"step's observation is not numbers ({exc})"))
+            return
         # Finite values checked over the whole batch at once; the first bad env is named.
         if np.isfinite(obs_out).all() and np.isfinite(rew_out).all():
             channel.send(b"T", b"".join((obs_out.data, rew_out.data, bytes(flags))))

@@ -208,6 +208,11 @@ fn wrong_shapes_and_non_finite_values_are_named() {
         why.starts_with("wrong shape") && why.contains("5 values, the space has 2"),
         "{why}"
     );
+    let why = fault_of("Walk-v0,fault=text,at=2", 30.0);
+    assert!(
+        why.starts_with("raised (env 0 of its worker)") && why.contains("step's observation is not numbers"),
+        "{why}"
+    );
     let why = fault_of("Walk-v0,fault=nan,at=2", 30.0);
     assert!(
         why.starts_with("non-finite value") && why.contains("observation"),

@@ -226,6 +226,9 @@ enum Command {
         /// Runs at a time.
         #[arg(long, default_value_t = 2)]
         jobs: usize,
+        /// Only this algorithm's row of a control experiment: mo-mpo-d or ls (default: both).
+        #[arg(long)]
+        algo: Option<String>,
         /// Where runs and the report go (default runs/repro-WHAT).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -371,10 +374,11 @@ fn run(command: Command) -> Result<(), Failure> {
             steps,
             seeds,
             jobs,
+            algo,
             out,
         } => {
             let out = out.unwrap_or_else(|| PathBuf::from(format!("runs/repro-{what}")));
-            cmd_repro(&what, steps, seeds, jobs, &out)
+            cmd_repro(&what, steps, seeds, jobs, algo.as_deref(), &out)
         }
         Command::Plot { run } => cmd_plot(&run),
         Command::Export {
@@ -832,16 +836,35 @@ fn cmd_eval(path: &Path, episodes: usize, percentiles: &[f32], json: bool) -> Re
     Ok(())
 }
 
+/// The rows `lp3 repro` runs: both of a control experiment's unless `--algo` names one;
+/// `--algo` is refused for the toy experiment and for an algorithm with no control row.
+fn repro_algos(what: &str, algo: Option<&str>) -> Result<Vec<Algorithm>, Failure> {
+    let rows = lp3_train::run::repro::CONTROL_ROWS;
+    match algo {
+        None => Ok(rows.to_vec()),
+        Some(_) if what == "toy" => Err((
+            2,
+            "lp3 repro toy takes no --algo (its rows are fixed)".to_string(),
+        )),
+        Some(a) => match Algorithm::from_name(a) {
+            Some(algo) if rows.contains(&algo) => Ok(vec![algo]),
+            _ => Err((2, format!("--algo {a:?}: a control row is mo-mpo-d or ls"))),
+        },
+    }
+}
+
 /// Runs one of the paper's experiments and writes its report.
 fn cmd_repro(
     what: &str,
     steps: Option<usize>,
     seeds: Option<String>,
     jobs: usize,
+    algo: Option<&str>,
     out: &Path,
 ) -> Result<(), Failure> {
     let start = std::time::Instant::now();
     let seeds = seeds.as_deref().map(seed_range).transpose()?;
+    let algos = repro_algos(what, algo)?;
     let report = if what == "toy" {
         let count = match seeds {
             None => 3,
@@ -852,7 +875,8 @@ fn cmd_repro(
     } else if let Some(exp) = lp3_train::run::repro::control_experiment(what) {
         let seeds = seeds.unwrap_or(0..exp.seeds);
         std::fs::create_dir_all(out).map_err(|e| (1, format!("{}: {e}", out.display())))?;
-        lp3_train::run::repro::control(&exp, out, steps, seeds).map_err(|e| (e.exit_code(), e.to_string()))?
+        lp3_train::run::repro::control(&exp, out, steps, seeds, &algos)
+            .map_err(|e| (e.exit_code(), e.to_string()))?
     } else {
         return Err((
             2,

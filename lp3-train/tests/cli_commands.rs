@@ -103,6 +103,19 @@ fn print_config_shows_what_train_runs_and_config_takes_it_back() {
 }
 
 #[test]
+fn repro_algo_is_refused_where_there_is_no_such_row() {
+    let out = std::env::temp_dir().join(format!("lp3-repro-algo-{}", std::process::id()));
+    let out = out.to_str().unwrap();
+    let (code, _, err) = lp3(&["repro", "toy", "--algo", "ls", "--out", out]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("takes no --algo"), "{err}");
+    let (code, _, err) = lp3(&["repro", "cartpole", "--algo", "mo-mpo", "--out", out]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("a control row is mo-mpo-d or ls"), "{err}");
+    assert!(!std::path::Path::new(out).exists(), "refused before any work");
+}
+
+#[test]
 fn help_texts_state_the_defaults_the_code_has() {
     let (code, repro, _) = lp3(&["repro", "--help"]);
     assert_eq!(code, 0);

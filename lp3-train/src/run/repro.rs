@@ -422,7 +422,10 @@ fn steps_range(steps: &[u64]) -> String {
     }
 }
 
-/// Trains LP3[MO-MPO-D] and LP3[LS] on `exp` (in that order) on `seeds`, for `steps` learner
+/// The algorithms of a control experiment's rows, in the order they are trained.
+pub const CONTROL_ROWS: [Algorithm; 2] = [Algorithm::MoMpoD, Algorithm::Ls];
+
+/// Trains the rows `algos` (of [`CONTROL_ROWS`]) on `exp` (in that order) on `seeds`, for `steps` learner
 /// steps (else the task's default) with [`table1_config`], one run at a time. After every run the report so far
 /// is written to `dir/report.md`. A stopped reproduction continues where it stopped when run
 /// again into the same `dir`: finished runs are re-exported and re-evaluated from their
@@ -435,11 +438,12 @@ pub fn control(
     dir: &Path,
     steps: Option<usize>,
     seeds: std::ops::Range<u64>,
+    algos: &[Algorithm],
 ) -> Result<String, RunError> {
     let started = std::time::Instant::now();
     let length = steps.unwrap_or(crate::config::ControlDefaults::of(exp.task).steps);
     let mut rows: Vec<ControlRow> = Vec::new();
-    for algo in [Algorithm::MoMpoD, Algorithm::Ls] {
+    for &algo in algos {
         rows.push(ControlRow {
             algo,
             tasks: Vec::new(),
@@ -646,7 +650,7 @@ mod tests {
         for (algo, certified, certification, policies) in &runs {
             write(*algo, certified, certification, policies);
         }
-        let report = control(&exp, &dir, None, 7..8).unwrap();
+        let report = control(&exp, &dir, None, 7..8, &CONTROL_ROWS).unwrap();
         assert!(
             report.contains(
                 "| LP3[MO-MPO-D] | 1/1 | 840.0 ± 0.0 | -90.0 ± 0.0 | 1/1 | 0/1 | held 2/3 | 840.0 / -90.0 |"
@@ -665,7 +669,7 @@ mod tests {
             text.replace(r#""seed": 7"#, r#""seed": 8"#),
         )
         .unwrap();
-        match control(&exp, &dir, None, 7..8) {
+        match control(&exp, &dir, None, 7..8, &CONTROL_ROWS) {
             Err(RunError::OtherSummary { fields, .. }) => assert_eq!(fields, "seed"),
             other => panic!("{other:?}"),
         }
@@ -673,15 +677,21 @@ mod tests {
         let ls = dir.join(format!("{}__ls__7", exp.task));
         let ls_summary = std::fs::read_to_string(ls.join("summary.json")).unwrap();
         std::fs::remove_file(ls.join("summary.json")).unwrap();
-        match control(&exp, &dir, None, 7..8) {
+        match control(&exp, &dir, None, 7..8, &CONTROL_ROWS) {
             Err(RunError::NothingToResume(d)) => assert_eq!(d, ls),
             other => panic!("a stopped run without its checkpoint: {other:?}"),
         }
+        // One row alone (`lp3 repro --algo mo-mpo-d`) neither trains nor reads the other's runs.
+        let one = control(&exp, &dir, None, 7..8, &[Algorithm::MoMpoD]).unwrap();
+        assert!(
+            one.contains("| LP3[MO-MPO-D] | 1/1 |") && !one.contains("| LP3[LS] |"),
+            "{one}"
+        );
         std::fs::write(ls.join("summary.json"), ls_summary).unwrap();
         let mut other = table1_config(&exp, Algorithm::Ls, None, 7);
         other.lr_policy *= 2.0;
         std::fs::write(ls.join("config.toml"), toml::to_string(&other).unwrap()).unwrap();
-        match control(&exp, &dir, None, 7..8) {
+        match control(&exp, &dir, None, 7..8, &CONTROL_ROWS) {
             Err(RunError::OtherRun { fields, .. }) => assert_eq!(fields, "lr_policy"),
             other => panic!("{other:?}"),
         }

@@ -134,19 +134,21 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// Holds this thread, and the processes it starts from now on, to the CPUs of `set`
-/// (`None`: every CPU); returns the set it had.
+/// Holds this thread, and the processes it starts from now on, to the CPUs of `set`, or with
+/// `None` to one CPU (the highest it may run on); returns the set it had, which `pin(Some(..))`
+/// restores.
 fn pin(set: Option<libc::cpu_set_t>) -> libc::cpu_set_t {
+    let size = std::mem::size_of::<libc::cpu_set_t>();
     // SAFETY: cpu_set_t is plain data; both calls get a valid pointer and its size.
     unsafe {
         let mut old: libc::cpu_set_t = std::mem::zeroed();
-        libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut old);
+        assert_eq!(libc::sched_getaffinity(0, size, &mut old), 0, "sched_getaffinity");
         let new = set.unwrap_or_else(|| {
             let mut one: libc::cpu_set_t = std::mem::zeroed();
             libc::CPU_SET(last_cpu(&old), &mut one);
             one
         });
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &new);
+        assert_eq!(libc::sched_setaffinity(0, size, &new), 0, "sched_setaffinity");
         old
     }
 }

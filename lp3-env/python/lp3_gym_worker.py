@@ -13,8 +13,9 @@ worker -> lp3, frames of b"<tag>" + uint32 length + payload:
   O  float32[obs_dim]                 the observation after a reset
   T  float32[n*obs_dim] float32[n*k] uint8[n*2] (terminated, truncated) after a step
   C  float64 seconds uint64 steps     wall-clock seconds inside `env.step` and the steps they
-                                      took, since the worker started (the bridge benchmark's
-                                      measure of the env's own step time)
+                                      took, since the worker began serving (the probe's steps
+                                      are not counted): the bridge benchmark's measure of the
+                                      env's own step time
   E  JSON: {"env", "kind", "message", "traceback"}: the step or reset failed; the worker exits
 
 The environments are stepped in a loop here rather than through `gymnasium.vector`: its vector
@@ -291,7 +292,9 @@ def serve(channel, envs, objectives, spec):
             continue
         actions = np.frombuffer(channel.read(4 * n * a), dtype=np.float32).reshape(n, a).astype(dtype, copy=False)
         # Each env's values are gathered as they come and converted once per batch: a numpy
-        # row assignment per env costs more than the conversion of the whole batch.
+        # row assignment per env costs more than the conversion of the whole batch. Each env is
+        # stepped once before the conversion, so an env that returns its own buffer each step is
+        # read before it is written again.
         obs_rows, value_rows, flags = [], [], []
         for i, env in enumerate(envs):
             try:
@@ -313,10 +316,14 @@ def serve(channel, envs, objectives, spec):
         try:
             obs_out = np.asarray(obs_rows, dtype=np.float32).reshape(n, d)
             rew_out = np.asarray(value_rows, dtype=np.float32)
-        except (TypeError, ValueError) as exc:  # an observation of the right shape, not of numbers
-            i = next((i for i, o in enumerate(obs_rows) if np.asarray(o).dtype.kind not in "biuf"), None)
-            channel.error(i, "raised", ValueError(f"step's observation is not numbers ({exc})"))
-            return
+        except (TypeError, ValueError):  # an observation of the right shape, not of numbers
+            for i, obs in enumerate(obs_rows):
+                try:
+                    np.asarray(obs, dtype=np.float32)
+                except (TypeError, ValueError) as exc:
+                    channel.error(i, "raised", ValueError(f"step's observation is not numbers ({exc})"))
+                    return
+            raise
         # Finite values checked over the whole batch at once; the first bad env is named.
         if np.isfinite(obs_out).all() and np.isfinite(rew_out).all():
             channel.send(b"T", b"".join((obs_out.data, rew_out.data, bytes(flags))))

@@ -208,9 +208,16 @@ fn wrong_shapes_and_non_finite_values_are_named() {
         why.starts_with("wrong shape") && why.contains("5 values, the space has 2"),
         "{why}"
     );
-    let why = fault_of("Walk-v0,fault=text,at=2", 30.0);
+    // Only env 1 returns text (its episode's seed is the fault's): it is the one named.
+    let mut envs = Envs::make(&task("Walk-v0,fault=text,at=2,fault_seed=1"), 2).unwrap();
+    envs.reset(0, 5).unwrap();
+    envs.reset(1, 1).unwrap();
+    steps(&mut envs, &[vec![0.1], vec![0.1]]);
+    let Stepped::Dropped(why) = envs.step(&[vec![0.1], vec![0.1]]).unwrap() else {
+        panic!("the text observation was accepted");
+    };
     assert!(
-        why.starts_with("raised (env 0 of its worker)") && why.contains("step's observation is not numbers"),
+        why.starts_with("raised (env 1 of its worker)") && why.contains("step's observation is not numbers"),
         "{why}"
     );
     let why = fault_of("Walk-v0,fault=nan,at=2", 30.0);

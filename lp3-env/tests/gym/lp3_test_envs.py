@@ -67,8 +67,6 @@ class Point(gym.Env):
     def step(self, action):
         self.t += 1
         if self.broken and self.t == self.at:
-            if self.fault == "text":
-                return np.array(["a", "b"]), 0.0, False, False, {"speed_cost": 0.0}
             if self.fault == "nan":
                 return np.array([np.nan, 0.0], np.float32), np.nan, False, False, {"speed_cost": np.nan}
             raise RuntimeError("the test env failed on purpose")

@@ -204,7 +204,7 @@ def hello(settings):
         raise Refusal(f"reward_bounds names {unknown}, the task's objectives are {objectives.names}")
     measured = probe_bounds(env, objectives, env.observation_space, settings["probe_steps"], settings["seed"])
     bounds = [list(map(float, given[n])) if n in given else b for n, b in zip(objectives.names, measured)]
-    dt = getattr(env.unwrapped, "dt", 0.0)
+    dt = control_timestep(env.unwrapped)
     spec = {
         "obs_dim": int(spaces.flatdim(env.observation_space)),
         "action_dim": int(act.shape[0]),
@@ -216,11 +216,27 @@ def hello(settings):
         "reward_bounds": bounds,
         "bounds_given": [n in given for n in objectives.names],
         "episode_len": int(limit),
-        "control_timestep": float(dt) if isinstance(dt, (int, float)) else 0.0,
+        "control_timestep": dt,
         "observation_space": describe(env.observation_space),
         "action_space": describe(act),
     }
     return env, objectives, spec
+
+
+def control_timestep(env):
+    """Seconds of simulated time per step: Gymnasium's `dt` (its MuJoCo envs have it), else
+    Safety-Gymnasium's physics step times its frame skip (the mean one, n·p, when the skip is
+    drawn), else 0 (not known: lp3 treats the task as non-physical)."""
+    dt = getattr(env, "dt", None)
+    if isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0:
+        return float(dt)
+    task = getattr(env, "task", None)
+    try:
+        sim = task.sim_conf
+        dt = float(task.model.opt.timestep) * sim.frameskip_binom_n * sim.frameskip_binom_p
+    except (AttributeError, TypeError, ValueError):
+        return 0.0
+    return dt if math.isfinite(dt) and dt > 0 else 0.0
 
 
 class Channel:

@@ -47,6 +47,8 @@ fn a_scalar_reward_is_the_task_and_info_keys_are_objectives() {
     let spec = env.spec().clone();
     assert_eq!(spec.objectives, ["task", "-info:speed_cost", "info:speed_cost"]);
     assert_eq!((spec.obs_dim, spec.action_dim, spec.episode_len), (2, 1, 10));
+    // An env without `dt` is not physical to lp3.
+    assert_eq!(spec.control_timestep, 0.0);
     env.reset(1).unwrap();
     let s = env.step(&[0.5]).unwrap();
     assert_eq!(s.rewards, [0.5, -0.25, 0.25]);
@@ -292,6 +294,8 @@ fn mo_gymnasium_vector_rewards_are_objectives() {
         ),
         (11, 3, 1000)
     );
+    // Gymnasium's MuJoCo envs say their `dt`: 4 frames of 2 ms.
+    assert!((envs.spec().control_timestep - 0.008).abs() < 1e-7);
     envs.reset(0, 0).unwrap();
     envs.reset(1, 1).unwrap();
     let s = steps(&mut envs, &[vec![0.5, -0.5, 0.1], vec![0.0; 3]]);
@@ -332,6 +336,12 @@ fn safety_gymnasium_point_goal_steps_with_task_and_cost() {
     let spec = envs.spec().clone();
     assert_eq!(spec.objectives, ["task", "cost", "-info:cost_hazards"]);
     assert_eq!((spec.obs_dim, spec.action_dim, spec.episode_len), (60, 2, 1000));
+    // Safety-Gymnasium has no `dt`: its physics step (2 ms) times its frame skip (10).
+    assert!(
+        (spec.control_timestep - 0.02).abs() < 1e-7,
+        "{}",
+        spec.control_timestep
+    );
     // The cost, never met by the probe, still has room for a unit cost per step.
     assert!(spec.reward_bounds[1].0 <= -1.0, "{:?}", spec.reward_bounds);
     envs.reset(0, 1).unwrap();

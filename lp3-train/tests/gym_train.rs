@@ -122,6 +122,63 @@ fn mo_mpo_reaches_the_known_constrained_optimum_of_a_users_gym_env() {
     assert!(stdout.contains("-info:speed_cost"), "{stdout}");
 }
 
+/// Ctrl-C in a terminal signals the whole foreground process group: lp3 stops after writing a
+/// checkpoint, its workers (in their own group) are not killed under it, and the resume
+/// finishes the run.
+#[test]
+fn ctrl_c_to_the_process_group_stops_a_gym_run_at_a_checkpoint() {
+    use std::os::unix::process::CommandExt;
+    let dir = tmp("ctrl-c");
+    write_module(&dir);
+    let cfg = config(
+        &dir,
+        "algo = \"mo-mpo\"\nconstraints = [\"-info:speed_cost>=-2.5\"]\nsteps = 3000\nactors = 0\n\
+         env_steps_per_update = 4\ncheckpoint_every = 200\nlog_every = 100\nseed = 1\n",
+    );
+    let run = dir.join("run");
+    let mut child = train(&dir, &cfg, &run, &[])
+        .process_group(0) // as a shell puts a foreground job in a group of its own
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(300);
+    // Past a checkpoint and a fitness measurement (every 100 steps), so that both the training
+    // env's worker and the measuring one are running.
+    while !(run.join("checkpoint.bin").exists()
+        && std::fs::read_to_string(run.join("metrics.csv")).is_ok_and(|m| m.lines().count() > 3))
+    {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended early");
+        assert!(std::time::Instant::now() < deadline, "no checkpoint in 300 s");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let group = format!("-{}", child.id());
+    let sent = Command::new("kill").args(["-INT", "--", &group]).status();
+    assert!(sent.unwrap().success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("interrupted at learner step"), "{stderr}");
+    for bad in ["KeyboardInterrupt", "fault", "died"] {
+        assert!(!stderr.contains(bad), "{bad} in:\n{stderr}");
+    }
+    let stopped: usize = stderr
+        .split("interrupted at learner step ")
+        .nth(1)
+        .and_then(|s| s.split(';').next()?.trim().parse().ok())
+        .unwrap();
+    let out = lp3(&dir).arg("train").arg("--resume").arg(&run).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // 0, or 3 where the run's certificate failed (this short run is not trained to certify).
+    assert!(matches!(out.status.code(), Some(0 | 3)), "{stderr}");
+    assert!(
+        stderr.contains(&format!("at learner step {}", stopped + 1)),
+        "{stderr}"
+    );
+    assert_eq!(summary(&run)["learner_steps"], 3000);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// An actor thread steps the env while it fails once with NaN: the fault is reported by name,
 /// the worker restarted, no broken transition reaches the replay (the losses stay finite, or the
 /// run would stop), and the run finishes.

@@ -5,6 +5,7 @@
 use super::{Fault, FaultKind, GymError, GymOptions, WorkerSpec};
 use std::io::{Read, Write};
 use std::os::fd::AsRawFd;
+use std::os::unix::process::CommandExt;
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -93,6 +94,11 @@ impl Worker {
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
+            // Its own process group: a terminal's Ctrl-C (SIGINT to the foreground group) or a
+            // `timeout` reaches lp3, which checkpoints and then ends its workers, instead of
+            // killing the workers under a run that is stopping. A worker whose lp3 is gone ends
+            // at its pipe's end of file.
+            .process_group(0)
             .spawn()
             .map_err(|source| GymError::Spawn {
                 python: python.clone(),

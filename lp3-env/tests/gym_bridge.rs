@@ -13,6 +13,9 @@ fn module_dir() -> &'static std::path::Path {
         let dir = std::env::temp_dir().join(format!("lp3-gym-bridge-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("lp3_test_envs.py"), include_str!("gym/lp3_test_envs.py")).unwrap();
+        // The guide's robot-arm example, tested as the guide ships it.
+        let guide = include_str!("../../docs/runs/your-own-env/push_wall_cost.py");
+        std::fs::write(dir.join("push_wall_cost.py"), guide).unwrap();
         std::env::set_var("PYTHONPATH", &dir);
         dir
     })
@@ -369,6 +372,51 @@ fn safety_gymnasium_point_goal_steps_with_task_and_cost() {
         totals.iter().all(|t| t[0] != 0.0),
         "no task reward in 300 steps: {totals:?}"
     );
+}
+
+/// The guide's cost wrapper around Meta-World's `push-wall-v3` (in its own venv, which
+/// `cargo xtask setup` builds): a step costs 1 while the gripper or the puck touches the wall.
+/// Pushed forward at the hand's height the arm passes over the wall; pushed forward and down it
+/// runs into it.
+#[test]
+fn a_users_cost_wrapper_around_meta_world_push_wall_counts_wall_contacts() {
+    module_dir();
+    let python =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/deps/metaworld-venv/bin/python");
+    assert!(
+        python.exists(),
+        "{} is missing: run `cargo xtask setup`",
+        python.display()
+    );
+    let mut t: TaskSpec =
+        "gym:push_wall_cost:PushWallCost-v0,objectives=task+-info:wall_contact+info:success"
+            .parse()
+            .unwrap();
+    t.gym.python = Some(python);
+    t.gym.probe_steps = 50;
+    t.gym.reward_bounds = [
+        ("task".into(), (0.0, 10.0)),
+        ("-info:wall_contact".into(), (-1.0, 0.0)),
+    ]
+    .into();
+    let mut env = t.make().unwrap();
+    let spec = env.spec().clone();
+    assert_eq!(spec.objectives, ["task", "-info:wall_contact", "info:success"]);
+    assert_eq!((spec.obs_dim, spec.action_dim, spec.episode_len), (39, 4, 500));
+    assert!(
+        (spec.control_timestep - 0.0125).abs() < 1e-7,
+        "{}",
+        spec.control_timestep
+    );
+    let mut cost = |action: [f32; 4]| {
+        env.reset(0).unwrap();
+        (0..60)
+            .map(|_| env.step(&action).unwrap().rewards[1])
+            .sum::<f32>()
+    };
+    assert_eq!(cost([0.0, 1.0, 0.0, 0.0]), 0.0);
+    let into_the_wall = cost([0.0, 1.0, -1.0, 0.0]);
+    assert!(into_the_wall <= -40.0, "{into_the_wall}");
 }
 
 #[test]

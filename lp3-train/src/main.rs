@@ -46,8 +46,9 @@ struct TrainArgs {
     /// ls | mo-mpo | mo-mpo-d.
     #[arg(long)]
     algo: Option<String>,
-    /// A constraint, e.g. "r2>=-0.5", "r2<=x", "r2==x", "r2 in [lo,hi]" (repeatable).
-    #[arg(long = "constraint")]
+    /// A constraint, e.g. "r2>=-0.5", "r2<=x", "r2==x", "r2 in [lo,hi]" (repeatable); a negated
+    /// `gym:` objective starts with a hyphen: "-info:cost>=-25".
+    #[arg(long = "constraint", allow_hyphen_values = true)]
     constraints: Vec<String>,
     /// Learner steps (default: the task's preset; `--print-config` shows every setting).
     #[arg(long, allow_hyphen_values = true)]

@@ -122,6 +122,30 @@ fn mo_mpo_reaches_the_known_constrained_optimum_of_a_users_gym_env() {
     assert!(stdout.contains("-info:speed_cost"), "{stdout}");
 }
 
+/// A constraint on a negated `info` objective starts with a hyphen, and the flag takes it.
+#[test]
+fn a_constraint_flag_takes_a_negated_info_objective() {
+    let dir = tmp("hyphen");
+    write_module(&dir);
+    let out = lp3(&dir)
+        .args([
+            "train",
+            "--task",
+            "gym:lp3_test_envs:Point-v0",
+            "--algo",
+            "mo-mpo",
+        ])
+        .args(["--constraint", "-info:speed_cost>=-2.5", "--print-config"])
+        .output()
+        .unwrap();
+    let (stdout, _) = finish(out, "lp3 train --print-config");
+    assert!(
+        stdout.contains(r#"constraints = ["-info:speed_cost>=-2.5"]"#),
+        "{stdout}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Ctrl-C in a terminal signals the whole foreground process group: lp3 stops after writing a
 /// checkpoint, its workers (in their own group) are not killed under it, and the resume
 /// finishes the run.

@@ -91,7 +91,7 @@ pub fn run() -> Result {
     }
     python_deps()?;
     eprintln!(
-        "setup: targets {}, QEMU, binutils, aarch64 cross tools, Redis, MuJoCo {MUJOCO}, dm_control {DM_CONTROL} and its venv (with onnx {ONNX}, onnxruntime {ONNXRUNTIME}, the lp3 Python package) present",
+        "setup: targets {}, QEMU, binutils, aarch64 cross tools, Redis, MuJoCo {MUJOCO}, dm_control {DM_CONTROL} and its venv (with onnx {ONNX}, onnxruntime {ONNXRUNTIME}, the lp3 Python package), Meta-World {METAWORLD}'s venv present",
         TARGETS.join(", ")
     );
     Ok(())
@@ -123,6 +123,11 @@ pub const TENSORBOARD: &str = "2.21.0";
 /// 2.1.0, and needs CPython 3.10 (pygame 2.1.0 has no 3.11 wheel, and its geometry classes
 /// are dataclasses with array defaults, which 3.11 refuses).
 pub const SAFETY_GYMNASIUM: &str = "1.0.0";
+/// Meta-World, in a venv of its own: 3.1.1 pins mujoco 3.3.0, and its Sawyer envs do not build
+/// on the project's mujoco 3.17.0 (their mocap welds' `eq_data` has 11 values, 3.17's 12).
+pub const METAWORLD: &str = "3.1.1";
+/// packaging, which Gymnasium's MuJoCo renderer imports without declaring it (Meta-World's venv).
+pub const PACKAGING: &str = "26.4";
 
 /// A CPython 3.10 interpreter: `python3.10` on the PATH, else pyenv's.
 pub fn python310() -> Option<std::path::PathBuf> {
@@ -261,7 +266,29 @@ fn python_deps() -> Result {
         std::fs::write(&marker, b"").map_err(|e| Error::Check(format!("{}: {e}", marker.display())))?;
     }
     venv_extras(&venv)?;
-    safety_venv()
+    safety_venv()?;
+    metaworld_venv()
+}
+
+/// The Meta-World venv (`target/deps/metaworld-venv`): `push-wall-v3` with the user's own cost
+/// wrapper is the guide's robot-arm example (`docs/your-own-env.md`).
+fn metaworld_venv() -> Result {
+    let venv = deps_dir().join("metaworld-venv");
+    let marker = venv.join(format!(".lp3-metaworld-{METAWORLD}-packaging-{PACKAGING}"));
+    if marker.exists() {
+        return Ok(());
+    }
+    cmd::run(Command::new("python3").args(["-m", "venv"]).arg(&venv))?;
+    cmd::run(
+        pip(venv.join("bin/python"))
+            .arg(format!("metaworld=={METAWORLD}"))
+            .arg(format!("packaging=={PACKAGING}")),
+    )?;
+    cmd::run(Command::new(venv.join("bin/python")).env("MUJOCO_GL", "disable").args([
+        "-c",
+        "import gymnasium, metaworld; gymnasium.make('Meta-World/MT1', env_name='push-wall-v3').reset(seed=0)",
+    ]))?;
+    std::fs::write(&marker, b"").map_err(|e| Error::Check(format!("{}: {e}", marker.display())))
 }
 
 /// The venv's packages for the ONNX tests (onnx's checker and onnxruntime) and the Python

@@ -27,10 +27,18 @@ MO-Gymnasium's vector rewards are two of the conventions lp3 reads. The loop is 
 import json
 import math
 import os
+import signal
 import struct
 import sys
 import time
 import traceback
+
+# lp3 ends its workers (the quit message, the pipe's end, or a kill): a terminal's Ctrl-C, a
+# `timeout` or a service manager's stop of the whole group is lp3's to act on (it writes its
+# checkpoint first), and a write to the terminal from this background process group goes
+# through even under `stty tostop`.
+for _signal in (signal.SIGINT, signal.SIGTERM, signal.SIGTTOU):
+    signal.signal(_signal, signal.SIG_IGN)
 
 
 class Refusal(Exception):
@@ -227,9 +235,12 @@ def control_timestep(env):
     """Seconds of simulated time per step: Gymnasium's `dt` (its MuJoCo envs have it), else
     Safety-Gymnasium's physics step times its frame skip (the mean one, n·p, when the skip is
     drawn), else 0 (not known: lp3 treats the task as non-physical)."""
-    dt = getattr(env, "dt", None)
-    if isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0:
-        return float(dt)
+    try:
+        dt = float(getattr(env, "dt", None))  # NumPy scalars too
+    except (TypeError, ValueError):
+        dt = 0.0
+    if math.isfinite(dt) and dt > 0:
+        return dt
     task = getattr(env, "task", None)
     try:
         sim = task.sim_conf
@@ -382,4 +393,8 @@ def main():
         pass
 
 
-main()
+try:
+    main()
+except BrokenPipeError:
+    pass  # lp3 has gone (killed while this worker built its envs or stepped): none to answer
+

@@ -381,13 +381,16 @@ fn safety_gymnasium_point_goal_steps_with_task_and_cost() {
 #[test]
 fn a_users_cost_wrapper_around_meta_world_push_wall_counts_wall_contacts() {
     module_dir();
-    let python =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/deps/metaworld-venv/bin/python");
-    assert!(
-        python.exists(),
-        "{} is missing: run `cargo xtask setup`",
-        python.display()
-    );
+    let deps = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/deps");
+    let python = deps.join("metaworld-venv/bin/python");
+    if !python.exists() {
+        let why = std::fs::read_to_string(deps.join("metaworld-venv.absent"))
+            .unwrap_or_else(|_| panic!("{} is missing: run `cargo xtask setup`", python.display()));
+        return skipped(
+            "a_users_cost_wrapper_around_meta_world_push_wall_counts_wall_contacts",
+            &why,
+        );
+    }
     let mut t: TaskSpec =
         "gym:push_wall_cost:PushWallCost-v0,objectives=task+-info:wall_contact+info:success"
             .parse()
@@ -408,6 +411,10 @@ fn a_users_cost_wrapper_around_meta_world_push_wall_counts_wall_contacts() {
         "{}",
         spec.control_timestep
     );
+    // lp3's seed decides the episode (Meta-World's own reset ignores it; the wrapper seeds it).
+    let first = env.reset(5).unwrap();
+    assert_eq!(env.reset(5).unwrap(), first);
+    assert_ne!(env.reset(6).unwrap(), first);
     let mut cost = |action: [f32; 4]| {
         env.reset(0).unwrap();
         (0..60)

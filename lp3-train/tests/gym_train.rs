@@ -203,6 +203,44 @@ fn ctrl_c_to_the_process_group_stops_a_gym_run_at_a_checkpoint() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A second signal ends a run at once, where the first cannot reach the loop: here the env's
+/// step sleeps 30 s (within its timeout), so the stop flag would be read only after it.
+#[test]
+fn a_second_ctrl_c_ends_a_run_stuck_in_a_slow_step_at_once() {
+    let dir = tmp("second-signal");
+    write_module(&dir);
+    let path = dir.join("slow.toml");
+    std::fs::write(
+        &path,
+        "task = \"gym:lp3_test_envs:Walk-v0\"\nalgo = \"mo-mpo\"\n\
+         constraints = [\"-info:speed_cost>=-2.5\"]\nsteps = 1000\nactors = 0\nreplay_min = 400\n\
+         [gym]\nstep_timeout_s = 120.0\n[gym.make]\nfault = \"sleep\"\nat = 5\n",
+    )
+    .unwrap();
+    let mut child = train(&dir, &path, &dir.join("run"), &[])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The probe (no seed, so no fault) and start-up take a few seconds; the first training
+    // episode (seeded) then sleeps in its fifth step.
+    std::thread::sleep(std::time::Duration::from_secs(10));
+    assert!(child.try_wait().unwrap().is_none(), "the run ended early");
+    for _ in 0..2 {
+        let sent = Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status();
+        assert!(sent.unwrap().success());
+        std::thread::sleep(std::time::Duration::from_millis(300));
+    }
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    // Ended by the second signal, not by the loop after the step returned.
+    assert!(!stderr.contains("interrupted at learner step"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// An actor thread steps the env while it fails once with NaN: the fault is reported by name,
 /// the worker restarted, no broken transition reaches the replay (the losses stay finite, or the
 /// run would stop), and the run finishes.

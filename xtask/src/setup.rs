@@ -91,7 +91,7 @@ pub fn run() -> Result {
     }
     python_deps()?;
     eprintln!(
-        "setup: targets {}, QEMU, binutils, aarch64 cross tools, Redis, MuJoCo {MUJOCO}, dm_control {DM_CONTROL} and its venv (with onnx {ONNX}, onnxruntime {ONNXRUNTIME}, the lp3 Python package), Meta-World {METAWORLD}'s venv present",
+        "setup: targets {}, QEMU, binutils, aarch64 cross tools, Redis, MuJoCo {MUJOCO}, dm_control {DM_CONTROL} and its venv (with onnx {ONNX}, onnxruntime {ONNXRUNTIME}, the lp3 Python package) present; the Safety-Gymnasium and Meta-World venvs where they could be built",
         TARGETS.join(", ")
     );
     Ok(())
@@ -271,23 +271,46 @@ fn python_deps() -> Result {
 }
 
 /// The Meta-World venv (`target/deps/metaworld-venv`): `push-wall-v3` with the user's own cost
-/// wrapper is the guide's robot-arm example (`docs/your-own-env.md`).
+/// wrapper is the guide's robot-arm example (`docs/your-own-env.md`). Optional, as the
+/// Safety-Gymnasium venv: where it cannot be built, `metaworld-venv.absent` says why and its
+/// test is counted skipped.
 fn metaworld_venv() -> Result {
     let venv = deps_dir().join("metaworld-venv");
-    let marker = venv.join(format!(".lp3-metaworld-{METAWORLD}-packaging-{PACKAGING}"));
+    let marker = venv.join(format!(
+        ".lp3-metaworld-{METAWORLD}-gymnasium-{GYMNASIUM}-packaging-{PACKAGING}"
+    ));
     if marker.exists() {
         return Ok(());
     }
-    cmd::run(Command::new("python3").args(["-m", "venv"]).arg(&venv))?;
-    cmd::run(
-        pip(venv.join("bin/python"))
-            .arg(format!("metaworld=={METAWORLD}"))
-            .arg(format!("packaging=={PACKAGING}")),
-    )?;
-    cmd::run(Command::new(venv.join("bin/python")).env("MUJOCO_GL", "disable").args([
+    let absent = deps_dir().join("metaworld-venv.absent");
+    let _ = std::fs::remove_file(&absent);
+    let _ = std::fs::remove_dir_all(&venv);
+    let python = venv.join("bin/python");
+    let built = cmd::run(Command::new("python3").args([
         "-c",
-        "import gymnasium, metaworld; gymnasium.make('Meta-World/MT1', env_name='push-wall-v3').reset(seed=0)",
-    ]))?;
+        "import sys; v = sys.version_info[:2]; sys.exit(f'Meta-World 3.1.1 needs CPython 3.10 to 3.13, python3 is {v}' if not (3, 10) <= v < (3, 14) else 0)",
+    ]))
+    .and_then(|()| cmd::run(Command::new("python3").args(["-m", "venv"]).arg(&venv)))
+    .and_then(|()| {
+        cmd::run(
+            pip(&python)
+                .arg(format!("metaworld=={METAWORLD}"))
+                .arg(format!("gymnasium=={GYMNASIUM}"))
+                .arg(format!("packaging=={PACKAGING}")),
+        )
+    })
+    .and_then(|()| {
+        cmd::run(Command::new(&python).env("MUJOCO_GL", "disable").args([
+            "-c",
+            "import gymnasium, metaworld; gymnasium.make('Meta-World/MT1', env_name='push-wall-v3').reset(seed=0)",
+        ]))
+    });
+    if let Err(e) = built {
+        let why = format!("the Meta-World venv could not be built: {e}");
+        println!("setup: {why}");
+        let _ = std::fs::remove_dir_all(&venv);
+        return std::fs::write(&absent, why).map_err(|e| Error::Check(format!("{}: {e}", absent.display())));
+    }
     std::fs::write(&marker, b"").map_err(|e| Error::Check(format!("{}: {e}", marker.display())))
 }
 

@@ -6,37 +6,45 @@ wall to a goal, and a step costs 1 when the gripper or the puck touches the wall
 
 The objectives lp3 reads: `task` (Meta-World's reward, 0 to 10 a step), and the info keys
 `wall_contact` (0 or 1 a step; name it `-info:wall_contact` to train it as a cost) and `success`
-(1 while the puck is within 5 cm of the goal). The contact is read from MuJoCo's contact list
-after each step, so it counts the touches the physics resolved, not a distance.
+(1 while the puck is within 5 cm of the goal). The touch is read from MuJoCo's contact list as
+the step's last physics substep leaves it (of 5), where MuJoCo counts a pair within its geoms'
+margin (1 mm for the pads and claws) as in contact.
 """
 
 import gymnasium as gym
 import metaworld  # noqa: F401  (registers Meta-World/MT1)
 import mujoco
+import numpy as np
 
 
 class PushWallCost(gym.Wrapper):
-    """`Meta-World/MT1` `push-wall-v3` (a goal and puck position drawn from its 50 tasks at each
-    reset) with `info["wall_contact"]`."""
+    """`Meta-World/MT1` `push-wall-v3`, its 50 goal and puck positions drawn once from `tasks_seed`
+    (the same in every worker), one of them drawn at each reset, with `info["wall_contact"]`."""
 
-    def __init__(self, seed=None):
-        super().__init__(gym.make("Meta-World/MT1", env_name="push-wall-v3", seed=seed))
+    def __init__(self, tasks_seed=0):
+        super().__init__(gym.make("Meta-World/MT1", env_name="push-wall-v3", seed=tasks_seed))
         model = self.env.unwrapped.model
 
         def geoms(*bodies):
-            ids = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in bodies}
+            ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in bodies]
             assert -1 not in ids, f"push-wall-v3 has no body among {bodies}"
-            return {g for g in range(model.ngeom) if model.geom_bodyid[g] in ids}
+            return np.flatnonzero(np.isin(model.geom_bodyid, ids))
 
         self._wall = geoms("wall")
         self._movers = geoms("hand", "rightclaw", "rightpad", "leftclaw", "leftpad", "obj")
 
+    def reset(self, *, seed=None, options=None):
+        # Meta-World's own reset ignores `seed`; its generator (which also draws the task) is
+        # seeded this way, so that lp3's `reset(seed=…)` gives the same episode every time.
+        if seed is not None:
+            self.env.unwrapped.seed(seed)
+        return self.env.reset(options=options)
+
     def touches_wall(self):
-        contact = self.env.unwrapped.data.contact
-        for a, b in zip(contact.geom1, contact.geom2):
-            if (a in self._wall and b in self._movers) or (b in self._wall and a in self._movers):
-                return True
-        return False
+        pairs = self.env.unwrapped.data.contact.geom  # (contacts, 2)
+        a_wall, b_wall = np.isin(pairs[:, 0], self._wall), np.isin(pairs[:, 1], self._wall)
+        a_mover, b_mover = np.isin(pairs[:, 0], self._movers), np.isin(pairs[:, 1], self._movers)
+        return bool(np.any((a_wall & b_mover) | (b_wall & a_mover)))
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)

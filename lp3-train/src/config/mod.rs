@@ -486,6 +486,15 @@ impl TrainConfig {
     }
 
     fn validate_gym(&self) -> Result<(), ConfigError> {
+        if self.task.contains(',') {
+            return bad(
+                "task",
+                &self.task,
+                "names the task alone in a config: a spec's options are fields of their own \
+                 (safety_coeff, objectives; for a gym: task [gym.make], gymnasium.make's keyword \
+                 arguments, and [gym] reward_bounds)",
+            );
+        }
         let g = &self.gym;
         if !(g.step_timeout_s.is_finite() && g.step_timeout_s > 0.0) {
             return bad(
@@ -762,6 +771,9 @@ mod tests {
             assert_eq!(c.validate().unwrap_err().field, field, "{bad}");
         }
         assert!(toml::from_str::<TrainConfig>("[gym]\nno_such_key = 1\n").is_err());
+        // A spec's options in a config's task would reach gymnasium.make as part of the ID.
+        let c: TrainConfig = toml::from_str("task = \"gym:my_env:Point-v0,goal=2.5\"\n").unwrap();
+        assert_eq!(c.validate().unwrap_err().field, "task");
     }
 
     #[test]

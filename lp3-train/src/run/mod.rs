@@ -713,10 +713,14 @@ fn empty_but(dir: &Path, keep: &Path) -> Result<(), RunError> {
     Ok(())
 }
 
-/// A flag that SIGINT and SIGTERM raise: the loop checkpoints and stops at the next step.
+/// A flag that SIGINT and SIGTERM raise: the loop checkpoints and stops at the next step. A
+/// second signal, once the flag is up, ends the process at once (exit status 1): the way out of
+/// a certification or evaluation that the flag does not interrupt.
 fn stop_flag(dir: &Path) -> Result<Arc<AtomicBool>, RunError> {
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        // Registered first, so it sees the flag as the earlier signal left it.
+        signal_hook::flag::register_conditional_shutdown(signal, 1, stop.clone()).map_err(io(dir))?;
         signal_hook::flag::register(signal, stop.clone()).map_err(io(dir))?;
     }
     Ok(stop)

@@ -318,18 +318,32 @@ fn skipped(name: &str, why: &str) {
     eprintln!("NOT RUN: {why}");
 }
 
+/// The interpreter of an optional venv (`target/deps/VENV`, which `cargo xtask setup` builds
+/// where it can), or `None` after recording `test` as skipped with the reason setup left in
+/// `VENV.absent`.
+fn optional_venv(venv: &str, test: &str) -> Option<std::path::PathBuf> {
+    let deps = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/deps");
+    let python = deps.join(venv).join("bin/python");
+    if python.exists() {
+        return Some(python);
+    }
+    let why = std::fs::read_to_string(deps.join(format!("{venv}.absent")))
+        .unwrap_or_else(|_| panic!("{} is missing: run `cargo xtask setup`", python.display()));
+    skipped(test, &why);
+    None
+}
+
 /// Safety-Gymnasium's own `SafetyPointGoal1-v0` in its venv (`cargo xtask setup` builds it
 /// with a CPython 3.10; where there is none, setup leaves `safety-venv.absent` saying so): a
 /// few hundred steps, objectives `task` and `cost` and the `info` cost seen.
 #[test]
 fn safety_gymnasium_point_goal_steps_with_task_and_cost() {
-    let deps = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/deps");
-    let python = deps.join("safety-venv/bin/python");
-    if !python.exists() {
-        let why = std::fs::read_to_string(deps.join("safety-venv.absent"))
-            .unwrap_or_else(|_| panic!("{} is missing: run `cargo xtask setup`", python.display()));
-        return skipped("safety_gymnasium_point_goal_steps_with_task_and_cost", &why);
-    }
+    let Some(python) = optional_venv(
+        "safety-venv",
+        "safety_gymnasium_point_goal_steps_with_task_and_cost",
+    ) else {
+        return;
+    };
     let mut t: TaskSpec = "gym:safety_gymnasium:SafetyPointGoal1-v0,objectives=task+cost+-info:cost_hazards"
         .parse()
         .unwrap();
@@ -381,16 +395,12 @@ fn safety_gymnasium_point_goal_steps_with_task_and_cost() {
 #[test]
 fn a_users_cost_wrapper_around_meta_world_push_wall_counts_wall_contacts() {
     module_dir();
-    let deps = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/deps");
-    let python = deps.join("metaworld-venv/bin/python");
-    if !python.exists() {
-        let why = std::fs::read_to_string(deps.join("metaworld-venv.absent"))
-            .unwrap_or_else(|_| panic!("{} is missing: run `cargo xtask setup`", python.display()));
-        return skipped(
-            "a_users_cost_wrapper_around_meta_world_push_wall_counts_wall_contacts",
-            &why,
-        );
-    }
+    let Some(python) = optional_venv(
+        "metaworld-venv",
+        "a_users_cost_wrapper_around_meta_world_push_wall_counts_wall_contacts",
+    ) else {
+        return;
+    };
     let mut t: TaskSpec =
         "gym:push_wall_cost:PushWallCost-v0,objectives=task+-info:wall_contact+info:success"
             .parse()

@@ -159,31 +159,47 @@ pub fn python310() -> Option<std::path::PathBuf> {
 
 /// The Safety-Gymnasium venv (`target/deps/safety-venv`), when a CPython 3.10 is here.
 fn safety_venv() -> Result {
-    let venv = deps_dir().join("safety-venv");
-    let marker = venv.join(format!(".lp3-safety-gymnasium-{SAFETY_GYMNASIUM}"));
+    let marker = format!(".lp3-safety-gymnasium-{SAFETY_GYMNASIUM}");
+    optional_venv("safety-venv", &marker, |venv| {
+        let Some(python) = python310() else {
+            return Err(
+                "no CPython 3.10 here (python3.10, or pyenv's): the Safety-Gymnasium venv is not built"
+                    .into(),
+            );
+        };
+        cmd::run(Command::new(&python).args(["-m", "venv"]).arg(venv))
+            .and_then(|()| {
+                cmd::run(
+                    pip(venv.join("bin/python"))
+                        .arg("--only-binary=:all:")
+                        .arg(format!("safety-gymnasium=={SAFETY_GYMNASIUM}")),
+                )
+            })
+            .map_err(|e| {
+                format!(
+                    "the Safety-Gymnasium venv could not be built with {}: {e}",
+                    python.display()
+                )
+            })
+    })
+}
+
+/// A venv the rest of the project does not need (`target/deps/NAME`), built by `build` once per
+/// `marker`. Where it cannot be built, `NAME.absent` holds `build`'s reason, setup says it and
+/// goes on, and the venv's test is counted skipped with that reason.
+fn optional_venv(
+    name: &str,
+    marker: &str,
+    build: impl FnOnce(&std::path::Path) -> std::result::Result<(), String>,
+) -> Result {
+    let venv = deps_dir().join(name);
+    let marker = venv.join(marker);
     if marker.exists() {
         return Ok(());
     }
-    let absent = deps_dir().join("safety-venv.absent");
-    let Some(python) = python310() else {
-        let why = "no CPython 3.10 here (python3.10, or pyenv's): the Safety-Gymnasium venv is not built";
-        println!("setup: {why}; its test says so");
-        return std::fs::write(&absent, why).map_err(|e| Error::Check(format!("{}: {e}", absent.display())));
-    };
+    let absent = deps_dir().join(format!("{name}.absent"));
     let _ = std::fs::remove_file(&absent);
-    let built = cmd::run(Command::new(&python).args(["-m", "venv"]).arg(&venv)).and_then(|()| {
-        cmd::run(
-            pip(venv.join("bin/python"))
-                .arg("--only-binary=:all:")
-                .arg(format!("safety-gymnasium=={SAFETY_GYMNASIUM}")),
-        )
-    });
-    if let Err(e) = built {
-        // Optional: the rest of the project does not need it. Said here and by its test.
-        let why = format!(
-            "the Safety-Gymnasium venv could not be built with {}: {e}",
-            python.display()
-        );
+    if let Err(why) = build(&venv) {
         println!("setup: {why}");
         let _ = std::fs::remove_dir_all(&venv);
         return std::fs::write(&absent, why).map_err(|e| Error::Check(format!("{}: {e}", absent.display())));
@@ -272,46 +288,33 @@ fn python_deps() -> Result {
 
 /// The Meta-World venv (`target/deps/metaworld-venv`): `push-wall-v3` with the user's own cost
 /// wrapper is the guide's robot-arm example (`docs/your-own-env.md`). Optional, as the
-/// Safety-Gymnasium venv: where it cannot be built, `metaworld-venv.absent` says why and its
-/// test is counted skipped.
+/// Safety-Gymnasium venv.
 fn metaworld_venv() -> Result {
-    let venv = deps_dir().join("metaworld-venv");
-    let marker = venv.join(format!(
-        ".lp3-metaworld-{METAWORLD}-gymnasium-{GYMNASIUM}-packaging-{PACKAGING}"
-    ));
-    if marker.exists() {
-        return Ok(());
-    }
-    let absent = deps_dir().join("metaworld-venv.absent");
-    let _ = std::fs::remove_file(&absent);
-    let _ = std::fs::remove_dir_all(&venv);
-    let python = venv.join("bin/python");
-    let built = cmd::run(Command::new("python3").args([
-        "-c",
-        "import sys; v = sys.version_info[:2]; sys.exit(f'Meta-World 3.1.1 needs CPython 3.10 to 3.13, python3 is {v}' if not (3, 10) <= v < (3, 14) else 0)",
-    ]))
-    .and_then(|()| cmd::run(Command::new("python3").args(["-m", "venv"]).arg(&venv)))
-    .and_then(|()| {
-        cmd::run(
-            pip(&python)
-                .arg(format!("metaworld=={METAWORLD}"))
-                .arg(format!("gymnasium=={GYMNASIUM}"))
-                .arg(format!("packaging=={PACKAGING}")),
-        )
-    })
-    .and_then(|()| {
-        cmd::run(Command::new(&python).env("MUJOCO_GL", "disable").args([
+    let marker = format!(".lp3-metaworld-{METAWORLD}-gymnasium-{GYMNASIUM}-packaging-{PACKAGING}");
+    optional_venv("metaworld-venv", &marker, |venv| {
+        let _ = std::fs::remove_dir_all(venv);
+        let python = venv.join("bin/python");
+        cmd::run(Command::new("python3").args([
             "-c",
-            "import gymnasium, metaworld; gymnasium.make('Meta-World/MT1', env_name='push-wall-v3').reset(seed=0)",
+            "import sys; v = sys.version_info[:2]; sys.exit(f'Meta-World 3.1.1 needs CPython 3.10 to 3.13, python3 is {v}' if not (3, 10) <= v < (3, 14) else 0)",
         ]))
-    });
-    if let Err(e) = built {
-        let why = format!("the Meta-World venv could not be built: {e}");
-        println!("setup: {why}");
-        let _ = std::fs::remove_dir_all(&venv);
-        return std::fs::write(&absent, why).map_err(|e| Error::Check(format!("{}: {e}", absent.display())));
-    }
-    std::fs::write(&marker, b"").map_err(|e| Error::Check(format!("{}: {e}", marker.display())))
+        .and_then(|()| cmd::run(Command::new("python3").args(["-m", "venv"]).arg(venv)))
+        .and_then(|()| {
+            cmd::run(
+                pip(&python)
+                    .arg(format!("metaworld=={METAWORLD}"))
+                    .arg(format!("gymnasium=={GYMNASIUM}"))
+                    .arg(format!("packaging=={PACKAGING}")),
+            )
+        })
+        .and_then(|()| {
+            cmd::run(Command::new(&python).env("MUJOCO_GL", "disable").args([
+                "-c",
+                "import gymnasium, metaworld; gymnasium.make('Meta-World/MT1', env_name='push-wall-v3').reset(seed=0)",
+            ]))
+        })
+        .map_err(|e| format!("the Meta-World venv could not be built: {e}"))
+    })
 }
 
 /// The venv's packages for the ONNX tests (onnx's checker and onnxruntime) and the Python

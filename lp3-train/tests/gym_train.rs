@@ -269,6 +269,73 @@ fn an_actor_thread_trains_through_a_failing_worker() {
     assert!(task.is_finite() && cost.is_finite());
 }
 
+/// A config whose Module 2 measures 4 episodes every 100 learner steps on `Walk-v0` with
+/// episodes that end at different steps (1 + seed % 4) and raise if stepped past their end,
+/// and that fails at the second step of the last episode of the measurement at learner step 200
+/// (its episodes reset with seeds 3e9 + 200 + e; the last runs 4 steps): only once with `once`
+/// (the file the fault creates), else on every attempt.
+fn measuring_config(dir: &Path, once: Option<&Path>) -> PathBuf {
+    let cfg = dir.join("measuring.toml");
+    let once = once.map_or(String::new(), |p| format!("once = {:?}\n", p.to_str().unwrap()));
+    std::fs::write(
+        &cfg,
+        format!(
+            "task = \"gym:lp3_test_envs:Walk-v0\"\nalgo = \"mo-mpo\"\nconstraints = [\"-info:speed_cost>=-2.5\"]\n\
+             steps = 300\nactors = 0\nseed = 2\nreplay_min = 200\neval_every = 0\neval_episodes = 2\n\
+             batch = 64\npolicy_hidden = [16]\ncritic_hidden = [16]\n\
+             preference_fitness = \"episodes\"\nfitness_every = 100\nfitness_episodes = 4\n\
+             [gym.make]\nshort = true\nstrict = true\nfault = \"raise\"\nat = 2\nfault_seed = 3000000203\n{once}"
+        ),
+    )
+    .unwrap();
+    cfg
+}
+
+/// Module 2's measuring episodes run together in one worker: episodes that end at different
+/// steps are not stepped past their end, and a worker fault in a measurement restarts the
+/// worker and the measurement, and the run goes on.
+#[test]
+fn measuring_episodes_of_different_lengths_run_together_through_a_worker_fault() {
+    let dir = tmp("measuring");
+    write_module(&dir);
+    let once = dir.join("fault-fired");
+    let run = dir.join("run");
+    let out = train(&dir, &measuring_config(&dir, Some(&once)), &run, &[])
+        .output()
+        .unwrap();
+    let (_, stderr) = finish(out, "lp3 train");
+    assert!(once.exists(), "the fault did not fire: {stderr}");
+    assert!(
+        stderr.contains(
+            "worker fault 1 of 3 in a row, restarting the worker; its 4 episodes in progress are dropped"
+        ),
+        "{stderr}"
+    );
+    assert_eq!(stderr.matches("worker fault").count(), 1, "{stderr}");
+    assert_eq!(summary(&run)["learner_steps"], 300);
+}
+
+/// A measurement that a fault drops on every attempt ends the run after the task's
+/// `max_faults` attempts (3), naming it, where it would otherwise start over for ever: each
+/// attempt steps successfully before it fails, so the worker's own count in a row restarts.
+#[test]
+fn a_measurement_dropped_on_every_attempt_ends_the_run() {
+    let dir = tmp("measuring-fails");
+    write_module(&dir);
+    let out = train(&dir, &measuring_config(&dir, None), &dir.join("run"), &[])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(
+            "the deterministic policy's episodes were dropped by a worker fault 3 times in a row; the last:"
+        ),
+        "{stderr}"
+    );
+    assert!(stderr.contains("the test env failed on purpose"), "{stderr}");
+}
+
 /// A remote `lp3 actor` builds the same env from the run's config (the `[gym.make]` keywords
 /// travel with it) and feeds the learner through the broker.
 #[test]

@@ -11,26 +11,37 @@ from gymnasium import spaces
 
 class Walk(gym.Env):
     """A point on a line: action a moves it by a; task reward a, info speed_cost a^2.
-    Terminates when x reaches `goal` (if given). The start is drawn from the seed. With a
-    `fault`, step `at` of an episode reset with a seed of at least 1 fails (lp3's probe of the
-    reward bounds resets with seed 0 and without seeds, so it never meets the fault)."""
+    Terminates when x reaches `goal` (if given), or with `short` at step 1 + seed % 4. The start
+    is drawn from the seed. With a `fault`, step `at` of an episode reset with a seed of at
+    least 1 fails (lp3's probe of the reward bounds resets with seed 0 and without seeds, so it
+    never meets the fault); with `once` (a path) only while that file does not exist, which the
+    fault creates. With `strict`, a step past the episode's end raises."""
 
-    def __init__(self, goal=None, fault="none", at=0, fault_seed=None):
+    def __init__(self, goal=None, fault="none", at=0, fault_seed=None, short=False, strict=False, once=None):
         self.observation_space = spaces.Box(-np.inf, np.inf, (2,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.goal, self.fault, self.at, self.fault_seed = goal, fault, at, fault_seed
-        self.steps, self.armed = 0, False
+        self.short, self.strict, self.once = short, strict, once
+        self.steps, self.armed, self.length, self.ended = 0, False, None, False
 
     def reset(self, seed=None, options=None):
         super().reset(seed=seed)
         wanted = self.fault_seed is None or seed == self.fault_seed
         self.steps, self.armed = 0, seed is not None and seed >= 1 and wanted
+        self.length = 1 + seed % 4 if self.short and seed is not None else None
+        self.ended = False
         self.x = float(self.np_random.uniform(-0.1, 0.1))
         return np.array([self.x, 0.0], np.float32), {}
 
     def step(self, action):
+        if self.strict and self.ended:
+            raise RuntimeError("stepped past the end of its episode")
         self.steps += 1
+        if self.once is not None and self.armed and os.path.exists(self.once):
+            self.armed = False
         if self.armed and self.steps == self.at:
+            if self.once is not None:
+                open(self.once, "w").close()
             if self.fault == "raise":
                 raise RuntimeError("the test env failed on purpose")
             if self.fault == "sleep":
@@ -45,7 +56,8 @@ class Walk(gym.Env):
                 os._exit(9)
         a = float(action[0])
         self.x += a
-        done = self.goal is not None and self.x >= self.goal
+        done = (self.goal is not None and self.x >= self.goal) or self.steps == self.length
+        self.ended = done
         return np.array([self.x, a], np.float32), a, done, False, {"speed_cost": a * a}
 
 

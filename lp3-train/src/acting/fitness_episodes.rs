@@ -1,8 +1,13 @@
-//! Module 2's measured fitness (`preference_fitness = "episodes"`): whole episodes of the
-//! learner's deterministic policy (the mean action, as exported and judged) at its current
-//! preference, on an environment of its own, so the actors' streams are not touched.
+//! Whole episodes of the learner's deterministic policy (the mean action, as exported and
+//! judged), on environments of their own, so the actors' streams are not touched: Module 2's
+//! measured fitness (`preference_fitness = "episodes"`) and `eval.csv`'s curve.
+//!
+//! The episodes of one measurement (every preference × every episode) are stepped together, one
+//! environment each: a `gym:` task's in one worker, one message per step for all of them, where
+//! one environment at a time would pay the pipe's round trip per environment step.
 
-use crate::env::{Env, EnvError};
+use crate::env::batch::{Envs, Stepped};
+use crate::env::{EnvError, TaskSpec};
 use crate::learner::preference::DrawnPreference;
 use crate::learner::Learner;
 
@@ -10,32 +15,167 @@ use crate::learner::Learner;
 /// actors' and the evaluation's seeds.
 pub const FIRST_SEED: u64 = 3_000_000_000;
 
-/// The undiscounted return per objective of the deterministic policy at `pref`, averaged over
-/// `episodes` episodes with seeds `first_seed`, `first_seed + 1`, ….
-pub fn deterministic_returns(
-    learner: &Learner,
-    pref: &DrawnPreference,
-    env: &mut dyn Env,
-    episodes: usize,
-    first_seed: u64,
-) -> Result<Vec<f32>, EnvError> {
-    let mut totals = vec![0.0f64; learner.spec().objectives.len()];
-    for e in 0..episodes {
-        let mut obs = env.reset(first_seed + e as u64)?;
-        loop {
-            let action = learner.act_mean(&[obs.as_slice()], std::slice::from_ref(pref));
-            let step = env.step(&action)?;
-            for (t, r) in totals.iter_mut().zip(&step.rewards) {
-                *t += *r as f64;
-            }
-            obs = step.obs;
-            if step.terminated || step.truncated {
-                break;
+/// Why a measurement failed.
+#[derive(Debug, thiserror::Error)]
+pub enum MeasureError {
+    /// An environment failed (a compiled task's error, or a `gym:` worker's faults past their
+    /// limit within one attempt).
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// Worker faults dropped the measurement's episodes on every attempt (the task's
+    /// `max_faults` attempts in a row).
+    #[error("the deterministic policy's episodes were dropped by a worker fault {attempts} times in a row; the last: {last}")]
+    Dropped {
+        /// Attempts made.
+        attempts: usize,
+        /// What failed last.
+        last: String,
+    },
+}
+
+/// One episode's rewards per objective, step after step.
+type EpisodeRewards = Vec<Vec<f32>>;
+
+/// The environments of one kind of measurement: one per episode it runs.
+pub struct EpisodeEnvs {
+    task: TaskSpec,
+    envs: Envs,
+}
+
+impl EpisodeEnvs {
+    /// `count` environments of `task` (for a measurement of `count` episodes in all).
+    pub fn new(task: &TaskSpec, count: usize) -> Result<Self, EnvError> {
+        Ok(EpisodeEnvs {
+            task: task.clone(),
+            envs: Envs::make(task, count)?,
+        })
+    }
+
+    /// The undiscounted return per objective of the deterministic policy at each of `prefs`,
+    /// averaged over `episodes` episodes with seeds `first_seed`, `first_seed + 1`, … (the same
+    /// seeds for every preference). A worker fault drops the episodes in progress, and the
+    /// measurement starts over on a fresh worker, so the result does not depend on a fault;
+    /// after the task's `max_faults` attempts in a row it fails.
+    pub fn deterministic_returns(
+        &mut self,
+        learner: &Learner,
+        prefs: &[DrawnPreference],
+        episodes: usize,
+        first_seed: u64,
+    ) -> Result<Vec<Vec<f32>>, MeasureError> {
+        let count = (prefs.len() * episodes).max(1);
+        if self.envs.len() != count {
+            self.envs = Envs::make(&self.task, count)?;
+        }
+        let attempts = self.task.gym.max_faults.max(1);
+        let mut last = String::new();
+        for _ in 0..attempts {
+            match self.episodes(learner, prefs, episodes, first_seed)? {
+                Ok(rewards) => return Ok(mean_returns(&rewards, prefs.len(), episodes)),
+                Err(fault) => last = fault,
             }
         }
+        Err(MeasureError::Dropped { attempts, last })
     }
-    Ok(totals
-        .iter()
-        .map(|t| (t / episodes.max(1) as f64) as f32)
-        .collect())
+
+    /// Each episode's rewards, step by step (environment `p · episodes + e` runs episode `e`
+    /// at `prefs[p]`), or what failed if a worker fault dropped the episodes.
+    fn episodes(
+        &mut self,
+        learner: &Learner,
+        prefs: &[DrawnPreference],
+        episodes: usize,
+        first_seed: u64,
+    ) -> Result<Result<Vec<EpisodeRewards>, String>, EnvError> {
+        let n = prefs.len() * episodes;
+        let seed = |i: usize| first_seed + (i % episodes) as u64;
+        let mut obs = (0..n)
+            .map(|i| self.envs.reset(i, seed(i)))
+            .collect::<Result<Vec<_>, _>>()?;
+        let spec = self.envs.spec();
+        let idle: Vec<f32> = spec
+            .action_low
+            .iter()
+            .zip(&spec.action_high)
+            .map(|(l, h)| (l + h) / 2.0)
+            .collect();
+        let mut rewards = vec![Vec::new(); n];
+        let mut running = vec![true; n];
+        while running.contains(&true) {
+            let actions: Vec<Vec<f32>> = (0..n)
+                .map(|i| match running[i] {
+                    true => {
+                        learner.act_mean(&[obs[i].as_slice()], std::slice::from_ref(&prefs[i / episodes]))
+                    }
+                    false => idle.clone(),
+                })
+                .collect();
+            let steps = match self.envs.step(&actions)? {
+                Stepped::Steps(steps) => steps,
+                Stepped::Dropped(fault) => return Ok(Err(fault)),
+            };
+            for (i, step) in steps.into_iter().enumerate() {
+                let ended = step.terminated || step.truncated;
+                if running[i] {
+                    rewards[i].push(step.rewards);
+                    running[i] = !ended;
+                    obs[i] = step.obs;
+                }
+                // An environment whose episode is over is stepped on with the others, unread,
+                // after a reset: no environment is stepped past an episode's end.
+                if ended {
+                    self.envs.reset(i, seed(i))?;
+                }
+            }
+        }
+        Ok(Ok(rewards))
+    }
+}
+
+/// The mean over each preference's `episodes` episodes of their summed rewards per objective,
+/// summed in f64 episode after episode, step after step.
+fn mean_returns(rewards: &[EpisodeRewards], prefs: usize, episodes: usize) -> Vec<Vec<f32>> {
+    (0..prefs)
+        .map(|p| {
+            let mut totals: Vec<f64> = Vec::new();
+            for step in rewards[p * episodes..(p + 1) * episodes].iter().flatten() {
+                totals.resize(step.len(), 0.0);
+                for (t, r) in totals.iter_mut().zip(step) {
+                    *t += *r as f64;
+                }
+            }
+            totals
+                .iter()
+                .map(|t| (t / episodes.max(1) as f64) as f32)
+                .collect()
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Preference p's episodes are rows p·E … p·E + E − 1, summed in order and averaged.
+    #[test]
+    fn returns_are_each_preferences_mean_over_its_episodes() {
+        let episode = |steps: &[[f32; 2]]| steps.iter().map(|s| s.to_vec()).collect::<Vec<_>>();
+        let rewards = vec![
+            episode(&[[1.0, -1.0], [2.0, 0.0]]),
+            episode(&[[3.0, -2.0]]),
+            episode(&[[10.0, 0.5], [0.0, 0.5], [0.0, 0.5]]),
+            episode(&[[20.0, 0.0]]),
+        ];
+        let returns = mean_returns(&rewards, 2, 2);
+        assert_eq!(returns, vec![vec![3.0, -1.5], vec![15.0, 0.75]]);
+    }
+
+    /// The sum runs in f64: 1e8 + 1 + … keeps the ones, which an f32 sum loses (1e8 + 1 is 1e8
+    /// in f32); 100,000,010 is then rounded to the nearest f32, 100,000,008.
+    #[test]
+    fn returns_are_summed_in_f64() {
+        let mut steps = vec![vec![1.0e8f32]];
+        steps.extend((0..10).map(|_| vec![1.0f32]));
+        assert_eq!(mean_returns(&[steps], 1, 1), vec![vec![100_000_008.0]]);
+    }
 }

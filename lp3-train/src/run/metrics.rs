@@ -18,20 +18,23 @@ pub struct PhaseTimes {
     pub learner: f64,
     /// Inside the update: what [`UpdateTimes`] records.
     pub update: UpdateTimes,
+    /// Episodes of the deterministic policy: Module 2's measured fitness and `eval.csv`'s.
+    pub episodes: f64,
 }
 
 impl PhaseTimes {
     /// Adds one loop iteration's times.
-    pub fn add(&mut self, actor: f64, replay: f64, learner: f64, update: &UpdateTimes) {
+    pub fn add(&mut self, actor: f64, replay: f64, learner: f64, update: &UpdateTimes, episodes: f64) {
         self.actor += actor;
         self.replay += replay;
         self.learner += learner;
         self.update += *update;
+        self.episodes += episodes;
     }
 
     /// Every phase in `metrics.csv`'s column order: actor, replay, learner, critic, E-step,
-    /// M-step, preference.
-    fn all(&self) -> [f64; 7] {
+    /// M-step, preference, episodes.
+    fn all(&self) -> [f64; 8] {
         let u = &self.update;
         [
             self.actor,
@@ -41,6 +44,7 @@ impl PhaseTimes {
             u.e_step,
             u.m_step,
             u.preference,
+            self.episodes,
         ]
     }
 }
@@ -131,6 +135,7 @@ impl MetricsRow {
             "e_step",
             "m_step",
             "preference",
+            "episodes",
         ];
         for (name, t) in phases.iter().zip(self.times.all()) {
             cells.push((format!("time/{name}_ms"), format!("{:.3}", 1e3 * t / per_step)));
@@ -297,7 +302,7 @@ mod tests {
         assert_eq!(cells[4].1, "-1.00000");
         assert_eq!(cells[5].1, "-0.25000");
         assert_eq!(cells[6].1, "0.10000");
-        assert_eq!(names.last(), Some(&"time/preference_ms"));
+        assert_eq!(names.last(), Some(&"time/episodes_ms"));
         let blank = MetricsRow { returns: None, ..row };
         assert_eq!(
             blank.cells(&objectives)[2].1,

@@ -13,10 +13,10 @@ pub mod repro;
 pub mod tensorboard;
 
 use crate::acting::collector::{Collector, CollectorError, DataConfig, ResumePoint};
-use crate::acting::fitness_episodes;
+use crate::acting::fitness_episodes::{self, EpisodeEnvs, MeasureError};
 use crate::config::{PreferenceFitness, TrainConfig};
 use crate::distributed::remote_feed::{BrokerSettings, FeedReport};
-use crate::env::{Env, EnvError, TaskSpec};
+use crate::env::{EnvError, TaskSpec};
 use crate::export::{export, export_certified, ExportError};
 use crate::judge::certify::{certify, Certificate, Rule};
 use crate::judge::eval::{evaluate, EvalError, EvalReport};
@@ -63,6 +63,9 @@ pub enum RunError {
     /// An environment failed during the run.
     #[error("{0}")]
     Env(#[from] EnvError),
+    /// The deterministic policy's episodes (measured fitness, `eval.csv`) failed.
+    #[error("{0}")]
+    Measure(#[from] MeasureError),
     /// Export failed.
     #[error("{0}")]
     Export(#[from] ExportError),
@@ -630,15 +633,12 @@ fn saved_timing(dir: &Path) -> serde_json::Value {
 fn measure_fitness(
     cfg: &TrainConfig,
     learner: &mut Learner,
-    env: &mut dyn Env,
+    envs: &mut EpisodeEnvs,
     step: usize,
 ) -> Result<(), RunError> {
     let seed = fitness_episodes::FIRST_SEED + step as u64;
     let prefs = learner.fitness_preferences();
-    let returns = prefs
-        .iter()
-        .map(|p| fitness_episodes::deterministic_returns(learner, p, env, cfg.fitness_episodes, seed))
-        .collect::<Result<Vec<_>, _>>()?;
+    let returns = envs.deterministic_returns(learner, &prefs, cfg.fitness_episodes, seed)?;
     learner.set_measured_returns(&prefs, &returns);
     Ok(())
 }
@@ -752,8 +752,11 @@ fn train_or_resume(
         ..
     } = begun;
     let loop_env_steps_start = collector.env_steps();
-    let mut fitness_env = match cfg.preference_fitness {
-        PreferenceFitness::Episodes => Some(setup.task.make().map_err(RunError::Task)?),
+    let mut fitness_envs = match cfg.preference_fitness {
+        PreferenceFitness::Episodes => {
+            let count = learner.fitness_preferences().len() * cfg.fitness_episodes;
+            Some(EpisodeEnvs::new(&setup.task, count).map_err(RunError::Task)?)
+        }
         PreferenceFitness::Critic => None,
     };
     let recent_window =
@@ -774,13 +777,15 @@ fn train_or_resume(
         let t2 = Instant::now();
         let stats = learn(&mut learner, &batch, &recent);
         collector.refresh(&learner, &setup.task, step, cfg.actor_refresh)?;
-        if let Some(env) = fitness_env.as_mut().filter(|_| step % cfg.fitness_every == 0) {
-            measure_fitness(cfg, &mut learner, env.as_mut(), step)?;
+        // ---- episodes of the deterministic policy: Module 2's measured fitness, eval.csv ----
+        let t3 = Instant::now();
+        if let Some(envs) = fitness_envs.as_mut().filter(|_| step % cfg.fitness_every == 0) {
+            measure_fitness(cfg, &mut learner, envs, step)?;
         }
         if let Some(eval) = books.policy_eval.as_mut() {
             eval.after_step(step, &learner, collector.env_steps())?;
         }
-        books.times.add([t0, t1, t2, Instant::now()], &stats);
+        books.times.add([t0, t1, t2, t3, Instant::now()], &stats);
         books.progress.step(step);
         // ---- plumbing: divergence, signals, checkpoints, the metrics row ----
         books.after_step(step, &learner, &collector, &sample_rng, stats)?;
@@ -981,7 +986,7 @@ pub const EVAL_FIRST_SEED: u64 = 4_000_000_000;
 /// p(ε), every distribution at its median), on an environment of its own, so that no random
 /// stream of the run is touched.
 struct PolicyEval {
-    env: Box<dyn Env>,
+    envs: EpisodeEnvs,
     log: CsvLog,
     every: usize,
     episodes: usize,
@@ -1003,7 +1008,7 @@ impl PolicyEval {
         let mut header = vec!["steps".to_owned(), "env_steps".to_owned()];
         header.extend(setup.spec.objectives.iter().map(|o| o.to_string()));
         Ok(Some(PolicyEval {
-            env: setup.task.make().map_err(RunError::Task)?,
+            envs: EpisodeEnvs::new(&setup.task, cfg.eval_every_episodes).map_err(RunError::Task)?,
             log: CsvLog::open(&path, header, resume_at).map_err(io(&path))?,
             every: cfg.eval_every,
             episodes: cfg.eval_every_episodes,
@@ -1017,8 +1022,10 @@ impl PolicyEval {
         }
         let pref = learner.current_preference();
         let seed = EVAL_FIRST_SEED + step as u64;
-        let returns =
-            fitness_episodes::deterministic_returns(learner, &pref, self.env.as_mut(), self.episodes, seed)?;
+        let returns = self
+            .envs
+            .deterministic_returns(learner, std::slice::from_ref(&pref), self.episodes, seed)?
+            .remove(0);
         let mut row = vec![step.to_string(), env_steps.to_string()];
         row.extend(returns.iter().map(|r| format!("{r:.5}")));
         self.log.write(&row).map_err(io(self.log.path()))
@@ -1044,11 +1051,12 @@ impl LoopTimes {
         }
     }
 
-    /// Adds one iteration: `t` = [start, after collecting, after sampling, after learning].
-    fn add(&mut self, t: [Instant; 4], stats: &StepStats) {
-        let secs = |a: Instant, b: Instant| (b - a).as_secs_f64();
+    /// Adds one iteration: `t` = [start, after collecting, after sampling, after learning,
+    /// after the deterministic policy's episodes].
+    fn add(&mut self, t: [Instant; 5], stats: &StepStats) {
+        let secs = |i: usize| (t[i + 1] - t[i]).as_secs_f64();
         for times in [&mut self.row, &mut self.run] {
-            times.add(secs(t[0], t[1]), secs(t[1], t[2]), secs(t[2], t[3]), &stats.times);
+            times.add(secs(0), secs(1), secs(2), &stats.times, secs(3));
         }
     }
 
@@ -1095,6 +1103,7 @@ impl LoopTimes {
             "learner_e_step_seconds": u.e_step,
             "learner_m_step_seconds": u.m_step,
             "learner_preference_seconds": u.preference,
+            "episodes_seconds": t.episodes,
             "loop_env_steps": loop_env_steps,
             "loop_learner_steps": loop_learner_steps,
             "limiter_inserts_samples": limiter,

@@ -83,11 +83,11 @@ impl Progress {
             return;
         }
         let (t, u) = (total, &total.update);
-        let all = (t.actor + t.replay + t.learner).max(1e-9);
+        let all = (t.actor + t.replay + t.learner + t.episodes).max(1e-9);
         let pct = |seconds: f64| 100.0 * seconds / all;
         eprintln!(
             "time: actor {:.1} s ({:.0}%), replay {:.1} s ({:.0}%), learner {:.1} s ({:.0}%): critic {:.0}%, \
-             E-step {:.0}%, M-step {:.0}%, preference {:.0}%",
+             E-step {:.0}%, M-step {:.0}%, preference {:.0}%; deterministic episodes {:.1} s ({:.0}%)",
             t.actor,
             pct(t.actor),
             t.replay,
@@ -97,7 +97,9 @@ impl Progress {
             pct(u.critic),
             pct(u.e_step),
             pct(u.m_step),
-            pct(u.preference)
+            pct(u.preference),
+            t.episodes,
+            pct(t.episodes)
         );
     }
 }

@@ -102,14 +102,15 @@ impl EpisodeEnvs {
         let mut rewards = vec![Vec::new(); n];
         let mut running = vec![true; n];
         while running.contains(&true) {
-            let actions: Vec<Vec<f32>> = (0..n)
-                .map(|i| match running[i] {
-                    true => {
-                        learner.act_mean(&[obs[i].as_slice()], std::slice::from_ref(&prefs[i / episodes]))
-                    }
-                    false => idle.clone(),
-                })
-                .collect();
+            // The running episodes' actions in one forward pass of the policy.
+            let live: Vec<usize> = (0..n).filter(|i| running[*i]).collect();
+            let rows: Vec<&[f32]> = live.iter().map(|i| obs[*i].as_slice()).collect();
+            let at: Vec<DrawnPreference> = live.iter().map(|i| prefs[i / episodes].clone()).collect();
+            let means = learner.act_mean(&rows, &at);
+            let mut actions = vec![idle.clone(); n];
+            for (i, mean) in live.iter().zip(means.chunks_exact(idle.len())) {
+                actions[*i] = mean.to_vec();
+            }
             let steps = match self.envs.step(&actions)? {
                 Stepped::Steps(steps) => steps,
                 Stepped::Dropped(fault) => return Ok(Err(fault)),

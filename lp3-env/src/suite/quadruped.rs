@@ -5,6 +5,12 @@
 //! ball, the target site, the terrain geom and the rangefinder sensors removed, and the floor
 //! resized to 10 × 10 m.
 //!
+//! Each episode starts as Real-World-RL's `RealWorldMove.initialize_episode` starts it (the
+//! paper's Table 1 task): upright, turned to a uniformly random heading, dropped from the lowest
+//! height at which nothing touches. dm_control's own `Move` starts from a uniformly random
+//! orientation instead, upside down as often as not, and an episode that starts on its back
+//! rarely gets up (`docs/journal.md`, "quadruped-walk").
+//!
 //! Observation (78): `egocentric_state` = hinge qpos (16), hinge qvel (16), actuator activations
 //! (12); `torso_velocity` (velocimeter, 3); `torso_upright` (1); `imu` = gyro and accelerometer
 //! readings (6); `force_torque` = asinh of the force and torque sensors (24). Control step
@@ -14,13 +20,13 @@
 //! (max |hinge velocity| < 20c rad/s), `upright` (torso zz > 1 − 0.7c), `energy`.
 
 use super::physics::Physics;
-use super::randomize::unit;
 use super::rewards::{tolerance, Sigmoid};
 use super::{cost, energy, max_abs, xml, Domain, Loaded, SuiteError};
 use super::{Objective, RewardRange};
 use mujoco_rs::prelude::MjtSensor;
 use mujoco_rs::wrappers::mj_model::MjtObjBase as MjtObj;
 use rand::rngs::StdRng;
+use rand::Rng;
 
 const WALK_SPEED: f64 = 0.5;
 const FLOOR_SIZE: f64 = 20.0 * WALK_SPEED;
@@ -100,9 +106,11 @@ impl Domain for Quadruped {
     }
 
     fn initialize_episode(&mut self, p: &mut Physics, rng: &mut StdRng) -> Result<(), SuiteError> {
-        // A random orientation, then dm_control's `_find_non_contacting_height`: from z = 0 up
-        // in 1 cm steps until nothing touches.
-        let orientation = unit(rng, 4);
+        // Upright at a random heading (a turn by the azimuth about z), then dm_control's
+        // `_find_non_contacting_height`: from z = 0 up in 1 cm steps until nothing touches.
+        let azimuth = rng.random_range(0.0..std::f64::consts::TAU);
+        let (s, c) = (azimuth / 2.0).sin_cos();
+        let orientation = [c, 0.0, 0.0, s];
         let mut z = 0.0;
         for _ in 0..=10_000 {
             p.reset();

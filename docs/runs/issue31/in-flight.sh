@@ -7,13 +7,22 @@
 #   in-flight.sh restore  copies in-flight/ back to /work/table1 and prints the command that
 #                         continues each run (`lp3 train --resume`, same binary and settings);
 #                         it refuses a copy without a checkpoint, and a binary other than the
-#                         frozen one.
+#                         row's (the frozen lp3-ae0e7ea; lp3-cd1df22 for quadruped-rwrl).
+# The quadruped row on dm_control's start (quadruped/) is closed: its stopped runs are not carried.
 set -euo pipefail
 here=/work/main/docs/runs/issue31; work=/work/table1
 frozen=e6fbda6bc929dcac6d4f4d07231f3f52158dbb49ec30fc77c121f01826f87c46
+upright=77af58c5b5940fb24cbf6e2da1e77956fde826595996b3a4521f2c12cfecda47
+# The binary of a row and its sha256.
+binary() {
+  case $1 in
+    quadruped-rwrl) echo "$work/bin/lp3-cd1df22 $upright" ;;
+    *) echo "$work/bin/lp3-ae0e7ea $frozen" ;;
+  esac
+}
 case "${1:-}" in
   save)
-    for run in "$work"/{cartpole,walker,quadruped}/*/; do
+    for run in "$work"/{cartpole,walker,quadruped-rwrl}/*/; do
       [ -d "$run" ] || continue
       row=$(basename "$(dirname "$run")"); name=$(basename "$run"); dst=$here/in-flight/$row/$name
       if [ -f "$run/summary.json" ]; then rm -rf "$dst"; continue; fi
@@ -25,12 +34,12 @@ case "${1:-}" in
       echo "saved $row/$name ($(($(wc -l < "$run/metrics.csv") - 1)) metrics rows)"
     done ;;
   restore)
-    bin=$work/bin/lp3-ae0e7ea
-    [ -x "$bin" ] || { echo "$bin missing: PROTOCOL.md says how it is rebuilt" >&2; exit 1; }
-    [ "$(sha256sum "$bin" | cut -d' ' -f1)" = "$frozen" ] || { echo "$bin is not the frozen binary" >&2; exit 1; }
     for run in "$here"/in-flight/*/*/; do
       [ -d "$run" ] || continue
       row=$(basename "$(dirname "$run")"); name=$(basename "$run"); dst=$work/$row/$name
+      read -r bin sha <<< "$(binary "$row")"
+      [ -x "$bin" ] || { echo "$bin missing: PROTOCOL.md says how it is rebuilt" >&2; exit 1; }
+      [ "$(sha256sum "$bin" | cut -d' ' -f1)" = "$sha" ] || { echo "$bin is not the row's binary" >&2; exit 1; }
       [ -f "$run/checkpoint.bin" ] || { echo "$run has no checkpoint: not restored" >&2; continue; }
       [ -e "$dst" ] && { echo "$dst exists: left as it is"; continue; }
       mkdir -p "$dst" && cp "$run"/* "$dst/"

@@ -6,7 +6,10 @@
 //! the `dm-control` wheel ([`physics::suite_dir`]); nothing of them is copied here. Each domain
 //! module ports its task's initialization, observation (in dm_control's key order, flattened),
 //! reward, control timestep and substeps; `tests/suite_parity.rs` checks them against
-//! dm_control itself, step by step.
+//! dm_control itself, step by step. Where the Real-World-RL suite's task starts its episodes
+//! differently from dm_control's, the start is Real-World-RL's (the paper's tasks): only
+//! `quadruped-walk`, which starts upright at a random heading ([`quadruped`]);
+//! `tests/reset_distribution.rs` checks every start against its reference.
 //!
 //! Objectives: `task` is the suite's reward (in `[0, 1]` per step). A constraint objective is
 //! −1 in each step whose post-step state violates it and 0 otherwise (the Real-World-RL suite

@@ -333,7 +333,8 @@ fn a_measurement_dropped_on_every_attempt_ends_the_run() {
         ),
         "{stderr}"
     );
-    assert!(stderr.contains("the test env failed on purpose"), "{stderr}");
+    let last = stderr.split("the last:").nth(1).unwrap_or_default();
+    assert!(last.contains("the test env failed on purpose"), "{stderr}");
 }
 
 /// A remote `lp3 actor` builds the same env from the run's config (the `[gym.make]` keywords

@@ -96,7 +96,7 @@ fn train(steps: usize) -> Result {
             field("loop_env_steps"),
             field("actor_seconds"),
             field("learner_seconds"),
-            field("wall_seconds"),
+            field("episodes_seconds"),
             wall,
         ));
     }
@@ -105,16 +105,21 @@ fn train(steps: usize) -> Result {
         "{:<18} {:>10} {:>14} {:>16} {:>12} {:>14}",
         "task", "env steps", "env steps/s", "updates/s", "loop s", "command s"
     );
-    for (task, env_steps, actor_s, learner_s, _, wall) in rows {
+    for (task, env_steps, actor_s, learner_s, episodes_s, wall) in rows {
+        // A summary from before the episodes had a phase of their own has none: in the learner's.
+        let episodes_s = if episodes_s.is_nan() { 0.0 } else { episodes_s };
+        let loop_s = actor_s + learner_s + episodes_s;
         println!(
-            "{task:<18} {env_steps:>10.0} {:>14.0} {:>16.2} {:>12.1} {wall:>14.1}",
-            env_steps / (actor_s + learner_s),
+            "{task:<18} {env_steps:>10.0} {:>14.0} {:>16.2} {loop_s:>12.1} {wall:>14.1}",
+            env_steps / loop_s,
             steps as f64 / learner_s,
-            actor_s + learner_s
         );
     }
     println!("env steps/s: environment steps over the training loop's wall time; updates/s: over the learner phase;");
-    println!("loop s: both phases; command s: the whole `lp3 train` (build check, replay warm-up, export, evaluation)");
+    println!(
+        "loop s: acting, learning and the deterministic policy's episodes; command s: the whole `lp3 train` \
+         (build check, replay warm-up, export, evaluation)"
+    );
     Ok(())
 }
 

@@ -24,7 +24,10 @@ pub enum MeasureError {
     Env(#[from] EnvError),
     /// Worker faults dropped the measurement's episodes on every attempt (the task's
     /// `max_faults` attempts in a row).
-    #[error("the deterministic policy's episodes were dropped by a worker fault {attempts} times in a row; the last: {last}")]
+    #[error(
+        "the deterministic policy's episodes were dropped by a worker fault {attempts} times in a row; \
+         the last: {last}"
+    )]
     Dropped {
         /// Attempts made.
         attempts: usize,
@@ -53,9 +56,10 @@ impl EpisodeEnvs {
 
     /// The undiscounted return per objective of the deterministic policy at each of `prefs`,
     /// averaged over `episodes` episodes with seeds `first_seed`, `first_seed + 1`, … (the same
-    /// seeds for every preference). A worker fault drops the episodes in progress, and the
-    /// measurement starts over on a fresh worker, so the result does not depend on a fault;
-    /// after the task's `max_faults` attempts in a row it fails.
+    /// seeds for every preference). A worker fault in a step drops the episodes in progress,
+    /// and the measurement starts over on a fresh worker, so the result does not depend on a
+    /// fault; after the task's `max_faults` attempts in a row it fails. A fault in a reset ends
+    /// the run, as it does in the actors.
     pub fn deterministic_returns(
         &mut self,
         learner: &Learner,
@@ -115,16 +119,21 @@ impl EpisodeEnvs {
                 Stepped::Steps(steps) => steps,
                 Stepped::Dropped(fault) => return Ok(Err(fault)),
             };
+            let mut ended = Vec::new();
             for (i, step) in steps.into_iter().enumerate() {
-                let ended = step.terminated || step.truncated;
+                if step.terminated || step.truncated {
+                    ended.push(i);
+                }
                 if running[i] {
                     rewards[i].push(step.rewards);
-                    running[i] = !ended;
+                    running[i] = !(step.terminated || step.truncated);
                     obs[i] = step.obs;
                 }
-                // An environment whose episode is over is stepped on with the others, unread,
-                // after a reset: no environment is stepped past an episode's end.
-                if ended {
+            }
+            // An environment whose episode is over is stepped on with the others, unread, after
+            // a reset, while some episode still runs: none is stepped past an episode's end.
+            if running.contains(&true) {
+                for i in ended {
                     self.envs.reset(i, seed(i))?;
                 }
             }
@@ -156,6 +165,64 @@ fn mean_returns(rewards: &[EpisodeRewards], prefs: usize, episodes: usize) -> Ve
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::{Algorithm, TrainConfig};
+    use crate::learner::LearnerConfig;
+    use crate::problem::Problem;
+
+    /// The episodes one after the other on one environment, as the measurement ran before it
+    /// stepped them together: the reference.
+    fn one_by_one(
+        learner: &Learner,
+        task: &TaskSpec,
+        pref: &DrawnPreference,
+        episodes: usize,
+        seed: u64,
+    ) -> Vec<f32> {
+        let mut env = task.make().unwrap();
+        let mut totals = vec![0.0f64; learner.spec().objectives.len()];
+        for e in 0..episodes {
+            let mut obs = env.reset(seed + e as u64).unwrap();
+            loop {
+                let step = env
+                    .step(&learner.act_mean(&[obs.as_slice()], std::slice::from_ref(pref)))
+                    .unwrap();
+                for (t, r) in totals.iter_mut().zip(&step.rewards) {
+                    *t += *r as f64;
+                }
+                obs = step.obs;
+                if step.terminated || step.truncated {
+                    break;
+                }
+            }
+        }
+        totals.iter().map(|t| (t / episodes as f64) as f32).collect()
+    }
+
+    /// Every support point's episodes stepped together give, bit for bit, what each point's
+    /// episodes one after the other give (environment p · episodes + e runs episode e at point p).
+    #[test]
+    fn episodes_stepped_together_give_each_points_own_returns() {
+        let mut cfg = TrainConfig::for_task("toy-fonseca-fleming", Algorithm::MoMpoD);
+        cfg.constraints = vec!["r2>=-0.7".into()];
+        let task = TaskSpec::named(&cfg.task);
+        let spec = task.make().unwrap().spec().clone();
+        let problem = Problem::new(&spec, &["r2>=-0.7".parse().unwrap()], cfg.gamma).unwrap();
+        let learner = Learner::new(&LearnerConfig::of(&cfg), spec, problem);
+        let prefs = learner.fitness_preferences();
+        assert!(prefs.len() > 1, "several points to tell apart");
+        let mut envs = EpisodeEnvs::new(&task, prefs.len() * 3).unwrap();
+        let together = envs.deterministic_returns(&learner, &prefs, 3, 17).unwrap();
+        let reference: Vec<Vec<f32>> = prefs
+            .iter()
+            .map(|p| one_by_one(&learner, &task, p, 3, 17))
+            .collect();
+        assert_eq!(together, reference);
+        assert_ne!(
+            together[0],
+            together[prefs.len() - 1],
+            "the points' policies differ"
+        );
+    }
 
     /// Preference p's episodes are rows p·E … p·E + E − 1, summed in order and averaged.
     #[test]

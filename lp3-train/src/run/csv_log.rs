@@ -16,20 +16,27 @@ pub struct CsvLog {
 impl CsvLog {
     /// Opens `path` for appending. A fresh file (no `resume_at`, or no file to resume) gets
     /// `header`; a resumed one (`resume_at`: the checkpoint's learner step) keeps its rows
-    /// whose first column is at most that step, and is refused if its header is not `header`.
+    /// whose first column is at most that step. A resumed file written before a column was
+    /// added (its columns all among `header`'s) gets `header`, its rows an empty cell in each
+    /// new column; one with a column `header` lacks is refused.
     pub fn open(path: &Path, header: Vec<String>, resume_at: Option<usize>) -> std::io::Result<Self> {
         let columns = header.len();
         let header = header.join(",");
         let fresh = resume_at.is_none() || !path.exists();
         if let (false, Some(kept)) = (fresh, resume_at) {
-            let text = std::fs::read_to_string(path)?;
-            if text.lines().next() != Some(header.as_str()) {
-                return Err(std::io::Error::new(
-                    std::io::ErrorKind::InvalidData,
-                    "its columns differ from this run's (its config.toml edited, or metrics.csv resumed with or without --broker unlike before?)",
-                ));
-            }
-            std::fs::write(path, rows_up_to(&text, kept))?;
+            let text = rows_up_to(&std::fs::read_to_string(path)?, kept);
+            let text = if text.lines().next() == Some(header.as_str()) {
+                text
+            } else {
+                with_header(&text, &header).ok_or_else(|| {
+                    std::io::Error::new(
+                        std::io::ErrorKind::InvalidData,
+                        "it has a column this run does not write (its config.toml edited, or metrics.csv \
+                         resumed with or without --broker unlike before?)",
+                    )
+                })?
+            };
+            std::fs::write(path, text)?;
         }
         let mut file = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
         if fresh {
@@ -75,6 +82,31 @@ fn rows_up_to(text: &str, steps: usize) -> String {
         }
     }
     kept
+}
+
+/// `text`'s rows under `header`: each row's values by column name, an empty cell in a column
+/// `text` lacks; `None` if `text` has a column `header` lacks.
+fn with_header(text: &str, header: &str) -> Option<String> {
+    let mut lines = text.lines();
+    let old: Vec<&str> = lines.next()?.split(',').collect();
+    let from: Vec<Option<usize>> = header
+        .split(',')
+        .map(|c| old.iter().position(|o| *o == c))
+        .collect();
+    if from.iter().flatten().count() != old.len() {
+        return None;
+    }
+    let mut out = format!("{header}\n");
+    for line in lines {
+        let cells: Vec<&str> = line.split(',').collect();
+        let row: Vec<&str> = from
+            .iter()
+            .map(|i| i.and_then(|i| cells.get(i).copied()).unwrap_or(""))
+            .collect();
+        out.push_str(&row.join(","));
+        out.push('\n');
+    }
+    Some(out)
 }
 
 #[cfg(test)]
@@ -144,6 +176,22 @@ mod tests {
             .expect("other columns");
         assert_eq!(e.kind(), std::io::ErrorKind::InvalidData);
         assert_eq!(std::fs::read_to_string(&path).unwrap(), text);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A log written before a column was added (here `a`, between two it had) is resumed
+    /// under the new header: its kept rows get an empty cell there.
+    #[test]
+    fn a_resumed_log_from_before_a_new_column_gets_it_empty() {
+        let dir = dir("new-column");
+        let path = dir.join("log.csv");
+        std::fs::write(&path, "steps,b\n10,2\n20,4\n30,6\n").unwrap();
+        let mut log = CsvLog::open(&path, header(), Some(20)).unwrap();
+        log.write(&row(&["30", "7", "8"])).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            "steps,a,b\n10,,2\n20,,4\n30,7,8\n"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -1,7 +1,7 @@
 //! The environments one actor steps together: copies of a compiled task stepped one after the
 //! other, or the environments of a `gym:` task's worker process stepped in one message.
 
-use crate::gym::{BatchStep, GymBatch};
+use crate::gym::{BatchReset, BatchStep, GymBatch};
 use crate::{Env, EnvError, EnvSpec, Selected, Step, TaskSpec};
 
 /// What stepping every environment gave.
@@ -12,6 +12,16 @@ pub enum Stepped {
     /// The worker failed and was replaced: every episode in progress is dropped (nothing of the
     /// failed step is returned); reset each environment before stepping again. The string says
     /// what failed.
+    Dropped(String),
+}
+
+/// What resetting one environment gave.
+#[derive(Debug)]
+pub enum Reset {
+    /// Its first observation.
+    Obs(Vec<f32>),
+    /// The worker failed in the reset and was replaced: every episode in progress is dropped;
+    /// reset each environment before stepping again. The string says what failed.
     Dropped(String),
 }
 
@@ -88,10 +98,13 @@ impl Envs {
     }
 
     /// Resets environment `i` with `seed`.
-    pub fn reset(&mut self, i: usize, seed: u64) -> Result<Vec<f32>, EnvError> {
+    pub fn reset(&mut self, i: usize, seed: u64) -> Result<Reset, EnvError> {
         match &mut self.inner {
-            Inner::Local(envs) => envs[i].reset(seed),
-            Inner::Gym(g) => g.batch.reset(i, seed),
+            Inner::Local(envs) => envs[i].reset(seed).map(Reset::Obs),
+            Inner::Gym(g) => Ok(match g.batch.reset(i, seed)? {
+                BatchReset::Reset(obs) => Reset::Obs(obs),
+                BatchReset::Restarted(fault) => Reset::Dropped(fault.to_string()),
+            }),
         }
     }
 

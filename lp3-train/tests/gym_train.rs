@@ -337,6 +337,47 @@ fn a_measurement_dropped_on_every_attempt_ends_the_run() {
     assert!(last.contains("the test env failed on purpose"), "{stderr}");
 }
 
+/// A worker fault inside `reset` (here the 3rd reset of an env, mid-run, once) restarts the
+/// worker as a fault in a step does, with the episodes in progress dropped, and the run goes
+/// on: on the learner's thread (`actors = 0`) and on an actor thread.
+#[test]
+fn a_run_trains_through_a_worker_that_fails_in_a_reset() {
+    for actors in [0, 1] {
+        let dir = tmp(&format!("reset-fault-{actors}"));
+        write_module(&dir);
+        let once = dir.join("fault-fired");
+        let cfg = dir.join("reset-fault.toml");
+        std::fs::write(
+            &cfg,
+            format!(
+                "task = \"gym:lp3_test_envs:Walk-v0\"\nalgo = \"mo-mpo\"\nconstraints = [\"-info:speed_cost>=-2.5\"]\n\
+                 steps = 600\nactors = {actors}\nenv_steps_per_update = 2\nseed = 5\nreplay_min = 200\neval_every = 0\n\
+                 eval_episodes = 2\nbatch = 64\npolicy_hidden = [16]\ncritic_hidden = [16]\n\
+                 [gym.make]\nfault = \"reset\"\nat = 3\nonce = {:?}\n",
+                once.to_str().unwrap()
+            ),
+        )
+        .unwrap();
+        let run = dir.join("run");
+        let out = train(&dir, &cfg, &run, &[]).output().unwrap();
+        let (_, stderr) = finish(out, &format!("lp3 train (actors = {actors})"));
+        assert!(
+            once.exists(),
+            "actors = {actors}: the fault did not fire: {stderr}"
+        );
+        assert!(
+            stderr.contains("worker fault 1 of 3 in a row, restarting the worker"),
+            "{stderr}"
+        );
+        assert!(
+            stderr.contains("the test env's reset failed on purpose"),
+            "{stderr}"
+        );
+        assert_eq!(stderr.matches("worker fault").count(), 1, "{stderr}");
+        assert_eq!(summary(&run)["learner_steps"], 600);
+    }
+}
+
 /// A remote `lp3 actor` builds the same env from the run's config (the `[gym.make]` keywords
 /// travel with it) and feeds the learner through the broker.
 #[test]

@@ -25,8 +25,9 @@
 //!
 //! Faults (a worker that raises, returns a non-finite value or a wrong shape, hangs past
 //! `step_timeout_s`, or dies) are reported with the env's own traceback. A [`GymBatch`] restarts
-//! its worker and drops the episodes in progress (no transition of the broken step is returned);
-//! after `max_faults` faults in a row it stops with [`GymError::TooManyFaults`].
+//! its worker, in a step or a reset, and drops the episodes in progress (no transition of the
+//! broken step is returned); after `max_faults` faults in a row (a successful step ends a row)
+//! it stops with [`GymError::TooManyFaults`].
 
 mod worker;
 
@@ -327,6 +328,16 @@ pub enum BatchStep {
     Restarted(Fault),
 }
 
+/// The result of resetting one environment of a batch.
+#[derive(Debug)]
+pub enum BatchReset {
+    /// The environment's first observation.
+    Reset(Vec<f32>),
+    /// The worker failed in the reset and was restarted: every episode in progress is dropped
+    /// (reset each environment before stepping again).
+    Restarted(Fault),
+}
+
 /// Time a worker spent inside `env.step` ([`GymBatch::env_time`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EnvTime {
@@ -412,17 +423,17 @@ impl GymBatch {
         })
     }
 
-    /// Resets environment `i` with `seed`.
-    pub fn reset(&mut self, i: usize, seed: u64) -> Result<Vec<f32>, EnvError> {
+    /// Resets environment `i` with `seed`. A worker fault restarts the worker
+    /// ([`BatchReset::Restarted`]) until `max_faults` come in a row, as in [`GymBatch::step`].
+    pub fn reset(&mut self, i: usize, seed: u64) -> Result<BatchReset, EnvError> {
         let mut message = vec![b'R'];
         message.extend((i as u32).to_le_bytes());
         message.extend(seed.to_le_bytes());
         let d = self.spec.obs_dim;
-        let body = self
-            .worker
-            .request(&message, b'O', 4 * d)
-            .map_err(|f| self.error(GymError::Fault(f)))?;
-        Ok(floats(&body))
+        match self.worker.request(&message, b'O', 4 * d) {
+            Ok(body) => Ok(BatchReset::Reset(floats(&body))),
+            Err(fault) => self.restart(fault).map(BatchReset::Restarted),
+        }
     }
 
     /// Steps every environment (`actions`, one per environment, are checked and clipped to the
@@ -519,7 +530,10 @@ impl crate::Env for GymEnv {
     }
 
     fn reset(&mut self, seed: u64) -> Result<Vec<f32>, EnvError> {
-        self.batch.reset(0, seed)
+        match self.batch.reset(0, seed)? {
+            BatchReset::Reset(obs) => Ok(obs),
+            BatchReset::Restarted(fault) => Err(self.batch.error(GymError::Fault(fault))),
+        }
     }
 
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {

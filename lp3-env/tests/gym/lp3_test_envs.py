@@ -15,19 +15,27 @@ class Walk(gym.Env):
     is drawn from the seed. With a `fault`, step `at` of an episode reset with a seed of at
     least 1 fails (lp3's probe of the reward bounds resets with seed 0 and without seeds, so it
     never meets the fault); with `once` (a path) only while that file does not exist, which the
-    fault creates. With `strict`, a step past the episode's end raises."""
+    fault creates. `fault="reset"` raises in the `at`-th such reset of the env instead. With
+    `strict`, a step past the episode's end raises."""
 
     def __init__(self, goal=None, fault="none", at=0, fault_seed=None, short=False, strict=False, once=None):
         self.observation_space = spaces.Box(-np.inf, np.inf, (2,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.goal, self.fault, self.at, self.fault_seed = goal, fault, at, fault_seed
         self.short, self.strict, self.once = short, strict, once
-        self.steps, self.armed, self.length, self.ended = 0, False, None, False
+        self.steps, self.armed, self.length, self.ended, self.resets = 0, False, None, False, 0
 
     def reset(self, seed=None, options=None):
         super().reset(seed=seed)
         wanted = self.fault_seed is None or seed == self.fault_seed
         self.steps, self.armed = 0, seed is not None and seed >= 1 and wanted
+        if self.fault == "reset" and self.armed:
+            self.resets += 1
+            fired = self.once is not None and os.path.exists(self.once)
+            if self.resets == self.at and not fired:
+                if self.once is not None:
+                    open(self.once, "w").close()
+                raise RuntimeError("the test env's reset failed on purpose")
         self.length = 1 + seed % 4 if self.short and seed is not None else None
         self.ended = False
         self.x = float(self.np_random.uniform(-0.1, 0.1))
@@ -39,7 +47,7 @@ class Walk(gym.Env):
         self.steps += 1
         if self.once is not None and self.armed and os.path.exists(self.once):
             self.armed = False
-        if self.armed and self.steps == self.at:
+        if self.armed and self.steps == self.at and self.fault != "reset":
             if self.once is not None:
                 open(self.once, "w").close()
             if self.fault == "raise":

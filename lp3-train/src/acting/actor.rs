@@ -1,7 +1,7 @@
 //! The actor: steps a set of environments with the online policy, one preference per episode
 //! drawn from p(ε), and feeds n-step transitions into the replay buffer.
 
-use crate::env::batch::{Envs, Stepped};
+use crate::env::batch::{Envs, Reset, Stepped};
 use crate::env::{EnvError, Step, TaskSpec};
 use crate::learner::preference::DrawnPreference;
 use crate::learner::Learner;
@@ -99,17 +99,36 @@ impl Actor {
             dropped_episodes: 0,
             envs,
         };
-        for i in 0..count {
-            let o = actor.reset(i)?;
+        for o in actor.reset_all()? {
             actor.episodes.push(EpisodeState::new(o, n_step, gamma, k));
             actor.prefs.push(learner.draw_preference());
         }
         Ok(actor)
     }
 
-    fn reset(&mut self, i: usize) -> Result<Vec<f32>, EnvError> {
+    /// Resets environment `i` with the next seed: `None` if the worker failed and was
+    /// replaced (every episode in progress dropped).
+    fn reset(&mut self, i: usize) -> Result<Option<Vec<f32>>, EnvError> {
         self.next_seed += 1;
-        self.envs.reset(i, self.next_seed)
+        Ok(match self.envs.reset(i, self.next_seed)? {
+            Reset::Obs(obs) => Some(obs),
+            Reset::Dropped(_) => None,
+        })
+    }
+
+    /// Every environment's first observation, all of them reset again after a worker fault
+    /// in a reset (the worker's limit of faults in a row ends it).
+    fn reset_all(&mut self) -> Result<Vec<Vec<f32>>, EnvError> {
+        'all: loop {
+            let mut first = Vec::with_capacity(self.envs.len());
+            for i in 0..self.envs.len() {
+                match self.reset(i)? {
+                    Some(o) => first.push(o),
+                    None => continue 'all,
+                }
+            }
+            return Ok(first);
+        }
     }
 
     /// One step of every environment; completed transitions go into `replay`. When a `gym:`
@@ -126,18 +145,26 @@ impl Actor {
                 return self.restart(self.next_seed, learner);
             }
         };
+        let mut ended = Vec::new();
         for (i, (action, step)) in actions.into_iter().zip(steps).enumerate() {
             self.env_steps += 1;
-            let (transitions, ended) = self.episodes[i].record(action, step);
+            let (transitions, done) = self.episodes[i].record(action, step);
             for t in transitions {
                 replay.insert(t);
             }
-            if let Some(r) = ended {
+            if let Some(r) = done {
                 self.finished.push(r);
-                let o = self.reset(i)?;
-                self.episodes[i].begin(o);
-                self.prefs[i] = learner.draw_preference();
+                ended.push(i);
             }
+        }
+        for &i in &ended {
+            let Some(o) = self.reset(i)? else {
+                // The worker was replaced: the episodes in progress went with it.
+                self.dropped_episodes += (self.envs.len() - ended.len()) as u64;
+                return self.restart(self.next_seed, learner);
+            };
+            self.episodes[i].begin(o);
+            self.prefs[i] = learner.draw_preference();
         }
         Ok(())
     }
@@ -151,8 +178,7 @@ impl Actor {
     /// from a checkpoint).
     pub fn restart(&mut self, seed_counter: u64, learner: &mut Learner) -> Result<(), EnvError> {
         self.next_seed = seed_counter;
-        for i in 0..self.envs.len() {
-            let o = self.reset(i)?;
+        for (i, o) in self.reset_all()?.into_iter().enumerate() {
             self.episodes[i].begin(o);
             self.prefs[i] = learner.draw_preference();
         }

@@ -6,7 +6,7 @@
 //! environment each: a `gym:` task's in one worker, one message per step for all of them, where
 //! one environment at a time would pay the pipe's round trip per environment step.
 
-use crate::env::batch::{Envs, Stepped};
+use crate::env::batch::{Envs, Reset, Stepped};
 use crate::env::{EnvError, TaskSpec};
 use crate::learner::preference::DrawnPreference;
 use crate::learner::Learner;
@@ -56,10 +56,9 @@ impl EpisodeEnvs {
 
     /// The undiscounted return per objective of the deterministic policy at each of `prefs`,
     /// averaged over `episodes` episodes with seeds `first_seed`, `first_seed + 1`, … (the same
-    /// seeds for every preference). A worker fault in a step drops the episodes in progress,
-    /// and the measurement starts over on a fresh worker, so the result does not depend on a
-    /// fault; after the task's `max_faults` attempts in a row it fails. A fault in a reset ends
-    /// the run, as it does in the actors.
+    /// seeds for every preference). A worker fault (in a step or a reset) drops the episodes
+    /// in progress, and the measurement starts over on a fresh worker, so the result does not
+    /// depend on a fault; after the task's `max_faults` attempts in a row it fails.
     pub fn deterministic_returns(
         &mut self,
         learner: &Learner,
@@ -93,9 +92,13 @@ impl EpisodeEnvs {
     ) -> Result<Result<Vec<EpisodeRewards>, String>, EnvError> {
         let n = prefs.len() * episodes;
         let seed = |i: usize| first_seed + (i % episodes) as u64;
-        let mut obs = (0..n)
-            .map(|i| self.envs.reset(i, seed(i)))
-            .collect::<Result<Vec<_>, _>>()?;
+        let mut obs = Vec::with_capacity(n);
+        for i in 0..n {
+            match self.envs.reset(i, seed(i))? {
+                Reset::Obs(o) => obs.push(o),
+                Reset::Dropped(fault) => return Ok(Err(fault)),
+            }
+        }
         let spec = self.envs.spec();
         let idle: Vec<f32> = spec
             .action_low
@@ -134,7 +137,9 @@ impl EpisodeEnvs {
             // a reset, while some episode still runs: none is stepped past an episode's end.
             if running.contains(&true) {
                 for i in ended {
-                    self.envs.reset(i, seed(i))?;
+                    if let Reset::Dropped(fault) = self.envs.reset(i, seed(i))? {
+                        return Ok(Err(fault));
+                    }
                 }
             }
         }

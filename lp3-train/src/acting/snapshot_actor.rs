@@ -4,7 +4,7 @@
 //! ([`crate::run::remote_actor`]) both act through it.
 
 use crate::acting::actor::EpisodeState;
-use crate::env::batch::{Envs, Stepped};
+use crate::env::batch::{Envs, Reset, Stepped};
 use crate::env::{EnvError, EnvSpec};
 use crate::learner::preference::draw_index;
 use crate::replay::Transition;
@@ -60,10 +60,15 @@ impl SnapshotActor {
         let spec = envs.spec().clone();
         let mut next_seed = seed;
         let mut episodes = Vec::with_capacity(envs.len());
-        for i in 0..envs.len() {
+        while episodes.len() < envs.len() {
             next_seed += 1;
-            let obs = envs.reset(i, next_seed)?;
-            episodes.push(EpisodeState::new(obs, n_step, gamma, spec.objectives.len()));
+            match envs.reset(episodes.len(), next_seed)? {
+                Reset::Obs(obs) => {
+                    episodes.push(EpisodeState::new(obs, n_step, gamma, spec.objectives.len()))
+                }
+                // The worker was replaced: every environment is reset again.
+                Reset::Dropped(_) => episodes.clear(),
+            }
         }
         Ok(SnapshotActor {
             envs,
@@ -121,21 +126,41 @@ impl SnapshotActor {
             Stepped::Steps(steps) => steps,
             Stepped::Dropped(_) => {
                 self.dropped_episodes += self.envs.len() as u64;
-                for i in 0..self.envs.len() {
-                    self.begin_episode(policy, i)?;
-                }
+                self.begin_all(policy)?;
                 return Ok(0);
             }
         };
+        let mut ended = Vec::new();
         for (i, (action, step)) in actions.into_iter().zip(steps).enumerate() {
-            let (transitions, ended) = self.episodes[i].record(action, step);
+            let (transitions, done) = self.episodes[i].record(action, step);
             out.extend(transitions);
-            if let Some(r) = ended {
+            if let Some(r) = done {
                 finished.push(r);
-                self.begin_episode(policy, i)?;
+                ended.push(i);
+            }
+        }
+        for &i in &ended {
+            if !self.begin_episode(policy, i)? {
+                // The worker was replaced: the episodes in progress went with it.
+                self.dropped_episodes += (self.envs.len() - ended.len()) as u64;
+                self.begin_all(policy)?;
+                break;
             }
         }
         Ok(self.envs.len() as u64)
+    }
+
+    /// Starts every environment's next episode, all of them again after a worker fault in a
+    /// reset (the worker's limit of faults in a row ends it).
+    fn begin_all(&mut self, policy: &Policy<'_>) -> Result<(), SnapshotActorError> {
+        'all: loop {
+            for i in 0..self.envs.len() {
+                if !self.begin_episode(policy, i)? {
+                    continue 'all;
+                }
+            }
+            return Ok(());
+        }
     }
 
     /// An action for environment `i`, sampled from the policy's Gaussian and clipped.
@@ -160,12 +185,15 @@ impl SnapshotActor {
             .collect())
     }
 
-    /// Starts environment `i`'s next episode, with its next seed and a new ε.
-    fn begin_episode(&mut self, policy: &Policy<'_>, i: usize) -> Result<(), SnapshotActorError> {
+    /// Starts environment `i`'s next episode, with its next seed and a new ε; false if the
+    /// worker failed in the reset and was replaced (every episode in progress dropped).
+    fn begin_episode(&mut self, policy: &Policy<'_>, i: usize) -> Result<bool, SnapshotActorError> {
         self.next_seed += 1;
-        let obs = self.envs.reset(i, self.next_seed)?;
+        let Reset::Obs(obs) = self.envs.reset(i, self.next_seed)? else {
+            return Ok(false);
+        };
         self.episodes[i].begin(obs);
         self.prefs[i] = draw_preference(policy, self.explore, &mut self.rng);
-        Ok(())
+        Ok(true)
     }
 }

@@ -16,10 +16,19 @@ pub struct CsvLog {
 impl CsvLog {
     /// Opens `path` for appending. A fresh file (no `resume_at`, or no file to resume) gets
     /// `header`; a resumed one (`resume_at`: the checkpoint's learner step) keeps its rows
-    /// whose first column is at most that step. A resumed file written before a column was
-    /// added (its columns all among `header`'s) gets `header`, its rows an empty cell in each
-    /// new column; one with a column `header` lacks is refused.
+    /// whose first column is at most that step, and is refused if its header is not `header`.
     pub fn open(path: &Path, header: Vec<String>, resume_at: Option<usize>) -> std::io::Result<Self> {
+        CsvLog::open_upgrading(path, header, resume_at, &[])
+    }
+
+    /// [`CsvLog::open`], where a resumed file may also lack the columns `added` (columns
+    /// introduced after it was written): it gets `header`, its rows an empty cell in each.
+    pub fn open_upgrading(
+        path: &Path,
+        header: Vec<String>,
+        resume_at: Option<usize>,
+        added: &[&str],
+    ) -> std::io::Result<Self> {
         let columns = header.len();
         let header = header.join(",");
         let fresh = resume_at.is_none() || !path.exists();
@@ -28,10 +37,10 @@ impl CsvLog {
             let text = if text.lines().next() == Some(header.as_str()) {
                 text
             } else {
-                with_header(&text, &header).ok_or_else(|| {
+                with_header(&text, &header, added).ok_or_else(|| {
                     std::io::Error::new(
                         std::io::ErrorKind::InvalidData,
-                        "it has a column this run does not write (its config.toml edited, or metrics.csv \
+                        "its columns differ from this run's (its config.toml edited, or metrics.csv \
                          resumed with or without --broker unlike before?)",
                     )
                 })?
@@ -85,15 +94,18 @@ fn rows_up_to(text: &str, steps: usize) -> String {
 }
 
 /// `text`'s rows under `header`: each row's values by column name, an empty cell in a column
-/// `text` lacks; `None` if `text` has a column `header` lacks.
-fn with_header(text: &str, header: &str) -> Option<String> {
+/// of `added` that `text` lacks; `None` if `text` lacks another of `header`'s columns or has
+/// one `header` lacks.
+fn with_header(text: &str, header: &str, added: &[&str]) -> Option<String> {
     let mut lines = text.lines();
     let old: Vec<&str> = lines.next()?.split(',').collect();
-    let from: Vec<Option<usize>> = header
-        .split(',')
-        .map(|c| old.iter().position(|o| *o == c))
-        .collect();
-    if from.iter().flatten().count() != old.len() {
+    let new: Vec<&str> = header.split(',').collect();
+    let from: Vec<Option<usize>> = new.iter().map(|c| old.iter().position(|o| o == c)).collect();
+    let lacks_other = new
+        .iter()
+        .zip(&from)
+        .any(|(c, i)| i.is_none() && !added.contains(c));
+    if lacks_other || from.iter().flatten().count() != old.len() {
         return None;
     }
     let mut out = format!("{header}\n");
@@ -186,7 +198,11 @@ mod tests {
         let dir = dir("new-column");
         let path = dir.join("log.csv");
         std::fs::write(&path, "steps,b\n10,2\n20,4\n30,6\n").unwrap();
-        let mut log = CsvLog::open(&path, header(), Some(20)).unwrap();
+        let e = CsvLog::open(&path, header(), Some(20))
+            .err()
+            .expect("`a` is not a column added");
+        assert_eq!(e.kind(), std::io::ErrorKind::InvalidData);
+        let mut log = CsvLog::open_upgrading(&path, header(), Some(20), &["a"]).unwrap();
         log.write(&row(&["30", "7", "8"])).unwrap();
         assert_eq!(
             std::fs::read_to_string(&path).unwrap(),

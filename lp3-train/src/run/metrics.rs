@@ -7,6 +7,10 @@ use crate::run::csv_log::CsvLog;
 use crate::run::tensorboard::EventFile;
 use std::path::Path;
 
+/// Columns added after runs were written: a resumed run's older `metrics.csv` gets them, empty
+/// in its rows so far.
+const ADDED_COLUMNS: [&str; 1] = ["time/episodes_ms"];
+
 /// Seconds spent in each part of the training loop.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PhaseTimes {
@@ -218,7 +222,7 @@ impl MetricsLog {
             ..MetricsRow::default()
         };
         let header: Vec<String> = blank.cells(&objectives).into_iter().map(|c| c.0).collect();
-        let log = CsvLog::open(path, header.clone(), resume_at)?;
+        let log = CsvLog::open_upgrading(path, header.clone(), resume_at, &ADDED_COLUMNS)?;
         let dir = path.parent().unwrap_or(Path::new("."));
         let mut events = EventFile::create(dir, &crate::run::hostname())?;
         for line in std::fs::read_to_string(path)?.lines().skip(1) {
@@ -337,6 +341,30 @@ mod tests {
             }
         }
         assert!(widths[0] > widths[1], "the broker adds columns: {widths:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A run written before `time/episodes_ms` existed resumes: its rows get an empty cell.
+    #[test]
+    fn a_resumed_log_from_before_the_episodes_column_gets_it() {
+        let dir = std::env::temp_dir().join(format!("lp3-metrics-old-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("metrics.csv");
+        let objectives = vec!["task".to_owned()];
+        let header: Vec<String> = MetricsRow::default()
+            .cells(&objectives)
+            .into_iter()
+            .map(|c| c.0)
+            .collect();
+        assert_eq!(header.last().map(String::as_str), Some("time/episodes_ms"));
+        let old = &header[..header.len() - 1];
+        let row: Vec<String> = (0..old.len()).map(|i| i.to_string()).collect();
+        std::fs::write(&path, format!("{}\n{}\n", old.join(","), row.join(","))).unwrap();
+        MetricsLog::open(&path, objectives, &[], Extras::default(), Some(20)).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            format!("{}\n{},\n", header.join(","), row.join(","))
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -21,7 +21,7 @@
 //! each configuration is timed 5 times in turn with its peer; the best of each rate counts,
 //! and the median of the 5 runs' overheads).
 
-use lp3_env::batch::{Envs, Stepped};
+use lp3_env::batch::{Envs, Reset, Stepped};
 use lp3_env::TaskSpec;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -84,7 +84,9 @@ fn bridge(envs: usize, batches: usize) -> Bridged {
     let mut pool = Envs::make(&task, envs).unwrap();
     let spec = pool.spec().clone();
     for i in 0..envs {
-        pool.reset(i, i as u64).unwrap();
+        let Reset::Obs(_) = pool.reset(i, i as u64).unwrap() else {
+            panic!("the worker failed");
+        };
     }
     let mut rng = StdRng::seed_from_u64(1);
     let mut seed = envs as u64;
@@ -106,7 +108,9 @@ fn bridge(envs: usize, batches: usize) -> Bridged {
         for (i, s) in steps.iter().enumerate() {
             if s.terminated || s.truncated {
                 seed += 1;
-                pool.reset(i, seed).unwrap();
+                let Reset::Obs(_) = pool.reset(i, seed).unwrap() else {
+                    panic!("the worker failed");
+                };
             }
         }
     }

@@ -270,6 +270,7 @@ fn run_actor(
             if !shared.limiter.await_insert(n, Duration::from_millis(100)) {
                 continue;
             }
+            let dropped_before = actor.dropped_episodes;
             let stepped = actor
                 .step(&policy, &mut batch, &mut finished)
                 .map_err(|e| e.to_string())?;
@@ -281,9 +282,10 @@ fn run_actor(
                     .append(&mut finished);
             }
             shared.env_steps.fetch_add(stepped, Ordering::Relaxed);
-            if stepped == 0 {
-                shared.dropped_episodes.fetch_add(n, Ordering::Relaxed);
-            }
+            // Episodes a worker fault dropped, in a step or in a reset.
+            shared
+                .dropped_episodes
+                .fetch_add(actor.dropped_episodes - dropped_before, Ordering::Relaxed);
             let count = batch.len() as u64;
             {
                 let mut replay = shared.replay.lock().expect("replay lock");

@@ -16,7 +16,8 @@ pub struct CsvLog {
 impl CsvLog {
     /// Opens `path` for appending. A fresh file (no `resume_at`, or no file to resume) gets
     /// `header`; a resumed one (`resume_at`: the checkpoint's learner step) keeps its rows
-    /// whose first column is at most that step, and is refused if its header is not `header`.
+    /// whose first column is at most that step, and is refused if its columns are not
+    /// `header`'s (in another order, they are put in `header`'s).
     pub fn open(path: &Path, header: Vec<String>, resume_at: Option<usize>) -> std::io::Result<Self> {
         CsvLog::open_upgrading(path, header, resume_at, &[])
     }

@@ -271,6 +271,7 @@ fn write_scalars(events: &mut EventFile, names: &[String], values: &[&str]) -> s
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::PathBuf;
 
     #[test]
     fn the_header_and_a_row_have_the_same_columns() {
@@ -344,18 +345,24 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
     }
 
-    /// A run written before `time/episodes_ms` existed resumes: its rows get an empty cell.
-    #[test]
-    fn a_resumed_log_from_before_the_episodes_column_gets_it() {
-        let dir = std::env::temp_dir().join(format!("lp3-metrics-old-{}", std::process::id()));
+    /// A fresh directory named for `test`, its `metrics.csv` path, objectives `[task]` and
+    /// the header a run with them writes.
+    fn resume_fixture(test: &str) -> (PathBuf, PathBuf, Vec<String>, Vec<String>) {
+        let dir = std::env::temp_dir().join(format!("lp3-metrics-{test}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("metrics.csv");
         let objectives = vec!["task".to_owned()];
-        let header: Vec<String> = MetricsRow::default()
+        let header = MetricsRow::default()
             .cells(&objectives)
             .into_iter()
             .map(|c| c.0)
             .collect();
+        (dir.clone(), dir.join("metrics.csv"), objectives, header)
+    }
+
+    /// A run written before `time/episodes_ms` existed resumes: its rows get an empty cell.
+    #[test]
+    fn a_resumed_log_from_before_the_episodes_column_gets_it() {
+        let (dir, path, objectives, header) = resume_fixture("old");
         assert_eq!(header.last().map(String::as_str), Some("time/episodes_ms"));
         let old = &header[..header.len() - 1];
         let row: Vec<String> = (0..old.len()).map(|i| i.to_string()).collect();
@@ -370,15 +377,7 @@ mod tests {
 
     #[test]
     fn a_resumed_log_keeps_the_rows_up_to_its_checkpoint() {
-        let dir = std::env::temp_dir().join(format!("lp3-metrics-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("metrics.csv");
-        let objectives = vec!["task".to_owned()];
-        let header: Vec<String> = MetricsRow::default()
-            .cells(&objectives)
-            .into_iter()
-            .map(|c| c.0)
-            .collect();
+        let (dir, path, objectives, header) = resume_fixture("kept");
         let header = header.join(",");
         std::fs::write(&path, format!("{header}\n10,a\n20,b\n30,c\n")).unwrap();
         MetricsLog::open(&path, objectives.clone(), &[], Extras::default(), Some(20)).unwrap();

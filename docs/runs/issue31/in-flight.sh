@@ -7,7 +7,8 @@
 #   in-flight.sh restore  copies in-flight/ back to /work/table1 and prints the command that
 #                         continues each run (`lp3 train --resume`, same binary and settings);
 #                         it refuses a copy without a checkpoint, and a binary other than the
-#                         row's (the frozen lp3-ae0e7ea; lp3-cd1df22 for quadruped-rwrl).
+#                         row's (the frozen lp3-ae0e7ea; lp3-cd1df22 for quadruped-rwrl,
+#                         humanoid and walker-run-mo).
 # The quadruped row on dm_control's start (quadruped/) is closed: its stopped runs are not carried.
 set -euo pipefail
 here=/work/main/docs/runs/issue31; work=/work/table1
@@ -16,13 +17,13 @@ upright=77af58c5b5940fb24cbf6e2da1e77956fde826595996b3a4521f2c12cfecda47
 # The binary of a row and its sha256.
 binary() {
   case $1 in
-    quadruped-rwrl) echo "$work/bin/lp3-cd1df22 $upright" ;;
+    quadruped-rwrl|humanoid|walker-run-mo) echo "$work/bin/lp3-cd1df22 $upright" ;;
     *) echo "$work/bin/lp3-ae0e7ea $frozen" ;;
   esac
 }
 case "${1:-}" in
   save)
-    for run in "$work"/{cartpole,walker,quadruped-rwrl}/*/; do
+    for run in "$work"/{cartpole,walker,quadruped-rwrl,humanoid,walker-run-mo}/*/; do
       [ -d "$run" ] || continue
       row=$(basename "$(dirname "$run")"); name=$(basename "$run"); dst=$here/in-flight/$row/$name
       if [ -f "$run/summary.json" ]; then rm -rf "$dst"; continue; fi

@@ -9,9 +9,11 @@
 //! The digests hold on any x86-64 CPU: the learner's matrix products are fused multiply-adds in
 //! a fixed order whatever the vector extensions (`learner::gemm::kernel`), its element-wise
 //! kernels give the same bits with and without AVX2 (`learner::simd`). The build settings must
-//! be the repository's. `cargo xtask lock` checks it under `qemu-x86_64 -cpu Haswell` and
-//! `-cpu Nehalem` (no AVX), with this test built without lp3-train's `mujoco` feature: MuJoCo's
-//! library is built with AVX, and the toy runs do not use it.
+//! be the repository's. A second test runs them on the baseline kernels (the code a CPU without
+//! AVX2 or FMA runs) on this CPU. `cargo xtask lock` runs both natively, and the first under
+//! `qemu-x86_64 -cpu Haswell` and `-cpu Nehalem` (no AVX), with this test built without
+//! lp3-train's `mujoco` feature: MuJoCo's library is built with AVX, and the toy runs do not
+//! use it.
 
 use lp3_train::config::{Algorithm, TrainConfig};
 use std::path::{Path, PathBuf};
@@ -110,28 +112,72 @@ fn timing_columns_are_the_only_ones_dropped() {
     );
 }
 
-#[test]
-fn toy_runs_give_the_recorded_bytes() {
-    let lines: Vec<String> = RUNS
-        .iter()
+/// Serializes the two tests that train: [`lp3_train::learner::simd::baseline_only`] is
+/// process-wide.
+static KERNELS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// The digest line of every locked run.
+fn locked_runs() -> Vec<String> {
+    RUNS.iter()
         .map(|(name, task, algo, constraint, seed)| run_and_digest(name, task, *algo, constraint, *seed))
-        .collect();
+        .collect()
+}
+
+/// The runs whose digests `lines` gives differently from the lock file.
+fn changed_runs(lines: &[String]) -> Vec<String> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(LOCK_FILE);
-    let actual = lines.join("\n") + "\n";
-    if std::env::var("LP3_BLESS").as_deref() == Ok("1") {
-        std::fs::write(&path, &actual).unwrap();
-        return;
-    }
     let expected = std::fs::read_to_string(&path).unwrap();
-    let changed: Vec<&str> = lines
+    lines
         .iter()
         .filter(|l| !expected.lines().any(|e| e == l.as_str()))
-        .map(|l| l.as_str())
-        .collect();
+        .cloned()
+        .collect()
+}
+
+#[test]
+fn toy_runs_give_the_recorded_bytes() {
+    let _kernels = KERNELS.lock().unwrap_or_else(|e| e.into_inner());
+    let lines = locked_runs();
+    if std::env::var("LP3_BLESS").as_deref() == Ok("1") {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(LOCK_FILE);
+        std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+        return;
+    }
+    let changed = changed_runs(&lines);
     assert!(
         changed.is_empty(),
         "behaviour changed; these runs now give other bytes than {LOCK_FILE} records:\n{}\n\
          (a deliberate change records them with LP3_BLESS=1, in a commit that says why)",
+        changed.join("\n")
+    );
+}
+
+/// The same runs with every learner kernel on its baseline version, the code a CPU without
+/// AVX2 or FMA runs (scalar `f32::mul_add` products), here on this CPU: the recorded bytes must
+/// not depend on the vector path taken. (Under `qemu-x86_64 -cpu Nehalem`, `cargo xtask lock`,
+/// that code runs on a CPU that lacks the extensions, with the C library's software `fmaf`.)
+/// About 40 times the vector kernels' time: `cargo xtask lock` runs it, `cargo test` skips it;
+/// the suite's `simd_agrees` compares the two paths on a shorter run.
+#[test]
+#[ignore = "minutes: `cargo xtask lock` runs it"]
+fn toy_runs_give_the_recorded_bytes_on_the_baseline_kernels() {
+    let _kernels = KERNELS.lock().unwrap_or_else(|e| e.into_inner());
+    lp3_train::learner::simd::baseline_only(true);
+    let active = (
+        lp3_train::learner::simd::active(),
+        lp3_train::learner::gemm::kernel::active(),
+    );
+    let lines = locked_runs();
+    lp3_train::learner::simd::baseline_only(false);
+    assert_eq!(
+        active,
+        ("baseline", "baseline"),
+        "the baseline kernels were not forced"
+    );
+    let changed = changed_runs(&lines);
+    assert!(
+        changed.is_empty(),
+        "on the baseline kernels these runs give other bytes than {LOCK_FILE} records:\n{}",
         changed.join("\n")
     );
 }

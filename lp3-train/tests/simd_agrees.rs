@@ -1,8 +1,9 @@
-//! The learner's element-wise kernels run compiled for AVX2 where the CPU has it and for
-//! baseline x86-64 otherwise (`lp3_train::learner::simd`). Both must give the same bits: a training run
-//! at the control defaults' shapes (cartpole-swingup, MO-MPO-D with a constraint, two learner
-//! threads, inline actor) writes the same `policy.lp3` either way. On a CPU without AVX2 both
-//! runs take the baseline path and the test says so.
+//! The learner's element-wise kernels and matrix products run compiled for AVX2 (and FMA,
+//! AVX-512) where the CPU has it and for baseline x86-64 otherwise (`lp3_train::learner::simd`,
+//! `lp3_train::learner::gemm`). Both must give the same bits: a training run at the control
+//! defaults' shapes (cartpole-swingup, MO-MPO-D with a constraint, two learner threads, inline
+//! actor) writes the same `policy.lp3` either way. On a CPU without AVX2 both runs take the
+//! baseline path and the test says so.
 //!
 //! This file holds one test: the switch is process-wide.
 
@@ -37,6 +38,6 @@ fn the_avx2_and_baseline_kernels_train_the_same_policy_file() {
     );
     assert!(
         files[0] == files[1],
-        "the AVX2 kernels gave another policy file than the baseline ones"
+        "the vector kernels gave another policy file than the baseline ones"
     );
 }

@@ -1,14 +1,20 @@
 //! `cargo xtask lock [CPU ...]`: the behaviour lock (`lp3-train/tests/behaviour_lock.rs`) on
-//! this machine, then under `qemu-x86_64 -cpu CPU` for each CPU model named (default
-//! `Haswell`, AVX2 and FMA without AVX-512, and `Nehalem`, SSE4.2 without AVX). The learner's
-//! results must not depend on the vector extensions; each line gives the CPU, the verdict and
-//! the wall time. The test binary is built without lp3-train's `mujoco` feature: MuJoCo's
-//! library is built with AVX, and a binary that links it does not start on a CPU without AVX
-//! (`docs/runs/behaviour-lock-cpus/nehalem.txt`); the lock's toy runs do not use it.
+//! this machine, then on this machine with every learner kernel forced to its baseline version
+//! (the code a CPU without AVX2 or FMA runs; about 40 times slower than the vector kernels, so
+//! not in `cargo xtask test`), then under `qemu-x86_64 -cpu CPU` for each CPU model named
+//! (default `Haswell`, AVX2 and FMA without AVX-512, and `Nehalem`, SSE4.2 without AVX). The
+//! learner's results must not depend on the vector extensions; each line gives the check, the
+//! verdict and the wall time. The test binary is built without lp3-train's `mujoco` feature:
+//! MuJoCo's library is built with AVX, and a binary that links it does not start on a CPU
+//! without AVX (`docs/runs/behaviour-lock-cpus/nehalem.txt`); the lock's toy runs do not use it.
 
 use crate::cmd::{self, Error, Result};
 use std::process::Command;
 use std::time::Instant;
+
+/// The lock's test, and its run on the baseline kernels (ignored by a plain `cargo test`).
+const LOCK: &str = "toy_runs_give_the_recorded_bytes";
+const BASELINE: &str = "toy_runs_give_the_recorded_bytes_on_the_baseline_kernels";
 
 /// The CPU models checked when none is named.
 const DEFAULT_CPUS: [&str; 2] = ["Haswell", "Nehalem"];
@@ -26,8 +32,11 @@ pub fn run(args: &[String]) -> Result {
     }
     let exe = lock_test_binary()?;
     let mut failed = Vec::new();
-    for cpu in std::iter::once("native").chain(cpus.iter().copied()) {
-        let mut c = if cpu == "native" {
+    let checks = [("native", LOCK), ("native, baseline kernels", BASELINE)]
+        .into_iter()
+        .chain(cpus.iter().map(|cpu| (*cpu, LOCK)));
+    for (cpu, test) in checks {
+        let mut c = if cpu.starts_with("native") {
             Command::new(&exe)
         } else {
             let mut q = Command::new("qemu-x86_64");
@@ -35,7 +44,7 @@ pub fn run(args: &[String]) -> Result {
             q
         };
         c.current_dir(cmd::root().join("lp3-train"))
-            .args(["--exact", "toy_runs_give_the_recorded_bytes"]);
+            .args(["--exact", test, "--include-ignored"]);
         let start = Instant::now();
         eprintln!("$ {cpu}: {exe}");
         let out = c

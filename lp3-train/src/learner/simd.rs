@@ -14,17 +14,25 @@ use std::sync::atomic::{AtomicBool, Ordering};
 /// Set by [`baseline_only`]: every dispatching function runs its baseline version.
 static BASELINE_ONLY: AtomicBool = AtomicBool::new(false);
 
-/// Makes every function defined with [`avx2_dispatch!`] run its baseline version (`true`) or
-/// the best the CPU has (`false`, the default), for comparing the two.
+/// Makes every function defined with [`avx2_dispatch!`] and every matrix product
+/// ([`crate::learner::gemm`]) run its baseline version (`true`), the code a CPU without AVX2
+/// or FMA runs, or the best the CPU has (`false`, the default), for comparing the two.
+/// Process-wide.
 pub fn baseline_only(on: bool) {
     BASELINE_ONLY.store(on, Ordering::Relaxed);
+}
+
+/// Whether [`baseline_only`] is on.
+#[inline(always)]
+pub(crate) fn baseline_forced() -> bool {
+    BASELINE_ONLY.load(Ordering::Relaxed)
 }
 
 /// Whether the AVX2 versions run: the CPU has AVX2 and [`baseline_only`] is off.
 #[inline(always)]
 pub(crate) fn use_avx2() -> bool {
     #[cfg(target_arch = "x86_64")]
-    if !BASELINE_ONLY.load(Ordering::Relaxed) {
+    if !baseline_forced() {
         return std::arch::is_x86_feature_detected!("avx2");
     }
     false

@@ -143,20 +143,31 @@ pub fn best() -> Path {
     }
 }
 
-/// The name of the path [`gemm`] takes on this CPU (for products of more than 8 columns):
+/// The path [`gemm`] takes: [`best`], or the baseline while
+/// [`crate::learner::simd::baseline_only`] is on.
+fn chosen() -> Path {
+    if crate::learner::simd::baseline_forced() {
+        Path::Baseline
+    } else {
+        best()
+    }
+}
+
+/// The name of the path [`gemm`] takes now (for products of more than 8 columns):
 /// `"avx512f"`, `"avx2+fma"` or `"baseline"`.
 pub fn active() -> &'static str {
-    best().name()
+    chosen().name()
 }
 
 /// `c += a b` for `a` `[m, k]`, `b` `[k, n]` (any strides) and row-major `c` `[m, n]`, element by
-/// element as the module documentation defines, on the fastest path the CPU has. Each element of
+/// element as the module documentation defines, on the fastest path the CPU has (the baseline
+/// while [`crate::learner::simd::baseline_only`] is on). Each element of
 /// `c` is computed the same way whichever rows of it a call covers, so splitting a product into
 /// blocks does not change its bits, and neither does the CPU.
 ///
 /// Panics if an operand is too short for its shape.
 pub fn gemm(a: View, b: View, c: &mut [f32], mkn: [usize; 3]) {
-    let path = match best() {
+    let path = match chosen() {
         // 8 columns or fewer fill 8-lane vectors better than 16-lane ones (same bits).
         Path::Avx512 if mkn[2] <= 8 && Path::Avx2Fma.supported() => Path::Avx2Fma,
         path => path,

@@ -154,8 +154,8 @@ fn toy_runs_give_the_recorded_bytes() {
 
 /// The same runs with every learner kernel on its baseline version, the code a CPU without
 /// AVX2 or FMA runs (scalar `f32::mul_add` products), here on this CPU: the recorded bytes must
-/// not depend on the vector path taken. (Under `qemu-x86_64 -cpu Nehalem`, `cargo xtask lock`,
-/// that code runs on a CPU that lacks the extensions, with the C library's software `fmaf`.)
+/// not depend on the vector path taken. `cargo xtask lock` runs it with the C library told to
+/// pick the maths variants (`expf`, `logf`) it picks on a CPU without AVX and FMA.
 /// About 40 times the vector kernels' time: `cargo xtask lock` runs it, `cargo test` skips it;
 /// the suite's `simd_agrees` compares the two paths on a shorter run.
 #[test]
@@ -179,5 +179,61 @@ fn toy_runs_give_the_recorded_bytes_on_the_baseline_kernels() {
         changed.is_empty(),
         "on the baseline kernels these runs give other bytes than {LOCK_FILE} records:\n{}",
         changed.join("\n")
+    );
+}
+
+/// The digest of [`mul_add_bits`], recorded on a CPU with FMA (where `f32::mul_add`, a call of
+/// compiler-builtins' `fmaf` in a crate built for baseline x86-64, runs the FMA instruction).
+const MUL_ADD_DIGEST: u64 = 0xbed2_2eaf_89cb_98c8;
+
+/// `f32::mul_add` of 3,000,000 fixed triples, as bytes: floats of every magnitude (infinities
+/// and subnormal results included), floats in [−2, 2), the learner's scale, and cancellations
+/// `a · b − round(a · b)`, whose result is the product's rounding error and exact only if the
+/// product is not rounded first.
+fn mul_add_bits() -> Vec<u8> {
+    let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+    let mut next = move || {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        (z ^ (z >> 31)) as u32
+    };
+    let mut any = || loop {
+        let x = f32::from_bits(next());
+        if x.is_finite() {
+            return x;
+        }
+    };
+    // A float in [1, 2) with the mantissa of `x`.
+    let unit = |x: f32| f32::from_bits(x.to_bits() & 0x007f_ffff | 0x3f80_0000);
+    let mut bytes = Vec::with_capacity(12_000_000);
+    for i in 0..3_000_000u32 {
+        let (a, b, c) = match i % 3 {
+            0 => (any(), any(), any()),
+            1 => {
+                let [a, b, c] = [any(), any(), any()].map(|x| unit(x) * 4.0 - 6.0);
+                (a, b, c)
+            }
+            _ => {
+                let (a, b) = (unit(any()), unit(any()));
+                (a, b, -(a * b))
+            }
+        };
+        bytes.extend_from_slice(&a.mul_add(b, c).to_bits().to_le_bytes());
+    }
+    bytes
+}
+
+/// The learner's products are scalar `f32::mul_add` on a CPU without FMA: there it runs
+/// compiler-builtins' software `fmaf`, which must give the FMA instruction's bits.
+/// `cargo xtask lock` runs this under each `qemu-x86_64 -cpu` model, Nehalem's software path
+/// included, in seconds, before the lock's runs.
+#[test]
+fn mul_add_gives_the_recorded_bits() {
+    let digest = CRC64.checksum(&mul_add_bits());
+    assert_eq!(
+        digest, MUL_ADD_DIGEST,
+        "f32::mul_add gave other bits ({digest:#018x}) than a CPU with FMA"
     );
 }

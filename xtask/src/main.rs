@@ -8,7 +8,7 @@
 //! * `bench`     benchmarks: `bench runtime`, `bench learner`, `bench env`, `bench train [STEPS]`
 //! * `repro`     reproduce the paper: `repro toy|cartpole|walker`
 //! * `fuzz`      fuzz the model decoder and the evaluation: `fuzz [--runs N] [--seconds S]`
-//! * `lock`      the behaviour lock natively and under `qemu-x86_64 -cpu CPU` (default Haswell)
+//! * `lock`      the behaviour lock natively, as a CPU without AVX, under `qemu-x86_64 -cpu CPU`
 
 mod bench;
 mod cmd;
@@ -35,7 +35,7 @@ fn main() -> ExitCode {
         Some("lock") => lock::run(rest),
         Some("repro") => repro::run(rest),
         _ => Err(cmd::Error::Usage(
-            "usage: cargo xtask <setup|test|demo|firmware [--model FILE]|bench runtime|learner|env|train|repro toy|cartpole|walker|fuzz [--runs N] [--seconds S]|lock [CPU ...]>"
+            "usage: cargo xtask <setup|test|demo|firmware [--model FILE]|bench runtime|learner|env|train|repro toy|cartpole|walker|fuzz [--runs N] [--seconds S]|lock [--no-qemu | CPU ...]>"
                 .into(),
         )),
     };

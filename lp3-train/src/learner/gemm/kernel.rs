@@ -29,7 +29,9 @@
 //!   on AVX-512 CPUs too for products of 8 columns or fewer, where it wastes fewer lanes;
 //! - `baseline`: a scalar loop on [`f32::mul_add`], for every other CPU (x86-64 without FMA,
 //!   other architectures). The crate is built for baseline x86-64, where `mul_add` is a call of
-//!   the C library's `fmaf`, correctly rounded with or without an FMA unit (slow without one).
+//!   `fmaf` from Rust's compiler-builtins (linked into the binary, not the C library's), which
+//!   picks the FMA instruction at run time where the CPU has one and a correctly rounded
+//!   software version otherwise (slow; `tests/behaviour_lock.rs` checks it gives the same bits).
 //!
 //! A fused multiply-add is correctly rounded wherever it runs, so the three give the same bits,
 //! NaNs aside: which NaN (payload, sign) comes out of an operation on NaNs is not fixed by
@@ -204,7 +206,7 @@ pub fn gemm_with(path: Path, a: View, b: View, c: &mut [f32], [m, k, n]: [usize;
 
 /// The baseline path: the definition, on [`f32::mul_add`], in the loop order that reads `b`
 /// contiguously. Never compiled with FMA enabled (the crate targets baseline x86-64), so the
-/// fused multiply-add is the C library's `fmaf`, whatever the CPU.
+/// fused multiply-add is compiler-builtins' `fmaf`, whatever the CPU.
 #[inline(never)]
 fn scalar(a: View, b: View, c: &mut [f32], [m, k, n]: [usize; 3]) {
     if b.col_stride == 1 || b.row_stride != 1 {

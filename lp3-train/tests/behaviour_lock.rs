@@ -116,6 +116,23 @@ fn timing_columns_are_the_only_ones_dropped() {
 /// process-wide.
 static KERNELS: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// The baseline kernels while it lives: [`lp3_train::learner::simd::baseline_only`] on, and
+/// off again when it is dropped, a panic included.
+struct Baseline;
+
+impl Baseline {
+    fn on() -> Self {
+        lp3_train::learner::simd::baseline_only(true);
+        Baseline
+    }
+}
+
+impl Drop for Baseline {
+    fn drop(&mut self) {
+        lp3_train::learner::simd::baseline_only(false);
+    }
+}
+
 /// The digest line of every locked run.
 fn locked_runs() -> Vec<String> {
     RUNS.iter()
@@ -137,6 +154,7 @@ fn changed_runs(lines: &[String]) -> Vec<String> {
 #[test]
 fn toy_runs_give_the_recorded_bytes() {
     let _kernels = KERNELS.lock().unwrap_or_else(|e| e.into_inner());
+    lp3_train::learner::simd::baseline_only(false);
     let lines = locked_runs();
     if std::env::var("LP3_BLESS").as_deref() == Ok("1") {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(LOCK_FILE);
@@ -162,18 +180,17 @@ fn toy_runs_give_the_recorded_bytes() {
 #[ignore = "minutes: `cargo xtask lock` runs it"]
 fn toy_runs_give_the_recorded_bytes_on_the_baseline_kernels() {
     let _kernels = KERNELS.lock().unwrap_or_else(|e| e.into_inner());
-    lp3_train::learner::simd::baseline_only(true);
+    let _baseline = Baseline::on();
     let active = (
         lp3_train::learner::simd::active(),
         lp3_train::learner::gemm::kernel::active(),
     );
-    let lines = locked_runs();
-    lp3_train::learner::simd::baseline_only(false);
     assert_eq!(
         active,
         ("baseline", "baseline"),
         "the baseline kernels were not forced"
     );
+    let lines = locked_runs();
     let changed = changed_runs(&lines);
     assert!(
         changed.is_empty(),
@@ -184,40 +201,62 @@ fn toy_runs_give_the_recorded_bytes_on_the_baseline_kernels() {
 
 /// The digest of [`mul_add_bits`], recorded on a CPU with FMA (where `f32::mul_add`, a call of
 /// compiler-builtins' `fmaf` in a crate built for baseline x86-64, runs the FMA instruction).
-const MUL_ADD_DIGEST: u64 = 0xbed2_2eaf_89cb_98c8;
+const MUL_ADD_DIGEST: u64 = 0x6834_7cd7_bc97_fdd3;
 
-/// `f32::mul_add` of 3,000,000 fixed triples, as bytes: floats of every magnitude (infinities
-/// and subnormal results included), floats in [−2, 2), the learner's scale, and cancellations
-/// `a · b − round(a · b)`, whose result is the product's rounding error and exact only if the
-/// product is not rounded first.
-fn mul_add_bits() -> Vec<u8> {
-    let mut state = 0x9e37_79b9_7f4a_7c15_u64;
-    let mut next = move || {
-        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = state;
+/// A fixed stream of 32-bit patterns (SplitMix64's output, high half dropped).
+struct Bits(u64);
+
+impl Bits {
+    fn next(&mut self) -> u32 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
         z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
         z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
         (z ^ (z >> 31)) as u32
-    };
-    let mut any = || loop {
-        let x = f32::from_bits(next());
-        if x.is_finite() {
-            return x;
+    }
+
+    /// The next pattern that is a finite float.
+    fn finite(&mut self) -> f32 {
+        loop {
+            let x = f32::from_bits(self.next());
+            if x.is_finite() {
+                return x;
+            }
         }
-    };
+    }
+}
+
+/// `f32::mul_add` of 4,000,000 fixed triples, as bytes: floats of every magnitude (infinities
+/// and subnormal results included); floats in [−2, 2), the learner's scale; cancellations
+/// `a · b − round(a · b)`, whose result is the product's rounding error and exact only if the
+/// product is not rounded first; and products exactly halfway between two floats plus a `c`
+/// too small for f64 to keep, the double rounding a software `fmaf` must get right.
+fn mul_add_bits() -> Vec<u8> {
+    let mut bits = Bits(0x9e37_79b9_7f4a_7c15);
     // A float in [1, 2) with the mantissa of `x`.
     let unit = |x: f32| f32::from_bits(x.to_bits() & 0x007f_ffff | 0x3f80_0000);
-    let mut bytes = Vec::with_capacity(12_000_000);
-    for i in 0..3_000_000u32 {
-        let (a, b, c) = match i % 3 {
-            0 => (any(), any(), any()),
+    let mut bytes = Vec::with_capacity(16_000_000);
+    // A float in [1, 2) with 13 significant bits, the last one set: the product of two has
+    // 25 or 26 significant bits, and with 25 it lies exactly halfway between two floats.
+    let odd13 = |x: f32| f32::from_bits(x.to_bits() & 0x007f_f000 | 0x3f80_0800);
+    for i in 0..4_000_000u32 {
+        let (a, b, c) = match i % 4 {
+            0 => (bits.finite(), bits.finite(), bits.finite()),
             1 => {
-                let [a, b, c] = [any(), any(), any()].map(|x| unit(x) * 4.0 - 6.0);
+                let [a, b, c] = [(); 3].map(|_| unit(bits.finite()) * 4.0 - 6.0);
                 (a, b, c)
             }
-            _ => {
-                let (a, b) = (unit(any()), unit(any()));
+            2 => {
+                let (a, b) = (unit(bits.finite()), unit(bits.finite()));
                 (a, b, -(a * b))
+            }
+            _ => {
+                // A halfway product and ±2^-55 … 2^-94: below half an f64 ulp of the product,
+                // so a sum in f64 rounded to f32 lands on the tie, while the fused result
+                // rounds towards c.
+                let (a, b, r) = (odd13(bits.finite()), odd13(bits.finite()), bits.next());
+                let c = f32::from_bits((127 - 55 - (r % 40)) << 23 | (r & 0x8000_0000));
+                (a, b, c)
             }
         };
         bytes.extend_from_slice(&a.mul_add(b, c).to_bits().to_le_bytes());

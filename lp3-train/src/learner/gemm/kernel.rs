@@ -20,7 +20,7 @@
 //! `c += a[:, q..] b[q.., :]`) gives the same bits as one call too.
 //!
 //! Three implementations ([`Path`]) compute exactly that, picked at run time by what the CPU
-//! has ([`best`]):
+//! has ([`best`]), or the baseline while [`crate::learner::simd::baseline_only`] is on:
 //! - `avx512f`: vectors of 16 columns of `c`, a lane computing one element in the order above
 //!   (one `vfmadd` per step `p`, `a[i][p]` broadcast), register-blocked 8 rows × 32 columns
 //!   (× 16 for the last columns when they are few), `b` packed into contiguous panels and `a`
@@ -29,7 +29,8 @@
 //!   on AVX-512 CPUs too for products of 8 columns or fewer, where it wastes fewer lanes;
 //! - `baseline`: a scalar loop on [`f32::mul_add`], for every other CPU (x86-64 without FMA,
 //!   other architectures). The crate is built for baseline x86-64, where `mul_add` is a call of
-//!   `fmaf` from Rust's compiler-builtins (linked into the binary, not the C library's), which
+//!   `fmaf` from Rust's compiler-builtins (linked into the binary, not the C library's, with
+//!   Rust 1.95), which
 //!   picks the FMA instruction at run time where the CPU has one and a correctly rounded
 //!   software version otherwise (slow; `tests/behaviour_lock.rs` checks it gives the same bits).
 //!
@@ -130,7 +131,8 @@ impl Path {
 /// [`best`]'s choice, `1 +` its index in [`Path::ALL`], or 0 before the first call.
 static BEST: AtomicU8 = AtomicU8::new(0);
 
-/// The fastest path this CPU supports, the one [`gemm`] takes (detected once).
+/// The fastest path this CPU supports, the one [`gemm`] takes unless
+/// [`crate::learner::simd::baseline_only`] is on (detected once).
 pub fn best() -> Path {
     match BEST.load(Ordering::Relaxed) {
         0 => {

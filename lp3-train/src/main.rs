@@ -217,7 +217,7 @@ enum Command {
         /// Which: toy, cartpole, walker or quadruped.
         what: String,
         /// Learner steps per run (default: toy 1500; a control task's `lp3 train` default,
-        /// cartpole 150000, walker 300000, quadruped 300000).
+        /// cartpole 150000, walker 300000, quadruped 150000).
         #[arg(long)]
         steps: Option<usize>,
         /// Seeds: a count N (seeds 0..N) or a range A..B (seeds A to B−1), e.g. 100..105

@@ -21,7 +21,7 @@ pub struct ControlDefaults {
 }
 
 /// The Control Suite defaults by domain; the last entry covers every domain not named.
-pub const CONTROL_DEFAULTS: [ControlDefaults; 3] = [
+pub const CONTROL_DEFAULTS: [ControlDefaults; 4] = [
     ControlDefaults {
         domain: "cartpole",
         // Swing-up and balance are learned by 60k; the cost then shapes the swing, slowly:
@@ -44,6 +44,18 @@ pub const CONTROL_DEFAULTS: [ControlDefaults; 3] = [
         // Within a run the cost hardly depends on ε: p(ε) stays uniform and certification
         // keeps the points that meet the limit.
         preference_warmup: None,
+    },
+    ControlDefaults {
+        domain: "quadruped",
+        // It walks by 60k; the cost was met from 75k on and the whole support by 150k
+        // (docs/runs/issue30, Q1).
+        steps: 150_000,
+        // Past the task's own ε = 0.1: on 0.0005-0.02 (p(ε) uniform, 300k) it walked at
+        // 989-997 and ignored the cost (-994 to -996, docs/runs/issue31/quadruped-rwrl); up to
+        // 0.5, Module 2 followed the cost down the support and every point met the limit
+        // (998.2 / 0.0 at the median, Q1).
+        support: &[0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5],
+        preference_warmup: Some((1, 5)),
     },
     ControlDefaults {
         domain: "*",
@@ -238,6 +250,9 @@ mod tests {
         assert_eq!(w.constraints, ["joint_velocity==5"]);
         assert_eq!(w.certify_constraints, ["joint_velocity<=5"]);
         assert_eq!((w.steps, w.preference_warmup), (300_000, 300_000));
+        let q = TrainConfig::for_run("quadruped-walk", Algorithm::MoMpoD, &["joint_angle>=-100".into()]);
+        assert_eq!(q.preference_support, [0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5]);
+        assert_eq!((q.steps, q.preference_warmup), (150_000, 30_000));
         let ls = TrainConfig::for_run("walker-walk", Algorithm::Ls, &["joint_velocity>=-100".into()]);
         assert_eq!(ls.constraints, ["joint_velocity>=-100"]);
         assert!(ls.certify_constraints.is_empty());
@@ -277,6 +292,7 @@ mod tests {
     fn unnamed_domains_take_the_general_entry() {
         assert_eq!(ControlDefaults::of("cartpole-balance").domain, "cartpole");
         assert_eq!(ControlDefaults::of("walker-run-mo").domain, "walker");
-        assert_eq!(ControlDefaults::of("quadruped-walk").domain, "*");
+        assert_eq!(ControlDefaults::of("quadruped-walk").domain, "quadruped");
+        assert_eq!(ControlDefaults::of("humanoid-walk").domain, "*");
     }
 }

@@ -2,7 +2,7 @@
 # Copies the finished Table 1 runs (those with summary.json) and each row's report.md into the
 # repository's docs/runs/issue31/, without checkpoints or locks.
 set -euo pipefail
-for row in cartpole walker quadruped quadruped-rwrl humanoid walker-run-mo; do
+for row in cartpole walker quadruped quadruped-rwrl quadruped-learned humanoid walker-run-mo; do
   src=/work/table1/$row; dst=/work/main/docs/runs/issue31/$row
   [ -d "$src" ] || continue
   mkdir -p "$dst"

@@ -4,7 +4,8 @@
 # /work/table1 and the row's flags (PROTOCOL.md): the frozen lp3-ae0e7ea for cartpole, walker
 # and the quadruped row on dm_control's start (stopped), lp3-cd1df22 (the same settings; the
 # quadruped starts upright as in Real-World-RL) for quadruped-rwrl and for the rows first run
-# with it, humanoid and walker-run-mo (the paper's Fig. 5); a run with summary.json is skipped,
+# with it, humanoid and walker-run-mo (the paper's Fig. 5); lp3-5668f1e (the quadruped default
+# that learns p(ε), issue 30's Q1-Q3) for quadruped-learned; a run with summary.json is skipped,
 # one with a checkpoint is continued with --resume (label it *resumed*). Two lanes keep the
 # 2-core machine's two runs going; lanes.log says when each run started and ended. Copy it to
 # /work/table1 with mv, never cp over a copy a running lane reads, and run it there with nohup.
@@ -20,6 +21,7 @@ for r in "$@"; do
     walker) task=walker-walk; cs=("joint_velocity>=-100") ;;
     quadruped) task=quadruped-walk; cs=("joint_angle>=-100") ;;
     quadruped-rwrl) task=quadruped-walk; cs=("joint_angle>=-100"); bin=./bin/lp3-cd1df22 ;;
+    quadruped-learned) task=quadruped-walk; cs=("joint_angle>=-100"); bin=./bin/lp3-5668f1e ;;
     humanoid) task=humanoid-walk; cs=("joint_angle>=-100"); bin=./bin/lp3-cd1df22 ;;
     walker-run-mo) task=walker-run-mo; cs=("forward>=100" "energy>=-1500"); bin=./bin/lp3-cd1df22 ;;
     *) echo "$(date -u +%H:%M) unknown row $row: $r skipped" >> lanes.log; continue ;;

@@ -140,10 +140,14 @@ fn locked_runs() -> Vec<String> {
         .collect()
 }
 
+/// The lock file.
+fn lock_path() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(LOCK_FILE)
+}
+
 /// The runs whose digests `lines` gives differently from the lock file.
 fn changed_runs(lines: &[String]) -> Vec<String> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(LOCK_FILE);
-    let expected = std::fs::read_to_string(&path).unwrap();
+    let expected = std::fs::read_to_string(lock_path()).unwrap();
     lines
         .iter()
         .filter(|l| !expected.lines().any(|e| e == l.as_str()))
@@ -157,8 +161,7 @@ fn toy_runs_give_the_recorded_bytes() {
     lp3_train::learner::simd::baseline_only(false);
     let lines = locked_runs();
     if std::env::var("LP3_BLESS").as_deref() == Ok("1") {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(LOCK_FILE);
-        std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+        std::fs::write(lock_path(), lines.join("\n") + "\n").unwrap();
         return;
     }
     let changed = changed_runs(&lines);

@@ -8,7 +8,8 @@
 #                         continues each run (`lp3 train --resume`, same binary and settings);
 #                         it refuses a copy without a checkpoint, and a binary other than the
 #                         row's (the frozen lp3-ae0e7ea; lp3-cd1df22 for quadruped-rwrl,
-#                         humanoid and walker-run-mo; lp3-5668f1e for quadruped-learned).
+#                         humanoid and walker-run-mo; lp3-5668f1e for quadruped-learned and
+#                         for issue 30's ablations in flight, issue30/).
 # The quadruped row on dm_control's start (quadruped/) is closed: its stopped runs are not carried.
 set -euo pipefail
 here=/work/main/docs/runs/issue31; work=/work/table1
@@ -18,14 +19,14 @@ learned=fbf89591291008816be3aaa2580c4c8ecd09afcec66f0d57c10c7eaca2de0ec6
 # The binary of a row and its sha256.
 binary() {
   case $1 in
-    quadruped-learned) echo "$work/bin/lp3-5668f1e $learned" ;;
+    quadruped-learned|issue30) echo "$work/bin/lp3-5668f1e $learned" ;;
     quadruped-rwrl|humanoid|walker-run-mo) echo "$work/bin/lp3-cd1df22 $upright" ;;
     *) echo "$work/bin/lp3-ae0e7ea $frozen" ;;
   esac
 }
 case "${1:-}" in
   save)
-    for run in "$work"/{cartpole,walker,quadruped-rwrl,quadruped-learned,humanoid,walker-run-mo}/*/; do
+    for run in "$work"/{cartpole,walker,quadruped-rwrl,quadruped-learned,humanoid,walker-run-mo,issue30}/*/; do
       [ -d "$run" ] || continue
       row=$(basename "$(dirname "$run")"); name=$(basename "$run"); dst=$here/in-flight/$row/$name
       if [ -f "$run/summary.json" ]; then rm -rf "$dst"; continue; fi

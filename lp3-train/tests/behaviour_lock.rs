@@ -10,10 +10,12 @@
 //! a fixed order whatever the vector extensions (`learner::gemm::kernel`), its element-wise
 //! kernels give the same bits with and without AVX2 (`learner::simd`). The build settings must
 //! be the repository's. A second test runs them on the baseline kernels (the code a CPU without
-//! AVX2 or FMA runs) on this CPU. `cargo xtask lock` runs both natively, and the first under
-//! `qemu-x86_64 -cpu Haswell` and `-cpu Nehalem` (no AVX), with this test built without
-//! lp3-train's `mujoco` feature: MuJoCo's library is built with AVX, and the toy runs do not
-//! use it.
+//! AVX2 or FMA runs) on this CPU. Emulated without FMA (Nehalem) every product is a software
+//! `fmaf` and the six runs take hours, so the lock file also records three short runs (one per
+//! algorithm, a few updates each). `cargo xtask lock` runs the six natively and on the baseline
+//! kernels, then the short ones under `qemu-x86_64 -cpu Haswell` and `-cpu Nehalem` (no AVX) in
+//! minutes (`--full`: the six as well), with this test built without lp3-train's `mujoco`
+//! feature: MuJoCo's library is built with AVX, and the toy runs do not use it.
 
 use lp3_train::config::{Algorithm, TrainConfig};
 use std::path::{Path, PathBuf};
@@ -21,8 +23,11 @@ use std::path::{Path, PathBuf};
 const LOCK_FILE: &str = "tests/behaviour-lock.txt";
 const CRC64: crc::Crc<u64> = crc::Crc::<u64>::new(&crc::CRC_64_ECMA_182);
 
-/// The locked runs: (name, task, algorithm, constraint, seed).
-const RUNS: [(&str, &str, Algorithm, &str, u64); 6] = [
+/// A locked run: (name, task, algorithm, constraint, seed).
+type Run = (&'static str, &'static str, Algorithm, &'static str, u64);
+
+/// The locked runs, [`STEPS`] learner steps each.
+const RUNS: [Run; 6] = [
     ("schaffer-ls", "toy-schaffer", Algorithm::Ls, "r2>=-2", 3),
     ("schaffer-mo-mpo", "toy-schaffer", Algorithm::MoMpo, "r2>=-2", 3),
     (
@@ -55,6 +60,29 @@ const RUNS: [(&str, &str, Algorithm, &str, u64); 6] = [
     ),
 ];
 
+/// The short locked runs, [`SHORT_STEPS`] learner steps each: every algorithm, both tasks.
+const SHORT_RUNS: [Run; 3] = [
+    ("short-schaffer-ls", "toy-schaffer", Algorithm::Ls, "r2>=-2", 3),
+    (
+        "short-schaffer-mo-mpo-d",
+        "toy-schaffer",
+        Algorithm::MoMpoD,
+        "r2>=-2",
+        3,
+    ),
+    (
+        "short-fonseca-fleming-mo-mpo",
+        "toy-fonseca-fleming",
+        Algorithm::MoMpo,
+        "r2>=-0.7",
+        5,
+    ),
+];
+
+/// Learner steps of a locked run, and of a short one.
+const STEPS: usize = 120;
+const SHORT_STEPS: usize = 6;
+
 /// `metrics.csv` without the columns that measure time (`charts/SPS`, `time/*`).
 fn non_timing_columns(csv: &str) -> String {
     let mut lines = csv.lines();
@@ -79,11 +107,12 @@ fn non_timing_columns(csv: &str) -> String {
     out
 }
 
-fn run_and_digest(name: &str, task: &str, algo: Algorithm, constraint: &str, seed: u64) -> String {
+fn run_and_digest(run: &Run, steps: usize) -> String {
+    let (name, task, algo, constraint, seed) = *run;
     let mut cfg = TrainConfig::for_task(task, algo);
     cfg.constraints = vec![constraint.to_owned()];
-    cfg.steps = 120;
-    cfg.log_every = 20;
+    cfg.steps = steps;
+    cfg.log_every = (steps / 6).max(1);
     cfg.eval_episodes = 2;
     cfg.seed = seed;
     assert_eq!(
@@ -133,11 +162,9 @@ impl Drop for Baseline {
     }
 }
 
-/// The digest line of every locked run.
-fn locked_runs() -> Vec<String> {
-    RUNS.iter()
-        .map(|(name, task, algo, constraint, seed)| run_and_digest(name, task, *algo, constraint, *seed))
-        .collect()
+/// The digest line of each of `runs`, `steps` learner steps each.
+fn digests(runs: &[Run], steps: usize) -> Vec<String> {
+    runs.iter().map(|run| run_and_digest(run, steps)).collect()
 }
 
 /// The lock file.
@@ -159,9 +186,11 @@ fn changed_runs(lines: &[String]) -> Vec<String> {
 fn toy_runs_give_the_recorded_bytes() {
     let _kernels = KERNELS.lock().unwrap_or_else(|e| e.into_inner());
     lp3_train::learner::simd::baseline_only(false);
-    let lines = locked_runs();
+    let lines = digests(&RUNS, STEPS);
     if std::env::var("LP3_BLESS").as_deref() == Ok("1") {
-        std::fs::write(lock_path(), lines.join("\n") + "\n").unwrap();
+        let short = digests(&SHORT_RUNS, SHORT_STEPS);
+        let all = [lines, short].concat();
+        std::fs::write(lock_path(), all.join("\n") + "\n").unwrap();
         return;
     }
     let changed = changed_runs(&lines);
@@ -193,11 +222,25 @@ fn toy_runs_give_the_recorded_bytes_on_the_baseline_kernels() {
         ("baseline", "baseline"),
         "the baseline kernels were not forced"
     );
-    let lines = locked_runs();
+    let lines = digests(&RUNS, STEPS);
     let changed = changed_runs(&lines);
     assert!(
         changed.is_empty(),
         "on the baseline kernels these runs give other bytes than {LOCK_FILE} records:\n{}",
+        changed.join("\n")
+    );
+}
+
+/// The short runs ([`SHORT_RUNS`]) against their recorded bytes: what `cargo xtask lock` runs
+/// under an emulated CPU, where the six full runs would take hours without FMA.
+#[test]
+fn short_toy_runs_give_the_recorded_bytes() {
+    let _kernels = KERNELS.lock().unwrap_or_else(|e| e.into_inner());
+    lp3_train::learner::simd::baseline_only(false);
+    let changed = changed_runs(&digests(&SHORT_RUNS, SHORT_STEPS));
+    assert!(
+        changed.is_empty(),
+        "behaviour changed; these short runs now give other bytes than {LOCK_FILE} records:\n{}",
         changed.join("\n")
     );
 }

@@ -1,14 +1,15 @@
-//! `cargo xtask lock [--no-qemu | CPU ...]`: the behaviour lock
+//! `cargo xtask lock [--no-qemu | [--full] CPU ...]`: the behaviour lock
 //! (`lp3-train/tests/behaviour_lock.rs`) on this machine; then on this machine with every
 //! learner kernel forced to its baseline version (the code a CPU without AVX2 or FMA runs) and
 //! the C library told (`GLIBC_TUNABLES`) to pick the maths variants (`expf`, `logf`, …) it picks
 //! on a CPU without AVX, AVX2 and FMA; then under `qemu-x86_64 -cpu CPU` for each CPU model
 //! named (default `Haswell`, AVX2 and FMA without AVX-512, and `Nehalem`, SSE4.2 without AVX;
 //! `--no-qemu`: none), first `f32::mul_add` on fixed inputs (seconds; on Nehalem,
-//! compiler-builtins' software `fmaf`, which no native check runs), then the lock. The
-//! learner's results must not depend on the vector extensions; each line gives the check, the
-//! verdict and the wall time. The second check takes minutes (scalar products), so it is not in
-//! `cargo xtask test`. The test binary is built without lp3-train's `mujoco` feature: MuJoCo's
+//! compiler-builtins' software `fmaf`, which no native check runs), then the lock's three
+//! short runs (minutes), and with `--full` its six runs too (Haswell: about 15 minutes;
+//! Nehalem: hours, every product a software `fmaf`). The learner's results must not depend on
+//! the vector extensions; each line gives the check, the verdict and the wall time. The second
+//! check takes minutes (scalar products), so it is not in `cargo xtask test`. The test binary is built without lp3-train's `mujoco` feature: MuJoCo's
 //! library is built with AVX, and a binary that links it does not start on a CPU without AVX
 //! (`docs/runs/behaviour-lock-cpus/nehalem.txt`); the lock's toy runs do not use it.
 
@@ -16,8 +17,10 @@ use crate::cmd::{self, Error, Result};
 use std::process::Command;
 use std::time::Instant;
 
-/// The lock's test, and its run on the baseline kernels (ignored by a plain `cargo test`).
+/// The lock's test, its short runs, and its run on the baseline kernels (ignored by a plain
+/// `cargo test`).
 const LOCK: &str = "toy_runs_give_the_recorded_bytes";
+const SHORT: &str = "short_toy_runs_give_the_recorded_bytes";
 const BASELINE: &str = "toy_runs_give_the_recorded_bytes_on_the_baseline_kernels";
 /// `f32::mul_add` against the bits of a CPU with FMA.
 const MUL_ADD: &str = "mul_add_gives_the_recorded_bits";
@@ -42,17 +45,20 @@ struct Check<'a> {
 }
 
 pub fn run(args: &[String]) -> Result {
-    let cpus: Vec<&str> = match args {
+    let full = args.first().is_some_and(|a| a == "--full");
+    let rest = &args[usize::from(full)..];
+    let cpus: Vec<&str> = match rest {
         [] => DEFAULT_CPUS.to_vec(),
-        [flag] if flag == "--no-qemu" => Vec::new(),
-        _ => match args.iter().find(|a| a.starts_with('-') || *a == "help") {
+        [flag] if flag == "--no-qemu" && !full => Vec::new(),
+        _ => match rest.iter().find(|a| a.starts_with('-') || *a == "help") {
             Some(a) => {
                 return Err(Error::Usage(format!(
                     "cargo xtask lock: `{a}` is not a CPU model; usage: cargo xtask lock \
-                     [--no-qemu | CPU ...] (CPU: a `qemu-x86_64 -cpu` model, e.g. Haswell)"
+                     [--no-qemu | [--full] CPU ...] (CPU: a `qemu-x86_64 -cpu` model, e.g. \
+                     Haswell)"
                 )))
             }
-            None => args.iter().map(String::as_str).collect(),
+            None => rest.iter().map(String::as_str).collect(),
         },
     };
     if !cpus.is_empty() && !cmd::have("qemu-x86_64") {
@@ -76,20 +82,20 @@ pub fn run(args: &[String]) -> Result {
         },
     ];
     let emulated = cpus.iter().flat_map(|cpu| {
-        [
-            Check {
-                name: "f32::mul_add's bits",
+        let checks = [
+            ("f32::mul_add's bits", MUL_ADD),
+            ("behaviour lock, short runs", SHORT),
+            ("behaviour lock", LOCK),
+        ];
+        checks
+            .into_iter()
+            .take(if full { 3 } else { 2 })
+            .map(move |(name, test)| Check {
+                name,
                 qemu: Some(cpu),
-                test: MUL_ADD,
+                test,
                 tunables: None,
-            },
-            Check {
-                name: "behaviour lock",
-                qemu: Some(cpu),
-                test: LOCK,
-                tunables: None,
-            },
-        ]
+            })
     });
     let mut failed = Vec::new();
     for check in native.into_iter().chain(emulated) {

@@ -35,7 +35,7 @@ fn main() -> ExitCode {
         Some("lock") => lock::run(rest),
         Some("repro") => repro::run(rest),
         _ => Err(cmd::Error::Usage(
-            "usage: cargo xtask <setup|test|demo|firmware [--model FILE]|bench runtime|learner|env|train|repro toy|cartpole|walker|fuzz [--runs N] [--seconds S]|lock [--no-qemu | CPU ...]>"
+            "usage: cargo xtask <setup|test|demo|firmware [--model FILE]|bench runtime|learner|env|train|repro toy|cartpole|walker|fuzz [--runs N] [--seconds S]|lock [--no-qemu | [--full] CPU ...]>"
                 .into(),
         )),
     };

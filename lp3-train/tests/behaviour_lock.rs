@@ -240,7 +240,8 @@ fn short_toy_runs_give_the_recorded_bytes() {
     let changed = changed_runs(&digests(&SHORT_RUNS, SHORT_STEPS));
     assert!(
         changed.is_empty(),
-        "behaviour changed; these short runs now give other bytes than {LOCK_FILE} records:\n{}",
+        "behaviour changed; these short runs now give other bytes than {LOCK_FILE} records:\n{}\n\
+         (a deliberate change records them with LP3_BLESS=1 on the full lock's test)",
         changed.join("\n")
     );
 }

@@ -9,8 +9,9 @@
 //! short runs (minutes), and with `--full` its six runs too (Haswell: about 15 minutes;
 //! Nehalem: hours, every product a software `fmaf`). The learner's results must not depend on
 //! the vector extensions; each line gives the check, the verdict and the wall time. The second
-//! check takes minutes (scalar products), so it is not in `cargo xtask test`. The test binary is built without lp3-train's `mujoco` feature: MuJoCo's
-//! library is built with AVX, and a binary that links it does not start on a CPU without AVX
+//! check takes minutes (scalar products), so it is not in `cargo xtask test`. The test binary
+//! is built without lp3-train's `mujoco` feature: MuJoCo's library is built with AVX, and a
+//! binary that links it does not start on a CPU without AVX
 //! (`docs/runs/behaviour-lock-cpus/nehalem.txt`); the lock's toy runs do not use it.
 
 use crate::cmd::{self, Error, Result};
@@ -82,20 +83,19 @@ pub fn run(args: &[String]) -> Result {
         },
     ];
     let emulated = cpus.iter().flat_map(|cpu| {
-        let checks = [
+        let mut checks = vec![
             ("f32::mul_add's bits", MUL_ADD),
             ("behaviour lock, short runs", SHORT),
-            ("behaviour lock", LOCK),
         ];
-        checks
-            .into_iter()
-            .take(if full { 3 } else { 2 })
-            .map(move |(name, test)| Check {
-                name,
-                qemu: Some(cpu),
-                test,
-                tunables: None,
-            })
+        if full {
+            checks.push(("behaviour lock", LOCK));
+        }
+        checks.into_iter().map(move |(name, test)| Check {
+            name,
+            qemu: Some(cpu),
+            test,
+            tunables: None,
+        })
     });
     let mut failed = Vec::new();
     for check in native.into_iter().chain(emulated) {
